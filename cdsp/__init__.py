@@ -1,0 +1,29 @@
+"""cdsp: contracting dynamical-system movement primitives learned with CasADi/IPOPT."""
+
+import importlib.metadata as _metadata
+
+from cdsp.demonstration import Demonstration, check_common_goal
+from cdsp.exceptions import (
+    CdspError,
+    CertificateError,
+    DemonstrationError,
+    MetricInputError,
+    ModelFileError,
+    SolverError,
+)
+
+try:
+    __version__ = _metadata.version("cdsp")
+except _metadata.PackageNotFoundError:  # running from a source tree that was never installed
+    __version__ = "0+unknown"
+
+__all__ = [
+    "CdspError",
+    "CertificateError",
+    "Demonstration",
+    "DemonstrationError",
+    "MetricInputError",
+    "ModelFileError",
+    "SolverError",
+    "check_common_goal",
+]

@@ -1,0 +1,263 @@
+"""Benchmark figures: a grid of motions per method, and a bar chart of the metrics.
+
+Plots are drawn with matplotlib's object API on an Agg canvas (no pyplot, no global
+state, no display needed). matplotlib is imported only when a figure is drawn, so the
+benchmark workers never load it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+#: Resolution of the saved figures [dots per inch].
+DPI = 110
+
+#: Number of grid points per axis at which the learned field is sampled for streamlines.
+FIELD_RESOLUTION = 40
+
+#: The demonstrations' bounding box is enlarged by this fraction of its size per side.
+FIELD_MARGIN = 0.10
+
+
+@dataclasses.dataclass(frozen=True)
+class FieldSamples:
+    """A learned 2-D velocity field sampled on a regular grid.
+
+    Attributes:
+        xs: Grid abscissae, shape (nx,).
+        ys: Grid ordinates, shape (ny,).
+        u: x-velocity, shape (ny, nx), row i at ``ys[i]``.
+        v: y-velocity, shape (ny, nx).
+    """
+
+    xs: np.ndarray
+    ys: np.ndarray
+    u: np.ndarray
+    v: np.ndarray
+
+
+@dataclasses.dataclass(frozen=True)
+class MotionPanel:
+    """What one panel of a motion grid shows.
+
+    Attributes:
+        title: Panel title, e.g. the LASA shape name.
+        demos: Demonstrated paths, one (n, 2) array each.
+        reproductions: Reproduced paths, one (n, 2) array each (may be empty).
+        goal: Goal, shape (2,).
+        field: Learned field for the streamlines, or None.
+        note: Short text under the title (e.g. "SEA 123"), or "".
+        failed: The fit failed; the panel shows the demonstrations and ``note`` only.
+    """
+
+    title: str
+    demos: tuple[np.ndarray, ...]
+    reproductions: tuple[np.ndarray, ...]
+    goal: np.ndarray
+    field: FieldSamples | None = None
+    note: str = ""
+    failed: bool = False
+
+
+def bounding_box(paths: Sequence[np.ndarray], margin: float = FIELD_MARGIN) -> np.ndarray:
+    """Return the bounding box of 2-D paths enlarged by ``margin`` of its size per side.
+
+    Args:
+        paths: Arrays of shape (n_i, 2).
+        margin: Fraction of the box's width (height) added left and right (below, above).
+
+    Returns:
+        ``[[xmin, xmax], [ymin, ymax]]``, shape (2, 2).
+    """
+    points = np.concatenate([np.asarray(p, dtype=float)[:, :2] for p in paths])
+    low, high = points.min(axis=0), points.max(axis=0)
+    size = np.maximum(high - low, 1e-9)
+    return np.stack([low - margin * size, high + margin * size], axis=1)
+
+
+def sample_field(
+    primitive: Any, box: np.ndarray, resolution: int = FIELD_RESOLUTION
+) -> FieldSamples:
+    """Sample ``primitive.velocity`` on a regular grid over a 2-D box.
+
+    Args:
+        primitive: Object with ``velocity(x)`` mapping (n, 2) states to (n, 2) velocities.
+        box: ``[[xmin, xmax], [ymin, ymax]]``.
+        resolution: Grid points per axis.
+
+    Returns:
+        The :class:`FieldSamples`; non-finite velocities are set to zero.
+    """
+    xs = np.linspace(box[0, 0], box[0, 1], resolution)
+    ys = np.linspace(box[1, 0], box[1, 1], resolution)
+    grid_x, grid_y = np.meshgrid(xs, ys)
+    states = np.column_stack([grid_x.ravel(), grid_y.ravel()])
+    with np.errstate(all="ignore"):
+        velocity = np.asarray(primitive.velocity(states), dtype=float)
+    velocity = np.where(np.isfinite(velocity), velocity, 0.0)
+    return FieldSamples(
+        xs=xs,
+        ys=ys,
+        u=velocity[:, 0].reshape(grid_x.shape),
+        v=velocity[:, 1].reshape(grid_x.shape),
+    )
+
+
+def plot_motion_grid(
+    panels: Sequence[MotionPanel],
+    path: str | os.PathLike,
+    *,
+    title: str = "",
+    max_columns: int = 6,
+) -> Path:
+    """Draw one panel per motion (streamlines, demonstrations, reproductions) to a PNG.
+
+    Thirty LASA motions give a 5 x 6 grid; fewer motions give a smaller one.
+
+    Args:
+        panels: The panels, in reading order.
+        path: Output PNG file.
+        title: Figure title.
+        max_columns: Panels per row.
+
+    Returns:
+        The path written.
+    """
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    n = max(len(panels), 1)
+    columns = min(max_columns, n)
+    rows = math.ceil(n / columns)
+    title_height = 0.12 + 0.16 * (title.count("\n") + 1) if title else 0.0  # [inch]
+    height = 2.3 * rows + title_height
+    fig = Figure(figsize=(max(2.3 * columns, 4.0), height), dpi=DPI)
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(rows, columns, squeeze=False)
+    for ax in axes.ravel()[len(panels):]:
+        ax.set_axis_off()
+    for ax, panel in zip(axes.ravel(), panels):
+        _draw_panel(ax, panel)
+    if title:
+        fig.suptitle(title, fontsize=8, y=0.995, va="top")
+    top = 1.0 - title_height / height
+    fig.tight_layout(pad=0.4, h_pad=0.6, w_pad=0.4, rect=(0.0, 0.0, 1.0, top))
+    return _save(fig, path)
+
+
+def plot_metric_bars(summary: Mapping[str, Mapping[str, Any]], path: str | os.PathLike) -> Path:
+    """Draw bar charts of mean SEA, mean DTWD, mean vRMSE and median fit time per method.
+
+    Args:
+        summary: ``{method: {"sea", "dtwd", "vrmse", "median_fit_s", ...}}`` as in
+            ``results.json``; missing or null values are drawn as absent bars.
+        path: Output PNG file.
+
+    Returns:
+        The path written.
+    """
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    quantities = (
+        ("sea", "mean SEA [mm²]"),
+        ("dtwd", "mean DTWD [mm]"),
+        ("vrmse", "mean vRMSE [mm/s]"),
+        ("median_fit_s", "median fit [s]"),
+    )
+    methods = list(summary)
+    fig = Figure(figsize=(2.4 * len(quantities), 2.4), dpi=DPI)
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(1, len(quantities), squeeze=False)[0]
+    colors = [f"C{i}" for i in range(len(methods))]
+    for ax, (key, label) in zip(axes, quantities):
+        values = [_number(summary[m].get(key)) for m in methods]
+        heights = [0.0 if math.isnan(v) else v for v in values]
+        bars = ax.bar(range(len(methods)), heights, color=colors)
+        for bar, value in zip(bars, values):
+            text = "n/a" if math.isnan(value) else _short(value)
+            ax.annotate(
+                text,
+                (bar.get_x() + bar.get_width() / 2, bar.get_height()),
+                ha="center",
+                va="bottom",
+                fontsize=6,
+            )
+        ax.set_xticks(range(len(methods)), methods, fontsize=7)
+        ax.set_title(label, fontsize=8)
+        ax.tick_params(axis="y", labelsize=6)
+        ax.margins(y=0.15)
+    fig.tight_layout(pad=0.4)
+    return _save(fig, path)
+
+
+def _draw_panel(ax: Any, panel: MotionPanel) -> None:
+    if panel.field is not None:
+        field = panel.field
+        speed = np.hypot(field.u, field.v)
+        if np.any(speed > 0):
+            ax.streamplot(
+                field.xs,
+                field.ys,
+                field.u,
+                field.v,
+                density=0.7,
+                color="0.6",
+                linewidth=0.5,
+                arrowsize=0.5,
+            )
+        ax.set_xlim(field.xs[0], field.xs[-1])
+        ax.set_ylim(field.ys[0], field.ys[-1])
+    else:
+        box = bounding_box(panel.demos)
+        ax.set_xlim(*box[0])
+        ax.set_ylim(*box[1])
+    for demo in panel.demos:
+        ax.plot(demo[:, 0], demo[:, 1], color="k", linewidth=0.7, alpha=0.6)
+    for repro in panel.reproductions:
+        finite = np.all(np.isfinite(repro), axis=1)
+        ax.plot(repro[finite, 0], repro[finite, 1], color="C3", linewidth=0.9)
+        ax.plot(repro[0, 0], repro[0, 1], "o", color="C3", markersize=2)
+    ax.plot(panel.goal[0], panel.goal[1], "*", color="C2", markersize=6)
+    label = panel.title if not panel.note else f"{panel.title}\n{panel.note}"
+    ax.set_title(label, fontsize=7, color="C3" if panel.failed else "k", pad=2)
+    ax.set_xticks([])
+    ax.set_yticks([])
+    ax.set_aspect("equal", adjustable="box")
+
+
+def _short(value: float) -> str:
+    """A bar label: no exponent for values a benchmark produces (0.0123, 4.56, 789)."""
+    if abs(value) >= 100:
+        return f"{value:.0f}"
+    if abs(value) >= 1:
+        return f"{value:.2f}"
+    return f"{value:.3g}"
+
+
+def _number(value: Any) -> float:
+    try:
+        number = float(value)
+    except (TypeError, ValueError):
+        return math.nan
+    return number if math.isfinite(number) else math.nan
+
+
+def _save(fig: Any, path: str | os.PathLike) -> Path:
+    """Save to a temporary name in the same directory, then rename (no half-written PNG)."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.tmp.png")
+    try:
+        fig.savefig(tmp, dpi=DPI)
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+    return path

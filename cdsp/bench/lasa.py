@@ -1,0 +1,605 @@
+"""The LASA handwriting benchmark: fit, reproduce and score every (motion, method) pair.
+
+Protocols (``shared/DESIGN.md`` section 5):
+
+- ``"all"``: train on the 7 demonstrations, reproduce from each of their starts;
+- ``"holdout"``: train on demonstrations 1-4 (indices 0-3), reproduce demonstrations 5-7
+  (indices 4-6) from their starts.
+
+Scores follow :mod:`cdsp.bench.evaluation`. Tasks run in parallel worker processes
+(``jobs``, default 2: the two cores of the reference machine), each pinned to one BLAS /
+OpenMP thread so that parallel tasks do not compete for cores. With ``out_dir`` the run
+writes ``results.json`` (atomically), ``grid_<method>.png`` and ``metrics.png``.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures
+import contextlib
+import dataclasses
+import datetime
+import multiprocessing
+import os
+import platform
+import statistics
+import sys
+import time
+from collections.abc import Iterator, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from cdsp.bench.evaluation import CONVERGENCE_HORIZON, CONVERGENCE_TOL, evaluate_primitive
+from cdsp.bench.figures import MotionPanel, bounding_box, sample_field
+from cdsp.datasets.lasa import LASA_SHAPES, load_lasa
+from cdsp.demonstration import Demonstration
+from cdsp.exceptions import CdspError, DemonstrationError
+
+METHODS: tuple[str, ...] = ("cdsp", "seds", "gmr")
+"""Methods the benchmark knows, in display order."""
+
+PROTOCOLS: tuple[str, ...] = ("all", "holdout")
+"""Benchmark protocols."""
+
+HOLDOUT_TRAIN = 4
+"""Under protocol ``"holdout"``, demonstrations ``[:4]`` train and the rest test."""
+
+DEFAULT_JOBS = 2
+"""Worker processes used by default."""
+
+_THREAD_VARIABLES = (
+    "OMP_NUM_THREADS",
+    "OPENBLAS_NUM_THREADS",
+    "MKL_NUM_THREADS",
+    "BLIS_NUM_THREADS",
+    "VECLIB_MAXIMUM_THREADS",
+    "NUMEXPR_NUM_THREADS",
+)
+
+# Entries of primitive.info longer than this are left out of the records.
+_MAX_INFO_LIST = 64
+
+
+@dataclasses.dataclass(frozen=True)
+class TaskResult:
+    """What one (motion, method) task hands back to the runner.
+
+    Attributes:
+        record: The JSON-able result record (see :func:`run_task`).
+        panel: Data for the motion's panel in the method's grid figure.
+    """
+
+    record: dict[str, Any]
+    panel: MotionPanel
+
+
+def resolve_shapes(names: Sequence[str] | None) -> list[str]:
+    """Map shape names to LASA's spelling (case-insensitive); None means all 30.
+
+    Args:
+        names: Shape names such as ``["angle", "Sine"]``, or None.
+
+    Returns:
+        The canonical names, in the order given, without duplicates.
+
+    Raises:
+        DemonstrationError: On an unknown name; the message lists the valid ones.
+    """
+    if names is None:
+        return list(LASA_SHAPES)
+    by_lower = {shape.lower(): shape for shape in LASA_SHAPES}
+    resolved: list[str] = []
+    for name in names:
+        shape = by_lower.get(name.strip().lower())
+        if shape is None:
+            raise DemonstrationError(
+                f"unknown LASA motion {name!r}; expected one of: {', '.join(LASA_SHAPES)}"
+            )
+        if shape not in resolved:
+            resolved.append(shape)
+    if not resolved:
+        raise DemonstrationError("expected at least one LASA motion, got none")
+    return resolved
+
+
+def split_demos(
+    demos: Sequence[Demonstration], protocol: str
+) -> tuple[list[Demonstration], list[Demonstration]]:
+    """Split a motion's demonstrations into training and test sets for a protocol.
+
+    Args:
+        demos: The motion's demonstrations (7 for LASA).
+        protocol: ``"all"`` (train and test on every demonstration) or ``"holdout"``
+            (train on ``demos[:4]``, test on ``demos[4:]``).
+
+    Returns:
+        ``(train, test)``.
+
+    Raises:
+        ValueError: Unknown protocol, or too few demonstrations for ``"holdout"``.
+    """
+    demos = list(demos)
+    if protocol == "all":
+        return demos, demos
+    if protocol == "holdout":
+        if len(demos) <= HOLDOUT_TRAIN:
+            raise ValueError(
+                f"protocol 'holdout' needs more than {HOLDOUT_TRAIN} demonstrations, "
+                f"got {len(demos)}"
+            )
+        return demos[:HOLDOUT_TRAIN], demos[HOLDOUT_TRAIN:]
+    raise ValueError(f"expected protocol in {PROTOCOLS}, got {protocol!r}")
+
+
+def run_task(
+    shape: str,
+    method: str,
+    protocol: str = "all",
+    fit_options: Mapping[str, Any] | None = None,
+) -> TaskResult:
+    """Fit one method on one LASA motion, reproduce the test demonstrations and score them.
+
+    A fit that raises is recorded (``"error"`` holds the message; metrics are None and
+    ``converged`` is false) rather than aborting the benchmark.
+
+    Args:
+        shape: LASA motion name.
+        method: ``"cdsp"``, ``"seds"`` or ``"gmr"``.
+        protocol: ``"all"`` or ``"holdout"``.
+        fit_options: Extra keyword arguments for :func:`cdsp.fit` (``n_components``,
+            ``gamma``, ``seed``, ...).
+
+    Returns:
+        The :class:`TaskResult`. Its record holds ``shape, method, protocol, n_train,
+        n_test, sea, vrmse, dtwd, final_dist_max, converged, fit_s, lmi_max_eig,
+        n_components, solver_status, iterations, error``, per-demonstration lists,
+        rollout cost and the small entries of ``primitive.info``.
+    """
+    from cdsp.learn.fit import fit  # the learning engine, imported where it is used
+
+    fit_options = dict(fit_options or {})
+    demos = load_lasa(shape)
+    train, test = split_demos(demos, protocol)
+    record: dict[str, Any] = {
+        "shape": shape,
+        "method": method,
+        "protocol": protocol,
+        "n_train": len(train),
+        "n_test": len(test),
+        "sea": None,
+        "vrmse": None,
+        "dtwd": None,
+        "final_dist_max": None,
+        "converged": False,
+        "fit_s": None,
+        "lmi_max_eig": None,
+        "n_components": None,
+        "solver_status": None,
+        "iterations": None,
+        "error": None,
+    }
+    demo_paths = tuple(np.asarray(d.x) for d in demos)
+    goal = np.asarray(demos[0].goal)
+    tic = time.perf_counter()
+    try:
+        primitive = fit(train, method=method, **fit_options)
+    except Exception as exc:  # noqa: BLE001 -- a failed fit is a result, not a crash
+        record["fit_s"] = time.perf_counter() - tic
+        record["error"] = _describe(exc)
+        for attribute in ("status", "iterations", "worst_eigenvalue"):
+            if hasattr(exc, attribute):
+                key = "solver_status" if attribute == "status" else attribute
+                record[key] = getattr(exc, attribute)
+        panel = MotionPanel(shape, demo_paths, (), goal, note="fit failed", failed=True)
+        return TaskResult(record, panel)
+    record["fit_s"] = time.perf_counter() - tic
+    info = dict(getattr(primitive, "info", {}) or {})
+    record["n_components"] = int(primitive.n_components)
+    record["solver_status"] = _first(info, "solver_status", "status", "return_status")
+    record["iterations"] = _first(info, "iterations", "iter_count", "n_iterations")
+    record["lmi_max_eig"] = _lmi_max_eig(primitive)
+    try:
+        evaluation = evaluate_primitive(primitive, test)
+    except CdspError as exc:
+        record["error"] = f"evaluation failed: {_describe(exc)}"
+        panel = MotionPanel(shape, demo_paths, (), goal, note="evaluation failed", failed=True)
+        return TaskResult(record, panel)
+    record.update(evaluation.metrics())
+    record["info"] = _small_info(info)
+    field = sample_field(primitive, bounding_box(demo_paths))
+    panel = MotionPanel(
+        title=shape,
+        demos=demo_paths,
+        reproductions=evaluation.reproductions,
+        goal=np.asarray(primitive.goal),
+        field=field,
+        note=f"SEA {evaluation.sea:.0f}" + ("" if evaluation.converged else "  not converged"),
+        failed=not evaluation.converged,
+    )
+    return TaskResult(record, panel)
+
+
+def run_lasa_benchmark(
+    shapes: Sequence[str] | None = None,
+    methods: Sequence[str] = METHODS,
+    *,
+    protocol: str = "all",
+    out_dir: str | os.PathLike | None = None,
+    jobs: int = DEFAULT_JOBS,
+    fit_options: Mapping[str, Any] | None = None,
+    figures: bool = True,
+    progress: bool = True,
+) -> dict[str, Any]:
+    """Run the LASA benchmark and (optionally) write its results and figures.
+
+    Args:
+        shapes: LASA motions (case-insensitive); None runs all 30.
+        methods: Methods to compare, from :data:`METHODS`.
+        protocol: ``"all"`` or ``"holdout"``.
+        out_dir: Folder for ``results.json``, ``grid_<method>.png`` and ``metrics.png``
+            (created if missing); None writes nothing.
+        jobs: Worker processes; 1 runs every task in this process.
+        fit_options: Extra keyword arguments for :func:`cdsp.fit`, the same for every task.
+        figures: Draw the figures (only with ``out_dir``).
+        progress: Show a progress bar and one line per finished task on stderr.
+
+    Returns:
+        The results document: ``{"protocol", "config", "results", "summary",
+        "wall_s"}``, as written to ``results.json`` (with NaN / inf as None).
+
+    Raises:
+        DemonstrationError: Unknown shape.
+        ValueError: Unknown method or protocol, or ``jobs < 1``.
+    """
+    from cdsp.io import strict_jsonable, write_json_atomic
+
+    shapes = resolve_shapes(shapes)
+    methods = _check_methods(methods)
+    if protocol not in PROTOCOLS:
+        raise ValueError(f"expected protocol in {PROTOCOLS}, got {protocol!r}")
+    if jobs < 1:
+        raise ValueError(f"expected jobs >= 1, got {jobs}")
+    fit_options = dict(fit_options or {})
+    out = Path(out_dir) if out_dir is not None else None
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+
+    started = datetime.datetime.now(datetime.timezone.utc)
+    tic = time.perf_counter()
+    tasks = [(shape, method) for shape in shapes for method in methods]
+    finished = _run_tasks(tasks, protocol, fit_options, jobs, progress)
+    wall_s = time.perf_counter() - tic
+
+    records = [finished[task].record for task in tasks]
+    document = {
+        "protocol": protocol,
+        "config": _config(shapes, methods, protocol, jobs, fit_options, started),
+        "results": records,
+        "summary": summarize(records, methods),
+        "wall_s": wall_s,
+    }
+    document = strict_jsonable(document)
+    if out is not None:
+        write_json_atomic(document, out / "results.json")
+        if figures:
+            _write_figures(out, finished, shapes, methods, document["summary"], protocol)
+    return document
+
+
+def summarize(records: Sequence[Mapping[str, Any]], methods: Sequence[str]) -> dict[str, Any]:
+    """Aggregate per-motion records into the per-method summary of ``results.json``.
+
+    Means are over the motions whose fit succeeded; a motion whose score is not finite
+    (a diverged reproduction) makes that mean None. ``converged_all`` is true only if
+    every motion of the method was fitted and converged.
+
+    Args:
+        records: Result records of :func:`run_task`.
+        methods: Methods to summarise, in order.
+
+    Returns:
+        ``{method: {"sea", "vrmse", "dtwd", "final_dist_max", "median_fit_s",
+        "max_fit_s", "converged_all", "n_converged", "n_motions", "n_failed",
+        "lmi_max_eig_max"}}``.
+    """
+    summary: dict[str, Any] = {}
+    for method in methods:
+        mine = [r for r in records if r["method"] == method]
+        ok = [r for r in mine if r.get("error") is None]
+        entry: dict[str, Any] = {}
+        for key in ("sea", "vrmse", "dtwd", "final_dist_max"):
+            entry[key] = _mean([r[key] for r in ok])
+        fits = [r["fit_s"] for r in ok if r.get("fit_s") is not None]
+        entry["median_fit_s"] = statistics.median(fits) if fits else None
+        entry["max_fit_s"] = max(fits) if fits else None
+        n_converged = sum(bool(r.get("converged")) for r in mine)
+        entry["converged_all"] = bool(mine) and n_converged == len(mine)
+        entry["n_converged"] = n_converged
+        entry["n_motions"] = len(mine)
+        entry["n_failed"] = len(mine) - len(ok)
+        eigs = [r["lmi_max_eig"] for r in ok if _finite(r.get("lmi_max_eig"))]
+        entry["lmi_max_eig_max"] = max(eigs) if eigs else None
+        summary[method] = entry
+    return summary
+
+
+def format_table(document: Mapping[str, Any]) -> str:
+    """Format the per-method summary of a results document as a fixed-width text table.
+
+    Args:
+        document: The dict returned by :func:`run_lasa_benchmark` (or read from
+            ``results.json``).
+
+    Returns:
+        The table, one line per method, without a trailing newline.
+    """
+    header = (
+        f"{'method':<7} {'mean SEA':>9} {'mean vRMSE':>10} {'mean DTWD':>10} "
+        f"{'median fit':>10} {'max fit':>8} {'converged':>9}"
+    )
+    lines = [header, "-" * len(header)]
+    for method, entry in document["summary"].items():
+        failed = f"  ({entry['n_failed']} failed)" if entry.get("n_failed") else ""
+        lines.append(
+            f"{method:<7} {_fmt(entry['sea'], '.1f'):>9} {_fmt(entry['vrmse'], '.2f'):>10} "
+            f"{_fmt(entry['dtwd'], '.1f'):>10} {_fmt(entry['median_fit_s'], '.2f', ' s'):>10} "
+            f"{_fmt(entry['max_fit_s'], '.2f', ' s'):>8} "
+            f"{str(entry['n_converged']) + '/' + str(entry['n_motions']):>9}{failed}"
+        )
+    return "\n".join(lines)
+
+
+def format_task_line(record: Mapping[str, Any]) -> str:
+    """One line describing a finished task, for the progress output."""
+    head = f"{record['shape']:<16} {record['method']:<5}"
+    if record.get("error"):
+        return f"{head} FAILED after {_fmt(record.get('fit_s'), '.2f', ' s')}: {record['error']}"
+    return (
+        f"{head} SEA {_fmt(record['sea'], '8.1f')}  DTWD {_fmt(record['dtwd'], '8.1f')}  "
+        f"vRMSE {_fmt(record['vrmse'], '6.2f')}  fit {_fmt(record['fit_s'], '6.2f', ' s')}  "
+        f"K {record['n_components']}  lmi {_fmt(record['lmi_max_eig'], '.2e')}  "
+        f"{'converged' if record['converged'] else 'NOT converged'}"
+        f" (final {_fmt(record['final_dist_max'], '.2g')})  {record.get('solver_status')}"
+    )
+
+
+# --------------------------------------------------------------------------- running
+
+
+def _run_tasks(
+    tasks: Sequence[tuple[str, str]],
+    protocol: str,
+    fit_options: Mapping[str, Any],
+    jobs: int,
+    progress: bool,
+) -> dict[tuple[str, str], TaskResult]:
+    from tqdm import tqdm
+
+    finished: dict[tuple[str, str], TaskResult] = {}
+    bar = tqdm(
+        total=len(tasks), desc=f"lasa/{protocol}", unit="task", file=sys.stderr,
+        disable=not progress, dynamic_ncols=True,
+    )  # fmt: skip
+
+    def done(task: tuple[str, str], result: TaskResult) -> None:
+        finished[task] = result
+        if progress:
+            bar.write(format_task_line(result.record), file=sys.stderr)
+        bar.update(1)
+
+    with bar:
+        if jobs == 1:
+            with _single_blas_thread():
+                for task in tasks:
+                    done(task, _guarded_task(*task, protocol, fit_options))
+        else:
+            with _single_threaded_children(), concurrent.futures.ProcessPoolExecutor(
+                max_workers=jobs,
+                mp_context=multiprocessing.get_context("spawn"),
+                initializer=_init_worker,
+            ) as pool:
+                futures = {
+                    pool.submit(_guarded_task, *task, protocol, fit_options): task
+                    for task in tasks
+                }
+                try:
+                    for future in concurrent.futures.as_completed(futures):
+                        done(futures[future], future.result())
+                except BaseException:
+                    for future in futures:
+                        future.cancel()
+                    raise
+    return finished
+
+
+def _guarded_task(
+    shape: str, method: str, protocol: str, fit_options: Mapping[str, Any]
+) -> TaskResult:
+    """:func:`run_task`, with an unexpected error after the fit recorded instead of raised.
+
+    One broken task must not throw away a long benchmark run; the record keeps the
+    error's type and message and counts as failed.
+    """
+    try:
+        return run_task(shape, method, protocol, fit_options)
+    except Exception as exc:  # noqa: BLE001 -- reported in the record and the summary
+        record = {
+            "shape": shape, "method": method, "protocol": protocol, "sea": None,
+            "vrmse": None, "dtwd": None, "final_dist_max": None, "converged": False,
+            "fit_s": None, "lmi_max_eig": None, "n_components": None, "solver_status": None,
+            "iterations": None, "error": f"task failed: {_describe(exc)}",
+        }  # fmt: skip
+        demos = load_lasa(shape)
+        panel = MotionPanel(shape, tuple(d.x for d in demos), (), np.asarray(demos[0].goal),
+                            note="task failed", failed=True)  # fmt: skip
+        return TaskResult(record, panel)
+
+
+def _init_worker() -> None:
+    """Pin a worker process to one BLAS / OpenMP thread (the environment is set too)."""
+    for name in _THREAD_VARIABLES:
+        os.environ[name] = "1"
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:
+        return
+    threadpool_limits(1)
+
+
+@contextlib.contextmanager
+def _single_threaded_children() -> Iterator[None]:
+    """Set the thread variables while worker processes are spawned, then restore them.
+
+    Spawned workers read them when they load numpy, which happens before any initializer
+    runs; the parent's own, already loaded, libraries are unaffected.
+    """
+    saved = {name: os.environ.get(name) for name in _THREAD_VARIABLES}
+    os.environ.update({name: "1" for name in _THREAD_VARIABLES})
+    try:
+        yield
+    finally:
+        for name, value in saved.items():
+            if value is None:
+                os.environ.pop(name, None)
+            else:
+                os.environ[name] = value
+
+
+@contextlib.contextmanager
+def _single_blas_thread() -> Iterator[None]:
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:
+        yield
+        return
+    with threadpool_limits(1):
+        yield
+
+
+def _write_figures(
+    out: Path,
+    finished: Mapping[tuple[str, str], TaskResult],
+    shapes: Sequence[str],
+    methods: Sequence[str],
+    summary: Mapping[str, Any],
+    protocol: str,
+) -> None:
+    from cdsp.bench.figures import plot_metric_bars, plot_motion_grid
+
+    for method in methods:
+        panels = [finished[(shape, method)].panel for shape in shapes]
+        entry = summary[method]
+        title = (
+            f"LASA, {method}, protocol {protocol}: mean SEA {_fmt(entry['sea'], '.1f')} mm², "
+            f"converged {entry['n_converged']}/{entry['n_motions']}\n"
+            "black: demonstrations, red: reproductions, grey: learned field"
+        )
+        plot_motion_grid(panels, out / f"grid_{method}.png", title=title)
+    plot_metric_bars(summary, out / "metrics.png")
+
+
+# --------------------------------------------------------------------------- helpers
+
+
+def _check_methods(methods: Sequence[str]) -> list[str]:
+    methods = list(dict.fromkeys(methods))
+    unknown = [m for m in methods if m not in METHODS]
+    if unknown or not methods:
+        raise ValueError(f"expected methods from {METHODS}, got {methods!r}")
+    return methods
+
+
+def _config(
+    shapes: Sequence[str],
+    methods: Sequence[str],
+    protocol: str,
+    jobs: int,
+    fit_options: Mapping[str, Any],
+    started: datetime.datetime,
+) -> dict[str, Any]:
+    import casadi
+
+    import cdsp
+
+    train = "demos 0-6" if protocol == "all" else f"demos 0-{HOLDOUT_TRAIN - 1}"
+    test = "demos 0-6" if protocol == "all" else f"demos {HOLDOUT_TRAIN}-6"
+    return {
+        "benchmark": "lasa",
+        "shapes": list(shapes),
+        "methods": list(methods),
+        "protocol": protocol,
+        "train": train,
+        "test": test,
+        "fit_options": dict(fit_options),
+        "jobs": jobs,
+        "reproduction": "explicit Euler at each test demonstration's mean dt, n samples",
+        "convergence": f"within {CONVERGENCE_TOL} mm of the goal after {CONVERGENCE_HORIZON}x "
+        "the demonstration's length",
+        "dtw_step": 10,
+        "started_utc": started.isoformat(timespec="seconds"),
+        "cdsp_version": str(getattr(cdsp, "__version__", "unknown")),
+        "python": platform.python_version(),
+        "numpy": np.__version__,
+        "casadi": casadi.__version__,
+        "machine": platform.machine(),
+        "cpu_count": os.cpu_count(),
+    }
+
+
+def _lmi_max_eig(primitive: Any) -> float | None:
+    try:
+        value = primitive.lmi_max_eig()
+    except (AttributeError, NotImplementedError):
+        return None
+    return float(value) if _finite(value) else None
+
+
+def _small_info(info: Mapping[str, Any]) -> dict[str, Any]:
+    """Keep the scalar and short entries of ``primitive.info`` (drop big arrays)."""
+    from cdsp.io import to_jsonable
+
+    kept: dict[str, Any] = {}
+    for key, value in info.items():
+        if isinstance(value, np.ndarray) and value.size > _MAX_INFO_LIST:
+            continue
+        if isinstance(value, (list, tuple)) and len(value) > _MAX_INFO_LIST:
+            continue
+        try:
+            kept[str(key)] = to_jsonable(value)
+        except TypeError:
+            kept[str(key)] = repr(value)
+    return kept
+
+
+def _first(info: Mapping[str, Any], *keys: str) -> Any:
+    for key in keys:
+        if key in info:
+            return info[key]
+    return None
+
+
+def _describe(exc: BaseException) -> str:
+    message = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
+    return f"{type(exc).__name__}: {message}" if message else type(exc).__name__
+
+
+def _finite(value: Any) -> bool:
+    try:
+        return value is not None and bool(np.isfinite(float(value)))
+    except (TypeError, ValueError):
+        return False
+
+
+def _mean(values: Sequence[Any]) -> float | None:
+    if not values:
+        return None
+    numbers = [float(v) if v is not None else np.nan for v in values]
+    return float(np.mean(numbers)) if all(np.isfinite(numbers)) else None
+
+
+def _fmt(value: Any, spec: str, unit: str = "") -> str:
+    if not _finite(value):
+        return "-" if value is None else str(value)
+    return f"{float(value):{spec}}{unit}"
+

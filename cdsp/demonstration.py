@@ -1,0 +1,262 @@
+"""A recorded goal-directed motion, and the check that several of them share one goal."""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Iterable
+from typing import Any
+
+import numpy as np
+
+from cdsp.exceptions import DemonstrationError
+
+#: Motions whose path length (or start-to-goal distance) is below this fraction of the
+#: data's magnitude count as not moving at all.
+_ZERO_MOTION_RTOL = 1e-9
+
+#: Default goal tolerance of :func:`check_common_goal`, as a fraction of the data's scale.
+_GOAL_RTOL = 1e-6
+
+
+def _format_vector(v: np.ndarray) -> str:
+    return "[" + ", ".join(f"{value:.4g}" for value in v) + "]"
+
+
+def _as_float64(name: str, value: Any, prefix: str) -> np.ndarray:
+    """Return a float64 copy of ``value`` or raise a DemonstrationError naming ``name``."""
+    try:
+        return np.array(value, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise DemonstrationError(f"{prefix}{name} must be numeric: {exc}") from None
+
+
+def _check_finite(name: str, array: np.ndarray, prefix: str, unit: str = "sample") -> None:
+    """Raise if ``array`` holds NaN or inf, naming the first bad sample (row)."""
+    bad = np.argwhere(~np.isfinite(array))
+    if bad.size:
+        where = tuple(bad[0])
+        kind = "NaN" if np.isnan(array[where]) else "inf"
+        raise DemonstrationError(f"{prefix}{name} contains {kind} at {unit} {where[0]}")
+
+
+def _checked_t_x(t: Any, x: Any, prefix: str) -> tuple[np.ndarray, np.ndarray]:
+    """Validate times and positions; return float64 copies of both."""
+    x = _as_float64("x", x, prefix)
+    if x.ndim != 2 or x.shape[1] not in (2, 3):
+        raise DemonstrationError(
+            f"{prefix}expected x of shape (n, d) with d in (2, 3), got {x.shape}"
+        )
+    n = x.shape[0]
+    if n < 2:
+        raise DemonstrationError(f"{prefix}expected at least 2 samples, got {n}")
+    t = _as_float64("t", t, prefix)
+    if t.shape != (n,):
+        raise DemonstrationError(
+            f"{prefix}expected t of shape ({n},) to match x {x.shape}, got {t.shape}"
+        )
+    _check_finite("t", t, prefix)
+    _check_finite("x", x, prefix)
+    steps = np.flatnonzero(np.diff(t) <= 0.0)
+    if steps.size:
+        i = int(steps[0])
+        raise DemonstrationError(
+            f"{prefix}t must be strictly increasing, got t[{i + 1}] = {t[i + 1]:.6g} "
+            f"<= t[{i}] = {t[i]:.6g}"
+        )
+    return t, x
+
+
+def _named(demo: Demonstration) -> str:
+    return f" ({demo.label})" if demo.label else ""
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Demonstration:
+    """One demonstration: positions and velocities sampled along a motion to its goal.
+
+    Arrays are copied to float64 and made read-only on construction, and validated:
+    shapes, NaN/inf, at least 2 samples, strictly increasing time, and a motion that
+    actually goes somewhere (non-zero path length, start away from the goal).
+
+    Attributes:
+        t: Sample times, shape (n,) [s]. Strictly increasing; ``t[0]`` need not be 0.
+        x: Positions, shape (n, d) with d in (2, 3), row per sample [data units, e.g. mm or m].
+        xdot: Velocities, shape (n, d) [data units / s].
+        goal: The goal the motion converges to, shape (d,). Defaults to ``x[-1]``.
+        label: Optional name used in error messages (for example ``"LASA Angle[3]"``).
+
+    Equality is identity: two demonstrations with equal arrays are not ``==``.
+    """
+
+    t: np.ndarray
+    x: np.ndarray
+    xdot: np.ndarray
+    goal: np.ndarray | None = None
+    label: str = ""
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.label, str):
+            raise DemonstrationError(
+                f"expected label to be a str, got {type(self.label).__name__}"
+            )
+        prefix = f"{self.label}: " if self.label else ""
+        t, x = _checked_t_x(self.t, self.x, prefix)
+        n, d = x.shape
+        xdot = _as_float64("xdot", self.xdot, prefix)
+        if xdot.shape != x.shape:
+            raise DemonstrationError(
+                f"{prefix}expected xdot of shape {x.shape} like x, got {xdot.shape}"
+            )
+        _check_finite("xdot", xdot, prefix)
+        goal = x[-1].copy() if self.goal is None else _as_float64("goal", self.goal, prefix)
+        if goal.shape != (d,):
+            raise DemonstrationError(f"{prefix}expected goal of shape ({d},), got {goal.shape}")
+        _check_finite("goal", goal, prefix, unit="entry")
+
+        tol = _ZERO_MOTION_RTOL * max(np.abs(x).max(), np.abs(goal).max())
+        path_length = np.linalg.norm(np.diff(x, axis=0), axis=1).sum()
+        if path_length <= tol:
+            raise DemonstrationError(
+                f"{prefix}zero-length motion: path length {path_length:.3g} over {n} samples"
+            )
+        start_to_goal = np.linalg.norm(x[0] - goal)
+        if start_to_goal <= tol:
+            raise DemonstrationError(
+                f"{prefix}the motion starts at its goal {_format_vector(goal)} "
+                f"(distance {start_to_goal:.3g}): nothing to converge to"
+            )
+
+        for name, array in (("t", t), ("x", x), ("xdot", xdot), ("goal", goal)):
+            array.setflags(write=False)
+            object.__setattr__(self, name, array)
+
+    @classmethod
+    def from_positions(
+        cls,
+        t: np.ndarray,
+        x: np.ndarray,
+        goal: np.ndarray | None = None,
+        *,
+        label: str = "",
+    ) -> Demonstration:
+        """Build a demonstration from positions alone, differentiating them in time.
+
+        Velocities are ``np.gradient(x, t, axis=0)`` (second-order central differences
+        inside, first-order at the ends), with the velocity at the last sample set to
+        zero: the motion is at rest on arrival.
+
+        Args:
+            t: Sample times, shape (n,) [s], strictly increasing.
+            x: Positions, shape (n, d) with d in (2, 3).
+            goal: Goal, shape (d,); defaults to ``x[-1]``.
+            label: Optional name used in error messages.
+
+        Returns:
+            The validated demonstration.
+        """
+        prefix = f"{label}: " if label else ""
+        t, x = _checked_t_x(t, x, prefix)
+        xdot = np.gradient(x, t, axis=0)
+        xdot[-1] = 0.0
+        return cls(t=t, x=x, xdot=xdot, goal=goal, label=label)
+
+    @property
+    def n_samples(self) -> int:
+        """Number of samples n."""
+        return self.x.shape[0]
+
+    @property
+    def dim(self) -> int:
+        """Dimension d of the positions (2 or 3)."""
+        return self.x.shape[1]
+
+    @property
+    def duration(self) -> float:
+        """``t[-1] - t[0]`` [s]."""
+        return float(self.t[-1] - self.t[0])
+
+    @property
+    def mean_dt(self) -> float:
+        """Mean sampling interval ``duration / (n - 1)`` [s]."""
+        return self.duration / (self.n_samples - 1)
+
+    @property
+    def start(self) -> np.ndarray:
+        """First position ``x[0]``, shape (d,), read-only."""
+        return self.x[0]
+
+    def __repr__(self) -> str:
+        label = f"label={self.label!r}, " if self.label else ""
+        return (
+            f"Demonstration({label}n_samples={self.n_samples}, dim={self.dim}, "
+            f"duration={self.duration:.4g} s, start={_format_vector(self.start)}, "
+            f"goal={_format_vector(self.goal)})"
+        )
+
+
+def check_common_goal(
+    demos: Iterable[Demonstration],
+    *,
+    tol: float | None = None,
+    align: bool = False,
+) -> list[Demonstration]:
+    """Check that demonstrations share a dimension and a goal, optionally aligning goals.
+
+    The spread of the goals is the largest distance of a demonstration's goal from the
+    mean goal.
+
+    Args:
+        demos: One or more demonstrations.
+        tol: Largest accepted spread [data units]. Defaults to ``1e-6 * scale`` with
+            ``scale`` the largest distance of any sample from its demonstration's goal.
+        align: If true, translate every demonstration (positions and goal) so that its
+            goal becomes the mean goal, instead of raising on a spread above ``tol``.
+
+    Returns:
+        The demonstrations as a new list: the same objects when ``align`` is false,
+        translated copies when it is true.
+
+    Raises:
+        DemonstrationError: No demonstrations, an element that is not a Demonstration,
+            mixed dimensions, or (without ``align``) a goal spread above ``tol``. Its
+            ``index`` names the offending demonstration.
+    """
+    demos = list(demos)
+    if not demos:
+        raise DemonstrationError("expected at least one demonstration, got none")
+    for i, demo in enumerate(demos):
+        if not isinstance(demo, Demonstration):
+            raise DemonstrationError(
+                f"demonstration {i}: expected a Demonstration, got {type(demo).__name__}",
+                index=i,
+            )
+        if demo.dim != demos[0].dim:
+            raise DemonstrationError(
+                f"demonstration {i}{_named(demo)}: expected dimension {demos[0].dim} "
+                f"like demonstration 0, got {demo.dim}",
+                index=i,
+            )
+    if tol is None:
+        tol = _GOAL_RTOL * max(np.linalg.norm(d.x - d.goal, axis=1).max() for d in demos)
+    elif not (np.isfinite(tol) and tol >= 0.0):
+        raise DemonstrationError(f"expected a finite tol >= 0, got {tol}")
+
+    goals = np.stack([demo.goal for demo in demos])
+    mean_goal = goals.mean(axis=0)
+    if align:
+        return [
+            dataclasses.replace(demo, x=demo.x + (mean_goal - demo.goal), goal=mean_goal)
+            for demo in demos
+        ]
+    offsets = np.linalg.norm(goals - mean_goal, axis=1)
+    worst = int(np.argmax(offsets))
+    spread = float(offsets[worst])
+    if spread > tol:
+        raise DemonstrationError(
+            f"demonstrations end at different goals: spread {spread:.3g} > tol {tol:.3g} "
+            f"(demonstration {worst}{_named(demos[worst])} ends at "
+            f"{_format_vector(goals[worst])}, the mean goal is {_format_vector(mean_goal)}); "
+            "pass align=True to translate them onto the mean goal",
+            index=worst,
+        )
+    return demos

@@ -1,0 +1,353 @@
+"""Learned position primitives: the dynamical system, its rollouts, goal changes and pushes."""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+
+from cdsp.contraction import lmi_max_eigenvalue
+from cdsp.gmm import GaussianMixture
+
+#: Methods a position primitive can come from; which carry a contraction certificate.
+METHODS = ("cdsp", "seds", "gmr")
+CERTIFIED_METHODS = ("cdsp", "seds")
+
+
+def _readonly(array: Any) -> np.ndarray:
+    out = np.array(array, dtype=np.float64)
+    out.setflags(write=False)
+    return out
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Rollout:
+    """A reproduction: states at ``t`` (explicit Euler).
+
+    Attributes:
+        t: shape (m,) [s], starting at 0.
+        x: shape (m, d), or (m, p, d) when p starts were rolled out together.
+        goal: shape (m, d): the goal in force at each step (changes with ``goal_changes``).
+        converged: whether the final state (every final state) is within ``tol`` of its goal.
+        tol: the tolerance used for ``converged``.
+    """
+
+    t: np.ndarray
+    x: np.ndarray
+    goal: np.ndarray
+    converged: bool
+    tol: float
+
+    @property
+    def final_distance(self) -> float:
+        """Largest distance of a final state to the final goal."""
+        return float(np.linalg.norm(self.x[-1] - self.goal[-1], axis=-1).max())
+
+
+class PositionPrimitive:
+    """``xdot = f(x) = sum_k h_k(z) (A_k z + b_k) L / T`` with ``z = (x - goal) / L``.
+
+    The mixture and the matrices live in the goal-centred frame scaled by a length ``L`` and
+    a time ``T`` (the demonstrations' mean duration); ``gamma`` is the contraction rate in
+    that scaled time. For ``cdsp`` and ``seds`` ``b_k = 0`` (the equilibrium is the goal) and
+    ``A_k^T M + M A_k + gamma M <= 0`` holds for every k (checked when the model is fitted and
+    when it is loaded), so from any start ``|x(t) - goal|_M <= exp(-gamma t / (2 T)) |x(0) - goal|_M``.
+    ``gmr`` models carry no guarantee.
+
+    Changing the goal translates the whole field (``f_new(x) = f(x - new + old)``), which
+    keeps the certificate. Instances are immutable; :meth:`with_goal` returns a new one.
+
+    Args:
+        goal: shape (d,) [data units].
+        length_scale: L [data units].
+        time_scale: T [s].
+        mixture: responsibilities over z.
+        a: shape (K, d, d) in scaled units.
+        b: shape (K, d) in scaled units (zeros for certified methods).
+        metric: shape (d, d), the contraction metric M (None for gmr).
+        gamma: contraction rate in scaled time (None for gmr).
+        method: one of :data:`METHODS`.
+        info: what produced the model (solver status, iterations, times, hyper-parameters).
+    """
+
+    def __init__(
+        self,
+        *,
+        goal: np.ndarray,
+        length_scale: float,
+        time_scale: float,
+        mixture: GaussianMixture,
+        a: np.ndarray,
+        b: np.ndarray | None = None,
+        metric: np.ndarray | None = None,
+        gamma: float | None = None,
+        method: str = "cdsp",
+        info: Mapping[str, Any] | None = None,
+    ) -> None:
+        if method not in METHODS:
+            raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+        self._goal = _readonly(goal)
+        d = self._goal.shape[0]
+        k = mixture.n_components
+        self._a = _readonly(a)
+        self._b = _readonly(np.zeros((k, d)) if b is None else b)
+        if self._a.shape != (k, d, d) or self._b.shape != (k, d) or mixture.dim != d:
+            raise ValueError(
+                f"inconsistent primitive: goal {self._goal.shape}, mixture dim {mixture.dim} with "
+                f"{k} components, a {self._a.shape}, b {self._b.shape}"
+            )
+        if not (length_scale > 0 and time_scale > 0):
+            raise ValueError(f"scales must be positive, got L={length_scale}, T={time_scale}")
+        if method in CERTIFIED_METHODS and (metric is None or gamma is None or np.any(self._b != 0)):
+            raise ValueError(f"a {method} primitive needs a metric, a rate gamma and b = 0")
+        self._metric = None if metric is None else _readonly(metric)
+        self._gamma = None if gamma is None else float(gamma)
+        self._length = float(length_scale)
+        self._time = float(time_scale)
+        self._mixture = mixture
+        self._method = method
+        self._info = dict(info or {})
+
+    # --- read-only views -------------------------------------------------------------
+    @property
+    def goal(self) -> np.ndarray:
+        return self._goal
+
+    @property
+    def dim(self) -> int:
+        return int(self._goal.shape[0])
+
+    @property
+    def n_components(self) -> int:
+        return self._mixture.n_components
+
+    @property
+    def method(self) -> str:
+        return self._method
+
+    @property
+    def mixture(self) -> GaussianMixture:
+        return self._mixture
+
+    @property
+    def a(self) -> np.ndarray:
+        return self._a
+
+    @property
+    def b(self) -> np.ndarray:
+        return self._b
+
+    @property
+    def metric(self) -> np.ndarray | None:
+        return self._metric
+
+    @property
+    def gamma(self) -> float | None:
+        """Contraction rate in the scaled time tau = t / T (None for gmr)."""
+        return self._gamma
+
+    @property
+    def rate(self) -> float | None:
+        """Contraction rate in seconds: gamma / T [1/s] (None for gmr)."""
+        return None if self._gamma is None else self._gamma / self._time
+
+    @property
+    def length_scale(self) -> float:
+        return self._length
+
+    @property
+    def time_scale(self) -> float:
+        return self._time
+
+    @property
+    def info(self) -> dict[str, Any]:
+        """What produced the model (a copy)."""
+        return dict(self._info)
+
+    @property
+    def certified(self) -> bool:
+        return self._method in CERTIFIED_METHODS
+
+    def lmi_max_eig(self) -> float | None:
+        """Largest eigenvalue of ``A_k^T M + M A_k + gamma M`` over k (None for gmr)."""
+        if not self.certified:
+            return None
+        return lmi_max_eigenvalue(self._a, self._metric, self._gamma)
+
+    def with_goal(self, goal: np.ndarray) -> PositionPrimitive:
+        """The same primitive, translated to a new goal."""
+        goal = np.asarray(goal, dtype=np.float64)
+        if goal.shape != self._goal.shape or not np.all(np.isfinite(goal)):
+            raise ValueError(f"expected a finite goal of shape {self._goal.shape}, got {goal.shape}")
+        return PositionPrimitive(
+            goal=goal, length_scale=self._length, time_scale=self._time, mixture=self._mixture,
+            a=self._a, b=self._b, metric=self._metric, gamma=self._gamma, method=self._method, info=self._info,
+        )
+
+    # --- evaluation ------------------------------------------------------------------
+    def _check_states(self, x: Any, name: str = "x") -> np.ndarray:
+        x = np.asarray(x, dtype=np.float64)
+        if x.shape[-1:] != (self.dim,) or x.ndim not in (1, 2):
+            raise ValueError(f"expected {name} of shape ({self.dim},) or (n, {self.dim}), got {x.shape}")
+        if not np.all(np.isfinite(x)):
+            raise ValueError(f"{name} contains NaN or inf")
+        return x
+
+    def _velocity(self, x: np.ndarray, goal: np.ndarray) -> np.ndarray:
+        z = (x - goal) / self._length
+        h = self._mixture.responsibilities(z)
+        zdot = np.einsum("nk,kij,nj->ni", h, self._a, z) + h @ self._b
+        return zdot * (self._length / self._time)
+
+    def velocity(self, x: Any) -> np.ndarray:
+        """f(x) [data units / s].
+
+        Args:
+            x: shape (d,) or (n, d).
+
+        Returns:
+            the same shape as ``x``.
+        """
+        x = self._check_states(x)
+        out = self._velocity(np.atleast_2d(x), self._goal)
+        return out[0] if x.ndim == 1 else out
+
+    def rollout(
+        self,
+        x0: Any,
+        dt: float,
+        n_steps: int | None = None,
+        *,
+        until_converged: bool = False,
+        tol: float | None = None,
+        max_steps: int = 200_000,
+        goal_changes: Mapping[int, Any] | None = None,
+        pushes: Mapping[int, Any] | None = None,
+    ) -> Rollout:
+        """Reproduce from ``x0`` by explicit Euler, ``x_{i+1} = x_i + dt f(x_i)``.
+
+        Args:
+            x0: shape (d,), or (p, d) to roll out p starts together.
+            dt: step [s].
+            n_steps: number of steps (the result has n_steps + 1 states). Needed unless
+                ``until_converged``.
+            until_converged: stop as soon as every state is within ``tol`` of the goal (or
+                after ``n_steps`` / ``max_steps``).
+            tol: convergence tolerance [data units]; default 1e-6 L.
+            max_steps: cap for ``until_converged`` without ``n_steps``.
+            goal_changes: {step: new goal}: the goal in force from that step on (the field is
+                translated; no re-planning).
+            pushes: {step: displacement}: added to the state at that step (a push).
+
+        Returns:
+            The :class:`Rollout`.
+        """
+        x = self._check_states(x0, "x0").copy()
+        if not (np.isfinite(dt) and dt > 0):
+            raise ValueError(f"dt must be a positive number of seconds, got {dt}")
+        if n_steps is None and not until_converged:
+            raise ValueError("give n_steps, or until_converged=True")
+        steps = int(max_steps if n_steps is None else n_steps)
+        if steps < 0:
+            raise ValueError(f"n_steps must be >= 0, got {n_steps}")
+        tol = 1e-6 * self._length if tol is None else float(tol)
+        goal_changes = {int(k): np.asarray(v, dtype=np.float64) for k, v in (goal_changes or {}).items()}
+        pushes = {int(k): np.asarray(v, dtype=np.float64) for k, v in (pushes or {}).items()}
+        for name, events in (("goal_changes", goal_changes), ("pushes", pushes)):
+            for step, value in events.items():
+                if value.shape != (self.dim,) or not np.all(np.isfinite(value)):
+                    raise ValueError(f"{name}[{step}] must be a finite vector of shape ({self.dim},), got {value.shape}")
+        last_event = max((*goal_changes, *pushes), default=-1)
+        single = x.ndim == 1
+        x = np.atleast_2d(x)
+        goal = self._goal.copy()
+        states = [x.copy()]
+        goals = [goal.copy()]
+        i = 0
+        while i < steps:
+            if i in goal_changes:
+                goal = goal_changes[i].copy()
+                goals[-1] = goal.copy()
+            if i in pushes:
+                x = x + pushes[i]
+                states[-1] = x.copy()
+            if until_converged and i > last_event and np.linalg.norm(x - goal, axis=1).max() <= tol:
+                break
+            x = x + dt * self._velocity(x, goal)
+            if not np.all(np.isfinite(x)):
+                break  # an uncertified (gmr) field can diverge: stop, report not converged
+            states.append(x.copy())
+            goals.append(goal.copy())
+            i += 1
+        xs = np.array(states)
+        converged = bool(np.all(np.isfinite(xs[-1])) and np.linalg.norm(xs[-1] - goals[-1], axis=1).max() <= tol)
+        t = dt * np.arange(len(xs))
+        return Rollout(
+            t=_readonly(t),
+            x=_readonly(xs[:, 0] if single else xs),
+            goal=_readonly(np.array(goals)),
+            converged=converged,
+            tol=tol,
+        )
+
+    # --- serialisation ---------------------------------------------------------------
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-able description (lists of floats); see :func:`cdsp.io.save`."""
+        return {
+            "method": self._method,
+            "goal": self._goal.tolist(),
+            "length_scale": self._length,
+            "time_scale": self._time,
+            "mixture": self._mixture.to_dict(),
+            "a": self._a.tolist(),
+            "b": self._b.tolist(),
+            "metric": None if self._metric is None else self._metric.tolist(),
+            "gamma": self._gamma,
+            "info": _jsonable(self._info),
+        }
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> PositionPrimitive:
+        """Inverse of :meth:`to_dict`; re-checks the certificate of certified methods."""
+        from cdsp.exceptions import CertificateError
+
+        primitive = cls(
+            goal=np.asarray(data["goal"], dtype=np.float64),
+            length_scale=float(data["length_scale"]),
+            time_scale=float(data["time_scale"]),
+            mixture=GaussianMixture.from_dict(data["mixture"]),
+            a=np.asarray(data["a"], dtype=np.float64),
+            b=np.asarray(data["b"], dtype=np.float64),
+            metric=None if data.get("metric") is None else np.asarray(data["metric"], dtype=np.float64),
+            gamma=data.get("gamma"),
+            method=str(data["method"]),
+            info=data.get("info") or {},
+        )
+        worst = primitive.lmi_max_eig()
+        if worst is not None and not worst < 0:
+            raise CertificateError(
+                f"stored {primitive.method} model fails its contraction check "
+                f"(largest LMI eigenvalue {worst:.3g} >= 0)",
+                status=str(primitive.info.get("solver_status", "loaded")),
+                worst_eigenvalue=worst,
+            )
+        return primitive
+
+    def __repr__(self) -> str:
+        worst = self.lmi_max_eig()
+        cert = "uncertified" if worst is None else f"lmi_max_eig={worst:.3g}"
+        return f"PositionPrimitive(method={self._method!r}, dim={self.dim}, K={self.n_components}, goal={self._goal.tolist()}, {cert})"
+
+
+def _jsonable(value: Any) -> Any:
+    if isinstance(value, dict):
+        return {str(k): _jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_jsonable(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, np.generic):
+        return value.item()
+    return value

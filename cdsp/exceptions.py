@@ -1,0 +1,97 @@
+"""Errors raised by cdsp.
+
+Every error cdsp raises derives from :class:`CdspError`, so ``except CdspError`` catches
+them all. Errors that describe a result (a solver status, a file) keep it as attributes,
+so a caller can react to the data rather than parse the message.
+"""
+
+from __future__ import annotations
+
+import os
+from typing import Any
+
+
+def _rebuild(cls: type[CdspError], args: tuple[Any, ...], state: dict[str, Any]) -> CdspError:
+    """Recreate an error from its pickled parts without calling ``__init__``."""
+    error = cls.__new__(cls)
+    error.args = args
+    error.__dict__.update(state)
+    return error
+
+
+class CdspError(Exception):
+    """Base class of every error raised by cdsp."""
+
+    def __reduce__(self) -> tuple[Any, ...]:
+        # Subclasses take keyword-only data, which Exception's default pickling drops;
+        # errors must survive the trip back from a worker process.
+        return _rebuild, (type(self), self.args, dict(self.__dict__))
+
+
+class DemonstrationError(CdspError, ValueError):
+    """A demonstration (or a set of them) is not usable input.
+
+    Raised for wrong shapes, NaN or inf values, time that does not increase, motions of
+    zero length, demonstrations that end at different goals, and unknown dataset names.
+
+    Attributes:
+        index: Position of the offending demonstration in the list that was checked,
+            or ``None`` when the error is not about one demonstration of a list.
+    """
+
+    def __init__(self, message: str, *, index: int | None = None) -> None:
+        super().__init__(message)
+        self.index = index
+
+
+class MetricInputError(CdspError, ValueError):
+    """Arrays passed to a metric in :mod:`cdsp.metrics` have unusable shapes or values.
+
+    Attributes:
+        argument: Name of the offending argument (for example ``"repro_x"``).
+    """
+
+    def __init__(self, message: str, *, argument: str) -> None:
+        super().__init__(message)
+        self.argument = argument
+
+
+class SolverError(CdspError):
+    """IPOPT failed to produce a usable solution.
+
+    Attributes:
+        status: IPOPT's return status (for example ``"Invalid_Number_Detected"``).
+        iterations: Number of IPOPT iterations performed before it stopped.
+    """
+
+    def __init__(self, message: str, *, status: str, iterations: int) -> None:
+        super().__init__(message)
+        self.status = status
+        self.iterations = iterations
+
+
+class CertificateError(CdspError):
+    """A fitted model fails its numerical contraction check and is not handed back.
+
+    Attributes:
+        status: The solver's return status for the fit that produced the model.
+        worst_eigenvalue: Largest eigenvalue of ``A_k^T M + M A_k + gamma M`` over the
+            components; positive means the contraction inequality is violated.
+    """
+
+    def __init__(self, message: str, *, status: str, worst_eigenvalue: float) -> None:
+        super().__init__(message)
+        self.status = status
+        self.worst_eigenvalue = worst_eigenvalue
+
+
+class ModelFileError(CdspError):
+    """A saved model file is corrupt, written by a newer cdsp, or unreadable.
+
+    Attributes:
+        path: The file that could not be loaded.
+    """
+
+    def __init__(self, message: str, *, path: str | os.PathLike[str]) -> None:
+        super().__init__(message)
+        self.path = path

@@ -1,0 +1,396 @@
+"""Fitting a position primitive: EM, then IPOPT under contraction constraints, then the check.
+
+Pipeline of :func:`fit` (all in goal-centred coordinates scaled by L = the largest distance of
+a sample to the goal and T = the mean duration):
+
+1. EM on [z; zdot] (scikit-learn), fixed K or K chosen by BIC.
+2. ``cdsp``/``seds``: the regression problem (mixture fixed, A_k and M free) from a feasible
+   start (EM's A_k shifted until sym(A_k) <= -(gamma/2) I, which satisfies the LMIs for M = I).
+3. ``cdsp``/``seds``: the joint problem (priors, means, covariances, A_k, M) warm-started from
+   step 2, on a subsample, capped in iterations. Its result replaces step 2's only if it passes
+   the check and has a lower velocity error on all samples.
+4. The numerical check: largest eigenvalue of ``A_k^T M + M A_k + gamma M`` over k must be
+   negative, or :class:`~cdsp.exceptions.CertificateError` is raised and no model returned.
+
+``gmr`` stops after step 1: plain Gaussian mixture regression, no guarantee (the baseline
+that shows what the constraints cost and buy).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import sys
+import time
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+from threadpoolctl import threadpool_limits
+
+from cdsp.contraction import lmi_max_eigenvalue
+from cdsp.demonstration import Demonstration, check_common_goal
+from cdsp.ds import METHODS, PositionPrimitive
+from cdsp.exceptions import CertificateError, DemonstrationError, SolverError
+from cdsp.gmm import GaussianMixture, fit_joint_mixture
+from cdsp.learn import problem as problems
+from cdsp.learn.solve import solve_problem
+from cdsp.metrics import swept_error_area
+
+#: Defaults, chosen on the LASA benchmark (see benchmarks/README.md).
+DEFAULT_COMPONENTS = (6, 8, 10)
+DEFAULT_GAMMA = 1.0  # contraction rate in time scaled by the mean duration
+DEFAULT_MARGIN = 1e-4  # LMIs are enforced as <= -margin I, so the check has slack to spare
+DEFAULT_EM_SAMPLES = 1000
+DEFAULT_REFINE_SAMPLES = 300
+DEFAULT_REFINE_ITERATIONS = 40
+#: Floor of the position covariances' standard deviations in the joint problem [scaled units].
+COVARIANCE_STD_FLOOR = 0.01
+
+
+def _log(verbose: bool, message: str) -> None:
+    if verbose:
+        print(f"[cdsp.fit] {message}", file=sys.stderr, flush=True)
+
+
+def _stack(demos: Sequence[Demonstration]) -> tuple[np.ndarray, np.ndarray]:
+    return np.vstack([d.x for d in demos]), np.vstack([d.xdot for d in demos])
+
+
+def _even_subsample(n: int, m: int) -> np.ndarray:
+    if n <= m:
+        return np.arange(n)
+    return np.unique(np.linspace(0, n - 1, m).round().astype(int))
+
+
+def _velocity_mse(mixture: GaussianMixture, a: np.ndarray, b: np.ndarray, z: np.ndarray, v: np.ndarray) -> float:
+    h = mixture.responsibilities(z)
+    pred = np.einsum("nk,kij,nj->ni", h, a, z) + h @ b
+    return float(np.mean(np.sum((pred - v) ** 2, axis=1)))
+
+
+def _feasible_start(a: np.ndarray, gamma: float, margin: float) -> np.ndarray:
+    """Shift each A_k by -c I until sym(A_k) <= -(gamma + margin)/2 I: feasible for M = I."""
+    out = a.copy()
+    d = a.shape[1]
+    for k, a_k in enumerate(a):
+        top = np.linalg.eigvalsh(0.5 * (a_k + a_k.T)).max()
+        out[k] = a_k - max(0.0, top + 0.5 * (gamma + margin) + 1e-2) * np.eye(d)
+    return out
+
+
+def _validated(demos: Any, align_goals: bool) -> list[Demonstration]:
+    if isinstance(demos, Demonstration):
+        demos = [demos]
+    demos = list(demos)
+    if not demos:
+        raise DemonstrationError("no demonstrations given")
+    for i, demo in enumerate(demos):
+        if not isinstance(demo, Demonstration):
+            raise DemonstrationError(
+                f"demonstration {i} is a {type(demo).__name__}, expected cdsp.Demonstration", index=i
+            )
+    return check_common_goal(demos, align=align_goals)
+
+
+@dataclasses.dataclass
+class _Candidate:
+    """One solution considered by :func:`fit`: its parameters and how well it reproduces."""
+
+    label: str
+    mixture: GaussianMixture
+    a: np.ndarray
+    metric: np.ndarray
+    mse: float
+    worst: float
+    status: str
+    iterations: int
+    reproduction_sea: float = np.inf
+
+
+def _reproduction_sea(mixture, a, b, z_demos, dts) -> float:
+    """Mean swept error area (scaled units) of Euler reproductions from each demonstration's start.
+
+    All starts are integrated together, each with its own dt, for as many steps as its demonstration
+    has samples: the protocol the benchmarks score, applied to the training demonstrations.
+    """
+    n_max = max(len(zd) for zd in z_demos)
+    state = np.array([zd[0] for zd in z_demos])
+    dts = np.asarray(dts)[:, None]
+    path = np.empty((n_max, len(z_demos), state.shape[1]))
+    path[0] = state
+    for i in range(1, n_max):
+        h = mixture.responsibilities(state)
+        state = state + dts * (np.einsum("nk,kij,nj->ni", h, a, state) + h @ b)
+        if not np.all(np.isfinite(state)) or np.abs(state).max() > 1e6:
+            return np.inf
+        path[i] = state
+    return float(np.mean([swept_error_area(zd, path[: len(zd), j]) for j, zd in enumerate(z_demos)]))
+
+
+def _component_candidates(n_components) -> tuple[int | str, ...]:
+    if isinstance(n_components, str):
+        return (n_components,)
+    if isinstance(n_components, (int, np.integer)):
+        return (int(n_components),)
+    values = tuple(n_components)
+    if not values:
+        raise ValueError("n_components must not be an empty sequence")
+    return values
+
+
+def fit(
+    demos: Sequence[Demonstration] | Demonstration,
+    *,
+    method: str = "cdsp",
+    n_components: int | str | Sequence[int] = DEFAULT_COMPONENTS,
+    gamma: float = DEFAULT_GAMMA,
+    seed: int = 0,
+    refine: bool = True,
+    refine_samples: int = DEFAULT_REFINE_SAMPLES,
+    refine_iterations: int = DEFAULT_REFINE_ITERATIONS,
+    em_samples: int = DEFAULT_EM_SAMPLES,
+    margin: float = DEFAULT_MARGIN,
+    ridge: float = 1e-6,
+    max_iter: int = 500,
+    align_goals: bool = False,
+    verbose: bool = False,
+) -> PositionPrimitive:
+    """Learn a position primitive from demonstrations that share a goal.
+
+    Every candidate solution (one per K in ``n_components``, plus the joint refinement of the
+    best of them) passes the contraction check; among them the one whose Euler reproductions
+    from the training demonstrations' starts sweep the least error area is returned.
+
+    Args:
+        demos: the demonstrations (same dimension, common goal).
+        method: ``"cdsp"`` (learned constant metric M), ``"seds"`` (M = I) or ``"gmr"``
+            (unconstrained regression, no guarantee).
+        n_components: K, a sequence of candidate K, or ``"bic"`` to choose K by BIC among 3..10.
+        gamma: contraction rate in time scaled by the demonstrations' mean duration T
+            (the physical rate is gamma / T per second).
+        seed: EM's random state; a fit is deterministic for a given seed.
+        refine: run the joint problem (mixture parameters as decision variables too).
+        refine_samples: samples the joint problem's objective is evaluated on.
+        refine_iterations: IPOPT iteration cap of the joint problem.
+        em_samples: samples EM runs on (an even subsample).
+        margin: the LMIs are enforced as ``<= -margin I`` (scaled units).
+        ridge: weight of a small penalty on |A_k|^2 (keeps unused components tame).
+        max_iter: IPOPT iteration cap of the regression problem.
+        align_goals: translate demonstrations onto their mean goal instead of refusing
+            demonstrations that end at different goals.
+        verbose: print progress to stderr.
+
+    Returns:
+        The learned :class:`~cdsp.ds.PositionPrimitive`; for ``cdsp``/``seds`` it has passed
+        the numerical contraction check.
+
+    Raises:
+        DemonstrationError: unusable demonstrations.
+        SolverError: IPOPT failed.
+        CertificateError: the solution violates the contraction inequalities.
+    """
+    # Every matrix here is tiny: a multi-threaded BLAS only spins (measured 100x slower EM
+    # when the other core is busy), so the whole fit runs single-threaded.
+    with threadpool_limits(limits=1):
+        return _fit(demos, **{k: v for k, v in locals().items() if k != "demos"})
+
+
+def _fit(demos, *, method, n_components, gamma, seed, refine, refine_samples, refine_iterations,
+         em_samples, margin, ridge, max_iter, align_goals, verbose) -> PositionPrimitive:
+    if method not in METHODS:
+        raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+    if not (np.isfinite(gamma) and gamma > 0):
+        raise ValueError(f"gamma must be a positive number, got {gamma!r}")
+    k_candidates = _component_candidates(n_components)
+    started = time.perf_counter()
+    demos = _validated(demos, align_goals)
+    goal = demos[0].goal
+    x, xdot = _stack(demos)
+    length = float(np.max(np.linalg.norm(x - goal, axis=1)))
+    duration = float(np.mean([dm.duration for dm in demos]))
+    z = (x - goal) / length
+    v = xdot * (duration / length)
+    d = z.shape[1]
+    z_demos = [(dm.x - goal) / length for dm in demos]
+    dts = [dm.mean_dt / duration for dm in demos]
+    em_index = _even_subsample(len(z), em_samples)
+    info: dict[str, Any] = {
+        "method": method, "gamma": gamma, "seed": seed,
+        "n_demonstrations": len(demos), "n_samples": int(len(z)),
+        "hyper_parameters": {
+            "n_components": list(k_candidates), "gamma": gamma, "margin": margin, "ridge": ridge,
+            "refine": refine, "refine_samples": refine_samples, "refine_iterations": refine_iterations,
+            "em_samples": em_samples, "max_iter": max_iter,
+        },
+    }
+    common = dict(goal=goal, length_scale=length, time_scale=duration)
+
+    if method == "gmr":
+        best = None
+        for kc in k_candidates:
+            joint = fit_joint_mixture(z[em_index], v[em_index], kc, seed=seed)
+            mixture = joint.position_marginal()
+            a_em, b_em = joint.regression()
+            sea = _reproduction_sea(mixture, a_em, b_em, z_demos, dts)
+            if best is None or sea < best[0]:
+                best = (sea, mixture, a_em, b_em)
+        sea, mixture, a_em, b_em = best
+        info.update(solver_status="none (unconstrained GMR)", n_components=mixture.n_components,
+                    fit_s=time.perf_counter() - started, reproduction_sea_scaled=sea,
+                    velocity_mse_scaled=_velocity_mse(mixture, a_em, b_em, z, v))
+        return PositionPrimitive(mixture=mixture, a=a_em, b=b_em, method="gmr", info=info, **common)
+
+    learn_metric = method == "cdsp"
+    zeros_b = lambda m: np.zeros((m.n_components, d))  # noqa: E731 - certified fields have b = 0
+    candidates: list[_Candidate] = []
+    stages: list[dict[str, Any]] = []
+    solve_s = 0.0
+    # --- steps 1-2: EM, then A_k and M with the mixture fixed, for each candidate K ----
+    for kc in k_candidates:
+        joint = fit_joint_mixture(z[em_index], v[em_index], kc, seed=seed)
+        mixture = joint.position_marginal()
+        a_em, _ = joint.regression()
+        a0 = _feasible_start(a_em, gamma, margin)
+        result, a, metric, _ = _solve_regression(mixture, a0, np.eye(d), z, v, learn_metric, gamma, margin, ridge, max_iter)
+        solve_s += result.seconds
+        cand = _Candidate(f"regression K={mixture.n_components}", mixture, a, metric,
+                          _velocity_mse(mixture, a, zeros_b(mixture), z, v), lmi_max_eigenvalue(a, metric, gamma),
+                          result.status, result.iterations)
+        if cand.worst < 0:
+            cand.reproduction_sea = _reproduction_sea(mixture, a, zeros_b(mixture), z_demos, dts)
+        candidates.append(cand)
+        stages.append({"problem": "regression", "n_components": mixture.n_components, "status": result.status,
+                       "iterations": result.iterations, "seconds": result.seconds, "velocity_mse_scaled": cand.mse,
+                       "lmi_max_eig": cand.worst, "reproduction_sea_scaled": cand.reproduction_sea})
+        _log(verbose, f"K={mixture.n_components}: EM + regression problem {result.status} in {result.iterations} it "
+             f"({result.seconds:.2f} s), lmi max eig {cand.worst:.2g}, reproduction SEA {cand.reproduction_sea:.4g}")
+    feasible = [c for c in candidates if c.worst < 0]
+
+    # --- step 3: everything free, warm-started from the best candidate -----------------
+    if refine and feasible:
+        base = min(feasible, key=lambda c: c.reproduction_sea)
+        refined = _refine(base, z, v, learn_metric, gamma, margin, ridge, max_iter, refine_samples, refine_iterations)
+        if refined is not None:
+            cand, entry = refined
+            solve_s += entry["seconds"]
+            if cand is not None and cand.worst < 0:
+                cand.reproduction_sea = _reproduction_sea(cand.mixture, cand.a, zeros_b(cand.mixture), z_demos, dts)
+                entry["reproduction_sea_scaled"] = cand.reproduction_sea
+                candidates.append(cand)
+                feasible.append(cand)
+            stages.append(entry)
+            _log(verbose, f"joint problem from {base.label}: {entry['status']} in {entry['iterations']} it "
+                 f"({entry['seconds']:.2f} s), reproduction SEA {entry.get('reproduction_sea_scaled', float('nan')):.4g}")
+
+    # --- step 4: the guarantee is checked, not assumed -------------------------------
+    chosen = min(feasible, key=lambda c: c.reproduction_sea) if feasible else max(candidates, key=lambda c: -c.worst)
+    fit_s = time.perf_counter() - started
+    info.update(n_components=chosen.mixture.n_components, selected=chosen.label, solver_status=chosen.status,
+                iterations=sum(int(s.get("iterations", 0)) for s in stages), solve_s=solve_s, fit_s=fit_s,
+                stages=stages, velocity_mse_scaled=chosen.mse, reproduction_sea_scaled=chosen.reproduction_sea,
+                lmi_max_eig=chosen.worst)
+    _log(verbose, f"selected {chosen.label}: lmi max eig {chosen.worst:.3g}, fit {fit_s:.2f} s")
+    return certified_primitive(
+        mixture=chosen.mixture, a=chosen.a, metric=chosen.metric, gamma=gamma, method=method, info=info, **common
+    )
+
+
+def _refine(base, z, v, learn_metric, gamma, margin, ridge, max_iter, refine_samples, refine_iterations):
+    """The joint problem from ``base``, then the regression problem once more for its mixture.
+
+    IPOPT stops at its iteration cap before the LMIs hold to full accuracy; re-solving the
+    cheap, exact regression problem for the refined mixture restores them.
+
+    Returns:
+        (candidate or None, stage record).
+    """
+    k, d = base.mixture.n_components, z.shape[1]
+    index = _even_subsample(len(z), refine_samples)
+    built = problems.joint_problem(k, d, len(index), learn_metric)
+    start = {
+        "logits": np.log(base.mixture.priors + 1e-12),
+        "means": base.mixture.means,
+        "chol": problems.cholesky_entries(base.mixture.covariances),
+        "a": base.a,
+        "slack": problems.slack_from_lmis(base.a, base.metric, gamma, margin),
+    }
+    if learn_metric:
+        start["metric_factor"] = problems.factor_from_metric(base.metric)
+    x0 = built.variables.pack(start)
+    lbx = np.full(built.variables.size, -np.inf)
+    chol = built.variables.slices()["chol"]
+    lbx[chol] = np.where(np.tile(problems.log_diagonal_mask(d), k), np.log(COVARIANCE_STD_FLOOR), -np.inf)
+    x0[chol] = np.maximum(x0[chol], lbx[chol] + 1e-6)
+    params = built.parameters.pack({"z": z[index].T, "v": v[index].T, "gamma": gamma, "margin": margin, "ridge": ridge})
+    try:
+        result = solve_problem(built, x0, params, lbx=lbx, max_iter=refine_iterations)
+    except SolverError as exc:
+        return None, {"problem": "joint", "status": exc.status, "iterations": exc.iterations, "seconds": 0.0}
+    entry = {"problem": "joint", "n_components": k, "status": result.status, "iterations": result.iterations,
+             "seconds": result.seconds, "n_samples": int(len(index))}
+    values = built.variables.unpack(result.x)
+    logits = values["logits"] - values["logits"].max()
+    try:
+        mixture = GaussianMixture(
+            np.exp(logits) / np.exp(logits).sum(), values["means"], problems.covariances_from_entries(values["chol"], d)
+        )
+    except ValueError:
+        return None, entry
+    metric0 = problems.metric_from_factor(values.get("metric_factor"), d)
+    a0 = values["a"] if learn_metric else _feasible_start(values["a"], gamma, margin)
+    try:
+        polish, a, metric, _ = _solve_regression(mixture, a0, metric0, z, v, learn_metric, gamma, margin, ridge, max_iter)
+    except SolverError:
+        return None, entry
+    entry["seconds"] += polish.seconds
+    entry.update(polish_status=polish.status, polish_iterations=polish.iterations)
+    cand = _Candidate(f"joint K={k}", mixture, a, metric, _velocity_mse(mixture, a, np.zeros((k, d)), z, v),
+                      lmi_max_eigenvalue(a, metric, gamma), polish.status, result.iterations + polish.iterations)
+    entry.update(velocity_mse_scaled=cand.mse, lmi_max_eig=cand.worst)
+    return cand, entry
+
+
+def _solve_regression(mixture, a0, metric0, z, v, learn_metric, gamma, margin, ridge, max_iter):
+    """Solve the regression problem (mixture fixed) from (a0, metric0); return (result, A, M, factor)."""
+    k, d = mixture.n_components, z.shape[1]
+    h = mixture.responsibilities(z)
+    phi = (h[:, :, None] * z[:, None, :]).reshape(len(z), k * d)
+    built = problems.regression_problem(k, d, learn_metric)
+    start = {"a": a0, "slack": problems.slack_from_lmis(a0, metric0, gamma, margin)}
+    if learn_metric:
+        start["metric_factor"] = problems.factor_from_metric(metric0)
+    params = built.parameters.pack(
+        {"gram": phi.T @ phi / len(z), "cross": phi.T @ v / len(z), "gamma": gamma, "margin": margin, "ridge": ridge}
+    )
+    result = solve_problem(built, built.variables.pack(start), params, max_iter=max_iter)
+    if not result.success:
+        raise SolverError(
+            f"IPOPT did not solve the {built.name} problem: {result.status} after {result.iterations} iterations",
+            status=result.status,
+            iterations=result.iterations,
+        )
+    values = built.variables.unpack(result.x)
+    factor = values.get("metric_factor")
+    return result, values["a"], problems.metric_from_factor(factor, d), factor
+
+
+def certified_primitive(*, mixture, a, metric, gamma, method, info, goal, length_scale, time_scale) -> PositionPrimitive:
+    """Build the primitive only if ``A_k^T M + M A_k + gamma M < 0`` holds numerically for all k.
+
+    Raises:
+        CertificateError: carrying the solver status and the worst eigenvalue.
+    """
+    worst = lmi_max_eigenvalue(a, metric, gamma)
+    eig_m = np.linalg.eigvalsh(0.5 * (metric + metric.T))
+    if not (np.isfinite(worst) and worst < 0 and eig_m.min() > 0):
+        raise CertificateError(
+            f"the {method} fit violates its contraction conditions: largest eigenvalue of "
+            f"A_k^T M + M A_k + gamma M is {worst:.3g} (must be < 0), smallest eigenvalue of M "
+            f"{eig_m.min():.3g}; solver status {info.get('solver_status', '?')}. The model is refused.",
+            status=str(info.get("solver_status", "?")),
+            worst_eigenvalue=float(worst),
+        )
+    return PositionPrimitive(
+        mixture=mixture, a=a, metric=metric, gamma=gamma, method=method, info=info,
+        goal=goal, length_scale=length_scale, time_scale=time_scale,
+    )

@@ -1,0 +1,279 @@
+"""The CDSP learning problems, written symbolically in CasADi (built here, solved in solve.py).
+
+Both problems are posed in goal-centred, scaled coordinates ``z = (x - x*) / L`` and time
+``tau = t / T``, where the goal is the origin, so ``b_k = -A_k x*`` is enforced by substitution
+(``b_k = 0``) and the field is ``zdot = sum_k h_k(z) A_k z``.
+
+The matrix inequalities ``A_k^T M + M A_k + gamma M <= 0`` are made smooth with lower-triangular
+slack factors (DESIGN.md section 1)::
+
+    -(A_k^T M + M A_k + gamma M) - margin * I  =  S_k S_k^T          (equalities)
+
+and the metric is ``M = L L^T + eps I`` with ``trace(M) = d`` (the inequalities are
+homogeneous in M; fixing the trace removes that redundant direction). With
+``metric="identity"`` M is the constant identity (SEDS).
+
+Two problems, solved one after the other (see :mod:`cdsp.learn.fit`):
+
+- :class:`RegressionProblem`: the mixture (hence every h_k) fixed at its EM value, decision
+  variables A_k, M and the slacks. The mean squared velocity error is then a quadratic form
+  in the A_k whose Gram matrix is computed once from all samples, so the problem size does
+  not grow with the data: it solves in tens of milliseconds and gives a feasible start.
+- :class:`JointProblem`: priors (softmax logits), means, covariances (Cholesky factors with a
+  floored log-diagonal), A_k, M and slacks together, with the objective evaluated on a
+  subsample of the data. Written with vectorised MX operations (one MX node per operation on
+  all samples) so that the exact Hessian is built in a fraction of a second and is cheap to
+  evaluate; expressions mapped per sample take ~10 s to differentiate (DESIGN.md section 1).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+
+import casadi as ca
+import numpy as np
+
+#: eps in M = L L^T + eps I (in the trace-d normalisation): bounds cond(M) by about d / eps.
+METRIC_FLOOR = 1e-3
+
+
+def _tril_indices(d: int) -> list[tuple[int, int]]:
+    return [(i, j) for i in range(d) for j in range(i + 1)]
+
+
+def _lower_triangular(entries, d: int, zeros):
+    """A lower-triangular d x d matrix filled row by row from ``entries``."""
+    out = zeros(d, d)
+    for idx, (i, j) in enumerate(_tril_indices(d)):
+        out[i, j] = entries[idx]
+    return out
+
+
+@dataclasses.dataclass(frozen=True)
+class Layout:
+    """Named blocks of a flat CasADi vector: pack numpy values into it, unpack them out."""
+
+    blocks: tuple[tuple[str, tuple[int, ...]], ...]
+
+    @property
+    def size(self) -> int:
+        return sum(math.prod(shape) for _, shape in self.blocks)
+
+    def slices(self) -> dict[str, slice]:
+        out, start = {}, 0
+        for name, shape in self.blocks:
+            n = math.prod(shape)
+            out[name] = slice(start, start + n)
+            start += n
+        return out
+
+    def pack(self, values: dict[str, np.ndarray]) -> np.ndarray:
+        flat = np.zeros(self.size)
+        for name, sl in self.slices().items():
+            shape = dict(self.blocks)[name]
+            flat[sl] = np.asarray(values[name], dtype=np.float64).reshape(shape).ravel()
+        return flat
+
+    def unpack(self, flat) -> dict[str, np.ndarray]:
+        flat = np.asarray(flat, dtype=np.float64).ravel()
+        shapes = dict(self.blocks)
+        return {name: flat[sl].reshape(shapes[name]).copy() for name, sl in self.slices().items()}
+
+    def split(self, symbol) -> dict:
+        """The blocks of a CasADi column vector (each block stays a column, row-major order)."""
+        return {name: symbol[sl.start : sl.stop] for name, sl in self.slices().items()}
+
+
+def _matrix_from_rows(column, rows: int, cols: int):
+    """Row-major reshape of a CasADi column (CasADi's own reshape is column-major)."""
+    return ca.reshape(column, cols, rows).T
+
+
+def _contraction_constraints(a_list, metric, slack, gamma, margin, d, zeros, eye):
+    """Residuals of the smooth LMIs: lower triangles of -(A^T M + M A + gamma M) - margin I - S S^T."""
+    residuals = []
+    for k, a_k in enumerate(a_list):
+        s_k = _lower_triangular(slack[k * len(_tril_indices(d)) : (k + 1) * len(_tril_indices(d))], d, zeros)
+        r = -(a_k.T @ metric + metric @ a_k + gamma * metric) - margin * eye(d) - s_k @ s_k.T
+        residuals += [r[i, j] for i, j in _tril_indices(d)]
+    return residuals
+
+
+def _metric_expression(lm, d: int, learn_metric: bool, zeros, eye):
+    if not learn_metric:
+        return eye(d)
+    factor = _lower_triangular(lm, d, zeros)
+    return factor @ factor.T + METRIC_FLOOR * eye(d)
+
+
+@dataclasses.dataclass(frozen=True, eq=False)  # hashed by identity: solvers are cached per problem
+class BuiltProblem:
+    """A CasADi NLP ready for :func:`cdsp.learn.solve.solve_problem`.
+
+    Attributes:
+        name: what it is (used in messages).
+        nlp: the ``{"x", "p", "f", "g"}`` dictionary handed to ``nlpsol``.
+        variables: layout of ``x``.
+        parameters: layout of ``p``.
+        n_constraints: size of ``g``; every constraint is an equality ``g = 0``.
+    """
+
+    name: str
+    nlp: dict
+    variables: Layout
+    parameters: Layout
+    n_constraints: int
+
+
+@functools.lru_cache(maxsize=32)
+def regression_problem(n_components: int, dim: int, learn_metric: bool) -> BuiltProblem:
+    """A_k, M and slacks with the mixture fixed; objective a precomputed quadratic form.
+
+    With h fixed, ``f_i = sum_k A_k (h_ik z_i)``: row r of f_i is ``theta_r . phi_i`` with
+    ``theta_r`` the r-th rows of all A_k stacked and ``phi_i = [h_i1 z_i; ...; h_iK z_i]``, so
+    ``mean_i |f_i - v_i|^2 = sum_r theta_r^T G theta_r - 2 theta_r^T g_r + const`` with
+    ``G = Phi^T Phi / n`` and ``g_r = Phi^T v_r / n`` (parameters "gram" and "cross").
+    """
+    k, d = n_components, dim
+    nt = len(_tril_indices(d))
+    blocks = [("a", (k, d, d))]
+    if learn_metric:
+        blocks.append(("metric_factor", (nt,)))
+    blocks.append(("slack", (k * nt,)))
+    variables = Layout(tuple(blocks))
+    parameters = Layout(
+        (("gram", (k * d, k * d)), ("cross", (k * d, d)), ("gamma", (1,)), ("margin", (1,)), ("ridge", (1,)))
+    )
+    x = ca.SX.sym("x", variables.size)
+    p = ca.SX.sym("p", parameters.size)
+    xv, pv = variables.split(x), parameters.split(p)
+    a_list = [_matrix_from_rows(xv["a"][i * d * d : (i + 1) * d * d], d, d) for i in range(k)]
+    gram = _matrix_from_rows(pv["gram"], k * d, k * d)
+    cross = _matrix_from_rows(pv["cross"], k * d, d)
+    objective = 0
+    for r in range(d):
+        theta = ca.vertcat(*[a_k[r, :].T for a_k in a_list])
+        objective += theta.T @ gram @ theta - 2 * theta.T @ cross[:, r]
+    objective += pv["ridge"] * ca.sumsqr(xv["a"])
+    metric = _metric_expression(xv.get("metric_factor"), d, learn_metric, ca.SX, ca.SX.eye)
+    g = _contraction_constraints(a_list, metric, xv["slack"], pv["gamma"], pv["margin"], d, ca.SX, ca.SX.eye)
+    if learn_metric:
+        g.append(ca.trace(metric) - d)
+    nlp = {"x": x, "p": p, "f": objective, "g": ca.vertcat(*g)}
+    return BuiltProblem("regression (mixture fixed)", nlp, variables, parameters, len(g))
+
+
+@functools.lru_cache(maxsize=32)
+def joint_problem(n_components: int, dim: int, n_samples: int, learn_metric: bool) -> BuiltProblem:
+    """Priors, means, covariances, A_k, M and slacks together; objective on ``n_samples`` points.
+
+    Covariances are ``Sigma_k = C_k C_k^T`` with C_k lower triangular and its diagonal
+    ``exp(log_diag)``; a lower bound on ``log_diag`` (set by the fitter through variable
+    bounds) is the floor that stops components from collapsing onto single samples.
+    """
+    k, d, n = n_components, dim, n_samples
+    nt = len(_tril_indices(d))
+    blocks = [("logits", (k,)), ("means", (k, d)), ("chol", (k, nt)), ("a", (k, d, d))]
+    if learn_metric:
+        blocks.append(("metric_factor", (nt,)))
+    blocks.append(("slack", (k * nt,)))
+    variables = Layout(tuple(blocks))
+    parameters = Layout(
+        (("z", (d, n)), ("v", (d, n)), ("gamma", (1,)), ("margin", (1,)), ("ridge", (1,)))
+    )
+    x = ca.MX.sym("x", variables.size)
+    p = ca.MX.sym("p", parameters.size)
+    xv, pv = variables.split(x), parameters.split(p)
+    z = _matrix_from_rows(pv["z"], d, n)
+    v = _matrix_from_rows(pv["v"], d, n)
+    diag_index = [idx for idx, (i, j) in enumerate(_tril_indices(d)) if i == j]
+    a_list = [_matrix_from_rows(xv["a"][i * d * d : (i + 1) * d * d], d, d) for i in range(k)]
+    log_weights = []
+    for c in range(k):
+        chol = xv["chol"][c * nt : (c + 1) * nt]
+        mean = xv["means"][c * d : (c + 1) * d]
+        # Forward substitution y = C^{-1} (z - mu), vectorised over the n samples.
+        rows = []
+        for i in range(d):
+            acc = z[i, :] - mean[i]
+            for j in range(i):
+                acc = acc - chol[_tril_indices(d).index((i, j))] * rows[j]
+            rows.append(acc / ca.exp(chol[diag_index[i]]))
+        quad = sum(r**2 for r in rows)
+        log_det_half = sum(chol[idx] for idx in diag_index)
+        log_weights.append(xv["logits"][c] - 0.5 * quad - log_det_half)
+    # Softmax over components per sample, shifted by the per-sample maximum for stability.
+    shift = log_weights[0]
+    for w in log_weights[1:]:
+        shift = ca.fmax(shift, w)
+    expw = [ca.exp(w - shift) for w in log_weights]
+    total = sum(expw)
+    velocity = 0
+    for c in range(k):
+        velocity = velocity + ca.repmat(expw[c] / total, d, 1) * (a_list[c] @ z)
+    objective = ca.sumsqr(velocity - v) / n + pv["ridge"] * ca.sumsqr(xv["a"])
+    metric = _metric_expression(xv.get("metric_factor"), d, learn_metric, ca.MX, ca.MX.eye)
+    g = _contraction_constraints(a_list, metric, xv["slack"], pv["gamma"], pv["margin"], d, ca.MX, ca.MX.eye)
+    if learn_metric:
+        g.append(ca.trace(metric) - d)
+    nlp = {"x": x, "p": p, "f": objective, "g": ca.vertcat(*g)}
+    return BuiltProblem("joint (mixture, A_k and metric)", nlp, variables, parameters, len(g))
+
+
+def metric_from_factor(factor_entries: np.ndarray | None, dim: int) -> np.ndarray:
+    """Numeric M from the decision variables (identity when the metric is not learned)."""
+    if factor_entries is None:
+        return np.eye(dim)
+    factor = np.zeros((dim, dim))
+    for idx, (i, j) in enumerate(_tril_indices(dim)):
+        factor[i, j] = factor_entries[idx]
+    return factor @ factor.T + METRIC_FLOOR * np.eye(dim)
+
+
+def factor_from_metric(metric: np.ndarray) -> np.ndarray:
+    """Decision-variable entries of L such that L L^T + eps I = M (M - eps I must be PD)."""
+    d = metric.shape[0]
+    factor = np.linalg.cholesky(metric - METRIC_FLOOR * np.eye(d))
+    return np.array([factor[i, j] for i, j in _tril_indices(d)])
+
+
+def slack_from_lmis(a: np.ndarray, metric: np.ndarray, gamma: float, margin: float) -> np.ndarray:
+    """Slack entries S_k for a start point; where an LMI is violated use a small PD stand-in."""
+    d = metric.shape[0]
+    out = []
+    for a_k in a:
+        n_k = -(a_k.T @ metric + metric @ a_k + gamma * metric) - margin * np.eye(d)
+        n_k = 0.5 * (n_k + n_k.T)
+        eig, vec = np.linalg.eigh(n_k)
+        n_k = (vec * np.maximum(eig, 1e-6)) @ vec.T
+        s_k = np.linalg.cholesky(n_k)
+        out += [s_k[i, j] for i, j in _tril_indices(d)]
+    return np.array(out)
+
+
+def cholesky_entries(covariances: np.ndarray) -> np.ndarray:
+    """(K, nt) joint-problem entries of each covariance: log-diagonal, plain off-diagonal."""
+    d = covariances.shape[1]
+    out = []
+    for cov in covariances:
+        c = np.linalg.cholesky(cov)
+        out.append([math.log(c[i, j]) if i == j else c[i, j] for i, j in _tril_indices(d)])
+    return np.array(out)
+
+
+def covariances_from_entries(entries: np.ndarray, dim: int) -> np.ndarray:
+    """Inverse of :func:`cholesky_entries`."""
+    out = []
+    for row in entries:
+        c = np.zeros((dim, dim))
+        for idx, (i, j) in enumerate(_tril_indices(dim)):
+            c[i, j] = math.exp(row[idx]) if i == j else row[idx]
+        out.append(c @ c.T)
+    return np.array(out)
+
+
+def log_diagonal_mask(dim: int) -> np.ndarray:
+    """Which entries of a row of :func:`cholesky_entries` are log-diagonals (bounded below)."""
+    return np.array([i == j for i, j in _tril_indices(dim)])

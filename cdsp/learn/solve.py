@@ -1,0 +1,110 @@
+"""Solving a built problem with IPOPT (exact derivatives by CasADi's AD), errors owned by cdsp."""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import time
+
+import casadi as ca
+import numpy as np
+
+from cdsp.exceptions import SolverError
+from cdsp.learn.problem import BuiltProblem
+
+#: IPOPT statuses after which the point it returns is a usable local solution.
+_ACCEPTED_STATUSES = frozenset(
+    {
+        "Solve_Succeeded",
+        "Solved_To_Acceptable_Level",
+        "Maximum_Iterations_Exceeded",
+        "Maximum_WallTime_Exceeded",
+        "Search_Direction_Becomes_Too_Small",
+        "Feasible_Point_Found",
+    }
+)
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class SolveResult:
+    """What IPOPT returned.
+
+    Attributes:
+        x: shape (n,), the final point.
+        objective: objective value there.
+        constraint_violation: max |g| there (every constraint is an equality).
+        status: IPOPT's return status.
+        iterations: IPOPT iterations.
+        seconds: wall time of the solve.
+        success: whether the status is one after which ``x`` is a usable point.
+    """
+
+    x: np.ndarray
+    objective: float
+    constraint_violation: float
+    status: str
+    iterations: int
+    seconds: float
+    success: bool
+
+
+@functools.lru_cache(maxsize=32)
+def _solver(problem: BuiltProblem, max_iter: int, tol: float, max_seconds: float) -> ca.Function:
+    # Cached per problem and options: creating the solver also builds the exact Hessian.
+    options = {
+        "print_time": False,
+        "ipopt.print_level": 0,
+        "ipopt.sb": "yes",
+        "ipopt.max_iter": max_iter,
+        "ipopt.tol": tol,
+        "ipopt.acceptable_tol": max(tol * 100, 1e-6),
+        "ipopt.acceptable_iter": 10,
+        "ipopt.max_wall_time": max_seconds,
+        "ipopt.hessian_approximation": "exact",
+    }
+    return ca.nlpsol("cdsp_" + problem.name.split()[0], "ipopt", problem.nlp, options)
+
+
+def solve_problem(
+    problem: BuiltProblem,
+    x0: np.ndarray,
+    parameters: np.ndarray,
+    *,
+    lbx: np.ndarray | None = None,
+    ubx: np.ndarray | None = None,
+    max_iter: int = 300,
+    tol: float = 1e-8,
+    max_seconds: float = 60.0,
+) -> SolveResult:
+    """Run IPOPT on ``problem`` from ``x0`` (all constraints are equalities ``g = 0``).
+
+    Raises:
+        SolverError: IPOPT stopped on an error (NaN in the evaluation, restoration failure,
+            ...), keeping its status and iteration count.
+    """
+    solver = _solver(problem, int(max_iter), float(tol), float(max_seconds))
+    n = problem.variables.size
+    lbx = np.full(n, -np.inf) if lbx is None else lbx
+    ubx = np.full(n, np.inf) if ubx is None else ubx
+    start = time.perf_counter()
+    try:
+        solution = solver(x0=x0, p=parameters, lbx=lbx, ubx=ubx, lbg=0.0, ubg=0.0)
+    except RuntimeError as exc:  # CasADi raises RuntimeError for evaluation failures
+        raise SolverError(f"IPOPT failed on the {problem.name} problem: {exc}", status="Exception", iterations=0) from None
+    seconds = time.perf_counter() - start
+    stats = solver.stats()
+    status = str(stats.get("return_status", "Unknown"))
+    iterations = int(stats.get("iter_count", 0))
+    x = np.asarray(solution["x"], dtype=np.float64).ravel()
+    g = np.asarray(solution["g"], dtype=np.float64).ravel()
+    objective = float(solution["f"])
+    violation = float(np.abs(g).max()) if g.size else 0.0
+    finite = bool(np.all(np.isfinite(x)) and np.isfinite(objective))
+    success = status in _ACCEPTED_STATUSES and finite
+    if not finite:
+        raise SolverError(
+            f"IPOPT returned non-finite values on the {problem.name} problem (status {status})",
+            status=status,
+            iterations=iterations,
+        )
+    return SolveResult(x, objective, violation, status, iterations, seconds, success)

@@ -1,0 +1,249 @@
+"""The LASA benchmark runner, its shared evaluation and its figures."""
+
+import dataclasses
+import importlib
+import json
+
+import numpy as np
+import pytest
+
+from cdsp.bench import lasa
+from cdsp.bench.evaluation import evaluate_primitive
+from cdsp.bench.figures import (
+    MotionPanel,
+    bounding_box,
+    plot_metric_bars,
+    plot_motion_grid,
+    sample_field,
+)
+from cdsp.bench.lasa import (
+    format_table,
+    resolve_shapes,
+    run_lasa_benchmark,
+    run_task,
+    split_demos,
+    summarize,
+)
+from cdsp.datasets.lasa import LASA_SHAPES, load_lasa
+from cdsp.demonstration import Demonstration
+from cdsp.exceptions import CertificateError, DemonstrationError
+
+
+@dataclasses.dataclass
+class _Path:
+    x: np.ndarray
+
+
+class LinearPrimitive:
+    """xdot = -c (x - goal): a stand-in primitive whose Euler rollouts are known exactly."""
+
+    def __init__(self, c=2.0, goal=(0.0, 0.0), diverge_after=None):
+        self.c = c
+        self.goal = np.asarray(goal, dtype=float)
+        self.diverge_after = diverge_after
+
+    def velocity(self, x):
+        return -self.c * (np.asarray(x, dtype=float) - self.goal)
+
+    def rollout(self, x0, dt, n_steps):
+        x = [np.asarray(x0, dtype=float)]
+        for i in range(n_steps):
+            if self.diverge_after is not None and i >= self.diverge_after:
+                x.append(x[-1] * 10.0)  # runs away
+            else:
+                x.append(x[-1] + dt * self.velocity(x[-1]))
+        return _Path(np.array(x))
+
+
+def euler_demo(c=2.0, x0=(100.0, -50.0), n=200, dt=0.01):
+    """A demonstration that is exactly the Euler rollout of LinearPrimitive(c)."""
+    primitive = LinearPrimitive(c)
+    x = primitive.rollout(x0, dt, n - 1).x
+    return Demonstration(t=dt * np.arange(n), x=x, xdot=primitive.velocity(x), goal=np.zeros(2))
+
+
+# --------------------------------------------------------------------- evaluation
+
+
+def test_exact_primitive_scores_zero():
+    """A primitive that reproduces its demonstrations exactly has SEA, DTWD and vRMSE 0."""
+    demos = [euler_demo(x0=(100.0, -50.0)), euler_demo(x0=(-30.0, 80.0))]
+    evaluation = evaluate_primitive(LinearPrimitive(), demos)
+    assert evaluation.sea == 0.0
+    assert evaluation.dtwd == 0.0
+    assert evaluation.vrmse == 0.0
+    assert [r.shape for r in evaluation.reproductions] == [(200, 2), (200, 2)]
+    assert evaluation.sea_per_demo.shape == (2,)
+
+
+def test_convergence_uses_five_times_the_length():
+    """Convergence is judged after 5 (n - 1) Euler steps, against 0.1 units of the goal."""
+    demo = euler_demo(n=200, dt=0.01)
+    # |x| shrinks by (1 - c dt) per step: 111.8 * 0.98**995 ~ 2e-7 after 5x; 0.02 after 1x.
+    assert evaluate_primitive(LinearPrimitive(c=2.0), [demo]).converged
+    slow = evaluate_primitive(LinearPrimitive(c=0.5), [demo])  # 111.8 * 0.995**995 ~ 0.76
+    assert not slow.converged
+    assert slow.final_dist_max == pytest.approx(np.hypot(100, 50) * 0.995**995)
+
+
+def test_diverging_primitive_is_scored_not_converged():
+    """A reproduction that runs away gives infinite scores and converged False, no warning."""
+    evaluation = evaluate_primitive(LinearPrimitive(diverge_after=10), [euler_demo()])
+    assert not evaluation.converged
+    assert evaluation.final_dist_max == np.inf
+    assert evaluation.sea == np.inf
+
+
+def test_evaluation_needs_test_demos():
+    """An empty test set is refused."""
+    with pytest.raises(ValueError, match="at least one test demonstration"):
+        evaluate_primitive(LinearPrimitive(), [])
+
+
+# --------------------------------------------------------------------- protocols
+
+
+def test_split_protocol_all_and_holdout():
+    """'all' tests on the training demos; 'holdout' trains on 0-3 and tests on 4-6."""
+    demos = load_lasa("Angle")
+    train, test = split_demos(demos, "all")
+    assert train == demos and test == demos
+    train, test = split_demos(demos, "holdout")
+    assert train == demos[:4] and test == demos[4:]
+    with pytest.raises(ValueError, match="expected protocol"):
+        split_demos(demos, "leave-one-out")
+
+
+def test_resolve_shapes():
+    """Shape names match case-insensitively; None means all 30; unknown ones list the valid."""
+    assert resolve_shapes(["angle", "SINE", "Angle"]) == ["Angle", "Sine"]
+    assert resolve_shapes(None) == list(LASA_SHAPES)
+    with pytest.raises(DemonstrationError, match="unknown LASA motion 'Circle'.*heee"):
+        resolve_shapes(["Circle"])
+
+
+# --------------------------------------------------------------------- runner
+
+
+def test_holdout_run_on_one_shape(tmp_path):
+    """Protocol holdout on one motion reports every field and writes results and figures."""
+    document = run_lasa_benchmark(
+        ["Line"], ["cdsp", "seds"], protocol="holdout", out_dir=tmp_path, jobs=1,
+        fit_options={"n_components": 2}, progress=False,
+    )  # fmt: skip
+    assert json.loads((tmp_path / "results.json").read_text()) == document
+    assert document["protocol"] == "holdout"
+    assert document["config"]["test"] == "demos 4-6"
+    for record in document["results"]:
+        assert (record["n_train"], record["n_test"]) == (4, 3)
+        assert len(record["sea_per_demo"]) == 3
+        assert record["error"] is None
+        assert record["lmi_max_eig"] < 0
+        assert record["fit_s"] > 0
+        assert record["n_components"] == 2
+    summary = document["summary"]["cdsp"]
+    assert summary["n_motions"] == 1
+    assert summary["median_fit_s"] == summary["max_fit_s"] == document["results"][0]["fit_s"]
+    for name in ("grid_cdsp.png", "grid_seds.png", "metrics.png"):
+        assert (tmp_path / name).read_bytes()[:4] == b"\x89PNG"
+
+
+def test_a_failed_fit_is_recorded(monkeypatch):
+    """A fit that raises becomes a record with the error and converged False."""
+
+    def refuse(*args, **kwargs):
+        raise CertificateError("LMI violated", status="Maximum_Iterations_Exceeded",
+                               worst_eigenvalue=0.5)  # fmt: skip
+
+    monkeypatch.setattr(importlib.import_module("cdsp.learn.fit"), "fit", refuse)
+    result = run_task("Angle", "cdsp")
+    record = result.record
+    assert record["error"] == "CertificateError: LMI violated"
+    assert record["solver_status"] == "Maximum_Iterations_Exceeded"
+    assert record["converged"] is False and record["sea"] is None
+    assert result.panel.failed
+    summary = summarize([record], ["cdsp"])["cdsp"]
+    assert summary["n_failed"] == 1 and summary["converged_all"] is False
+    assert summary["sea"] is None
+    assert "1 failed" in format_table({"summary": {"cdsp": summary}})
+
+
+def test_an_unexpected_task_error_does_not_stop_the_run(monkeypatch):
+    """An error after the fit (a bug) is recorded as a failed task; the run completes."""
+
+    def broken(*args, **kwargs):
+        raise RuntimeError("boom")
+
+    monkeypatch.setattr(lasa, "evaluate_primitive", broken)
+    document = run_lasa_benchmark(["Line"], ["gmr"], jobs=1, fit_options={"n_components": 2},
+                                  progress=False)  # fmt: skip
+    (record,) = document["results"]
+    assert record["error"] == "task failed: RuntimeError: boom"
+    assert document["summary"]["gmr"]["n_failed"] == 1
+
+
+def test_summary_means_and_fit_times():
+    """The summary averages over motions and takes median and max of the fit times."""
+    records = [
+        {"method": "cdsp", "sea": 1.0, "vrmse": 2.0, "dtwd": 3.0, "final_dist_max": 0.01,
+         "fit_s": 1.0, "converged": True, "lmi_max_eig": -0.2, "error": None},
+        {"method": "cdsp", "sea": 3.0, "vrmse": 4.0, "dtwd": 5.0, "final_dist_max": 0.03,
+         "fit_s": 4.0, "converged": True, "lmi_max_eig": -0.1, "error": None},
+        {"method": "cdsp", "sea": 5.0, "vrmse": 6.0, "dtwd": 7.0, "final_dist_max": 0.05,
+         "fit_s": 2.0, "converged": False, "lmi_max_eig": -0.3, "error": None},
+    ]  # fmt: skip
+    summary = summarize(records, ["cdsp"])["cdsp"]
+    assert (summary["sea"], summary["vrmse"], summary["dtwd"]) == (3.0, 4.0, 5.0)
+    assert summary["final_dist_max"] == pytest.approx(0.03)
+    assert (summary["median_fit_s"], summary["max_fit_s"]) == (2.0, 4.0)
+    assert (summary["n_converged"], summary["n_motions"], summary["converged_all"]) == (2, 3, False)
+    assert summary["lmi_max_eig_max"] == -0.1
+    table = format_table({"summary": {"cdsp": summary}})
+    assert "2/3" in table and "3.0" in table
+
+
+def test_unknown_method_and_bad_jobs_are_refused():
+    """Methods outside cdsp/seds/gmr and jobs < 1 raise ValueError before any work."""
+    with pytest.raises(ValueError, match="expected methods from"):
+        run_lasa_benchmark(["Angle"], ["dmp"], progress=False)
+    with pytest.raises(ValueError, match="expected jobs >= 1"):
+        run_lasa_benchmark(["Angle"], ["cdsp"], jobs=0, progress=False)
+
+
+@pytest.mark.slow
+def test_two_worker_processes_give_the_same_results(tmp_path):
+    """Running tasks in 2 worker processes gives the same scores as running them in-process."""
+    options = {"n_components": 2}
+    serial = run_lasa_benchmark(["Angle", "Line"], ["cdsp", "gmr"], jobs=1, fit_options=options,
+                                progress=False)  # fmt: skip
+    parallel = run_lasa_benchmark(["Angle", "Line"], ["cdsp", "gmr"], jobs=2,
+                                  fit_options=options, progress=False)  # fmt: skip
+    for a, b in zip(serial["results"], parallel["results"]):
+        assert (a["shape"], a["method"]) == (b["shape"], b["method"])
+        assert a["sea"] == b["sea"] and a["dtwd"] == b["dtwd"]
+
+
+# --------------------------------------------------------------------- figures
+
+
+def test_figures_are_written(tmp_path):
+    """The motion grid and the metric bars are written as PNG files, also with missing values."""
+    demo = euler_demo()
+    field = sample_field(LinearPrimitive(), bounding_box([demo.x]))
+    assert field.u.shape == (40, 40)
+    panels = [
+        MotionPanel("ok", (demo.x,), (demo.x,), np.zeros(2), field=field, note="SEA 0"),
+        MotionPanel("failed", (demo.x,), (), np.zeros(2), note="fit failed", failed=True),
+    ]
+    grid = plot_motion_grid(panels, tmp_path / "grid.png", title="test")
+    bars = plot_metric_bars({"cdsp": {"sea": 1.0, "dtwd": 2.0, "vrmse": 3.0, "median_fit_s": 0.5},
+                             "gmr": {"sea": None, "dtwd": 2.5}}, tmp_path / "bars.png")  # fmt: skip
+    for path in (grid, bars):
+        assert path.read_bytes()[:4] == b"\x89PNG"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["bars.png", "grid.png"]
+
+
+def test_bounding_box_adds_ten_percent_per_side():
+    """The field's box is the demonstrations' box enlarged by 10 % of its size per side."""
+    box = bounding_box([np.array([[0.0, 0.0], [10.0, 20.0]])])
+    assert np.allclose(box, [[-1.0, 11.0], [-2.0, 22.0]])
