@@ -3,6 +3,7 @@
 import importlib.metadata as _metadata
 
 from cdsp.demonstration import Demonstration, check_common_goal
+from cdsp.ds import PositionPrimitive, Rollout
 from cdsp.exceptions import (
     CdspError,
     CertificateError,
@@ -11,6 +12,8 @@ from cdsp.exceptions import (
     ModelFileError,
     SolverError,
 )
+from cdsp.io import load, save
+from cdsp.learn import fit
 
 try:
     __version__ = _metadata.version("cdsp")
@@ -24,6 +27,11 @@ __all__ = [
     "DemonstrationError",
     "MetricInputError",
     "ModelFileError",
+    "PositionPrimitive",
+    "Rollout",
     "SolverError",
     "check_common_goal",
+    "fit",
+    "load",
+    "save",
 ]

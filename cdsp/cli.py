@@ -15,6 +15,7 @@ without a traceback; 130 when interrupted.
 from __future__ import annotations
 
 import argparse
+import inspect
 import os
 import sys
 import tempfile
@@ -122,9 +123,10 @@ def _add_fit(commands: Any) -> None:
     fit.add_argument("--method", choices=_METHODS, default="cdsp",
                      help="cdsp: learned contraction metric (default); seds: metric fixed to "
                      "the identity; gmr: unconstrained regression, no convergence guarantee")
-    fit.add_argument("--components", type=_components, default=None, metavar="K|auto",
-                     help="number of Gaussian components, or 'auto' to choose it by BIC "
-                     "(default: cdsp.fit's default)")
+    fit.add_argument("--components", type=_components, default=None, metavar="K|K1,K2|auto",
+                     help="number of Gaussian components K; candidates K1,K2,... (the best "
+                     "reproduction is kept); or 'auto' to choose K by BIC (default: "
+                     "cdsp.fit's default)")
     fit.add_argument("--gamma", type=_positive_float, default=None, metavar="G",
                      help="contraction rate (default: fit's default)")
     fit.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
@@ -138,7 +140,7 @@ def _add_fit(commands: Any) -> None:
 def _run_fit(args: argparse.Namespace) -> int:
     from cdsp.demonstration import check_common_goal
     from cdsp.io import save
-    from cdsp.learn.fit import fit
+    from cdsp.learn import fit
     from cdsp.metrics import velocity_rmse
 
     if args.lasa and args.demo_files:
@@ -159,9 +161,10 @@ def _run_fit(args: argparse.Namespace) -> int:
     n_samples = sum(demo.n_samples for demo in demos)
     components = args.components
     if components is None:
-        from cdsp.learn.fit import DEFAULT_COMPONENTS
-
-        components = f"{DEFAULT_COMPONENTS} (default)"
+        default = inspect.signature(fit).parameters["n_components"].default
+        components = f"{_components_text(default)} (default)"
+    else:
+        components = _components_text(components)
     _progress(
         f"fitting {args.method} (K {components}, seed {args.seed}) on {len(demos)} "
         f"demonstrations from {source}: d = {demos[0].dim}, {n_samples} samples ..."
@@ -382,8 +385,8 @@ def _add_bench(commands: Any) -> None:
                       help="output folder (default: ./bench_lasa)")
     lasa.add_argument("--jobs", type=_positive_int, default=2, metavar="N",
                       help="parallel worker processes (default 2)")
-    lasa.add_argument("--components", type=_components, default=None, metavar="K|auto",
-                      help="number of Gaussian components, or 'auto' (BIC) (default: cdsp.fit's)")
+    lasa.add_argument("--components", type=_components, default=None, metavar="K|K1,K2|auto",
+                      help="Gaussian components, as for 'cdsp fit' (default: cdsp.fit's)")
     lasa.add_argument("--gamma", type=_positive_float, default=None, metavar="G",
                       help="contraction rate (default: fit's default)")
     lasa.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
@@ -427,11 +430,22 @@ def _run_bench(args: argparse.Namespace) -> int:
 # --------------------------------------------------------------------------- helpers
 
 
-def _components(text: str) -> int | str:
-    """K as a positive integer, or 'auto' -> "bic" (fit chooses K by BIC)."""
+def _components(text: str) -> int | str | tuple[int, ...]:
+    """K, candidates "K1,K2,..." (fit keeps the best), or 'auto' -> "bic" (K by BIC)."""
     if text.strip().lower() in ("auto", "bic"):
         return "bic"
+    if "," in text:
+        candidates = tuple(_positive_int(part) for part in text.split(",") if part.strip())
+        if not candidates:
+            raise argparse.ArgumentTypeError(f"expected K, K1,K2,... or auto, got {text!r}")
+        return candidates
     return _positive_int(text)
+
+
+def _components_text(value: Any) -> str:
+    if isinstance(value, (tuple, list)):
+        return "best of " + ",".join(str(k) for k in value)
+    return str(value)
 
 
 def _positive_int(text: str) -> int:

@@ -196,6 +196,7 @@ def test_rollout_of_a_missing_or_corrupt_model(capsys, tmp_path):
         [],
         ["fit", "--lasa", "Angle"],  # no -o
         ["fit", "--lasa", "Angle", "-o", "m.json", "--components", "0"],
+        ["fit", "--lasa", "Angle", "-o", "m.json", "--components", "4,x"],
         ["fit", "--lasa", "Angle", "-o", "m.json", "--method", "lpvds"],
         ["rollout", "m.json", "--start", "a,b"],
         ["rollout", "m.json", "--start", "1,2", "--steps", "3", "--until-converged"],

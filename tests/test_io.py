@@ -40,7 +40,7 @@ def toy_kind(monkeypatch):
 @pytest.fixture(scope="module")
 def primitive():
     """A real position primitive, fitted on LASA Angle with 2 components."""
-    from cdsp.learn.fit import fit
+    from cdsp.learn import fit
 
     return fit(load_lasa("Angle"), method="cdsp", n_components=2, seed=0)
 

@@ -156,7 +156,7 @@ def run_task(
         n_components, solver_status, iterations, error``, per-demonstration lists,
         rollout cost and the small entries of ``primitive.info``.
     """
-    from cdsp.learn.fit import fit  # the learning engine, imported where it is used
+    from cdsp import learn  # the learning engine, looked up at call time
 
     fit_options = dict(fit_options or {})
     demos = load_lasa(shape)
@@ -183,7 +183,7 @@ def run_task(
     goal = np.asarray(demos[0].goal)
     tic = time.perf_counter()
     try:
-        primitive = fit(train, method=method, **fit_options)
+        primitive = learn.fit(train, method=method, **fit_options)
     except Exception as exc:  # noqa: BLE001 -- a failed fit is a result, not a crash
         record["fit_s"] = time.perf_counter() - tic
         record["error"] = _describe(exc)

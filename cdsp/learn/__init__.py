@@ -1,5 +1,5 @@
-"""Learning position primitives: problem building (problem.py), solving (solve.py), fitting (fit.py)."""
+"""Learning position primitives: problem building (problem.py), solving (solve.py), fitting (fitting.py)."""
 
-from cdsp.learn.fit import fit
+from cdsp.learn.fitting import fit
 
 __all__ = ["fit"]

@@ -13,7 +13,7 @@ and the metric is ``M = L L^T + eps I`` with ``trace(M) = d`` (the inequalities 
 homogeneous in M; fixing the trace removes that redundant direction). With
 ``metric="identity"`` M is the constant identity (SEDS).
 
-Two problems, solved one after the other (see :mod:`cdsp.learn.fit`):
+Two problems, solved one after the other (see :mod:`cdsp.learn.fitting`):
 
 - :class:`RegressionProblem`: the mixture (hence every h_k) fixed at its EM value, decision
   variables A_k, M and the slacks. The mean squared velocity error is then a quadratic form

@@ -1,12 +1,12 @@
 """The LASA benchmark runner, its shared evaluation and its figures."""
 
 import dataclasses
-import importlib
 import json
 
 import numpy as np
 import pytest
 
+import cdsp.learn
 from cdsp.bench import lasa
 from cdsp.bench.evaluation import evaluate_primitive
 from cdsp.bench.figures import (
@@ -155,7 +155,7 @@ def test_a_failed_fit_is_recorded(monkeypatch):
         raise CertificateError("LMI violated", status="Maximum_Iterations_Exceeded",
                                worst_eigenvalue=0.5)  # fmt: skip
 
-    monkeypatch.setattr(importlib.import_module("cdsp.learn.fit"), "fit", refuse)
+    monkeypatch.setattr(cdsp.learn, "fit", refuse)
     result = run_task("Angle", "cdsp")
     record = result.record
     assert record["error"] == "CertificateError: LMI violated"
