@@ -10,6 +10,7 @@ from cdsp.exceptions import (
     DemonstrationError,
     MetricInputError,
     ModelFileError,
+    ParameterError,
     SolverError,
 )
 from cdsp.io import load, save
@@ -27,6 +28,7 @@ __all__ = [
     "DemonstrationError",
     "MetricInputError",
     "ModelFileError",
+    "ParameterError",
     "PositionPrimitive",
     "Rollout",
     "SolverError",

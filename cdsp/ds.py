@@ -9,6 +9,7 @@ from typing import Any
 import numpy as np
 
 from cdsp.contraction import lmi_max_eigenvalue
+from cdsp.exceptions import CertificateError, ParameterError
 from cdsp.gmm import GaussianMixture
 
 #: Methods a position primitive can come from; which carry a contraction certificate.
@@ -87,21 +88,21 @@ class PositionPrimitive:
         info: Mapping[str, Any] | None = None,
     ) -> None:
         if method not in METHODS:
-            raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+            raise ParameterError(f"method must be one of {METHODS}, got {method!r}")
         self._goal = _readonly(goal)
         d = self._goal.shape[0]
         k = mixture.n_components
         self._a = _readonly(a)
         self._b = _readonly(np.zeros((k, d)) if b is None else b)
         if self._a.shape != (k, d, d) or self._b.shape != (k, d) or mixture.dim != d:
-            raise ValueError(
+            raise ParameterError(
                 f"inconsistent primitive: goal {self._goal.shape}, mixture dim {mixture.dim} with "
                 f"{k} components, a {self._a.shape}, b {self._b.shape}"
             )
         if not (length_scale > 0 and time_scale > 0):
-            raise ValueError(f"scales must be positive, got L={length_scale}, T={time_scale}")
+            raise ParameterError(f"scales must be positive, got L={length_scale}, T={time_scale}")
         if method in CERTIFIED_METHODS and (metric is None or gamma is None or np.any(self._b != 0)):
-            raise ValueError(f"a {method} primitive needs a metric, a rate gamma and b = 0")
+            raise ParameterError(f"a {method} primitive needs a metric, a rate gamma and b = 0")
         self._metric = None if metric is None else _readonly(metric)
         self._gamma = None if gamma is None else float(gamma)
         self._length = float(length_scale)
@@ -180,7 +181,7 @@ class PositionPrimitive:
         """The same primitive, translated to a new goal."""
         goal = np.asarray(goal, dtype=np.float64)
         if goal.shape != self._goal.shape or not np.all(np.isfinite(goal)):
-            raise ValueError(f"expected a finite goal of shape {self._goal.shape}, got {goal.shape}")
+            raise ParameterError(f"expected a finite goal of shape {self._goal.shape}, got {goal.shape}")
         return PositionPrimitive(
             goal=goal, length_scale=self._length, time_scale=self._time, mixture=self._mixture,
             a=self._a, b=self._b, metric=self._metric, gamma=self._gamma, method=self._method, info=self._info,
@@ -190,9 +191,9 @@ class PositionPrimitive:
     def _check_states(self, x: Any, name: str = "x") -> np.ndarray:
         x = np.asarray(x, dtype=np.float64)
         if x.shape[-1:] != (self.dim,) or x.ndim not in (1, 2):
-            raise ValueError(f"expected {name} of shape ({self.dim},) or (n, {self.dim}), got {x.shape}")
+            raise ParameterError(f"expected {name} of shape ({self.dim},) or (n, {self.dim}), got {x.shape}")
         if not np.all(np.isfinite(x)):
-            raise ValueError(f"{name} contains NaN or inf")
+            raise ParameterError(f"{name} contains NaN or inf")
         return x
 
     def _velocity(self, x: np.ndarray, goal: np.ndarray) -> np.ndarray:
@@ -246,19 +247,19 @@ class PositionPrimitive:
         """
         x = self._check_states(x0, "x0").copy()
         if not (np.isfinite(dt) and dt > 0):
-            raise ValueError(f"dt must be a positive number of seconds, got {dt}")
+            raise ParameterError(f"dt must be a positive number of seconds, got {dt}")
         if n_steps is None and not until_converged:
-            raise ValueError("give n_steps, or until_converged=True")
+            raise ParameterError("give n_steps, or until_converged=True")
         steps = int(max_steps if n_steps is None else n_steps)
         if steps < 0:
-            raise ValueError(f"n_steps must be >= 0, got {n_steps}")
+            raise ParameterError(f"n_steps must be >= 0, got {n_steps}")
         tol = 1e-6 * self._length if tol is None else float(tol)
         goal_changes = {int(k): np.asarray(v, dtype=np.float64) for k, v in (goal_changes or {}).items()}
         pushes = {int(k): np.asarray(v, dtype=np.float64) for k, v in (pushes or {}).items()}
         for name, events in (("goal_changes", goal_changes), ("pushes", pushes)):
             for step, value in events.items():
                 if value.shape != (self.dim,) or not np.all(np.isfinite(value)):
-                    raise ValueError(f"{name}[{step}] must be a finite vector of shape ({self.dim},), got {value.shape}")
+                    raise ParameterError(f"{name}[{step}] must be a finite vector of shape ({self.dim},), got {value.shape}")
         last_event = max((*goal_changes, *pushes), default=-1)
         single = x.ndim == 1
         x = np.atleast_2d(x)
@@ -311,8 +312,6 @@ class PositionPrimitive:
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> PositionPrimitive:
         """Inverse of :meth:`to_dict`; re-checks the certificate of certified methods."""
-        from cdsp.exceptions import CertificateError
-
         primitive = cls(
             goal=np.asarray(data["goal"], dtype=np.float64),
             length_scale=float(data["length_scale"]),

@@ -56,6 +56,14 @@ class MetricInputError(CdspError, ValueError):
         self.argument = argument
 
 
+class ParameterError(CdspError, ValueError):
+    """An argument of a cdsp function has an unusable value: wrong shape, NaN, out of range.
+
+    Raised, for example, for an unknown method, a non-positive rate or step, or a state of
+    the wrong dimension given to a primitive.
+    """
+
+
 class SolverError(CdspError):
     """IPOPT failed to produce a usable solution.
 

@@ -13,7 +13,7 @@ import warnings
 
 import numpy as np
 
-from cdsp.exceptions import DemonstrationError
+from cdsp.exceptions import DemonstrationError, ParameterError
 
 #: Candidate numbers of components tried when K is chosen by BIC.
 DEFAULT_BIC_RANGE = tuple(range(3, 11))
@@ -45,20 +45,20 @@ class GaussianMixture:
         covariances = _readonly(self.covariances)
         k = priors.shape[0] if priors.ndim == 1 else -1
         if k < 1 or means.ndim != 2 or means.shape[0] != k:
-            raise ValueError(
+            raise ParameterError(
                 f"expected priors (K,) and means (K, d), got {priors.shape} and {means.shape}"
             )
         d = means.shape[1]
         if covariances.shape != (k, d, d):
-            raise ValueError(f"expected covariances of shape ({k}, {d}, {d}), got {covariances.shape}")
+            raise ParameterError(f"expected covariances of shape ({k}, {d}, {d}), got {covariances.shape}")
         if not (np.all(np.isfinite(priors)) and np.all(np.isfinite(means)) and np.all(np.isfinite(covariances))):
-            raise ValueError("mixture parameters contain NaN or inf")
+            raise ParameterError("mixture parameters contain NaN or inf")
         if np.any(priors < 0) or not np.isclose(priors.sum(), 1.0, atol=1e-9):
-            raise ValueError(f"priors must be non-negative and sum to 1, got sum {priors.sum():.6g}")
+            raise ParameterError(f"priors must be non-negative and sum to 1, got sum {priors.sum():.6g}")
         try:
             chol = np.linalg.cholesky(covariances)
         except np.linalg.LinAlgError:
-            raise ValueError("covariances must be symmetric positive definite") from None
+            raise ParameterError("covariances must be symmetric positive definite") from None
         object.__setattr__(self, "priors", priors)
         object.__setattr__(self, "means", means)
         object.__setattr__(self, "covariances", covariances)
@@ -197,11 +197,11 @@ def fit_joint_mixture(
     data = np.hstack([x, xdot])
     if isinstance(n_components, str):
         if n_components != "bic":
-            raise ValueError(f"n_components must be a positive int or 'bic', got {n_components!r}")
+            raise ParameterError(f"n_components must be a positive int or 'bic', got {n_components!r}")
         candidates = tuple(k for k in bic_range if k <= data.shape[0] // 2)
     else:
         if int(n_components) != n_components or n_components < 1:
-            raise ValueError(f"n_components must be a positive int or 'bic', got {n_components!r}")
+            raise ParameterError(f"n_components must be a positive int or 'bic', got {n_components!r}")
         candidates = (int(n_components),)
     if not candidates or candidates[0] * 2 > data.shape[0]:
         raise DemonstrationError(

@@ -34,7 +34,7 @@ from typing import Any
 
 import numpy as np
 
-from cdsp.exceptions import ModelFileError
+from cdsp.exceptions import CertificateError, ModelFileError
 
 FORMAT_NAME = "cdsp-primitive"
 """Value of the ``format`` field of every model file."""
@@ -161,6 +161,8 @@ def load(path: str | os.PathLike) -> Any:
     except (KeyError, ValueError, TypeError, IndexError) as exc:
         detail = f"missing key {exc}" if isinstance(exc, KeyError) else str(exc)
         raise _error(path, f"invalid {document['kind']} model data: {detail}") from exc
+    except CertificateError as exc:  # edited or corrupted numbers: never hand the model back
+        raise _error(path, f"refused: {exc}") from exc
 
 
 def write_json_atomic(obj: Any, path: str | os.PathLike, *, indent: int | None = 2) -> None:

@@ -30,7 +30,7 @@ from threadpoolctl import threadpool_limits
 from cdsp.contraction import lmi_max_eigenvalue
 from cdsp.demonstration import Demonstration, check_common_goal
 from cdsp.ds import METHODS, PositionPrimitive
-from cdsp.exceptions import CertificateError, DemonstrationError, SolverError
+from cdsp.exceptions import CertificateError, DemonstrationError, ParameterError, SolverError
 from cdsp.gmm import GaussianMixture, fit_joint_mixture
 from cdsp.learn import problem as problems
 from cdsp.learn.solve import solve_problem
@@ -134,7 +134,7 @@ def _component_candidates(n_components) -> tuple[int | str, ...]:
         return (int(n_components),)
     values = tuple(n_components)
     if not values:
-        raise ValueError("n_components must not be an empty sequence")
+        raise ParameterError("n_components must not be an empty sequence")
     return values
 
 
@@ -198,9 +198,9 @@ def fit(
 def _fit(demos, *, method, n_components, gamma, seed, refine, refine_samples, refine_iterations,
          em_samples, margin, ridge, max_iter, align_goals, verbose) -> PositionPrimitive:
     if method not in METHODS:
-        raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+        raise ParameterError(f"method must be one of {METHODS}, got {method!r}")
     if not (np.isfinite(gamma) and gamma > 0):
-        raise ValueError(f"gamma must be a positive number, got {gamma!r}")
+        raise ParameterError(f"gamma must be a positive number, got {gamma!r}")
     k_candidates = _component_candidates(n_components)
     started = time.perf_counter()
     demos = _validated(demos, align_goals)
@@ -217,6 +217,7 @@ def _fit(demos, *, method, n_components, gamma, seed, refine, refine_samples, re
     info: dict[str, Any] = {
         "method": method, "gamma": gamma, "seed": seed,
         "n_demonstrations": len(demos), "n_samples": int(len(z)),
+        "mean_dt": float(np.mean([dm.mean_dt for dm in demos])),
         "hyper_parameters": {
             "n_components": list(k_candidates), "gamma": gamma, "margin": margin, "ridge": ridge,
             "refine": refine, "refine_samples": refine_samples, "refine_iterations": refine_iterations,
@@ -334,7 +335,7 @@ def _refine(base, z, v, learn_metric, gamma, margin, ridge, max_iter, refine_sam
         mixture = GaussianMixture(
             np.exp(logits) / np.exp(logits).sum(), values["means"], problems.covariances_from_entries(values["chol"], d)
         )
-    except ValueError:
+    except ParameterError:
         return None, entry
     metric0 = problems.metric_from_factor(values.get("metric_factor"), d)
     a0 = values["a"] if learn_metric else _feasible_start(values["a"], gamma, margin)
