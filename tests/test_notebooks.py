@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import sys
 from pathlib import Path
 
@@ -10,23 +11,29 @@ import pytest
 jupytext = pytest.importorskip("jupytext")
 nbclient = pytest.importorskip("nbclient")
 ipykernel_kernelspec = pytest.importorskip("ipykernel.kernelspec")
-from nbclient.exceptions import CellExecutionError  # noqa: E402 - after the importorskip
+from jupyter_client.kernelspec import KernelSpecManager  # noqa: E402 - after the importorskips
+from nbclient.exceptions import CellExecutionError  # noqa: E402
 
 NOTEBOOK_DIR = Path(__file__).resolve().parent.parent / "notebooks"
 NOTEBOOKS = sorted(NOTEBOOK_DIR.glob("*.py"))
 KERNEL_NAME = "python3"
 CELL_TIMEOUT = 300  # [s] per cell
+_ANSI_ESCAPE = re.compile(r"\x1b\[[0-9;]*m")  # colours in IPython tracebacks
 
 
 @pytest.fixture(scope="module")
 def kernel_path(tmp_path_factory) -> Path:
     """A python3 kernelspec that runs this interpreter, installed into a temporary prefix."""
     prefix = tmp_path_factory.mktemp("jupyter_prefix")
-    # install() writes argv = [sys.executable, "-m", "ipykernel_launcher", ...].
-    ipykernel_kernelspec.install(kernel_name=KERNEL_NAME, prefix=str(prefix))
-    kernel_json = prefix / "share" / "jupyter" / "kernels" / KERNEL_NAME / "kernel.json"
-    assert sys.executable in kernel_json.read_text(encoding="utf-8")
-    return prefix / "share" / "jupyter"
+    path = prefix / "share" / "jupyter"
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setenv("JUPYTER_PATH", str(path))
+        # install() writes argv = [sys.executable, "-m", "ipykernel_launcher", ...].
+        ipykernel_kernelspec.install(kernel_name=KERNEL_NAME, prefix=str(prefix))
+        spec = KernelSpecManager().get_kernel_spec(KERNEL_NAME)
+    assert Path(spec.resource_dir).parent.parent == path, spec.resource_dir
+    assert spec.argv[0] == sys.executable, spec.argv
+    return path
 
 
 def test_notebooks_found():
@@ -49,23 +56,12 @@ def test_notebook_executes(script: Path, tmp_path: Path, kernel_path: Path, monk
         resources={"metadata": {"path": str(tmp_path)}},  # the kernel's working directory
     )
     executed = tmp_path / script.with_suffix(".ipynb").name
+    failure = None
     try:
         client.execute()
     except CellExecutionError as exc:
-        # exc holds the failing cell's source and traceback; add what the cell printed.
-        pytest.fail(
-            f"{script.name} failed (executed notebook: {executed}):\n{_printed_by_failing_cell(notebook)}{exc}",
-            pytrace=False,
-        )
+        failure = _ANSI_ESCAPE.sub("", str(exc))  # the failing cell's source, output, traceback
     finally:
         executed.write_text(jupytext.writes(notebook, fmt="ipynb"), encoding="utf-8")
-
-
-def _printed_by_failing_cell(notebook) -> str:
-    """The stdout/stderr of the cell that raised, or "" if there is none."""
-    for cell in notebook.cells:
-        outputs = cell.get("outputs", [])
-        if any(output.get("output_type") == "error" for output in outputs):
-            printed = "".join(o.get("text", "") for o in outputs if o.get("output_type") == "stream")
-            return f"--- output of the failing cell ---\n{printed}\n" if printed else ""
-    return ""
+    if failure is not None:
+        pytest.fail(f"{script.name} failed (executed notebook: {executed}):\n{failure}", pytrace=False)

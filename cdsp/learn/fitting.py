@@ -41,8 +41,8 @@ DEFAULT_COMPONENTS = (6, 8, 10)
 DEFAULT_GAMMA = 1.0  # contraction rate in time scaled by the mean duration
 DEFAULT_MARGIN = 1e-4  # LMIs are enforced as <= -margin I, so the check has slack to spare
 DEFAULT_EM_SAMPLES = 1000
-DEFAULT_REFINE_SAMPLES = 300
-DEFAULT_REFINE_ITERATIONS = 40
+DEFAULT_REFINE_SAMPLES = 200
+DEFAULT_REFINE_ITERATIONS = 25
 #: Floor of the position covariances' standard deviations in the joint problem [scaled units].
 COVARIANCE_STD_FLOOR = 0.01
 

@@ -1,0 +1,37 @@
+"""Tests of cdsp.learn.solve: IPOPT results and failures in cdsp's own types."""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from cdsp.exceptions import SolverError
+from cdsp.learn.problem import BuiltProblem, Layout
+from cdsp.learn.solve import solve_problem
+
+
+def _problem(objective) -> BuiltProblem:
+    x = ca.SX.sym("x", 2)
+    p = ca.SX.sym("p", 1)
+    nlp = {"x": x, "p": p, "f": objective(x, p), "g": x[0] + x[1] - 1.0}
+    return BuiltProblem("toy", nlp, Layout((("x", (2,)),)), Layout((("p", (1,)),)), 1)
+
+
+def test_solves_an_equality_constrained_quadratic():
+    """min x^2 + y^2 s.t. x + y = 1 gives (0.5, 0.5) with a success status."""
+    result = solve_problem(_problem(lambda x, p: ca.sumsqr(x) * p), np.zeros(2), np.array([1.0]))
+    assert result.success and result.status == "Solve_Succeeded"
+    np.testing.assert_allclose(result.x, [0.5, 0.5], atol=1e-7)
+    assert result.constraint_violation < 1e-8 and result.iterations > 0
+
+
+def test_evaluation_failure_is_not_reported_as_success():
+    """An objective that is NaN at the start never yields a successful result."""
+    problem = _problem(lambda x, p: ca.sqrt(-ca.sumsqr(x) - p))
+    try:
+        result = solve_problem(problem, np.ones(2), np.array([1.0]))
+    except SolverError as exc:
+        assert exc.status
+    else:
+        assert not result.success
