@@ -195,6 +195,7 @@ jac = np.stack(
 )
 full = np.linalg.eigvalsh(np.transpose(jac, (0, 2, 1)) @ M + M @ jac).max(axis=1)
 print(f"full-field J^T M + M J is not negative definite at {np.mean(full >= 0):.0%} of {len(points)} points")
+assert np.any(full >= 0)  # so never call the full field contracting
 
 # %% [markdown]
 # ## 4. Reproducing the demonstrations
