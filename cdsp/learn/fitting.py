@@ -7,10 +7,12 @@ a sample to the goal and T = the mean duration):
 2. ``cdsp``/``seds``: the regression problem (mixture fixed, A_k and M free) from a feasible
    start (EM's A_k shifted until sym(A_k) <= -(gamma/2) I, which satisfies the LMIs for M = I).
 3. ``cdsp``/``seds``: the joint problem (priors, means, covariances, A_k, M) warm-started from
-   step 2, on a subsample, capped in iterations. Its result replaces step 2's only if it passes
-   the check and has a lower velocity error on all samples.
-4. The numerical check: largest eigenvalue of ``A_k^T M + M A_k + gamma M`` over k must be
-   negative, or :class:`~cdsp.exceptions.CertificateError` is raised and no model returned.
+   the best candidate of step 2, on a subsample, capped in iterations; then the regression
+   problem once more for the refined mixture, which restores the LMIs to full accuracy.
+4. The numerical check on every candidate: largest eigenvalue of ``A_k^T M + M A_k + gamma M`` over k must be
+   negative. Of the candidates that pass, the one whose Euler reproductions from the training
+   demonstrations' starts sweep the least error area is returned; if none passes,
+   :class:`~cdsp.exceptions.CertificateError` is raised and no model returned.
 
 ``gmr`` stops after step 1: plain Gaussian mixture regression, no guarantee (the baseline
 that shows what the constraints cost and buy).
