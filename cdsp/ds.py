@@ -8,6 +8,7 @@ from typing import Any
 
 import numpy as np
 
+from cdsp._arrays import readonly_copy
 from cdsp.contraction import lmi_max_eigenvalue
 from cdsp.exceptions import CertificateError, ParameterError
 from cdsp.gmm import GaussianMixture
@@ -17,10 +18,7 @@ METHODS = ("cdsp", "seds", "gmr")
 CERTIFIED_METHODS = ("cdsp", "seds")
 
 
-def _readonly(array: Any) -> np.ndarray:
-    out = np.array(array, dtype=np.float64)
-    out.setflags(write=False)
-    return out
+_readonly = readonly_copy
 
 
 @dataclasses.dataclass(frozen=True, eq=False)

@@ -13,16 +13,14 @@ import warnings
 
 import numpy as np
 
+from cdsp._arrays import readonly_copy
 from cdsp.exceptions import DemonstrationError, ParameterError
 
 #: Candidate numbers of components tried when K is chosen by BIC.
 DEFAULT_BIC_RANGE = tuple(range(3, 11))
 
 
-def _readonly(array: np.ndarray) -> np.ndarray:
-    array = np.array(array, dtype=np.float64)
-    array.setflags(write=False)
-    return array
+_readonly = readonly_copy
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
