@@ -12,6 +12,7 @@ from cdsp._arrays import readonly_copy
 from cdsp.contraction import lmi_max_eigenvalue
 from cdsp.exceptions import CertificateError, ParameterError
 from cdsp.gmm import GaussianMixture
+from cdsp.io import to_jsonable
 
 #: Methods a position primitive can come from; which carry a contraction certificate.
 METHODS = ("cdsp", "seds", "gmr")
@@ -261,24 +262,25 @@ class PositionPrimitive:
         last_event = max((*goal_changes, *pushes), default=-1)
         single = x.ndim == 1
         x = np.atleast_2d(x)
-        goal = self._goal.copy()
-        states = [x.copy()]
-        goals = [goal.copy()]
+        # Every update below makes a new array (never in place), so the lists can hold references.
+        goal = self._goal
+        states = [x]
+        goals = [goal]
         i = 0
         while i < steps:
             if i in goal_changes:
-                goal = goal_changes[i].copy()
-                goals[-1] = goal.copy()
+                goal = goal_changes[i]
+                goals[-1] = goal
             if i in pushes:
                 x = x + pushes[i]
-                states[-1] = x.copy()
+                states[-1] = x
             if until_converged and i > last_event and np.linalg.norm(x - goal, axis=1).max() <= tol:
                 break
             x = x + dt * self._velocity(x, goal)
             if not np.all(np.isfinite(x)):
                 break  # an uncertified (gmr) field can diverge: stop, report not converged
-            states.append(x.copy())
-            goals.append(goal.copy())
+            states.append(x)
+            goals.append(goal)
             i += 1
         xs = np.array(states)
         converged = bool(np.all(np.isfinite(xs[-1])) and np.linalg.norm(xs[-1] - goals[-1], axis=1).max() <= tol)
@@ -304,7 +306,7 @@ class PositionPrimitive:
             "b": self._b.tolist(),
             "metric": None if self._metric is None else self._metric.tolist(),
             "gamma": self._gamma,
-            "info": _jsonable(self._info),
+            "info": to_jsonable(self._info, "info"),
         }
 
     @classmethod
@@ -337,14 +339,3 @@ class PositionPrimitive:
         cert = "uncertified" if worst is None else f"lmi_max_eig={worst:.3g}"
         return f"PositionPrimitive(method={self._method!r}, dim={self.dim}, K={self.n_components}, goal={self._goal.tolist()}, {cert})"
 
-
-def _jsonable(value: Any) -> Any:
-    if isinstance(value, dict):
-        return {str(k): _jsonable(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_jsonable(v) for v in value]
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    if isinstance(value, np.generic):
-        return value.item()
-    return value

@@ -21,6 +21,7 @@ that shows what the constraints cost and buy).
 from __future__ import annotations
 
 import dataclasses
+import functools
 import sys
 import time
 from collections.abc import Sequence
@@ -29,10 +30,10 @@ from typing import Any
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from cdsp.contraction import lmi_max_eigenvalue
+from cdsp.contraction import is_positive_definite, lmi_max_eigenvalue
 from cdsp.demonstration import Demonstration, check_common_goal
 from cdsp.ds import METHODS, PositionPrimitive
-from cdsp.exceptions import CertificateError, DemonstrationError, ParameterError, SolverError
+from cdsp.exceptions import CertificateError, ParameterError, SolverError
 from cdsp.gmm import GaussianMixture, fit_joint_mixture
 from cdsp.learn import problem as problems
 from cdsp.learn.solve import solve_problem
@@ -64,10 +65,14 @@ def _even_subsample(n: int, m: int) -> np.ndarray:
     return np.unique(np.linspace(0, n - 1, m).round().astype(int))
 
 
-def _velocity_mse(mixture: GaussianMixture, a: np.ndarray, b: np.ndarray, z: np.ndarray, v: np.ndarray) -> float:
-    h = mixture.responsibilities(z)
-    pred = np.einsum("nk,kij,nj->ni", h, a, z) + h @ b
-    return float(np.mean(np.sum((pred - v) ** 2, axis=1)))
+def _scaled_field(mixture, a, b=None, metric=None, gamma=None, method="cdsp") -> PositionPrimitive:
+    """A candidate's field in the scaled, goal-centred frame (goal 0, L = T = 1)."""
+    return PositionPrimitive(goal=np.zeros(mixture.dim), length_scale=1.0, time_scale=1.0, mixture=mixture,
+                             a=a, b=b, metric=metric, gamma=gamma, method=method)
+
+
+def _velocity_mse(field: PositionPrimitive, z: np.ndarray, v: np.ndarray) -> float:
+    return float(np.mean(np.sum((field.velocity(z) - v) ** 2, axis=1)))
 
 
 def _feasible_start(a: np.ndarray, gamma: float, margin: float) -> np.ndarray:
@@ -81,17 +86,8 @@ def _feasible_start(a: np.ndarray, gamma: float, margin: float) -> np.ndarray:
 
 
 def _validated(demos: Any, align_goals: bool) -> list[Demonstration]:
-    if isinstance(demos, Demonstration):
-        demos = [demos]
-    demos = list(demos)
-    if not demos:
-        raise DemonstrationError("no demonstrations given")
-    for i, demo in enumerate(demos):
-        if not isinstance(demo, Demonstration):
-            raise DemonstrationError(
-                f"demonstration {i} is a {type(demo).__name__}, expected cdsp.Demonstration", index=i
-            )
-    return check_common_goal(demos, align=align_goals)
+    # check_common_goal also refuses empty lists, non-Demonstrations and mixed dimensions.
+    return check_common_goal([demos] if isinstance(demos, Demonstration) else demos, align=align_goals)
 
 
 @dataclasses.dataclass
@@ -102,18 +98,26 @@ class _Candidate:
     mixture: GaussianMixture
     a: np.ndarray
     metric: np.ndarray
-    mse: float
     worst: float
     status: str
     iterations: int
+    mse: float = np.inf
     reproduction_sea: float = np.inf
 
+    def score(self, gamma: float, method: str, z, v, z_demos, dts) -> None:
+        """Velocity error and reproduction error, only for candidates that pass the LMI check."""
+        if self.worst < 0:
+            field = _scaled_field(self.mixture, self.a, metric=self.metric, gamma=gamma, method=method)
+            self.mse = _velocity_mse(field, z, v)
+            self.reproduction_sea = _reproduction_sea(field, z_demos, dts)
 
-def _reproduction_sea(mixture, a, b, z_demos, dts) -> float:
+
+def _reproduction_sea(field: PositionPrimitive, z_demos, dts) -> float:
     """Mean swept error area (scaled units) of Euler reproductions from each demonstration's start.
 
     All starts are integrated together, each with its own dt, for as many steps as its demonstration
     has samples: the protocol the benchmarks score, applied to the training demonstrations.
+    (:meth:`PositionPrimitive.rollout` takes one dt for all starts, hence this loop.)
     """
     n_max = max(len(zd) for zd in z_demos)
     state = np.array([zd[0] for zd in z_demos])
@@ -121,8 +125,7 @@ def _reproduction_sea(mixture, a, b, z_demos, dts) -> float:
     path = np.empty((n_max, len(z_demos), state.shape[1]))
     path[0] = state
     for i in range(1, n_max):
-        h = mixture.responsibilities(state)
-        state = state + dts * (np.einsum("nk,kij,nj->ni", h, a, state) + h @ b)
+        state = state + dts * field.velocity(state)
         if not np.all(np.isfinite(state)) or np.abs(state).max() > 1e6:
             return np.inf
         path[i] = state
@@ -140,6 +143,22 @@ def _component_candidates(n_components) -> tuple[int | str, ...]:
     return values
 
 
+def _single_threaded(function):
+    """Run ``function`` with one BLAS thread.
+
+    Every matrix in a fit is tiny: a multi-threaded BLAS only spins (EM measured 100x slower
+    when the other core is busy).
+    """
+
+    @functools.wraps(function)
+    def wrapper(*args, **kwargs):
+        with threadpool_limits(limits=1):
+            return function(*args, **kwargs)
+
+    return wrapper
+
+
+@_single_threaded
 def fit(
     demos: Sequence[Demonstration] | Demonstration,
     *,
@@ -191,14 +210,6 @@ def fit(
         SolverError: IPOPT failed.
         CertificateError: the solution violates the contraction inequalities.
     """
-    # Every matrix here is tiny: a multi-threaded BLAS only spins (measured 100x slower EM
-    # when the other core is busy), so the whole fit runs single-threaded.
-    with threadpool_limits(limits=1):
-        return _fit(demos, **{k: v for k, v in locals().items() if k != "demos"})
-
-
-def _fit(demos, *, method, n_components, gamma, seed, refine, refine_samples, refine_iterations,
-         em_samples, margin, ridge, max_iter, align_goals, verbose) -> PositionPrimitive:
     if method not in METHODS:
         raise ParameterError(f"method must be one of {METHODS}, got {method!r}")
     if not (np.isfinite(gamma) and gamma > 0):
@@ -234,17 +245,19 @@ def _fit(demos, *, method, n_components, gamma, seed, refine, refine_samples, re
             joint = fit_joint_mixture(z[em_index], v[em_index], kc, seed=seed)
             mixture = joint.position_marginal()
             a_em, b_em = joint.regression()
-            sea = _reproduction_sea(mixture, a_em, b_em, z_demos, dts)
+            field = _scaled_field(mixture, a_em, b_em, method="gmr")
+            sea = _reproduction_sea(field, z_demos, dts)
             if best is None or sea < best[0]:
-                best = (sea, mixture, a_em, b_em)
-        sea, mixture, a_em, b_em = best
+                best = (sea, field)
+        sea, field = best
+        mixture, a_em, b_em = field.mixture, field.a, field.b
         info.update(solver_status="none (unconstrained GMR)", n_components=mixture.n_components,
                     fit_s=time.perf_counter() - started, reproduction_sea_scaled=sea,
-                    velocity_mse_scaled=_velocity_mse(mixture, a_em, b_em, z, v))
+                    velocity_mse_scaled=_velocity_mse(field, z, v))
         return PositionPrimitive(mixture=mixture, a=a_em, b=b_em, method="gmr", info=info, **common)
 
     learn_metric = method == "cdsp"
-    zeros_b = lambda m: np.zeros((m.n_components, d))  # noqa: E731 - certified fields have b = 0
+    scoring = (gamma, method, z, v, z_demos, dts)
     candidates: list[_Candidate] = []
     stages: list[dict[str, Any]] = []
     solve_s = 0.0
@@ -257,10 +270,8 @@ def _fit(demos, *, method, n_components, gamma, seed, refine, refine_samples, re
         result, a, metric, _ = _solve_regression(mixture, a0, np.eye(d), z, v, learn_metric, gamma, margin, ridge, max_iter)
         solve_s += result.seconds
         cand = _Candidate(f"regression K={mixture.n_components}", mixture, a, metric,
-                          _velocity_mse(mixture, a, zeros_b(mixture), z, v), lmi_max_eigenvalue(a, metric, gamma),
-                          result.status, result.iterations)
-        if cand.worst < 0:
-            cand.reproduction_sea = _reproduction_sea(mixture, a, zeros_b(mixture), z_demos, dts)
+                          lmi_max_eigenvalue(a, metric, gamma), result.status, result.iterations)
+        cand.score(*scoring)
         candidates.append(cand)
         stages.append({"problem": "regression", "n_components": mixture.n_components, "status": result.status,
                        "iterations": result.iterations, "seconds": result.seconds, "velocity_mse_scaled": cand.mse,
@@ -277,8 +288,8 @@ def _fit(demos, *, method, n_components, gamma, seed, refine, refine_samples, re
             cand, entry = refined
             solve_s += entry["seconds"]
             if cand is not None and cand.worst < 0:
-                cand.reproduction_sea = _reproduction_sea(cand.mixture, cand.a, zeros_b(cand.mixture), z_demos, dts)
-                entry["reproduction_sea_scaled"] = cand.reproduction_sea
+                cand.score(*scoring)
+                entry.update(velocity_mse_scaled=cand.mse, reproduction_sea_scaled=cand.reproduction_sea)
                 candidates.append(cand)
                 feasible.append(cand)
             stages.append(entry)
@@ -286,7 +297,8 @@ def _fit(demos, *, method, n_components, gamma, seed, refine, refine_samples, re
                  f"({entry['seconds']:.2f} s), reproduction SEA {entry.get('reproduction_sea_scaled', float('nan')):.4g}")
 
     # --- step 4: the guarantee is checked, not assumed -------------------------------
-    chosen = min(feasible, key=lambda c: c.reproduction_sea) if feasible else max(candidates, key=lambda c: -c.worst)
+    # With no feasible candidate, the least violating one goes to the check, which refuses it.
+    chosen = min(feasible, key=lambda c: c.reproduction_sea) if feasible else min(candidates, key=lambda c: c.worst)
     fit_s = time.perf_counter() - started
     info.update(n_components=chosen.mixture.n_components, selected=chosen.label, solver_status=chosen.status,
                 iterations=sum(int(s.get("iterations", 0)) for s in stages), solve_s=solve_s, fit_s=fit_s,
@@ -347,9 +359,9 @@ def _refine(base, z, v, learn_metric, gamma, margin, ridge, max_iter, refine_sam
         return None, entry
     entry["seconds"] += polish.seconds
     entry.update(polish_status=polish.status, polish_iterations=polish.iterations)
-    cand = _Candidate(f"joint K={k}", mixture, a, metric, _velocity_mse(mixture, a, np.zeros((k, d)), z, v),
-                      lmi_max_eigenvalue(a, metric, gamma), polish.status, result.iterations + polish.iterations)
-    entry.update(velocity_mse_scaled=cand.mse, lmi_max_eig=cand.worst)
+    cand = _Candidate(f"joint K={k}", mixture, a, metric, lmi_max_eigenvalue(a, metric, gamma),
+                      polish.status, result.iterations + polish.iterations)
+    entry["lmi_max_eig"] = cand.worst
     return cand, entry
 
 
@@ -384,12 +396,11 @@ def certified_primitive(*, mixture, a, metric, gamma, method, info, goal, length
         CertificateError: carrying the solver status and the worst eigenvalue.
     """
     worst = lmi_max_eigenvalue(a, metric, gamma)
-    eig_m = np.linalg.eigvalsh(0.5 * (metric + metric.T))
-    if not (np.isfinite(worst) and worst < 0 and eig_m.min() > 0):
+    if not (np.isfinite(worst) and worst < 0 and is_positive_definite(metric)):
         raise CertificateError(
             f"the {method} fit violates its contraction conditions: largest eigenvalue of "
-            f"A_k^T M + M A_k + gamma M is {worst:.3g} (must be < 0), smallest eigenvalue of M "
-            f"{eig_m.min():.3g}; solver status {info.get('solver_status', '?')}. The model is refused.",
+            f"A_k^T M + M A_k + gamma M is {worst:.3g} (must be < 0) or M is not positive definite; "
+            f"solver status {info.get('solver_status', '?')}. The model is refused.",
             status=str(info.get("solver_status", "?")),
             worst_eigenvalue=float(worst),
         )

@@ -108,6 +108,18 @@ def _metric_expression(lm, d: int, learn_metric: bool, zeros, eye):
     return factor @ factor.T + METRIC_FLOOR * eye(d)
 
 
+def _metric_constraints(a_list, xv: dict, pv: dict, d: int, learn_metric: bool, symbolic) -> list:
+    """All equality constraints of a problem: the smooth LMIs, and trace(M) = d when M is learned.
+
+    ``symbolic`` is ``ca.SX`` or ``ca.MX``, matching the problem's variables.
+    """
+    metric = _metric_expression(xv.get("metric_factor"), d, learn_metric, symbolic, symbolic.eye)
+    g = _contraction_constraints(a_list, metric, xv["slack"], pv["gamma"], pv["margin"], d, symbolic, symbolic.eye)
+    if learn_metric:
+        g.append(ca.trace(metric) - d)
+    return g
+
+
 @dataclasses.dataclass(frozen=True, eq=False)  # hashed by identity: solvers are cached per problem
 class BuiltProblem:
     """A CasADi NLP ready for :func:`cdsp.learn.solve.solve_problem`.
@@ -157,10 +169,7 @@ def regression_problem(n_components: int, dim: int, learn_metric: bool) -> Built
         theta = ca.vertcat(*[a_k[r, :].T for a_k in a_list])
         objective += theta.T @ gram @ theta - 2 * theta.T @ cross[:, r]
     objective += pv["ridge"] * ca.sumsqr(xv["a"])
-    metric = _metric_expression(xv.get("metric_factor"), d, learn_metric, ca.SX, ca.SX.eye)
-    g = _contraction_constraints(a_list, metric, xv["slack"], pv["gamma"], pv["margin"], d, ca.SX, ca.SX.eye)
-    if learn_metric:
-        g.append(ca.trace(metric) - d)
+    g = _metric_constraints(a_list, xv, pv, d, learn_metric, ca.SX)
     nlp = {"x": x, "p": p, "f": objective, "g": ca.vertcat(*g)}
     return BuiltProblem("regression (mixture fixed)", nlp, variables, parameters, len(g))
 
@@ -214,10 +223,7 @@ def joint_problem(n_components: int, dim: int, n_samples: int, learn_metric: boo
     for c in range(k):
         velocity = velocity + ca.repmat(expw[c] / total, d, 1) * (a_list[c] @ z)
     objective = ca.sumsqr(velocity - v) / n + pv["ridge"] * ca.sumsqr(xv["a"])
-    metric = _metric_expression(xv.get("metric_factor"), d, learn_metric, ca.MX, ca.MX.eye)
-    g = _contraction_constraints(a_list, metric, xv["slack"], pv["gamma"], pv["margin"], d, ca.MX, ca.MX.eye)
-    if learn_metric:
-        g.append(ca.trace(metric) - d)
+    g = _metric_constraints(a_list, xv, pv, d, learn_metric, ca.MX)
     nlp = {"x": x, "p": p, "f": objective, "g": ca.vertcat(*g)}
     return BuiltProblem("joint (mixture, A_k and metric)", nlp, variables, parameters, len(g))
 
