@@ -11,10 +11,12 @@ from cdsp.exceptions import (
     MetricInputError,
     ModelFileError,
     ParameterError,
+    QuaternionError,
     SolverError,
 )
 from cdsp.io import load, save
 from cdsp.learn import fit
+from cdsp.pose_demonstration import PoseDemonstration
 
 try:
     __version__ = _metadata.version("cdsp")
@@ -29,7 +31,9 @@ __all__ = [
     "MetricInputError",
     "ModelFileError",
     "ParameterError",
+    "PoseDemonstration",
     "PositionPrimitive",
+    "QuaternionError",
     "Rollout",
     "SolverError",
     "check_common_goal",

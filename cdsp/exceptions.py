@@ -103,3 +103,11 @@ class ModelFileError(CdspError):
     def __init__(self, message: str, *, path: str | os.PathLike[str]) -> None:
         super().__init__(message)
         self.path = path
+
+
+class QuaternionError(CdspError, ValueError):
+    """Quaternions are unusable: wrong shape, NaN or inf, zero, or not unit.
+
+    cdsp stores quaternions scalar first, ``(w, x, y, z)``; a norm far from 1 often means
+    the columns are in another order.
+    """

@@ -1,0 +1,7 @@
+"""``python -m cdsp.cli``."""
+
+import sys
+
+from cdsp.cli import main
+
+sys.exit(main())

@@ -1,0 +1,170 @@
+"""Pieces shared by the ``cdsp`` subcommands: exit codes, argument types, output helpers."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+EXIT_OK = 0
+EXIT_ERROR = 2
+EXIT_INTERRUPTED = 130
+
+_METHODS = ("cdsp", "seds", "gmr")
+
+# Options whose value may start with "-" (a negative coordinate), e.g. "--start -3,4".
+_VECTOR_OPTIONS = ("--start",)
+
+
+class UsageError(Exception):
+    """A command-line value that is well-formed but does not fit (reported, exit 2)."""
+
+
+def _components(text: str) -> int | str | tuple[int, ...]:
+    """K, candidates "K1,K2,..." (fit keeps the best), or 'auto' -> "bic" (K by BIC)."""
+    if text.strip().lower() in ("auto", "bic"):
+        return "bic"
+    if "," in text:
+        candidates = tuple(_positive_int(part) for part in text.split(",") if part.strip())
+        if not candidates:
+            raise argparse.ArgumentTypeError(f"expected K, K1,K2,... or auto, got {text!r}")
+        return candidates
+    return _positive_int(text)
+
+
+def _components_text(value: Any) -> str:
+    if isinstance(value, (tuple, list)):
+        return "best of " + ",".join(str(k) for k in value)
+    return str(value)
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
+    return value
+
+
+def _positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}") from None
+    if not (np.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}")
+    return value
+
+
+def _vector(text: str) -> np.ndarray:
+    parts = [part for part in text.replace(" ", "").split(",") if part]
+    try:
+        values = np.array([float(part) for part in parts])
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"expected comma-separated numbers like 1.5,-2, got {text!r}"
+        ) from None
+    if values.size not in (2, 3) or not np.all(np.isfinite(values)):
+        raise argparse.ArgumentTypeError(f"expected 2 or 3 finite numbers, got {text!r}")
+    return values
+
+
+def _name_list(text: str) -> list[str]:
+    names = [name.strip() for name in text.split(",") if name.strip()]
+    if not names:
+        raise argparse.ArgumentTypeError(f"expected comma-separated names, got {text!r}")
+    return names
+
+
+def _method_list(text: str) -> list[str]:
+    methods = _name_list(text.lower())
+    unknown = [method for method in methods if method not in _METHODS]
+    if unknown:
+        raise argparse.ArgumentTypeError(
+            f"expected methods from {','.join(_METHODS)}, got {','.join(unknown)}"
+        )
+    return list(dict.fromkeys(methods))
+
+
+def _join_vector_values(argv: list[str]) -> list[str]:
+    """Turn ``--start -3,4`` into ``--start=-3,4`` (argparse would read -3,4 as an option)."""
+    joined: list[str] = []
+    i = 0
+    while i < len(argv):
+        token = argv[i]
+        if token in _VECTOR_OPTIONS and i + 1 < len(argv) and argv[i + 1].startswith("-"):
+            joined.append(f"{token}={argv[i + 1]}")
+            i += 2
+            continue
+        joined.append(token)
+        i += 1
+    return joined
+
+
+def _training_dt(primitive: Any, info: dict[str, Any]) -> float | None:
+    """Mean sampling step of the training data, if the model records enough to know it."""
+    dt = _first(info, "mean_dt", "dt")
+    if dt is not None:
+        return float(dt)
+    n_samples, n_demos = info.get("n_samples"), info.get("n_demonstrations")
+    duration = getattr(primitive, "time_scale", None)  # the demonstrations' mean duration [s]
+    if not (n_samples and n_demos and duration) or n_samples / n_demos <= 1:
+        return None
+    return float(duration) / (n_samples / n_demos - 1)
+
+
+def _certificate(eig: float | None, method: str) -> str:
+    if eig is None:
+        return f"n/a ({method} carries no contraction certificate)"
+    verdict = "< 0: contraction certificate holds" if eig < 0 else ">= 0: NOT certified"
+    return f"{eig:.3e} ({verdict})"
+
+
+def _lmi_max_eig(primitive: Any) -> float | None:
+    try:
+        value = primitive.lmi_max_eig()
+    except (AttributeError, NotImplementedError):
+        return None
+    if value is None or not np.isfinite(value):
+        return None
+    return float(value)
+
+
+def _first(info: dict[str, Any], *keys: str) -> Any:
+    for key in keys:
+        if info.get(key) is not None:
+            return info[key]
+    return None
+
+
+def _fmt(value: Any, spec: str) -> str:
+    return "-" if value is None else f"{value:{spec}}"
+
+
+def _vec(x: np.ndarray) -> str:
+    return "(" + ", ".join(f"{value:.4g}" for value in np.asarray(x, dtype=float)) + ")"
+
+
+def _print_rows(rows: Sequence[tuple[str, Any]]) -> None:
+    width = max(len(name) for name, _ in rows)
+    for name, value in rows:
+        print(f"{name:<{width}}  {value}")
+
+
+def _progress(message: str) -> None:
+    print(message, file=sys.stderr, flush=True)
+
+
+def _one_line(exc: BaseException) -> str:
+    return " ".join(str(exc).split()) or type(exc).__name__
+
+
+def _version() -> str:
+    import cdsp
+
+    return str(getattr(cdsp, "__version__", "unknown"))

@@ -1,0 +1,119 @@
+"""``cdsp rollout``: run a saved primitive from a start position."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from cdsp.cli._common import (
+    EXIT_OK,
+    UsageError,
+    _positive_float,
+    _positive_int,
+    _print_rows,
+    _progress,
+    _training_dt,
+    _vec,
+    _vector,
+)
+
+_DEFAULT_DT = 0.01  # [s] rollout step when neither --dt nor the model says otherwise
+
+
+def register(commands: Any) -> None:
+    """Add this subcommand to the ``cdsp`` sub-parsers."""
+    rollout = commands.add_parser(
+        "rollout",
+        help="run a saved primitive from a start position",
+        description="Integrate a saved primitive with explicit Euler from a start position.",
+        epilog="A negative first coordinate works either way: --start -3,4 or --start=-3,4.",
+    )
+    rollout.add_argument("model", type=Path, help="model file written by 'cdsp fit'")
+    rollout.add_argument("--start", required=True, type=_vector, metavar="X1,X2[,X3]",
+                         help="start position, comma-separated, in the model's units")
+    rollout.add_argument("--dt", type=_positive_float, default=None,
+                         help="time step [s] (default: the training data's mean step if "
+                         f"the model records it, else {_DEFAULT_DT})")
+    length = rollout.add_mutually_exclusive_group()
+    length.add_argument("--steps", type=_positive_int, metavar="N",
+                        help="number of Euler steps")
+    length.add_argument("--until-converged", action="store_true",
+                        help="run until within the tolerance of the goal (the default)")
+    rollout.add_argument("--tol", type=_positive_float, default=None,
+                         help="convergence tolerance, model units (default: rollout's)")
+    rollout.add_argument("--max-steps", type=_positive_int, default=None, metavar="N",
+                         help="step limit with --until-converged (default: rollout's)")
+    rollout.add_argument("-o", "--output", type=Path, metavar="CSV",
+                         help="write the trajectory as CSV with columns t,x1..xd")
+    rollout.set_defaults(handler=_run_rollout)  # fmt: skip
+
+
+def _run_rollout(args: argparse.Namespace) -> int:
+    from cdsp.io import load
+    from cdsp.metrics import final_distance
+
+    primitive = load(args.model)
+    x0 = args.start
+    if x0.shape != (primitive.dim,):
+        raise UsageError(
+            f"--start: expected {primitive.dim} coordinates for this {primitive.dim}-D model, "
+            f"got {x0.size}"
+        )
+    info = dict(getattr(primitive, "info", {}) or {})
+    dt, dt_source = args.dt, ""
+    if dt is None:
+        dt, dt_source = _training_dt(primitive, info), " (the training data's mean step)"
+    if dt is None:
+        dt, dt_source = _DEFAULT_DT, " (default)"
+    dt = float(dt)
+    extra: dict[str, Any] = {}
+    if args.tol is not None:
+        extra["tol"] = args.tol
+    if args.steps is not None:
+        _progress(f"rolling out {args.steps} steps of dt {dt:g} s from {_vec(x0)} ...")
+        result = primitive.rollout(x0, dt, n_steps=args.steps, **extra)
+    else:
+        if args.max_steps is not None:
+            extra["max_steps"] = args.max_steps
+        _progress(f"rolling out from {_vec(x0)} with dt {dt:g} s until converged ...")
+        result = primitive.rollout(x0, dt, until_converged=True, **extra)
+    x = np.asarray(result.x)
+    t = np.asarray(result.t)
+    distance = final_distance(x[-1], primitive.goal) if np.all(np.isfinite(x[-1])) else np.inf
+    if args.output is not None:
+        _write_csv_atomic(args.output, t, x)
+    rows = [
+        ("steps", f"{x.shape[0] - 1} of dt {dt:g} s{dt_source}"),
+        ("duration", f"{t[-1] - t[0]:.4g} s"),
+        ("start", _vec(x[0])),
+        ("end", _vec(x[-1])),
+        ("goal", _vec(np.asarray(primitive.goal))),
+        ("final distance", f"{distance:.4g} (model units)"),
+        ("converged", "yes" if result.converged else "no"),
+    ]
+    if args.output is not None:
+        rows.append(("trajectory", str(args.output)))
+    _print_rows(rows)
+    return EXIT_OK
+
+
+def _write_csv_atomic(path: Path, t: np.ndarray, x: np.ndarray) -> None:
+    header = ",".join(["t"] + [f"x{i + 1}" for i in range(x.shape[1])])
+    directory = path.parent if str(path.parent) else Path(".")
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=directory)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as handle:
+            np.savetxt(handle, np.column_stack([t, x]), delimiter=",", header=header,
+                       comments="", fmt="%.17g")
+            handle.flush()
+            os.fsync(handle.fileno())
+        os.chmod(tmp, 0o644)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
