@@ -47,6 +47,8 @@ _REQUIRED_KEYS = ("format", "version", "kind", "model")
 # Kinds that ship with cdsp, resolved lazily (module, class name) to avoid import cycles.
 _BUILTIN_KINDS: dict[str, tuple[str, str]] = {
     "position": ("cdsp.ds", "PositionPrimitive"),
+    "orientation": ("cdsp.orientation", "OrientationPrimitive"),
+    "pose": ("cdsp.pose", "PosePrimitive"),
 }
 _KINDS: dict[str, type] = {}
 
@@ -78,6 +80,25 @@ def register_kind(kind: str, cls: type, *, replace: bool = False) -> None:
 def registered_kinds() -> dict[str, type]:
     """Return a copy of the kind -> class registry (built-in kinds included)."""
     return dict(_kinds())
+
+
+def nested_to_dict(primitive: Any) -> dict[str, Any]:
+    """``{"kind": ..., "model": primitive.to_dict()}``, for a primitive stored inside another one."""
+    return {"kind": _kind_of(primitive, Path("<nested>")), "model": primitive.to_dict()}
+
+
+def nested_from_dict(data: Any) -> Any:
+    """Inverse of :func:`nested_to_dict`.
+
+    Raises:
+        ValueError: an unknown kind or a malformed entry (:func:`load` reports it with the file).
+    """
+    if not isinstance(data, dict) or "kind" not in data or "model" not in data:
+        raise ValueError("expected a nested primitive {'kind': ..., 'model': ...}")
+    cls = _kinds().get(data["kind"])
+    if cls is None:
+        raise ValueError(f"unknown nested primitive kind {data['kind']!r}")
+    return cls.from_dict(data["model"])
 
 
 def save(primitive: Any, path: str | os.PathLike) -> Path:

@@ -1,0 +1,401 @@
+"""Orientation primitives: a contracting field in the tangent space at the goal orientation.
+
+With goal ``q*`` the state is the rotation vector ``e = 2 log(conj(q*) q)`` (the rotation from
+the goal to ``q``, in the goal's frame). The primitive learns ``edot = f(e)`` with the same
+machinery as positions (:func:`cdsp.fit` on 3-D "positions" ``e`` with goal ``0``) and
+reproduces ``q = q* exp(e / 2)``, which is unit by construction; contraction of ``f`` makes
+``e -> 0``, i.e. ``q -> q*``, from every start. Changing the goal orientation only changes
+``q*``: the learned field is kept, as for a position primitive.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+
+from cdsp import quaternion as quat
+from cdsp._arrays import readonly_copy
+from cdsp.demonstration import Demonstration
+from cdsp.exceptions import DemonstrationError, ParameterError, QuaternionError
+from cdsp.pose_demonstration import PoseDemonstration
+
+#: Default convergence tolerance of :meth:`OrientationPrimitive.rollout` [rad].
+DEFAULT_TOL = 1e-4
+
+#: A demonstration turning less than this [rad] in total counts as holding its orientation.
+STILL_ANGLE = 1e-3
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class OrientationRollout:
+    """A reproduction of orientations.
+
+    Attributes:
+        t: shape (m,) [s], from 0.
+        q: unit quaternions, shape (m, 4), or (m, p, 4) for p starts rolled out together.
+        angular_velocity: world-frame angular velocity at each state [rad/s], like ``q`` with 3.
+        goal: shape (m, 4): the goal orientation in force at each step.
+        converged: every final orientation is within ``tol`` of the final goal.
+        tol: the tolerance [rad].
+    """
+
+    t: np.ndarray
+    q: np.ndarray
+    angular_velocity: np.ndarray
+    goal: np.ndarray
+    converged: bool
+    tol: float
+
+    @property
+    def final_angle(self) -> float:
+        """Largest angle [rad] between a final orientation and the final goal."""
+        return float(np.max(quat.distance(self.q[-1], self.goal[-1])))
+
+
+def left_jacobian(e: np.ndarray) -> np.ndarray:
+    """SO(3) left Jacobian ``J(e)``, shape (..., 3, 3): ``d/dt Exp(e) Exp(e)^T = [J(e) edot]x``."""
+    e = np.asarray(e, dtype=np.float64)
+    theta = np.linalg.norm(e, axis=-1)[..., None, None]
+    skew = np.zeros(e.shape[:-1] + (3, 3))
+    skew[..., 0, 1], skew[..., 0, 2], skew[..., 1, 2] = -e[..., 2], e[..., 1], -e[..., 0]
+    skew[..., 1, 0], skew[..., 2, 0], skew[..., 2, 1] = e[..., 2], -e[..., 1], e[..., 0]
+    small = theta < 1e-6
+    safe = np.where(small, 1.0, theta)
+    # Series near 0: (1 - cos)/t^2 -> 1/2 - t^2/24, (t - sin)/t^3 -> 1/6 - t^2/120.
+    c1 = np.where(small, 0.5 - theta**2 / 24.0, (1.0 - np.cos(safe)) / safe**2)
+    c2 = np.where(small, 1.0 / 6.0 - theta**2 / 120.0, (safe - np.sin(safe)) / safe**3)
+    return np.eye(3) + c1 * skew + c2 * (skew @ skew)
+
+
+class OrientationPrimitive:
+    """``edot = f(e)``, ``e = 2 log(conj(q*) q)`` [rad], reproduced as ``q = q* exp(e/2)``.
+
+    Args:
+        field: a learned 3-D primitive with goal 0 (a :class:`cdsp.PositionPrimitive` or any
+            primitive with the same interface), in radians and seconds.
+        goal: the goal orientation ``q*``, unit, (w, x, y, z).
+        info: what produced the model (demonstrations, fit time, ...).
+    """
+
+    def __init__(self, field: Any, goal: Any, info: Mapping[str, Any] | None = None) -> None:
+        if getattr(field, "dim", None) != 3:
+            raise ParameterError(f"an orientation field must be 3-D, got dim {getattr(field, 'dim', None)}")
+        if np.any(np.asarray(field.goal) != 0.0):
+            raise ParameterError(f"an orientation field must have its equilibrium at e = 0, got {field.goal}")
+        self._field = field
+        goal = quat.check_unit(goal, "goal quaternion")
+        if goal.shape != (4,):
+            raise ParameterError(f"expected one goal quaternion of shape (4,), got {goal.shape}")
+        self._goal = readonly_copy(goal)
+        self._info = dict(info or {})
+
+    # --- read-only views -------------------------------------------------------------
+    @property
+    def goal(self) -> np.ndarray:
+        """Goal orientation, shape (4,), (w, x, y, z)."""
+        return self._goal
+
+    @property
+    def field(self) -> Any:
+        """The learned tangent-space field ``f`` (radians, seconds)."""
+        return self._field
+
+    @property
+    def method(self) -> str:
+        return self._field.method
+
+    @property
+    def certified(self) -> bool:
+        return bool(self._field.certified)
+
+    @property
+    def info(self) -> dict[str, Any]:
+        return dict(self._info)
+
+    def lmi_max_eig(self) -> float | None:
+        """The field's certificate (negative: contracting); None for uncertified methods."""
+        worst = getattr(self._field, "lmi_max_eig", None)
+        return worst() if callable(worst) else None
+
+    def with_goal(self, goal: Any) -> OrientationPrimitive:
+        """The same field around a new goal orientation."""
+        return OrientationPrimitive(self._field, goal, self._info)
+
+    # --- evaluation ------------------------------------------------------------------
+    def _quaternions(self, q: Any, name: str) -> np.ndarray:
+        try:
+            q = quat.check_unit(q, name)
+        except QuaternionError as exc:
+            raise ParameterError(str(exc)) from None
+        if q.ndim not in (1, 2):
+            raise ParameterError(f"expected {name} of shape (4,) or (n, 4), got {q.shape}")
+        return q
+
+    def tangent(self, q: Any) -> np.ndarray:
+        """``e = 2 log(conj(q*) q)`` on the shortest arc, shape (3,) or (n, 3) [rad]."""
+        q = self._quaternions(q, "q")
+        return quat.to_rotation_vector(quat.multiply(quat.conjugate(self._goal), q))
+
+    def _omega(self, e: np.ndarray, goal: np.ndarray) -> np.ndarray:
+        edot = self._field.velocity(e)
+        spatial = np.einsum("nij,nj->ni", left_jacobian(e), edot)
+        return spatial @ quat.to_matrix(goal).T
+
+    def angular_velocity(self, q: Any) -> np.ndarray:
+        """Desired world-frame angular velocity at orientation(s) ``q`` [rad/s].
+
+        ``omega = R(q*) J(e) f(e)`` with ``J`` the SO(3) left Jacobian: the exact angular
+        velocity of ``q = q* exp(e/2)`` when ``e`` moves with ``f``.
+
+        Args:
+            q: shape (4,) or (n, 4), unit.
+
+        Returns:
+            shape (3,) or (n, 3).
+        """
+        q = self._quaternions(q, "q")
+        e = np.atleast_2d(self.tangent(q))
+        out = self._omega(e, self._goal)
+        return out[0] if q.ndim == 1 else out
+
+    def rollout(
+        self,
+        q0: Any,
+        dt: float,
+        n_steps: int | None = None,
+        *,
+        until_converged: bool = False,
+        tol: float = DEFAULT_TOL,
+        max_steps: int = 200_000,
+        goal_changes: Mapping[int, Any] | None = None,
+        pushes: Mapping[int, Any] | None = None,
+    ) -> OrientationRollout:
+        """Reproduce from ``q0``: explicit Euler on ``e``, then ``q = q* exp(e/2)``.
+
+        Args:
+            q0: shape (4,), or (p, 4) for p starts rolled out together.
+            dt: step [s].
+            n_steps: number of steps; needed unless ``until_converged``.
+            until_converged: stop once every orientation is within ``tol`` of the goal.
+            tol: convergence tolerance [rad].
+            max_steps: cap for ``until_converged`` without ``n_steps``.
+            goal_changes: {step: new goal quaternion}, in force from that step on.
+            pushes: {step: world-frame rotation vector [rad]} applied to the orientation at
+                that step (a push).
+
+        Returns:
+            The :class:`OrientationRollout`; every ``q`` is unit to machine precision.
+        """
+        q = self._quaternions(q0, "q0")
+        if not (np.isfinite(dt) and dt > 0):
+            raise ParameterError(f"dt must be a positive number of seconds, got {dt}")
+        if n_steps is None and not until_converged:
+            raise ParameterError("give n_steps, or until_converged=True")
+        steps = int(max_steps if n_steps is None else n_steps)
+        if steps < 0:
+            raise ParameterError(f"n_steps must be >= 0, got {n_steps}")
+        changes = {int(k): self._quaternions(v, f"goal_changes[{k}]") for k, v in (goal_changes or {}).items()}
+        kicks = {int(k): np.asarray(v, dtype=np.float64) for k, v in (pushes or {}).items()}
+        for step, value in kicks.items():
+            if value.shape != (3,) or not np.all(np.isfinite(value)):
+                raise ParameterError(f"pushes[{step}] must be a finite rotation vector of shape (3,), got {value.shape}")
+        last_event = max((*changes, *kicks), default=-1)
+        single = q.ndim == 1
+        goal = self._goal
+        e = np.atleast_2d(quat.to_rotation_vector(quat.multiply(quat.conjugate(goal), q)))
+        es, goals = [e], [goal]
+        i = 0
+        while i < steps:
+            if i in changes or i in kicks:
+                current = quat.multiply(goal, quat.exp(0.5 * e))
+                if i in kicks:
+                    current = quat.multiply(quat.from_rotation_vector(kicks[i]), current)
+                if i in changes:
+                    goal = changes[i]
+                    goals[-1] = goal
+                e = quat.to_rotation_vector(quat.multiply(quat.conjugate(goal), current))
+                es[-1] = e
+            if until_converged and i > last_event and np.linalg.norm(e, axis=1).max() <= tol:
+                break
+            e = e + dt * self._field.velocity(e)
+            if not np.all(np.isfinite(e)):
+                break
+            es.append(e)
+            goals.append(goal)
+            i += 1
+        e_all = np.array(es)
+        goal_all = np.array(goals)
+        q_all = quat.multiply(goal_all[:, None, :], quat.exp(0.5 * e_all))
+        q_all /= np.linalg.norm(q_all, axis=-1, keepdims=True)
+        omega = np.stack([self._omega(e_i, g) for e_i, g in zip(e_all, goal_all)])
+        final = quat.distance(q_all[-1], goal_all[-1][None, :])
+        converged = bool(np.all(np.isfinite(e_all[-1])) and np.max(final) <= tol)
+        return OrientationRollout(
+            t=readonly_copy(dt * np.arange(len(e_all))),
+            q=readonly_copy(q_all[:, 0] if single else q_all),
+            angular_velocity=readonly_copy(omega[:, 0] if single else omega),
+            goal=readonly_copy(goal_all),
+            converged=converged,
+            tol=float(tol),
+        )
+
+    # --- serialisation ---------------------------------------------------------------
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-able description; see :func:`cdsp.io.save` (kind ``"orientation"``)."""
+        from cdsp.io import nested_to_dict, to_jsonable
+
+        return {"goal": self._goal.tolist(), "field": nested_to_dict(self._field), "info": to_jsonable(self._info, "info")}
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> OrientationPrimitive:
+        """Inverse of :meth:`to_dict` (the field re-checks its certificate)."""
+        from cdsp.io import nested_from_dict
+
+        try:
+            return cls(nested_from_dict(data["field"]), np.asarray(data["goal"], dtype=np.float64), data.get("info"))
+        except QuaternionError as exc:
+            raise ValueError(str(exc)) from None
+
+    def __repr__(self) -> str:
+        return f"OrientationPrimitive(goal={np.round(self._goal, 4).tolist()}, field={self._field!r})"
+
+
+def tangent_demonstrations(demos: Sequence[PoseDemonstration], goals: np.ndarray) -> list[Demonstration]:
+    """The orientation part of pose demonstrations as 3-D demonstrations of ``e`` with goal 0.
+
+    Args:
+        demos: pose demonstrations.
+        goals: shape (4,) (one goal for all) or (len(demos), 4): the orientation each
+            demonstration is expressed relative to, ``e = 2 log(conj(goal) q)``.
+
+    ``e`` is computed along each sign-continuous motion without wrapping at the half-turn
+    (the angle may exceed pi), so a motion that turns through more than pi from the goal
+    stays a continuous curve.
+    """
+    goals = np.broadcast_to(np.asarray(goals, dtype=np.float64), (len(demos), 4))
+    out = []
+    for i, (demo, goal) in enumerate(zip(demos, goals)):
+        relative = quat.make_continuous(quat.multiply(quat.conjugate(goal), demo.quaternion))
+        if relative[-1, 0] < 0:
+            relative = -relative
+        u = relative[:, 1:]
+        s = np.linalg.norm(u, axis=1)
+        angle = 2.0 * np.arctan2(s, relative[:, 0])
+        scale = np.where(s < 1e-12, 2.0 / np.maximum(relative[:, 0], 1e-12), angle / np.maximum(s, 1e-300))
+        e = scale[:, None] * u
+        try:
+            out.append(Demonstration.from_positions(demo.t, e, goal=np.zeros(3), label=demo.label or f"demonstration {i}"))
+        except DemonstrationError as exc:
+            raise DemonstrationError(f"orientation of {exc}", index=i) from None
+    return out
+
+
+def holds_orientation(demos: Sequence[PoseDemonstration], goals: np.ndarray) -> bool:
+    """True when no demonstration turns more than :data:`STILL_ANGLE` away from its goal."""
+    goals = np.broadcast_to(goals, (len(demos), 4))
+    return all(np.max(quat.distance(d.quaternion, g[None, :])) < STILL_ANGLE for d, g in zip(demos, goals))
+
+
+def fit_orientation(
+    demos: Sequence[PoseDemonstration] | PoseDemonstration,
+    *,
+    align_goals: bool = False,
+    angle_tol: float = 1e-6,
+    verbose: bool = False,
+    **fit_options: Any,
+) -> OrientationPrimitive:
+    """Learn an orientation primitive from pose demonstrations that end at one orientation.
+
+    Args:
+        demos: pose demonstrations (their positions are ignored here).
+        align_goals: accept demonstrations that end at different orientations: each is
+            learned relative to its own final orientation (the same as rotating it, in the
+            world frame, onto the mean final orientation, which becomes the model's goal).
+        angle_tol: accepted spread of the final orientations [rad] without ``align_goals``.
+        verbose: print the solver's output.
+        **fit_options: passed to :func:`cdsp.fit` (method, n_components, gamma, seed, ...).
+
+    Returns:
+        The primitive; its field passed :func:`cdsp.fit`'s contraction check.
+
+    Raises:
+        DemonstrationError: bad demonstrations, different final orientations, or
+            demonstrations that hold one orientation (use :func:`hold_orientation`).
+        CertificateError, SolverError: as :func:`cdsp.fit`.
+    """
+    from cdsp.learn import fit
+
+    demos = [demos] if isinstance(demos, PoseDemonstration) else list(demos)
+    goal, goals = common_orientation(demos, align_goals, angle_tol)
+    if holds_orientation(demos, goals):
+        raise DemonstrationError(
+            f"the demonstrations hold one orientation (every sample within {STILL_ANGLE:g} rad of the goal): "
+            "there is no orientation motion to learn; use cdsp.orientation.hold_orientation(goal) instead"
+        )
+    field = fit(tangent_demonstrations(demos, goals), verbose=verbose, **fit_options)
+    spread = float(np.max(quat.distance(goals, goal[None, :])))
+    info = {
+        "n_demonstrations": len(demos),
+        "n_samples": int(sum(d.n_samples for d in demos)),
+        "goal_spread_rad": spread,
+        "aligned_goals": bool(align_goals),
+    }
+    return OrientationPrimitive(field, goal, info)
+
+
+def hold_orientation(goal: Any, rate: float = 2.0) -> OrientationPrimitive:
+    """A primitive that turns straight back to ``goal``: ``edot = -rate e`` (contracting, M = I).
+
+    For tasks whose demonstrations keep one orientation (for example a pen held vertical).
+
+    Args:
+        goal: unit quaternion (w, x, y, z).
+        rate: convergence rate [1/s].
+    """
+    from cdsp.ds import PositionPrimitive
+    from cdsp.gmm import GaussianMixture
+
+    if not (np.isfinite(rate) and rate > 0):
+        raise ParameterError(f"rate must be positive, got {rate}")
+    mixture = GaussianMixture(priors=np.ones(1), means=np.zeros((1, 3)), covariances=np.eye(3)[None])
+    field = PositionPrimitive(
+        goal=np.zeros(3), length_scale=1.0, time_scale=1.0, mixture=mixture, a=-rate * np.eye(3)[None],
+        metric=np.eye(3), gamma=rate, method="cdsp", info={"stage": "hold", "rate": rate},
+    )
+    return OrientationPrimitive(field, goal, {"hold": True})
+
+
+def common_orientation(
+    demos: list[PoseDemonstration], align: bool, angle_tol: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """The model's goal orientation and the one each demonstration is learned relative to.
+
+    Returns:
+        ``(goal (4,), goals (n, 4))``: without ``align`` every demonstration's final
+        orientation must be within ``angle_tol`` of the first one's (then ``goals`` repeats
+        ``goal``); with ``align`` ``goal`` is the mean final orientation and ``goals`` the
+        demonstrations' own.
+    """
+    from cdsp.pose_demonstration import mean_quaternion
+
+    if not demos:
+        raise DemonstrationError("expected at least one pose demonstration, got none")
+    for i, demo in enumerate(demos):
+        if not isinstance(demo, PoseDemonstration):
+            raise DemonstrationError(f"demonstration {i}: expected a PoseDemonstration, got {type(demo).__name__}", index=i)
+    finals = np.stack([d.goal_quaternion for d in demos])
+    if align:
+        return mean_quaternion(finals), finals
+    angles = quat.distance(finals, finals[0][None, :])
+    worst = int(np.argmax(angles))
+    if angles[worst] > angle_tol:
+        raise DemonstrationError(
+            f"demonstrations end at different orientations: demonstration {worst} ends "
+            f"{angles[worst]:.3g} rad from demonstration 0 (tolerance {angle_tol:g} rad); "
+            "pass align_goals=True to learn each relative to its own final orientation",
+            index=worst,
+        )
+    return finals[0], np.broadcast_to(finals[0], finals.shape)

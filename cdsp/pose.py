@@ -1,0 +1,272 @@
+"""Pose primitives: a position primitive and an orientation primitive on one clock."""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+
+from cdsp import quaternion as quat
+from cdsp._arrays import readonly_copy
+from cdsp.demonstration import check_common_goal
+from cdsp.exceptions import ParameterError
+from cdsp.orientation import (
+    DEFAULT_TOL,
+    OrientationPrimitive,
+    common_orientation,
+    fit_orientation,
+    hold_orientation,
+    holds_orientation,
+)
+from cdsp.pose_demonstration import PoseDemonstration
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class PoseRollout:
+    """A reproduction of poses (one start).
+
+    Attributes:
+        t: shape (m,) [s], from 0.
+        position: shape (m, 3) [data units].
+        quaternion: shape (m, 4), unit.
+        linear_velocity: shape (m, 3) [data units / s].
+        angular_velocity: shape (m, 3), world frame [rad/s].
+        goal_position: shape (m, 3), the goal in force at each step.
+        goal_quaternion: shape (m, 4).
+        converged: both parts are within their tolerances of the final goal.
+    """
+
+    t: np.ndarray
+    position: np.ndarray
+    quaternion: np.ndarray
+    linear_velocity: np.ndarray
+    angular_velocity: np.ndarray
+    goal_position: np.ndarray
+    goal_quaternion: np.ndarray
+    converged: bool
+
+    @property
+    def final_distance(self) -> float:
+        """Distance of the final position to the final goal [data units]."""
+        return float(np.linalg.norm(self.position[-1] - self.goal_position[-1]))
+
+    @property
+    def final_angle(self) -> float:
+        """Angle between the final orientation and the final goal [rad]."""
+        return float(quat.distance(self.quaternion[-1], self.goal_quaternion[-1]))
+
+
+class PosePrimitive:
+    """``xdot = f_x(x)`` and ``edot = f_e(e)`` side by side; each contracts to its goal.
+
+    Args:
+        position: a 3-D position primitive (:class:`cdsp.PositionPrimitive` or the same interface).
+        orientation: an :class:`~cdsp.orientation.OrientationPrimitive`.
+        info: what produced the model.
+    """
+
+    def __init__(self, position: Any, orientation: OrientationPrimitive, info: Mapping[str, Any] | None = None) -> None:
+        if getattr(position, "dim", None) != 3:
+            raise ParameterError(f"a pose primitive needs a 3-D position primitive, got dim {getattr(position, 'dim', None)}")
+        if not isinstance(orientation, OrientationPrimitive):
+            raise ParameterError(f"expected an OrientationPrimitive, got {type(orientation).__name__}")
+        self._position = position
+        self._orientation = orientation
+        self._info = dict(info or {})
+
+    @property
+    def position(self) -> Any:
+        """The position primitive."""
+        return self._position
+
+    @property
+    def orientation(self) -> OrientationPrimitive:
+        """The orientation primitive."""
+        return self._orientation
+
+    @property
+    def goal_position(self) -> np.ndarray:
+        """shape (3,)."""
+        return self._position.goal
+
+    @property
+    def goal_quaternion(self) -> np.ndarray:
+        """shape (4,), (w, x, y, z)."""
+        return self._orientation.goal
+
+    @property
+    def method(self) -> str:
+        return self._position.method
+
+    @property
+    def certified(self) -> bool:
+        return bool(self._position.certified and self._orientation.certified)
+
+    @property
+    def info(self) -> dict[str, Any]:
+        return dict(self._info)
+
+    def lmi_max_eig(self) -> float | None:
+        """The worse of the two parts' certificates (negative: both contract)."""
+        values = [part.lmi_max_eig() for part in (self._position, self._orientation)]
+        return None if any(v is None for v in values) else float(max(values))
+
+    def with_goal(self, position: Any | None = None, quaternion: Any | None = None) -> PosePrimitive:
+        """The same primitive with a new goal position and/or orientation."""
+        moved = self._position if position is None else self._position.with_goal(position)
+        turned = self._orientation if quaternion is None else self._orientation.with_goal(quaternion)
+        return PosePrimitive(moved, turned, self._info)
+
+    def twist(self, position: Any, quaternion: Any) -> tuple[np.ndarray, np.ndarray]:
+        """Desired linear and world-frame angular velocity at a pose.
+
+        Args:
+            position: shape (3,) [data units].
+            quaternion: shape (4,), unit (w, x, y, z).
+
+        Returns:
+            ``(v (3,) [data units / s], omega (3,) [rad/s])``.
+        """
+        return self._position.velocity(position), self._orientation.angular_velocity(quaternion)
+
+    def rollout(
+        self,
+        position0: Any,
+        quaternion0: Any,
+        dt: float,
+        n_steps: int | None = None,
+        *,
+        until_converged: bool = False,
+        tol: float | None = None,
+        angle_tol: float = DEFAULT_TOL,
+        max_steps: int = 200_000,
+        goal_changes: Mapping[int, tuple[Any | None, Any | None]] | None = None,
+        pushes: Mapping[int, tuple[Any | None, Any | None]] | None = None,
+    ) -> PoseRollout:
+        """Reproduce from a start pose on one clock.
+
+        Args:
+            position0: shape (3,).
+            quaternion0: shape (4,).
+            dt: step [s].
+            n_steps: number of steps; needed unless ``until_converged``.
+            until_converged: run until both parts are within their tolerances (both parts
+                then have the same length: the one that converged first stays at its goal).
+            tol: position tolerance [data units] (default: the position primitive's).
+            angle_tol: orientation tolerance [rad].
+            max_steps: cap for ``until_converged``.
+            goal_changes: {step: (position or None, quaternion or None)}.
+            pushes: {step: (displacement or None, world rotation vector or None)}.
+        """
+        changes = dict(goal_changes or {})
+        kicks = dict(pushes or {})
+        for name, events in (("goal_changes", changes), ("pushes", kicks)):
+            for step, value in events.items():
+                if not (isinstance(value, (tuple, list)) and len(value) == 2):
+                    raise ParameterError(f"{name}[{step}] must be a pair (position part, orientation part), either may be None")
+        options = {"until_converged": until_converged, "max_steps": max_steps}
+        position_options = dict(options) if tol is None else dict(options, tol=tol)
+        moved = self._position.rollout(
+            position0, dt, n_steps, **position_options,
+            goal_changes={k: v[0] for k, v in changes.items() if v[0] is not None},
+            pushes={k: v[0] for k, v in kicks.items() if v[0] is not None},
+        )
+        turned = self._orientation.rollout(
+            quaternion0, dt, n_steps, tol=angle_tol, **options,
+            goal_changes={k: v[1] for k, v in changes.items() if v[1] is not None},
+            pushes={k: v[1] for k, v in kicks.items() if v[1] is not None},
+        )
+        m = max(len(moved.t), len(turned.t))
+
+        def hold(array: np.ndarray) -> np.ndarray:  # the part that converged first rests at its goal
+            return np.concatenate([array, np.repeat(array[-1:], m - len(array), axis=0)])
+
+        x = hold(moved.x)
+        position_goal = hold(moved.goal)
+        # Explicit Euler: x[i+1] - x[i] = dt f(x[i]) exactly, with the goal in force at step i.
+        v = np.zeros_like(x)
+        v[: len(moved.t) - 1] = np.diff(moved.x, axis=0) / dt
+        omega = hold(turned.angular_velocity)
+        if len(turned.t) < m:
+            omega[len(turned.t):] = 0.0
+        return PoseRollout(
+            t=readonly_copy(dt * np.arange(m)),
+            position=readonly_copy(x),
+            quaternion=readonly_copy(hold(turned.q)),
+            linear_velocity=readonly_copy(v),
+            angular_velocity=readonly_copy(omega),
+            goal_position=readonly_copy(position_goal),
+            goal_quaternion=readonly_copy(hold(turned.goal)),
+            converged=bool(moved.converged and turned.converged),
+        )
+
+    # --- serialisation ---------------------------------------------------------------
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-able description; see :func:`cdsp.io.save` (kind ``"pose"``)."""
+        from cdsp.io import nested_to_dict, to_jsonable
+
+        return {
+            "position": nested_to_dict(self._position),
+            "orientation": self._orientation.to_dict(),
+            "info": to_jsonable(self._info, "info"),
+        }
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> PosePrimitive:
+        """Inverse of :meth:`to_dict` (both parts re-check their certificates)."""
+        from cdsp.io import nested_from_dict
+
+        return cls(nested_from_dict(data["position"]), OrientationPrimitive.from_dict(data["orientation"]), data.get("info"))
+
+    def __repr__(self) -> str:
+        return f"PosePrimitive(position={self._position!r}, orientation={self._orientation!r})"
+
+
+def fit_pose(
+    demos: Sequence[PoseDemonstration] | PoseDemonstration,
+    *,
+    align_goals: bool = False,
+    angle_tol: float = 1e-6,
+    hold_rate: float = 2.0,
+    verbose: bool = False,
+    **fit_options: Any,
+) -> PosePrimitive:
+    """Learn a pose primitive: :func:`cdsp.fit` on the positions, :func:`fit_orientation` on the orientations.
+
+    Args:
+        demos: pose demonstrations on their own clocks, ending at one goal pose.
+        align_goals: accept demonstrations whose final poses differ: positions are translated
+            onto the mean goal, orientations learned relative to their own final orientation
+            (the model's goal orientation is the mean).
+        angle_tol: accepted spread of the final orientations [rad] without ``align_goals``.
+        hold_rate: when the demonstrations keep one orientation, the orientation part is
+            :func:`~cdsp.orientation.hold_orientation` with this rate [1/s].
+        verbose: print the solvers' output.
+        **fit_options: passed to both fits (method, n_components, gamma, seed, ...).
+
+    Returns:
+        The pose primitive; both parts passed their contraction checks.
+    """
+    from cdsp.learn import fit
+
+    demos = [demos] if isinstance(demos, PoseDemonstration) else list(demos)
+    tic = time.perf_counter()
+    goal, goals = common_orientation(demos, align_goals, angle_tol)
+    positions = check_common_goal([d.position_demonstration() for d in demos], align=align_goals)
+    position = fit(positions, verbose=verbose, **fit_options)
+    if holds_orientation(demos, goals):
+        orientation = hold_orientation(goal, hold_rate)
+    else:
+        orientation = fit_orientation(demos, align_goals=align_goals, angle_tol=angle_tol, verbose=verbose, **fit_options)
+    info = {
+        "n_demonstrations": len(demos),
+        "n_samples": int(sum(d.n_samples for d in demos)),
+        "mean_dt": float(np.mean([d.mean_dt for d in demos])),
+        "fit_s": time.perf_counter() - tic,
+        "aligned_goals": bool(align_goals),
+        "orientation_goal_spread_rad": float(np.max(quat.distance(goals, goal[None, :]))),
+    }
+    return PosePrimitive(position, orientation, info)
