@@ -1,0 +1,275 @@
+"""The synthetic orientation benchmark: cdsp against the Cartesian quaternion DMP.
+
+For each of the 50 fixed-seed motions of :mod:`cdsp.datasets.synthetic_orientation`:
+
+- cdsp learns one orientation primitive from the motion's demonstrations;
+- the DMP (``movement-primitives``) imitates one trajectory, so it is fitted on the mean
+  demonstration (the demonstrations averaged sample by sample in the tangent space at the
+  goal), the natural way to give a one-trajectory method several demonstrations.
+
+Both reproduce each demonstration from its start on the demonstration's clock, and both
+start from 20 perturbed orientations (the mean start turned by 0.2-0.5 rad about a random
+axis), scored against the mean demonstration. Metrics (``shared/DESIGN.md`` section 3):
+mean log quaternion error ``2 |log(q1 conj(q2))|`` over the time-aligned samples, the final
+orientation error after three times the motion's duration, the largest ``| |q| - 1 |``,
+and the fit time. cdsp is also run from 100 random orientations until it converges.
+"""
+
+from __future__ import annotations
+
+import datetime
+import os
+import platform
+import statistics
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from cdsp import quaternion as quat
+
+METHODS = ("cdsp", "dmp")
+N_PERTURBED = 20
+N_RANDOM = 100
+FINAL_HORIZON = 3  # final error after this many times the motion's duration
+CONVERGENCE_TOL = 1e-3  # [rad]
+FIGURE_MOTIONS = 4
+
+
+def mean_demonstration(demos: Sequence[Any], goal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Sample-by-sample mean of demonstrations in the tangent space at ``goal``: ``(t (n,), q (n, 4))``."""
+    from cdsp.orientation import tangent_demonstrations
+
+    e = np.mean([d.x for d in tangent_demonstrations(demos, goal)], axis=0)
+    t = np.mean([d.t - d.t[0] for d in demos], axis=0)
+    return t, quat.multiply(goal, quat.exp(0.5 * e))
+
+
+def perturbed_starts(start: np.ndarray, n: int, rng: np.random.Generator) -> np.ndarray:
+    """``n`` orientations: ``start`` turned by 0.2-0.5 rad about random axes (world frame)."""
+    axes = rng.normal(size=(n, 3))
+    axes /= np.linalg.norm(axes, axis=1, keepdims=True)
+    angles = rng.uniform(0.2, 0.5, size=(n, 1))
+    return quat.multiply(quat.from_rotation_vector(axes * angles), start)
+
+
+def run_task(index: int, method: str, fit_options: dict[str, Any]) -> dict[str, Any]:
+    """Fit and score one method on one motion; returns the record (with figure data for the first motions)."""
+    from cdsp.datasets.synthetic_orientation import synthetic_orientation_motions
+
+    motion = synthetic_orientation_motions()[index]
+    demos = list(motion.demos)
+    goal = motion.goal
+    t_mean, q_mean = mean_demonstration(demos, goal)
+    rng = np.random.default_rng(1000 + index)
+    starts = perturbed_starts(q_mean[0], N_PERTURBED, rng)
+    n_mean = len(t_mean)
+    dt_mean = float(t_mean[1])
+
+    if method == "cdsp":
+        from cdsp.orientation import fit_orientation
+
+        tic = time.perf_counter()
+        primitive = fit_orientation(demos, **fit_options)
+        fit_s = time.perf_counter() - tic
+
+        def reproduce(q0: np.ndarray, dt: float, n: int) -> np.ndarray:
+            return primitive.rollout(q0, dt, n_steps=n - 1).q
+    elif method == "dmp":
+        from cdsp.bench.dmp import fit_dmp, run_dmp
+
+        dmp, fit_s = fit_dmp(t_mean, np.zeros((n_mean, 3)), q_mean)
+
+        def reproduce(q0: np.ndarray, dt: float, n: int) -> np.ndarray:
+            dmp.dt_ = dt  # the test demonstration's clock
+            return run_dmp(dmp, np.zeros(3), q0, np.zeros(3), goal, n)[1]
+    else:
+        raise ValueError(f"expected a method from {METHODS}, got {method!r}")
+
+    demo_err, demo_final, norm_err, first = [], [], [], None
+    for demo in demos:
+        n, dt = demo.n_samples, demo.mean_dt
+        q = reproduce(demo.start_quaternion, dt, FINAL_HORIZON * n)
+        demo_err.append(float(np.mean(quat.distance(q[:n], demo.quaternion))))
+        demo_final.append(float(quat.distance(q[-1], goal)))
+        norm_err.append(float(np.max(np.abs(np.linalg.norm(q, axis=1) - 1.0))))
+        if first is None:
+            first = q[:n]
+    pert_err, pert_final = [], []
+    for q0 in starts:
+        q = reproduce(q0, dt_mean, FINAL_HORIZON * n_mean)
+        pert_err.append(float(np.mean(quat.distance(q[:n_mean], q_mean))))
+        pert_final.append(float(quat.distance(q[-1], goal)))
+        norm_err.append(float(np.max(np.abs(np.linalg.norm(q, axis=1) - 1.0))))
+    random_converged = None
+    if method == "cdsp":
+        q0 = quat.check_unit(rng.normal(size=(N_RANDOM, 4)), normalize=True)
+        result = primitive.rollout(q0, dt_mean, until_converged=True, tol=CONVERGENCE_TOL / 10, max_steps=200_000)
+        finals = quat.distance(result.q[-1], goal[None, :])
+        random_converged = int(np.sum(finals < CONVERGENCE_TOL))
+        norm_err.append(float(np.max(np.abs(np.linalg.norm(result.q, axis=-1) - 1.0))))
+    record = {
+        "motion": motion.name,
+        "method": method,
+        "non_monotone": motion.non_monotone,
+        "fit_s": fit_s,
+        "demo_err": float(np.mean(demo_err)),
+        "demo_final_max": float(np.max(demo_final)),
+        "perturbed_err": float(np.mean(pert_err)),
+        "perturbed_final_max": float(np.max(pert_final)),
+        "unit_norm_err_max": float(np.max(norm_err)),
+        "random_converged": random_converged,
+        "converged": bool(max(np.max(demo_final), np.max(pert_final)) < CONVERGENCE_TOL
+                          and (random_converged in (None, N_RANDOM))),
+    }  # fmt: skip
+    if index < FIGURE_MOTIONS:
+        record["_figure"] = {"t": demos[0].t - demos[0].t[0], "q": first, "demos": [(d.t - d.t[0], d.quaternion) for d in demos]}
+    return record
+
+
+def summarize(records: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """Per-method means/medians and the cdsp / dmp ratios."""
+    summary: dict[str, Any] = {}
+    for method in METHODS:
+        rows = [r for r in records if r["method"] == method and "error" not in r]
+        if not rows:
+            continue
+        summary[method] = {
+            "n_motions": len(rows),
+            "demo_err_mean": float(np.mean([r["demo_err"] for r in rows])),
+            "perturbed_err_mean": float(np.mean([r["perturbed_err"] for r in rows])),
+            "demo_final_max": float(np.max([r["demo_final_max"] for r in rows])),
+            "perturbed_final_max": float(np.max([r["perturbed_final_max"] for r in rows])),
+            "unit_norm_err_max": float(np.max([r["unit_norm_err_max"] for r in rows])),
+            "fit_s_median": float(statistics.median(r["fit_s"] for r in rows)),
+            "fit_s_max": float(max(r["fit_s"] for r in rows)),
+            "converged": int(sum(r["converged"] for r in rows)),
+        }
+    if "cdsp" in summary and "dmp" in summary:
+        c, d = summary["cdsp"], summary["dmp"]
+        summary["ratios_cdsp_over_dmp"] = {
+            "demo_err": c["demo_err_mean"] / d["demo_err_mean"],
+            "perturbed_err": c["perturbed_err_mean"] / d["perturbed_err_mean"],
+            "fit_s_median": c["fit_s_median"] / d["fit_s_median"],
+        }
+    return summary
+
+
+def format_table(summary: dict[str, Any]) -> str:
+    """A plain-text table of the summary."""
+    lines = ["method  demo err [rad]  perturbed err [rad]  final max [rad]  |q|-1 max  fit s (median)  converged"]
+    for method in METHODS:
+        if method in summary:
+            s = summary[method]
+            final = max(s["demo_final_max"], s["perturbed_final_max"])
+            lines.append(
+                f"{method:<6}  {s['demo_err_mean']:14.4f}  {s['perturbed_err_mean']:19.4f}  {final:15.2e}  "
+                f"{s['unit_norm_err_max']:9.1e}  {s['fit_s_median']:14.3f}  {s['converged']}/{s['n_motions']}"
+            )
+    if "ratios_cdsp_over_dmp" in summary:
+        r = summary["ratios_cdsp_over_dmp"]
+        lines.append(f"cdsp/dmp: demo err {r['demo_err']:.2f}x, perturbed err {r['perturbed_err']:.2f}x, fit time {r['fit_s_median']:.2f}x")
+    return "\n".join(lines)
+
+
+def run_orientation_benchmark(
+    *,
+    motions: Sequence[int] | None = None,
+    methods: Sequence[str] = METHODS,
+    out_dir: str | os.PathLike | None = None,
+    jobs: int = 2,
+    fit_options: dict[str, Any] | None = None,
+    figures: bool = True,
+    progress: bool = True,
+) -> dict[str, Any]:
+    """Run the benchmark; with ``out_dir`` write results.json, quaternions.png and errors.png.
+
+    Args:
+        motions: indices of the motions to run (default all 50).
+        methods: from :data:`METHODS`.
+        out_dir: output folder (created); None writes nothing.
+        jobs: worker processes.
+        fit_options: keyword arguments for :func:`cdsp.orientation.fit_orientation`.
+        figures: draw the figures (with ``out_dir``).
+        progress: progress bar on stderr.
+    """
+    from cdsp.bench.runner import run_tasks
+    from cdsp.datasets.synthetic_orientation import N_MOTIONS
+    from cdsp.io import strict_jsonable, write_json_atomic
+
+    unknown = [m for m in methods if m not in METHODS]
+    if unknown:
+        raise ValueError(f"expected methods from {METHODS}, got {unknown}")
+    indices = list(range(N_MOTIONS)) if motions is None else [int(i) for i in motions]
+    bad = [i for i in indices if not 0 <= i < N_MOTIONS]
+    if bad:
+        raise ValueError(f"motion indices must be in 0..{N_MOTIONS - 1}, got {bad}")
+    out = Path(out_dir) if out_dir is not None else None
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+    started = datetime.datetime.now(datetime.timezone.utc)
+    tic = time.perf_counter()
+    tasks = [(i, m, dict(fit_options or {})) for i in indices for m in methods]
+    results = run_tasks(run_task, tasks, jobs=jobs, progress=progress, desc="orientation",
+                        describe=lambda r: f"{r['motion']} {r['method']}: demo err {r['demo_err']:.4f}, perturbed {r['perturbed_err']:.4f}, fit {r['fit_s']:.2f} s")  # fmt: skip
+    records, figure_data = [], {}
+    for (index, method, _), result in zip(tasks, results):
+        if isinstance(result, BaseException):
+            records.append({"motion": f"motion_{index:02d}", "method": method, "error": f"{type(result).__name__}: {result}", "converged": False})
+            continue
+        figure = result.pop("_figure", None)
+        if figure is not None:
+            figure_data[(index, method)] = figure
+        records.append(result)
+    document = strict_jsonable({
+        "benchmark": "orientation",
+        "config": {
+            "motions": indices, "methods": list(methods), "jobs": jobs, "fit_options": dict(fit_options or {}),
+            "n_perturbed": N_PERTURBED, "n_random": N_RANDOM, "final_horizon": FINAL_HORIZON,
+            "started": started.isoformat(timespec="seconds"), "python": platform.python_version(),
+            "machine": platform.machine(), "cpus": os.cpu_count(),
+        },
+        "results": records,
+        "summary": summarize(records),
+        "wall_s": time.perf_counter() - tic,
+    })  # fmt: skip
+    if out is not None:
+        write_json_atomic(document, out / "results.json")
+        if figures:
+            from cdsp.bench.pose_figures import plot_error_distributions, plot_quaternion_panels
+
+            plot_quaternion_panels(figure_data, out / "quaternions.png")
+            plot_error_distributions(records, ("demo_err", "perturbed_err"), out / "errors.png")
+    return document
+
+
+def register(suites: Any) -> None:
+    """Add ``cdsp bench orientation`` to the bench suites."""
+    parser = suites.add_parser(
+        "orientation", help="synthetic orientation benchmark against the Cartesian DMP",
+        description="Learn 50 synthetic orientation motions with cdsp and the Cartesian quaternion DMP "
+        "(movement-primitives), reproduce from the demonstrations' starts and from 20 perturbed starts; "
+        "write DIR/results.json, DIR/quaternions.png and DIR/errors.png.",
+    )  # fmt: skip
+    parser.add_argument("--out", type=Path, default=Path("bench_orientation"), metavar="DIR", help="output folder")
+    parser.add_argument("--motions", type=int, default=None, metavar="N", help="run only the first N motions")
+    parser.add_argument("--jobs", type=int, default=2, metavar="N", help="worker processes (default 2)")
+    parser.add_argument("--no-figures", action="store_true", help="write results.json only")
+    parser.add_argument("-q", "--quiet", action="store_true", help="no progress output")
+    parser.set_defaults(handler=_run_cli)
+
+
+def _run_cli(args: Any) -> int:
+    from cdsp.cli._common import UsageError
+
+    if args.jobs < 1 or (args.motions is not None and args.motions < 1):
+        raise UsageError("--jobs and --motions must be positive")
+    motions = None if args.motions is None else range(min(args.motions, 50))
+    document = run_orientation_benchmark(motions=motions, out_dir=args.out, jobs=args.jobs,
+                                         figures=not args.no_figures, progress=not args.quiet)  # fmt: skip
+    print(f"orientation benchmark, {len(document['config']['motions'])} motion(s), {document['wall_s']:.1f} s")
+    print(format_table(document["summary"]))
+    print(f"wrote {args.out / 'results.json'}")
+    return 0
