@@ -19,7 +19,7 @@ from cdsp.cli._common import (
 
 #: Benchmark modules that add their own suite: each has ``register(suites)``, which adds a
 #: sub-parser of ``cdsp bench`` and sets its ``handler``.
-SUITE_MODULES: tuple[str, ...] = ("cdsp.bench.orientation", "cdsp.bench.robottasks")
+SUITE_MODULES: tuple[str, ...] = ("cdsp.bench.orientation", "cdsp.bench.robottasks", "cdsp.bench.intent")
 
 
 def register(commands: Any) -> None:
