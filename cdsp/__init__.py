@@ -12,6 +12,7 @@ from cdsp.exceptions import (
     ModelFileError,
     ParameterError,
     QuaternionError,
+    RecordingError,
     SolverError,
 )
 from cdsp.io import load, save
@@ -34,6 +35,7 @@ __all__ = [
     "PoseDemonstration",
     "PositionPrimitive",
     "QuaternionError",
+    "RecordingError",
     "Rollout",
     "SolverError",
     "check_common_goal",

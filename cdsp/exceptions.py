@@ -111,3 +111,33 @@ class QuaternionError(CdspError, ValueError):
     cdsp stores quaternions scalar first, ``(w, x, y, z)``; a norm far from 1 often means
     the columns are in another order.
     """
+
+
+class RegionWarning(UserWarning):
+    """A state-dependent primitive's state left the region where its certificate was verified.
+
+    Outside its certified region a ``cdsp-sd`` model still has a field, but no guarantee:
+    convergence there is not certified.
+    """
+
+
+class RecordingError(DemonstrationError):
+    """A recording file (CSV, NumPy, ROS bag) cannot be turned into demonstrations.
+
+    Raised by :mod:`cdsp.recordings` for missing or unreadable files, undeclared or
+    inconsistent column layouts, wrong column counts, NaN rows, time that runs backwards,
+    non-unit quaternions, bags without the requested topic, recordings too short to use,
+    and goal spreads above the accepted threshold. A subclass of
+    :class:`DemonstrationError` because a bad file is bad demonstration input.
+
+    Attributes:
+        path: The file (or bag folder) at fault, or ``None`` when the error concerns
+            several recordings together (then ``index`` may name the worst one).
+        index: Position of the offending demonstration in a list, or ``None``.
+    """
+
+    def __init__(
+        self, message: str, *, path: str | os.PathLike[str] | None, index: int | None = None
+    ) -> None:
+        super().__init__(message, index=index)
+        self.path = path

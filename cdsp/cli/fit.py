@@ -1,4 +1,4 @@
-"""``cdsp fit``: learn a primitive from demonstration files or a LASA motion and save it."""
+"""``cdsp fit``: learn a primitive from recording files or a LASA motion and save it."""
 
 from __future__ import annotations
 
@@ -10,8 +10,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-
-from cdsp.exceptions import DemonstrationError
 
 from cdsp.cli._common import (
     EXIT_OK,
@@ -28,16 +26,32 @@ from cdsp.cli._common import (
     _progress,
 )
 
+_KINDS = ("position", "orientation", "pose")
+
 _DEMO_FILES_HELP = """\
-demonstration files:
-  One file per demonstration, an array of shape (n, 1 + d), d = 2 or 3: column 0 is
-  time t [s] (strictly increasing), columns 1..d are the positions x1..xd (any unit,
-  e.g. mm or m; the model uses the same unit). Velocities are computed from the
-  positions; every demonstration must end at the same goal (or pass --align-goals).
-    .csv  comma-separated numbers, one sample per line; one header line is allowed
-    .npy  a single array saved with numpy.save
-    .npz  either arrays "t" (n,) and "x" (n, d), or one array of shape (n, 1 + d)
+demonstration files (see docs/recordings.md for every format, with examples):
+  One file per demonstration, or a stack of them. The columns are declared, never guessed:
+  a CSV header names them (t, px, py, pz, qw, qx, qy, qz, and the usual variants such as
+  time, x, y, z, position.x, orientation.w), or --columns declares them. Without either,
+  a table of 3 or 4 columns is t, x1..xd: column 0 is time t [s] (strictly increasing),
+  columns 1..d are the positions x1..xd (any unit, e.g. mm or m; the model uses the same
+  unit). Velocities are computed from the positions; every demonstration must end at the
+  same goal (or pass --align-goals).
+    .csv       comma-separated numbers, one sample per line, a header line naming the columns
+    .npy       an array (n, c), or a stack (n_demos, n, c) of demonstrations
+    .npz       arrays "t" (n,) and "x" or "position" (n, d) [and "quaternion_wxyz" or
+               "quaternion_xyzw" (n, 4)], or a single array as .npy
+    .bag       ROS 1 bag; a ROS 2 bag folder (or its .db3/.mcap): a PoseStamped,
+               TransformStamped or Pose topic (--topic)
+  Files without timestamps need a declared clock: --rate HZ or --duration S.
+
+example (the robottasks recordings: 9 demonstrations x 1000 samples x px,py,pz,qw,qx,qy,qz
+in cm, no timestamps):
+  cdsp fit pouring.npy --columns px,py,pz,qw,qx,qy,qz --duration 10 --convert-units cm:m \\
+      --kind pose --align-goals -o pouring.json
 """
+
+_LENGTH_UNITS = {"m": 1.0, "cm": 0.01, "mm": 0.001}
 
 
 def register(commands: Any) -> None:
@@ -45,17 +59,21 @@ def register(commands: Any) -> None:
     fit = commands.add_parser(
         "fit",
         help="learn a primitive from demonstrations and save it",
-        description="Learn a position primitive from demonstrations and save it to a "
-        "versioned JSON model file (written atomically).",
+        description="Learn a position, orientation or pose primitive from recorded "
+        "demonstrations and save it to a versioned JSON model file (written atomically; "
+        "nothing is written when reading or fitting fails).",
         epilog=_DEMO_FILES_HELP,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    fit.add_argument("demo_files", nargs="*", metavar="DEMO_FILE", type=Path,
-                     help="demonstration files (.csv, .npy, .npz), one per demonstration")
+    fit.add_argument("demo_files", nargs="*", metavar="RECORDING", type=Path,
+                     help="recording files (.csv, .npy, .npz, .bag, ROS 2 bag folders)")
     fit.add_argument("--lasa", metavar="SHAPE",
                      help="use the 7 demonstrations of a bundled LASA motion instead of files")
     fit.add_argument("-o", "--output", required=True, type=Path, metavar="MODEL",
                      help="model file to write, e.g. model.json")
+    fit.add_argument("--kind", choices=_KINDS, default=None,
+                     help="what to learn (default: pose when every recording holds "
+                     "quaternions, else position)")
     fit.add_argument("--method", choices=_METHODS, default="cdsp",
                      help="cdsp: learned contraction metric (default); seds: metric fixed to "
                      "the identity; gmr: unconstrained regression, no convergence guarantee")
@@ -67,17 +85,68 @@ def register(commands: Any) -> None:
                      help="contraction rate (default: fit's default)")
     fit.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     fit.add_argument("--align-goals", action="store_true",
-                     help="translate demonstrations that end at different goals onto their "
-                     "mean goal instead of refusing them")
+                     help="move demonstrations that end at different goals onto their mean "
+                     "goal (within --max-goal-spread / --max-goal-angle) instead of refusing them")
+    fit.add_argument("--max-goal-spread", type=_threshold, default=None, metavar="D",
+                     help="largest goal spread --align-goals accepts [data units after "
+                     "--convert-units; 'inf' for any] (default: 10%% of the motion's size)")
+    fit.add_argument("--max-goal-angle", type=_threshold, default=None, metavar="RAD",
+                     help="largest spread of the final orientations --align-goals accepts "
+                     "[rad] (default 0.35)")
     fit.add_argument("-v", "--verbose", action="store_true", help="show the solver's output")
+
+    reading = fit.add_argument_group("reading the recordings")
+    reading.add_argument("--columns", metavar="NAMES",
+                         help="declared columns, e.g. t,px,py,pz,qw,qx,qy,qz ('_' skips a "
+                         "column); replaces a CSV header's names")
+    reading.add_argument("--quaternion-order", choices=("wxyz", "xyzw"), default=None,
+                         help="order of numbered quaternion columns (q0..q3)")
+    reading.add_argument("--time-unit", choices=("s", "ms", "us", "ns"), default="s",
+                         help="unit of the time column (default s)")
+    clock = reading.add_mutually_exclusive_group()
+    clock.add_argument("--rate", type=_positive_float, metavar="HZ",
+                       help="uniform clock of files without timestamps, in samples per second")
+    clock.add_argument("--duration", type=_positive_float, metavar="S",
+                       help="uniform clock of files without timestamps: seconds per recording")
+    reading.add_argument("--topic", help="bag topic to read (default: the only pose topic)")
+    reading.add_argument("--bag-clock", choices=("auto", "header", "bag"), default="auto",
+                         help="bag time: message header stamps, or receive times (default: "
+                         "header stamps unless they are all zero)")
+
+    steps = fit.add_argument_group("preprocessing (each step is reported)")
+    steps.add_argument("--convert-units", type=_unit_conversion, default=None, metavar="FROM:TO",
+                       help="convert positions, e.g. cm:m (units m, cm, mm)")
+    steps.add_argument("--resample", choices=("auto", "always", "never"), default="auto",
+                       help="put recordings on a uniform clock: auto (when steps are uneven, "
+                       "missing or repeated; default), always, never")
+    steps.add_argument("--dt", type=_positive_float, default=None,
+                       help="step of the uniform clock [s] (default: the median step)")
+    steps.add_argument("--trim", action="store_true",
+                       help="cut the still parts at the start and the end")
+    steps.add_argument("--smooth", type=_positive_float, default=None, metavar="HZ",
+                       help="Kalman/RTS smoothing with this cutoff frequency, e.g. 2")
+    steps.add_argument("--normalize-quaternions", action="store_true",
+                       help="divide quaternions by their norm instead of refusing non-unit ones")
     fit.set_defaults(handler=_run_fit)  # fmt: skip
 
 
+def _threshold(text: str) -> float:
+    if text.strip().lower() in ("inf", "infinity", "none"):
+        return float("inf")
+    return _positive_float(text)
+
+
+def _unit_conversion(text: str) -> float:
+    source, _, target = text.partition(":")
+    if source not in _LENGTH_UNITS or target not in _LENGTH_UNITS:
+        raise argparse.ArgumentTypeError(
+            f"expected FROM:TO with units {', '.join(_LENGTH_UNITS)} (e.g. cm:m), got {text!r}"
+        )
+    return _LENGTH_UNITS[source] / _LENGTH_UNITS[target]
+
+
 def _run_fit(args: argparse.Namespace) -> int:
-    from cdsp.demonstration import check_common_goal
     from cdsp.io import save
-    from cdsp.learn import fit
-    from cdsp.metrics import velocity_rmse
 
     if args.lasa and args.demo_files:
         raise UsageError("give demonstration files or --lasa SHAPE, not both")
@@ -86,113 +155,151 @@ def _run_fit(args: argparse.Namespace) -> int:
     if args.lasa:
         from cdsp.bench.lasa import resolve_shapes
         from cdsp.datasets.lasa import load_lasa
+        from cdsp.demonstration import check_common_goal
 
+        if args.kind not in (None, "position"):
+            raise UsageError(f"LASA motions are 2-D positions: --kind {args.kind} does not apply")
         shape = resolve_shapes([args.lasa])[0]
-        demos = load_lasa(shape)
-        source = f"LASA {shape}"
+        demos = check_common_goal(load_lasa(shape), align=args.align_goals)
+        kind, source = "position", f"LASA {shape}"
     else:
-        demos = [read_demonstration_file(path) for path in args.demo_files]
-        source = f"{len(demos)} file(s)"
-    demos = check_common_goal(demos, align=args.align_goals)
-    n_samples = sum(demo.n_samples for demo in demos)
-    components = args.components
-    if components is None:
-        default = inspect.signature(fit).parameters["n_components"].default
-        components = f"{_components_text(default)} (default)"
-    else:
-        components = _components_text(components)
-    _progress(
-        f"fitting {args.method} (K {components}, seed {args.seed}) on {len(demos)} "
-        f"demonstrations from {source}: d = {demos[0].dim}, {n_samples} samples ..."
-    )
-    options: dict[str, Any] = {"seed": args.seed}
+        demos, report = _read(args)
+        kind, source = report.kind, f"{len(args.demo_files)} file(s)"
+        print("\n".join(report.lines()))
+    options: dict[str, Any] = {"seed": args.seed, "method": args.method}
     if args.components is not None:
         options["n_components"] = args.components
     if args.gamma is not None:
         options["gamma"] = args.gamma
+    components = args.components
+    if components is None:
+        from cdsp.learn import fit
+
+        default = inspect.signature(fit).parameters["n_components"].default
+        components = f"{_components_text(default)} (default)"
+    else:
+        components = _components_text(components)
+    n_samples = sum(demo.n_samples for demo in demos)
+    what = f"d = {demos[0].dim}" if kind == "position" else "poses"
+    _progress(
+        f"fitting {args.method} {kind} primitive (K {components}, seed {args.seed}) on {len(demos)} "
+        f"demonstrations from {source}: {what}, {n_samples} samples ..."
+    )
     tic = time.perf_counter()
-    primitive = fit(demos, method=args.method, verbose=args.verbose, **options)
+    primitive = _fit(kind, demos, args.verbose, options)
     fit_s = time.perf_counter() - tic
     save(primitive, args.output)
-    info = dict(getattr(primitive, "info", {}) or {})
-    x_all = np.concatenate([demo.x for demo in demos])
-    xdot_all = np.concatenate([demo.xdot for demo in demos])
-    vrmse = velocity_rmse(primitive.velocity(x_all), xdot_all)
-    eig = _lmi_max_eig(primitive)
-    status = _first(info, "solver_status", "status", "return_status") or "-"
-    iterations = _first(info, "iterations", "iter_count", "n_iterations")
-    rows = [
-        ("model", f"{args.output} (position, d = {primitive.dim})"),
-        ("method", primitive.method),
-        ("components", primitive.n_components),
-        ("gamma", _fmt(getattr(primitive, "gamma", None), ".4g")),
-        ("fit time", f"{fit_s:.2f} s"),
-        ("solver", status if iterations is None else f"{status}, {iterations} iterations"),
-        ("train vRMSE", f"{vrmse:.4g} (data units / s)"),
-        ("lmi_max_eig", _certificate(eig, primitive.method)),
-    ]
-    _print_rows(rows)
+    _print_rows(_summary(kind, primitive, demos, args.output, fit_s))
     return EXIT_OK
 
 
+def _read(args: argparse.Namespace) -> tuple[list[Any], Any]:
+    from cdsp.recordings import Preprocessing, UniformClock, read_recordings
+
+    clock = None
+    if args.rate is not None:
+        clock = UniformClock(rate_hz=args.rate)
+    elif args.duration is not None:
+        clock = UniformClock(duration_s=args.duration)
+    preprocessing = Preprocessing(
+        position_scale=1.0 if args.convert_units is None else args.convert_units,
+        resample=args.resample, dt=args.dt, normalize_quaternions=args.normalize_quaternions,
+        trim=args.trim, smooth_hz=args.smooth,
+    )
+    return read_recordings(
+        args.demo_files, kind=args.kind, preprocessing=preprocessing,
+        align_goals=args.align_goals, max_goal_spread=args.max_goal_spread,
+        max_goal_angle=args.max_goal_angle, columns=args.columns,
+        quaternion_order=args.quaternion_order, time_unit=args.time_unit, clock=clock,
+        topic=args.topic, bag_clock=args.bag_clock,
+    )
+
+
+def _fit(kind: str, demos: list[Any], verbose: bool, options: dict[str, Any]) -> Any:
+    # Goals were checked (and aligned) by the readers: the fits see one common goal.
+    if kind == "position":
+        from cdsp.learn import fit
+
+        return fit(demos, verbose=verbose, **options)
+    if kind == "orientation":
+        from cdsp.orientation import fit_orientation
+
+        return fit_orientation(demos, verbose=verbose, **options)
+    from cdsp.pose import fit_pose
+
+    return fit_pose(demos, verbose=verbose, **options)
+
+
+def _summary(kind: str, primitive: Any, demos: list[Any], output: Path, fit_s: float) -> list[tuple[str, Any]]:
+    from cdsp.metrics import velocity_rmse
+
+    info = dict(getattr(primitive, "info", {}) or {})
+    if kind == "position":
+        parts = {"": primitive}
+        what = f"position, d = {primitive.dim}"
+    elif kind == "orientation":
+        parts = {"": primitive.field}
+        what = "orientation"
+    else:
+        parts = {"position ": primitive.position, "orientation ": primitive.orientation.field}
+        what = "pose"
+    rows: list[tuple[str, Any]] = [
+        ("model", f"{output} ({what})"),
+        ("method", primitive.method),
+    ]
+    for prefix, part in parts.items():
+        part_info = dict(getattr(part, "info", {}) or {})
+        status = _first(part_info, "solver_status", "status", "return_status") or "-"
+        iterations = _first(part_info, "iterations", "iter_count", "n_iterations")
+        rows += [
+            (f"{prefix}components", part.n_components),
+            (f"{prefix}gamma", _fmt(getattr(part, "gamma", None), ".4g")),
+            (f"{prefix}solver", status if iterations is None else f"{status}, {iterations} iterations"),
+        ]
+    rows.append(("fit time", f"{fit_s:.2f} s"))
+    if kind == "position":
+        x_all = np.concatenate([demo.x for demo in demos])
+        xdot_all = np.concatenate([demo.xdot for demo in demos])
+        vrmse = velocity_rmse(primitive.velocity(x_all), xdot_all)
+        rows.append(("train vRMSE", f"{vrmse:.4g} (data units / s)"))
+    elif kind == "pose":
+        positions = [demo.position_demonstration() for demo in demos]
+        x_all = np.concatenate([d.x for d in positions])
+        xdot_all = np.concatenate([d.xdot for d in positions])
+        vrmse = velocity_rmse(primitive.position.velocity(x_all), xdot_all)
+        rows.append(("train vRMSE", f"{vrmse:.4g} (position, data units / s)"))
+    if info.get("orientation_goal_spread_rad") is not None:
+        rows.append(("goal spread", f"{info['orientation_goal_spread_rad']:.3g} rad (orientation)"))
+    for prefix, part in parts.items():
+        rows.append((f"{prefix}lmi_max_eig", _certificate(_lmi_max_eig(part), part.method)))
+    return rows
+
+
 def read_demonstration_file(path: str | os.PathLike) -> Any:
-    """Read one demonstration from a .csv, .npy or .npz file (see ``cdsp fit --help``).
+    """Read one position demonstration from a .csv, .npy or .npz file (see ``cdsp fit --help``).
+
+    A thin wrapper over :mod:`cdsp.recordings` with no preprocessing beyond the timestamp
+    checks.
 
     Args:
-        path: File holding an array of shape (n, 1 + d), columns t, x1..xd; a .npz may
-            instead hold arrays ``t`` (n,) and ``x`` (n, d).
+        path: File holding an array of shape (n, 1 + d), columns t, x1..xd (or a CSV whose
+            header names the columns); a .npz may instead hold arrays ``t`` (n,) and ``x`` (n, d).
 
     Returns:
         The :class:`cdsp.demonstration.Demonstration`, velocities from the positions,
         labelled with the file name.
 
     Raises:
-        DemonstrationError: Missing or unreadable file, unknown extension, or an array
-            of the wrong shape (the message says what was expected and what came).
+        RecordingError: (a :class:`~cdsp.exceptions.DemonstrationError`) missing or
+            unreadable file, unknown extension, or an array of the wrong shape (the message
+            says what was expected and what came).
     """
-    from cdsp.demonstration import Demonstration
+    from cdsp.exceptions import RecordingError
+    from cdsp.recordings import load_recordings, preprocess
 
     path = Path(path)
-    if not path.is_file():
-        raise DemonstrationError(f"{path}: no such demonstration file")
-    suffix = path.suffix.lower()
-    try:
-        if suffix == ".csv":
-            table = _read_csv(path)
-        elif suffix == ".npy":
-            table = np.load(path, allow_pickle=False)
-        elif suffix == ".npz":
-            with np.load(path, allow_pickle=False) as archive:
-                if {"t", "x"} <= set(archive.files):
-                    t, x = archive["t"], archive["x"]
-                    return Demonstration.from_positions(t, x, label=path.name)
-                if len(archive.files) != 1:
-                    raise DemonstrationError(
-                        f"{path}: expected arrays 't' and 'x', or a single array, "
-                        f"got {sorted(archive.files)}"
-                    )
-                table = archive[archive.files[0]]
-        else:
-            raise DemonstrationError(
-                f"{path}: expected a .csv, .npy or .npz demonstration file, got '{suffix}'"
-            )
-    except (ValueError, OSError, EOFError) as exc:
-        if isinstance(exc, DemonstrationError):
-            raise
-        raise DemonstrationError(f"{path}: cannot read the demonstration: {exc}") from exc
-    table = np.asarray(table)
-    if table.ndim != 2 or table.shape[1] not in (3, 4):
-        raise DemonstrationError(
-            f"{path}: expected an array of shape (n, 3) or (n, 4) (columns t, x1..xd), "
-            f"got {table.shape}"
-        )
-    if table.dtype.kind not in "biuf":
-        raise DemonstrationError(f"{path}: expected numbers, got dtype {table.dtype}")
-    return Demonstration.from_positions(table[:, 0], table[:, 1:], label=path.name)
-
-
-def _read_csv(path: Path) -> np.ndarray:
-    try:
-        return np.loadtxt(path, delimiter=",", ndmin=2)
-    except ValueError:
-        return np.loadtxt(path, delimiter=",", ndmin=2, skiprows=1)  # one header line
+    recordings = load_recordings(path)
+    if len(recordings) != 1:
+        raise RecordingError(f"{path}: expected one demonstration, got a stack of {len(recordings)}", path=path)
+    demo, _ = preprocess(recordings[0], kind="position")
+    return demo

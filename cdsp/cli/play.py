@@ -1,0 +1,110 @@
+"""``cdsp play MODEL --robot baxter --html out.html``: play a saved primitive on a simulated robot.
+
+The robot side lives in the separate ``robots`` package (Pinocchio, IK, meshcat); it is
+imported inside the command only, so ``cdsp`` itself never depends on it.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from cdsp.cli._common import EXIT_OK, UsageError, _positive_float, _progress, _vec
+
+_ROBOTS = ("baxter",)
+
+
+def register(commands: Any) -> None:
+    """Add this subcommand to the ``cdsp`` sub-parsers."""
+    play = commands.add_parser(
+        "play",
+        help="play a saved pose primitive on a simulated robot and write an HTML animation",
+        description="Play a saved model in closed loop on a simulated Baxter arm three times "
+        "(plain, pushed, with a goal change at --event-time) and write a standalone meshcat "
+        "HTML animation. Pose models play as learned; a 3-D position model (in metres) holds "
+        "the start orientation.",
+        epilog="Negative vector values work with '=': --start=-0.1,0.5,0.3.",
+    )
+    play.add_argument("model", type=Path, help="model file written by 'cdsp fit' (metres)")
+    play.add_argument("--robot", choices=_ROBOTS, default="baxter", help="robot (default baxter)")
+    play.add_argument("--arm", choices=("right", "left"), default="right", help="arm (default right)")
+    play.add_argument("--html", type=Path, default=None, metavar="FILE", help="write the animation here")
+    play.add_argument("--start", type=_vector3, default=None, metavar="X,Y,Z",
+                      help="start position [m] (default: 0.1 m from the goal along +z and -y)")
+    play.add_argument("--start-quaternion", type=_quaternion, default=None, metavar="W,X,Y,Z",
+                      help="start orientation (default: the goal orientation)")
+    play.add_argument("--event-time", type=_positive_float, default=1.0, metavar="S",
+                      help="time of the push and of the goal change [s] (default 1)")
+    play.add_argument("--push", type=_vector3, default=np.array([0.0, 0.0, 0.05]), metavar="DX,DY,DZ",
+                      help="gripper push of the second run [m] (default 0,0,0.05)")
+    play.add_argument("--goal-shift", type=_vector3, default=np.array([0.0, 0.05, 0.0]), metavar="DX,DY,DZ",
+                      help="goal change of the third run, relative to the goal [m] (default 0,0.05,0)")
+    play.add_argument("--duration", type=_positive_float, default=20.0, metavar="S",
+                      help="longest run [s] (default 20)")
+    play.set_defaults(handler=_run_play)  # fmt: skip
+
+
+def _vector3(text: str) -> np.ndarray:
+    return _numbers(text, 3)
+
+
+def _quaternion(text: str) -> np.ndarray:
+    q = _numbers(text, 4)
+    if abs(np.linalg.norm(q) - 1.0) > 1e-3:
+        raise argparse.ArgumentTypeError(f"expected a unit quaternion w,x,y,z, got norm {np.linalg.norm(q):.4g}")
+    return q / np.linalg.norm(q)
+
+
+def _numbers(text: str, size: int) -> np.ndarray:
+    try:
+        values = np.array([float(part) for part in text.split(",") if part.strip()])
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected {size} comma-separated numbers, got {text!r}") from None
+    if values.shape != (size,) or not np.all(np.isfinite(values)):
+        raise argparse.ArgumentTypeError(f"expected {size} finite comma-separated numbers, got {text!r}")
+    return values
+
+
+def _run_play(args: argparse.Namespace) -> int:
+    from cdsp.io import load
+
+    primitive = load(args.model)
+    try:
+        from robots.baxter import BaxterArm
+        from robots.fields import HeldOrientation
+        from robots.scenarios import run_demo, summary
+    except ImportError as exc:
+        raise UsageError(
+            f"cdsp play needs the robots package (Baxter model, IK, meshcat playback), which "
+            f"cannot be imported here: {exc}"
+        ) from None
+    from cdsp.ds import PositionPrimitive
+    from cdsp.pose import PosePrimitive
+
+    if isinstance(primitive, PosePrimitive):
+        field = primitive
+        goal_p, goal_q = primitive.goal_position, primitive.goal_quaternion
+    elif isinstance(primitive, PositionPrimitive) and primitive.dim == 3:
+        goal_p, goal_q = primitive.goal, None
+    else:
+        what = f"{primitive.dim}-D position" if isinstance(primitive, PositionPrimitive) else type(primitive).__name__
+        raise UsageError(
+            f"{args.model}: cdsp play plays pose models and 3-D position models (in metres), got a {what} model"
+        )
+    arm = BaxterArm(args.arm)
+    start_p = goal_p + np.array([0.0, -0.1, 0.1]) if args.start is None else args.start
+    if goal_q is None:  # a position model: hold the orientation the gripper starts with
+        goal_q = args.start_quaternion if args.start_quaternion is not None else arm.forward_kinematics(arm.neutral)[1]
+        field = HeldOrientation(primitive, goal_q)
+    start_q = goal_q if args.start_quaternion is None else args.start_quaternion
+    _progress(f"playing {args.model} on Baxter's {args.arm} arm from {_vec(start_p)} m: plain, push "
+              f"{_vec(args.push)} m and goal change at {args.event_time:g} s ...")
+    result = run_demo(
+        args.model.stem, arm, field, start_p, start_q, event_time=args.event_time, push=args.push,
+        new_goal_position=goal_p + args.goal_shift, html=args.html, duration=args.duration,
+    )
+    print(summary(result))
+    return EXIT_OK

@@ -1,0 +1,62 @@
+"""NumPy recordings: a declared layout and clock for stacks, named arrays in .npz."""
+
+import numpy as np
+import pytest
+
+from cdsp import quaternion as quat
+from cdsp.exceptions import RecordingError
+from cdsp.recordings import UniformClock, read_numpy, read_recording
+
+
+def test_stack_with_declared_columns_and_clock(tmp_path, motion):
+    """A (n_demos, n, 7) stack without time reads as n_demos recordings on the declared clock."""
+    _, p, q = motion
+    stack = np.stack([np.column_stack([p, q]) for _ in range(3)])
+    np.save(tmp_path / "stack.npy", stack)
+    demos, report = read_recording(tmp_path / "stack.npy", columns="px,py,pz,qw,qx,qy,qz", clock=UniformClock(duration_s=4.0))
+    assert len(demos) == 3 and [d.label for d in demos] == ["stack.npy[0]", "stack.npy[1]", "stack.npy[2]"]
+    assert demos[1].duration == pytest.approx(4.0)
+    assert np.array_equal(demos[2].position, p) and np.allclose(demos[2].quaternion, q, atol=1e-15)
+    assert "declared clock 4 s per recording" in report.recordings[0].source
+
+
+def test_npz_named_arrays_round_trip(tmp_path, motion):
+    """An .npz with t, position and quaternion_xyzw gives the same pose demonstration."""
+    t, p, q = motion
+    np.savez(tmp_path / "named.npz", t=t, position=p, quaternion_xyzw=quat.to_xyzw(q))
+    (demo,), _ = read_recording(tmp_path / "named.npz")
+    assert np.array_equal(demo.t, t) and np.array_equal(demo.position, p)
+    assert np.allclose(demo.quaternion, q, atol=1e-15)
+    np.savez(tmp_path / "plain.npz", t=t, position=p, quaternion=q)
+    with pytest.raises(RecordingError, match="does not say which component is the scalar"):
+        read_numpy(tmp_path / "plain.npz")
+    assert np.allclose(read_numpy(tmp_path / "plain.npz", quaternion_order="wxyz")[0].quaternion, q)
+
+
+@pytest.mark.parametrize(
+    ("array", "options", "fragment"),
+    [
+        (np.zeros((10, 7)), {}, "declare the columns"),
+        (np.zeros((10, 7)), {"columns": "px,py,pz,qw,qx,qy,qz"}, "declare a clock"),
+        (np.zeros((10, 6)), {"columns": "px,py,pz,qw,qx,qy,qz", "clock": UniformClock(rate_hz=10)}, "are 7, the array has 6"),
+        (np.zeros((1, 4)), {}, "single-sample recording"),
+        (np.array([[0.0, 1, 2], [np.nan, 1, 2], [0.2, np.nan, 3]]), {}, "position holds NaN at sample 2"),
+        (np.array(["a", "b"]), {}, "expected an array of numbers"),
+    ],
+)
+def test_bad_numpy_files(tmp_path, array, options, fragment):
+    """Undeclared layouts, missing clocks, wrong widths, NaN and text arrays name the file and the problem."""
+    np.save(tmp_path / "bad.npy", array)
+    with pytest.raises(RecordingError, match="bad.npy") as caught:
+        read_recording(tmp_path / "bad.npy", **options)
+    assert fragment in str(caught.value)
+
+
+def test_truncated_npy(tmp_path, motion):
+    """A truncated .npy is a RecordingError, not a numpy traceback."""
+    t, p, _ = motion
+    np.save(tmp_path / "cut.npy", np.column_stack([t, p]))
+    data = (tmp_path / "cut.npy").read_bytes()
+    (tmp_path / "cut.npy").write_bytes(data[:-100])
+    with pytest.raises(RecordingError, match="cut.npy: cannot read the NumPy file"):
+        read_numpy(tmp_path / "cut.npy")

@@ -1,0 +1,103 @@
+"""Preprocessing steps: each optional, each reported, each doing what it says."""
+
+import numpy as np
+import pytest
+
+from cdsp import quaternion as quat
+from cdsp.exceptions import RecordingError
+from cdsp.recordings import Preprocessing, Recording, preprocess, read_recordings
+from cdsp.recordings.smoothing import rts_smooth
+
+
+def recording(t, p, q=None, label="r"):
+    """A raw recording from arrays."""
+    return Recording(path="r.csv", label=label, t=t, position=p, quaternion=q, source="test")
+
+
+def test_trim_cuts_still_parts_and_keeps_the_goal(motion):
+    """Still samples at both ends are cut (one kept each side); the final rest pose stays the goal."""
+    t, p, q = motion
+    pad = 20
+    tt = np.concatenate([np.arange(-pad, 0) * 0.03, t, t[-1] + 0.03 * np.arange(1, pad + 1)])
+    pp = np.concatenate([np.repeat(p[:1], pad, 0), p, np.repeat(p[-1:], pad, 0)])
+    qq = np.concatenate([np.repeat(q[:1], pad, 0), q, np.repeat(q[-1:], pad, 0)])
+    demo, report = preprocess(recording(tt, pp, qq), Preprocessing(trim=True, resample="never"))
+    assert demo.n_samples < len(tt) - 2 * pad + 10
+    assert np.array_equal(demo.goal_position, p[-1])
+    assert "trimmed still parts" in report.steps[-1]
+
+
+def test_smoothing_removes_noise_and_estimates_velocity():
+    """The RTS smoother brings noisy samples closer to the truth and its velocity near the derivative."""
+    rng = np.random.default_rng(1)
+    t = np.linspace(0.0, 4.0, 400)
+    truth = np.column_stack([np.sin(t), 1 - np.cos(t)])
+    noisy = truth + 0.01 * rng.standard_normal(truth.shape)
+    smooth, velocity = rts_smooth(t, noisy, cutoff_hz=1.5)
+    assert np.sqrt(np.mean((smooth - truth) ** 2)) < 0.5 * np.sqrt(np.mean((noisy - truth) ** 2))
+    inner = slice(20, -20)
+    assert np.abs(velocity[inner] - np.column_stack([np.cos(t), np.sin(t)])[inner]).max() < 0.1
+    demo, report = preprocess(recording(t, noisy), Preprocessing(smooth_hz=1.5))
+    assert "Kalman/RTS smoothing, cutoff 1.5 Hz" in report.steps[-1]
+    assert np.allclose(demo.xdot[:-1], velocity[:-1]) and np.all(demo.xdot[-1] == 0)
+
+
+def test_normalisation_is_an_explicit_opt_in(motion):
+    """Quaternions scaled by 1.1 are refused, or normalised (and reported) when asked."""
+    t, p, q = motion
+    with pytest.raises(RecordingError, match="r: quaternion at sample 0 is not unit: norm 1.1"):
+        preprocess(recording(t, p, 1.1 * q))
+    demo, report = preprocess(recording(t, p, 1.1 * q), Preprocessing(normalize_quaternions=True))
+    assert np.allclose(demo.quaternion, q)
+    assert any("normalised quaternions" in step for step in report.steps)
+
+
+def test_sign_flips_are_made_continuous_and_counted(motion):
+    """q recorded as -q at some samples becomes one continuous sequence, with the flips counted."""
+    t, p, q = motion
+    flipped = q.copy()
+    flipped[10:20] *= -1
+    demo, report = preprocess(recording(t, p, flipped))
+    assert np.allclose(demo.quaternion, q)
+    assert any("2 flip(s)" in step for step in report.steps)
+
+
+def test_unit_conversion(motion):
+    """Positions in cm become metres with a scale of 0.01."""
+    t, p, q = motion
+    demo, report = preprocess(recording(t, 100 * p, q), Preprocessing(position_scale=0.01))
+    assert np.allclose(demo.position, p) and report.steps[0] == "positions scaled by 0.01"
+
+
+def test_goal_alignment_reports_and_refuses_large_spreads(tmp_path, make_motion):
+    """Goals 1 cm apart need alignment; aligned, the spread is reported; 20 cm apart is refused unless allowed."""
+    paths = []
+    for i, offset in enumerate([(0, 0, 0), (0.01, 0, 0), (0.2, 0, 0)]):
+        t, p, q = make_motion(offset=offset)
+        np.savez(tmp_path / f"d{i}.npz", t=t, position=p, quaternion_wxyz=q)
+        paths.append(tmp_path / f"d{i}.npz")
+    with pytest.raises(RecordingError, match="different goals"):
+        read_recordings(paths[:2])
+    demos, report = read_recordings(paths[:2], align_goals=True)
+    assert np.allclose(demos[0].goal_position, demos[1].goal_position)
+    assert "position spread 0.005" in report.goals[0] and "aligned" in report.goals[1]
+    with pytest.raises(RecordingError, match="above the alignment threshold") as caught:
+        read_recordings(paths, align_goals=True)
+    assert caught.value.index == 2
+    demos, _ = read_recordings(paths, align_goals=True, max_goal_spread=float("inf"))
+    assert len(demos) == 3
+
+
+def test_orientation_goals_are_turned_onto_the_mean(motion):
+    """Final orientations 0.1 rad apart are turned onto their mean; the positions keep their shape."""
+    from cdsp.recordings import check_goals
+
+    t, p, q = motion
+    turn = quat.from_rotation_vector([0.0, 0.0, 0.1])
+    demos = [preprocess(recording(t, p, q))[0], preprocess(recording(t, p, quat.multiply(turn, q)))[0]]
+    with pytest.raises(RecordingError, match="different orientations"):
+        check_goals(demos, "pose")
+    aligned, lines = check_goals(demos, "pose", align=True)
+    assert quat.distance(aligned[0].goal_quaternion, aligned[1].goal_quaternion) < 1e-12
+    assert np.array_equal(aligned[1].position, p)
+    assert "orientation spread 0.05 rad" in lines[0]
