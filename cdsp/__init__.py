@@ -17,6 +17,8 @@ from cdsp.exceptions import (
 )
 from cdsp.io import load, save
 from cdsp.learn import fit
+from cdsp.orientation import OrientationPrimitive, fit_orientation, hold_orientation
+from cdsp.pose import PosePrimitive, fit_pose
 from cdsp.pose_demonstration import PoseDemonstration
 
 try:
@@ -32,7 +34,9 @@ __all__ = [
     "MetricInputError",
     "ModelFileError",
     "ParameterError",
+    "OrientationPrimitive",
     "PoseDemonstration",
+    "PosePrimitive",
     "PositionPrimitive",
     "QuaternionError",
     "RecordingError",
@@ -40,6 +44,9 @@ __all__ = [
     "SolverError",
     "check_common_goal",
     "fit",
+    "fit_orientation",
+    "fit_pose",
+    "hold_orientation",
     "load",
     "save",
 ]

@@ -1,0 +1,65 @@
+"""The orientation benchmark on a couple of motions, and the Cartesian DMP peer."""
+
+import json
+
+import numpy as np
+import pytest
+
+from cdsp import quaternion as quat
+from cdsp.bench.dmp import fit_dmp, run_dmp
+from cdsp.bench.orientation import (
+    format_table,
+    mean_demonstration,
+    perturbed_starts,
+    run_orientation_benchmark,
+)
+from cdsp.datasets.synthetic_orientation import synthetic_orientation_motions
+
+
+def test_mean_demonstration_ends_at_the_goal_and_lies_among_the_demos():
+    motion = synthetic_orientation_motions()[0]
+    t, q = mean_demonstration(list(motion.demos), motion.goal)
+    assert quat.distance(q[-1], motion.goal) < 1e-12
+    spread = max(quat.distance(d.quaternion[0], q[0]) for d in motion.demos)
+    assert spread < 0.5
+
+
+def test_perturbed_starts_are_turned_by_the_stated_angles():
+    start = quat.from_rotation_vector([0.3, 0.0, 0.0])
+    starts = perturbed_starts(start, 50, np.random.default_rng(0))
+    angles = quat.distance(starts, start[None, :])
+    assert np.all((angles > 0.2 - 1e-9) & (angles < 0.5 + 1e-9))
+
+
+def test_dmp_imitates_a_trajectory_and_reaches_a_new_goal():
+    motion = synthetic_orientation_motions()[1]
+    demo = motion.demos[0]
+    dmp, _ = fit_dmp(demo.t, demo.position, demo.quaternion)
+    _, q = run_dmp(dmp, np.zeros(3), demo.start_quaternion, np.zeros(3), demo.goal_quaternion, demo.n_samples)
+    assert np.mean(quat.distance(q, demo.quaternion)) < 0.05
+    goal = quat.multiply(quat.from_rotation_vector([0, 0, 0.3]), demo.goal_quaternion)
+    _, q = run_dmp(dmp, np.zeros(3), demo.start_quaternion, np.zeros(3), goal, 4 * demo.n_samples)
+    assert quat.distance(q[-1], goal) < 1e-3
+
+
+def test_benchmark_writes_results_and_figures(tmp_path):
+    document = run_orientation_benchmark(motions=[0], out_dir=tmp_path, jobs=1, progress=False,
+                                         fit_options={"n_components": 3})  # fmt: skip
+    saved = json.loads((tmp_path / "results.json").read_text())
+    assert saved["summary"] == document["summary"]
+    assert {r["method"] for r in saved["results"]} == {"cdsp", "dmp"}
+    for record in saved["results"]:
+        assert record["unit_norm_err_max"] < 1e-12
+        assert record["demo_final_max"] < 1e-3
+    cdsp = next(r for r in saved["results"] if r["method"] == "cdsp")
+    assert cdsp["random_converged"] == 100
+    assert (tmp_path / "quaternions.png").stat().st_size > 10_000
+    assert (tmp_path / "errors.png").stat().st_size > 5_000
+    assert "cdsp/dmp" in format_table(document["summary"])
+
+
+def test_bad_arguments_are_refused():
+    with pytest.raises(ValueError, match="methods"):
+        run_orientation_benchmark(motions=[0], methods=["lpvds"], progress=False)
+    with pytest.raises(ValueError, match="0..49"):
+        run_orientation_benchmark(motions=[50], progress=False)
