@@ -198,6 +198,9 @@ class OrientationPrimitive:
         if steps < 0:
             raise ParameterError(f"n_steps must be >= 0, got {n_steps}")
         changes = {int(k): self._quaternions(v, f"goal_changes[{k}]") for k, v in (goal_changes or {}).items()}
+        for step, value in changes.items():
+            if value.shape != (4,):
+                raise ParameterError(f"goal_changes[{step}] must be one quaternion of shape (4,), got {value.shape}")
         kicks = {int(k): np.asarray(v, dtype=np.float64) for k, v in (pushes or {}).items()}
         for step, value in kicks.items():
             if value.shape != (3,) or not np.all(np.isfinite(value)):
@@ -230,6 +233,10 @@ class OrientationPrimitive:
         goal_all = np.array(goals)
         q_all = quat.multiply(goal_all[:, None, :], quat.exp(0.5 * e_all))
         q_all /= np.linalg.norm(q_all, axis=-1, keepdims=True)
+        # q = q* exp(e/2) may change sign where the goal changes: keep each path continuous.
+        flips = np.einsum("mpi,mpi->mp", q_all[1:], q_all[:-1]) < 0.0
+        signs = np.concatenate([np.ones((1, q_all.shape[1])), np.where(np.cumsum(flips, axis=0) % 2 == 1, -1.0, 1.0)])
+        q_all *= signs[..., None]
         omega = np.stack([self._omega(e_i, g) for e_i, g in zip(e_all, goal_all)])
         final = quat.distance(q_all[-1], goal_all[-1][None, :])
         converged = bool(np.all(np.isfinite(e_all[-1])) and np.max(final) <= tol)

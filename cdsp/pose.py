@@ -186,9 +186,13 @@ class PosePrimitive:
 
         x = hold(moved.x)
         position_goal = hold(moved.goal)
-        # Explicit Euler: x[i+1] - x[i] = dt f(x[i]) exactly, with the goal in force at step i.
+        # The field at each reproduced state, with the goal in force at that step (a goal
+        # change translates the field); the padded tail rests at the goal.
         v = np.zeros_like(x)
-        v[: len(moved.t) - 1] = np.diff(moved.x, axis=0) / dt
+        n_moved = len(moved.t)
+        starts = [0] + [i for i in range(1, n_moved) if np.any(moved.goal[i] != moved.goal[i - 1])] + [n_moved]
+        for a, b in zip(starts[:-1], starts[1:]):
+            v[a:b] = self._position.with_goal(moved.goal[a]).velocity(moved.x[a:b])
         omega = hold(turned.angular_velocity)
         if len(turned.t) < m:
             omega[len(turned.t):] = 0.0
