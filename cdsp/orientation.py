@@ -237,7 +237,8 @@ class OrientationPrimitive:
         flips = np.einsum("mpi,mpi->mp", q_all[1:], q_all[:-1]) < 0.0
         signs = np.concatenate([np.ones((1, q_all.shape[1])), np.where(np.cumsum(flips, axis=0) % 2 == 1, -1.0, 1.0)])
         q_all *= signs[..., None]
-        omega = np.stack([self._omega(e_i, g) for e_i, g in zip(e_all, goal_all)])
+        with np.errstate(over="ignore", invalid="ignore"):  # an uncertified (gmr) field may diverge
+            omega = np.stack([self._omega(e_i, g) for e_i, g in zip(e_all, goal_all)])
         final = quat.distance(q_all[-1], goal_all[-1][None, :])
         converged = bool(np.all(np.isfinite(e_all[-1])) and np.max(final) <= tol)
         return OrientationRollout(

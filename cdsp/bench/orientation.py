@@ -104,7 +104,7 @@ def run_task(index: int, method: str, fit_options: dict[str, Any]) -> dict[str, 
         pert_final.append(float(quat.distance(q[-1], goal)))
         norm_err.append(float(np.max(np.abs(np.linalg.norm(q, axis=1) - 1.0))))
     random_converged = None
-    if method == "cdsp":
+    if method == "cdsp" and primitive.certified:
         q0 = quat.check_unit(rng.normal(size=(N_RANDOM, 4)), normalize=True)
         result = primitive.rollout(q0, dt_mean, until_converged=True, tol=CONVERGENCE_TOL / 10, max_steps=200_000)
         finals = quat.distance(result.q[-1], goal[None, :])

@@ -35,7 +35,14 @@ __all__ = ["build_parser", "main", "read_demonstration_file"]
 
 #: Modules of the subcommands, in the order ``cdsp --help`` lists them; each has
 #: ``register(subparsers)``, which adds its parser and sets ``handler``.
-COMMAND_MODULES = ("cdsp.cli.fit", "cdsp.cli.info", "cdsp.cli.rollout", "cdsp.cli.play", "cdsp.cli.bench")
+COMMAND_MODULES = (
+    "cdsp.cli.fit",
+    "cdsp.cli.info",
+    "cdsp.cli.rollout",
+    "cdsp.cli.play",
+    "cdsp.cli.demo",
+    "cdsp.cli.bench",
+)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
