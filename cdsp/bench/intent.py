@@ -9,10 +9,20 @@ Protocol (all data from :mod:`cdsp.intent.simulator`, synthetic, fixed seeds):
   of mind). Experiment 2 (Table 2.6.2): 134 reaches of new subjects S2-S5 (24, 18, 12, 80);
   ANIE offline and with online learning (RISE identifier; adaptation kept across a subject's
   reaches, reset between subjects), side by side.
-- Methods: nearest goal (Euclidean), the unsupervised GMM library, ANIE with the full Q
-  expansion and with its point term (``q_terms``), direct evaluation over the 4 candidates;
-  GradEM (Newton over R^3) on the first 20 reaches of experiment 1; G-MMIE with a uniform
-  and with the gaze prior.
+- ANIE's setup: goal-relative network inputs (:mod:`cdsp.intent.network`), Q and Sigma_z
+  calibrated (:mod:`cdsp.intent.calibration`), one EKF per candidate (``e_step="per_goal"``),
+  forgetting 0.97 (chosen on validation reaches of other seeds); see the report below for
+  the seed's settings side by side.
+- Methods: nearest goal (Euclidean), the unsupervised GMM library; ANIE with the full Q
+  expansion (``anie_full``), with its point term (``anie_point``), and with the seed's shared
+  E-step under g_hat (``anie_full_shared``), direct evaluation over the 4 candidates; in
+  experiment 2 also ANIE with reach-by-reach adaptation (``anie_full_online``,
+  :mod:`cdsp.intent.adaptation`) and with the seed's per-frame RISE laws
+  (``anie_full_rise``); GradEM (Newton over R^3) on the first 20 reaches of experiment 1;
+  G-MMIE with a uniform and with the gaze prior.
+- Identification error (experiment 2): before each reach, the one-step velocity error of the
+  model about to be used, on the reach's true (simulator) states with its true goal, for the
+  offline network and the adapted ones (so each adapted figure is out of sample).
 - Scores (:mod:`cdsp.intent.scoring`): SC1, SC2, mean time of inference, correctness vs
   percentage of the reach observed (figure, as the seed's Fig. 2.6.9), median per-frame
   compute time.
@@ -34,6 +44,8 @@ from typing import Any
 import numpy as np
 
 from cdsp.intent import simulator as sim
+from cdsp.intent import calibration
+from cdsp.intent.adaptation import SubjectAdaptation, one_step_error
 from cdsp.intent.anie import Anie
 from cdsp.intent.baselines import GmmLibraryEstimator, nearest_goal
 from cdsp.intent.camera import prefilter_steady_covariance
@@ -46,14 +58,18 @@ from cdsp.intent.scoring import PERCENT_OBSERVED, score_trial
 #: Reaches per subject: full run and quick run.
 FULL_COUNTS = {"train": 10, "exp1": 120, "exp2": (24, 18, 12, 80), "gradem": 20}
 QUICK_COUNTS = {"train": 10, "exp1": 6, "exp2": (2, 2, 1, 1), "gradem": 2}
-#: Weight decay of the offline network (chosen on a separate seed, see the report).
-WEIGHT_DECAY = 1e-2
+#: Weight decay of the offline network.
+WEIGHT_DECAY = 3e-2
+#: Network inputs (see cdsp.intent.network).
+NETWORK_INPUTS = "goal_relative"
+#: Discount of old frames in ANIE's accumulated Q (chosen on validation reaches, other seeds).
+FORGETTING = 0.97
 
 
 def _methods(experiment: str) -> list[str]:
-    base = ["euclidean", "gmm", "anie_full", "anie_point"]
+    base = ["euclidean", "gmm", "anie_full", "anie_point", "anie_full_shared"]
     if experiment == "exp2":
-        base += ["anie_full_online", "anie_point_online"]
+        base += ["anie_full_online", "anie_full_rise"]
     return base + ["gmmie_uniform", "gmmie_gaze"]
 
 
@@ -80,22 +96,28 @@ def run_intent_benchmark(out_dir=None, *, quick: bool = False, seed: int = 0, fi
     ts = sim.FRAME_PERIOD
     subjects = sim.default_subjects(4, seed=seed)
     train = sim.simulate_session(subjects[0], counts["train"], seed=seed + 1, clutter_fraction=0.0, switch_fraction=0.0)
-    network = train_network(*sim.training_arrays(train, camera), weight_decay=WEIGHT_DECAY, seed=seed)
+    train_arrays = sim.training_arrays(train, camera)
+    network = train_network(*train_arrays, weight_decay=WEIGHT_DECAY, seed=seed, inputs=NETWORK_INPUTS)
     palm_paths = [(tr.z @ h)[tr.onset:, 9:12] for tr in train]
     reaching = ReachingModel.fit(palm_paths, [tr.goal for tr in train], ts, seed=seed)
     noise = float(np.sqrt(np.mean(np.array([sim.NOISE_LATERAL, sim.NOISE_LATERAL, sim.NOISE_DEPTH]) ** 2)))
     gmmie = Gmmie(reaching, camera.rotation, prefilter_steady_covariance(ts, noise)[0, 0], ts=ts)
+    sigma_z = calibration.measurement_noise(ts, noise)
+    q_cal = calibration.process_noise(network, *train_arrays, ts)
+    noise_kw = {"process_noise": q_cal, "measurement_noise": sigma_z, "p0": sigma_z}
     experiments = {
         "exp1": sim.simulate_session(subjects[0], counts["exp1"], seed=seed + 2),
         "exp2": [tr for i, (subject, n) in enumerate(zip(subjects[1:], counts["exp2"]))
                  for tr in sim.simulate_session(subject, n, seed=seed + 10 + i)],
     }
     estimators = {
-        "anie_full": Anie(network, h),
-        "anie_point": Anie(network, h, q_terms="point"),
-        "anie_full_online": Anie(network, h, online=RiseGains()),
-        "anie_point_online": Anie(network, h, q_terms="point", online=RiseGains()),
+        "anie_full": Anie(network, h, forgetting=FORGETTING, **noise_kw),
+        "anie_point": Anie(network, h, q_terms="point", forgetting=FORGETTING, **noise_kw),
+        "anie_full_shared": Anie(network, h, e_step="shared", forgetting=FORGETTING, **noise_kw),
+        "anie_full_online": Anie(network, h, forgetting=FORGETTING, adaptation=SubjectAdaptation(network, ts), **noise_kw),
+        "anie_full_rise": Anie(network, h, forgetting=FORGETTING, online=RiseGains(), **noise_kw),
     }
+    ident: dict[str, list[float]] = {"offline": [], "anie_full_online": [], "anie_full_rise": []}
     results: dict[str, Any] = {}
     switch_log: dict[str, Any] = {}
     for name, trials in experiments.items():
@@ -120,6 +142,11 @@ def run_intent_benchmark(out_dir=None, *, quick: bool = False, seed: int = 0, fi
                     indices = library.infer(palm, trial.goals)
                     seconds[method].append((time.perf_counter() - started) / trial.n_frames)
                 elif method.startswith("anie"):
+                    if method in ident:
+                        truth = trial.state[trial.onset : trial.arrival + 1]
+                        ident[method].append(one_step_error(estimators[method].network, truth, trial.goal, ts))
+                        if method == "anie_full_online":
+                            ident["offline"].append(one_step_error(network, truth, trial.goal, ts))
                     result = estimators[method].infer(trial.z, trial.goals)
                     indices = result.indices
                     seconds[method].extend(result.frame_seconds[1:].tolist())
@@ -139,7 +166,7 @@ def run_intent_benchmark(out_dir=None, *, quick: bool = False, seed: int = 0, fi
                 print(f"[bench intent] {name}: {i + 1}/{len(trials)} reaches", file=sys.stderr, flush=True)
         results[name] = {m: _summary(scores[m], seconds[m]) for m in methods}
         # Breakdowns that explain the numbers: by gaze informativeness, clutter, change of mind.
-        for m in ("gmmie_uniform", "gmmie_gaze", "anie_point", "euclidean"):
+        for m in ("gmmie_uniform", "gmmie_gaze", "anie_full", "euclidean"):
             for label, mask in (("informative_gaze", [t.gaze_informative for t in trials]),
                                 ("cluttered", [t.cluttered for t in trials]),
                                 ("change_of_mind", [t.switch_frame is not None for t in trials])):
@@ -149,7 +176,7 @@ def run_intent_benchmark(out_dir=None, *, quick: bool = False, seed: int = 0, fi
 
     # GradEM (Newton over R^3) on the first reaches of experiment 1, point Q, random candidate start.
     rng = np.random.default_rng(seed)
-    gradem = Anie(network, h, q_terms="point", m_step="gradem")
+    gradem = Anie(network, h, q_terms="point", m_step="gradem", **noise_kw)
     g_scores, g_seconds, g_errors = [], [], []
     for trial in experiments["exp1"][: counts["gradem"]]:
         result = gradem.infer(trial.z, trial.goals, initial_goal=trial.goals[int(rng.integers(len(trial.goals)))])
@@ -164,12 +191,20 @@ def run_intent_benchmark(out_dir=None, *, quick: bool = False, seed: int = 0, fi
         "config": {
             "quick": quick, "seed": seed, "counts": {k: list(v) if isinstance(v, tuple) else v for k, v in counts.items()},
             "frame_period_s": ts, "n_goals": 4, "hidden_units": network.n_hidden, "weight_decay": WEIGHT_DECAY,
+            "network_inputs": NETWORK_INPUTS, "forgetting": FORGETTING,
             "percent_observed": PERCENT_OBSERVED.tolist(),
             "subjects": [s.name for s in subjects], "python": platform.python_version(),
             "started": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
         },
         "results": results,
         "switch_detection_gmmie_gaze": switch_log,
+        "identification_error_exp2": {
+            "what": "RMS one-step velocity error [m/s] of the model in use before each reach, on its true states "
+                    "and goal (out of sample for the adapted models)",
+            **{k: float(np.mean(v)) if v else None for k, v in ident.items()},
+        },
+        "anie_noise": {"q_sqrt_diag": np.sqrt(np.diag(q_cal)).tolist(), "sigma_z_sqrt_diag": np.sqrt(np.diag(sigma_z)).tolist(),
+                       "forgetting": FORGETTING, "inputs": NETWORK_INPUTS},
         "wall_s": time.perf_counter() - tic,
     })
     if out_dir is not None:
@@ -253,5 +288,8 @@ def run_from_args(args: argparse.Namespace) -> int:
         return 2
     print(f"intent benchmark (synthetic reaches), {document['wall_s']:.1f} s")
     print(format_table(document))
+    ident = document.get("identification_error_exp2", {})
+    if ident.get("offline") is not None:
+        print("identification error exp2 [m/s]: " + ", ".join(f"{k} {v:.4f}" for k, v in ident.items() if k != "what"))
     print(f"wrote {args.out / 'results.json'}")
     return 0

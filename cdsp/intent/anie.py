@@ -2,8 +2,8 @@
 
 Every frame:
 
-1. E-step: one EKF step of ``x_t = f(x_{t-1}, g_hat_{t-1}) + w`` (the network model,
-   Euler-discretised) with the measurement ``z_t = H x_t + v``, giving ``x_t|t``, ``P_t|t``
+1. E-step: one EKF step of ``x_t = f(x_{t-1}, g) + w`` (the network model, Euler-discretised;
+   g = g_hat_{t-1} with the seed's shared E-step, or each candidate under its own EKF, below) with the measurement ``z_t = H x_t + v``, giving ``x_t|t``, ``P_t|t``
    and the lag-one joint of ``(x_{t-1}, x_t)`` (:mod:`cdsp.intent.ekf`).
 2. M-step: maximise ``Q(g, g_hat)`` (:mod:`cdsp.intent.q_function`), whose terms are
    accumulated over the frames seen so far (the seed's "iterative form"), either
@@ -11,10 +11,14 @@ Every frame:
    - ``"gradem"``: a few Newton iterations over g in R^3 (GradEM, eq. 2.4.16) with the
      analytic gradient and a Hessian by central differences of it, from the previous estimate.
 3. Online model update (optional): the RISE identifier's weight laws
-   (:mod:`cdsp.intent.rise`) adapt the network to the person, with g_hat from the M-step.
+   (:mod:`cdsp.intent.rise`, per frame, with g_hat from the M-step), or the reach-by-reach
+   output-layer adaptation (:mod:`cdsp.intent.adaptation`) that the benchmark uses because
+   the seed's laws, measured, made the model worse on new subjects.
 
-Seed defaults: P0 = 0.2 I, Q = 0.1 I, Sigma_z = 0.2 I, Ts = 1/30 s; the state is initialised
-to the first measurement mapped to the state (``x0 = H^T z_0``, H orthogonal).
+Constructor defaults are the seed's: P0 = 0.2 I, Q = 0.1 I, Sigma_z = 0.2 I, Ts = 1/30 s;
+``cdsp bench intent`` passes calibrated levels instead (:mod:`cdsp.intent.calibration`: with
+0.1 I the covariance terms of Q swamp the data). The state is initialised to the first
+measurement mapped to the state (``x0 = H^T z_0``, H orthogonal).
 
 Choices where the seed is silent: each frame's Q term is evaluated once, with the weights
 and the E-step estimates of its own frame (online learning changes the weights later; the old
@@ -23,12 +27,24 @@ and re-evaluates the sum at each Newton iterate (cost grows with the frames seen
 steps are taken on the cost ``-2 Q`` with its Hessian made positive definite (eigenvalues
 floored) and the step clipped to ``max_step`` metres, so a non-concave Q never sends g away.
 
-Measured on the synthetic reaches (see ``cdsp bench intent``): with the E-step run under the
-previous estimate, the expansion's first-order and trace terms reward whichever goal the
-filter already assumes (the filtered states lean towards that goal's predictions), and the
-online estimate tends to lock onto its first choice. ``q_terms="point"`` keeps only the
-zeroth-order term of the expansion, the transition cost at the linearisation points (the
-measurements), which has no such feedback. Both are offered and both are benchmarked.
+E-step per candidate (``e_step="per_goal"``, the default with ``"direct"``): the seed runs
+one EKF under the previous estimate g_hat and evaluates ``Q(g, g_hat)`` for every g with
+those states. Measured on the synthetic reaches, that locks onto the first guess: the filtered
+states lean towards g_hat's predictions, and the expansion's first-order and covariance terms
+reward the same goal (seed noise levels: SC1 21/120 on experiment 1 against 53 for the
+nearest goal; calibrated noise and goal-relative inputs: 35/120 shared against 80/120 per
+candidate). Over a
+finite candidate set the direct M-step can instead evaluate each candidate under its own
+E-step: one EKF per candidate g_k, and ``Q(g_k, g_k)``. This is still the seed's approximate
+E-M (the same Q function, eq. 2.4.14, the same direct evaluation, eq. 2.4.17); the
+measurement terms of eq. 2.4.14 now differ between candidates and are included. The shared
+E-step (``e_step="shared"``) is kept for comparison and is what GradEM uses (g continuous).
+
+``forgetting`` (our addition, default 1 = the seed's plain sum) discounts old frames
+(``cost_t = lambda cost_{t-1} + c_t``), so that a change of mind mid-reach can be followed.
+
+``q_terms="point"`` keeps only the zeroth-order term of the expansion, the transition cost at
+the linearisation points (the measurements): a cheaper, filter-free variant, benchmarked too.
 """
 
 from __future__ import annotations
@@ -39,12 +55,14 @@ import time
 import numpy as np
 
 from cdsp.exceptions import ParameterError
+from cdsp.intent.adaptation import SubjectAdaptation
 from cdsp.intent.ekf import ExtendedKalmanFilter
 from cdsp.intent.network import SigmoidNetwork
 from cdsp.intent.q_function import StepStatistics, TransitionModel, expected_transition_cost, stack_statistics
 from cdsp.intent.rise import RiseGains, RiseIdentifier
 
 M_STEPS = ("direct", "gradem")
+E_STEPS = ("per_goal", "shared")
 #: Which terms of the Q expansion enter the M-step: all of eq. (2.4.14), or only the
 #: transition cost at the linearisation points (E-step moments replaced by the measurements).
 Q_TERMS = ("full", "point")
@@ -112,6 +130,12 @@ class Anie:
         q_terms: ``"full"`` (eq. 2.4.14 with the E-step's means, covariances and
             cross-covariance) or ``"point"`` (only ``V_t(xbar_t, xbar_{t-1}, g)``, the
             expansion's zeroth-order term). See the module docstring for why both exist.
+        e_step: ``"per_goal"`` (one EKF per candidate; ``"direct"`` only) or ``"shared"``
+            (one EKF under g_hat, the seed's); default per_goal for direct, shared for gradem.
+        forgetting: discount lambda in (0, 1] of the accumulated Q terms per frame
+            (``"direct"``; GradEM sums every frame).
+        adaptation: reach-by-reach adaptation to the person (:mod:`cdsp.intent.adaptation`),
+            fed by :meth:`infer` at the end of each reach with its final estimate.
     """
 
     def __init__(
@@ -128,6 +152,9 @@ class Anie:
         max_step: float = 0.1,
         online: RiseGains | None = None,
         q_terms: str = "full",
+        e_step: str | None = None,
+        forgetting: float = 1.0,
+        adaptation: SubjectAdaptation | None = None,
     ) -> None:
         if q_terms not in Q_TERMS:
             raise ParameterError(f"q_terms must be one of {Q_TERMS}, got {q_terms!r}")
@@ -147,11 +174,24 @@ class Anie:
         self.q = self._matrix("process_noise", process_noise, n)
         self.r = self._matrix("measurement_noise", measurement_noise, h.shape[0])
         self.m_step = m_step
+        e_step = ("per_goal" if m_step == "direct" else "shared") if e_step is None else e_step
+        if e_step not in E_STEPS:
+            raise ParameterError(f"e_step must be one of {E_STEPS}, got {e_step!r}")
+        if e_step == "per_goal" and m_step != "direct":
+            raise ParameterError("e_step='per_goal' needs the finite candidate set of m_step='direct'")
+        self.e_step = e_step
+        if not (np.isfinite(forgetting) and 0.0 < forgetting <= 1.0):
+            raise ParameterError(f"forgetting must be in (0, 1], got {forgetting}")
+        self.forgetting = float(forgetting)
+        self.r_inv = np.linalg.inv(self.r)
         self.newton_iterations = int(newton_iterations)
         self.max_step = float(max_step)
         self.offline_network = network
         self.online = online
         self.identifier = RiseIdentifier(network, self.ts, online) if online is not None else None
+        if adaptation is not None and adaptation.offline is not network:
+            raise ParameterError("the adaptation must start from the same network as the estimator")
+        self.adaptation = adaptation
         self._model = TransitionModel(network, self.q, self.ts)
 
     @staticmethod
@@ -172,6 +212,8 @@ class Anie:
         """Forget what online learning adapted: back to the offline network."""
         if self.online is not None:
             self.identifier = RiseIdentifier(self.offline_network, self.ts, self.online)
+        if self.adaptation is not None:
+            self.adaptation.reset()
         self._model = TransitionModel(self.offline_network, self.q, self.ts)
 
     # --- streaming interface -------------------------------------------------------------
@@ -187,7 +229,8 @@ class Anie:
         self.goals = check_goals(goals, self.network.n_g)
         z0 = check_measurements(np.asarray(z0, dtype=np.float64)[None], self.h.shape[0])[0]
         x0 = self.h_pinv @ z0
-        self.filter = ExtendedKalmanFilter(x0, self.p0, self.q, self.h, self.r)
+        n_filters = len(self.goals) if self.e_step == "per_goal" else 1
+        self.filters = [ExtendedKalmanFilter(x0, self.p0, self.q, self.h, self.r) for _ in range(n_filters)]
         self.g_hat = self.goals[0].copy() if initial_goal is None else np.asarray(initial_goal, dtype=np.float64).copy()
         self.xbar_prev = x0
         self.cost = np.zeros(len(self.goals))
@@ -195,27 +238,55 @@ class Anie:
         if self.identifier is not None:
             self.identifier.reset(x0, self.g_hat)
 
+    @property
+    def filter(self) -> ExtendedKalmanFilter:
+        """The EKF of the current estimate (the only one with the shared E-step)."""
+        return self.filters[self.nearest_candidate(self.g_hat) if self.e_step == "per_goal" else 0]
+
+    def _statistics(self, step, xbar: np.ndarray) -> StepStatistics:
+        if self.q_terms == "full":
+            return self._model.statistics(self.xbar_prev, xbar, step.x, step.p, step.x_prev, step.p_prev, step.p_cross)
+        zero = np.zeros_like(step.p)
+        return self._model.statistics(self.xbar_prev, xbar, xbar, zero, self.xbar_prev, zero, zero)
+
+    def _measurement_cost(self, z: np.ndarray, step) -> float:
+        """``-2`` times the measurement part of Q (seed eq. 2.4.14) for one frame, g-free constants left out."""
+        if self.q_terms == "point":
+            return 0.0  # x_hat = xbar = H^+ z and P = 0: the term is a constant
+        residual = z - self.h @ step.x
+        return float(residual @ self.r_inv @ residual + np.sum(self.r_inv * (self.h @ step.p @ self.h.T)))
+
     def update(self, z) -> np.ndarray:
         """Process one measurement (E-step, M-step, online update); returns g_hat_t, shape (3,)."""
-        z = self.filter.check_measurement(z)
+        z = self.filters[0].check_measurement(z)
         model = self._model
-        g_prev = self.g_hat
-        step = self.filter.step(z, lambda x: model(x, g_prev))
         xbar = self.h_pinv @ z
-        if self.q_terms == "full":
-            stats = model.statistics(self.xbar_prev, xbar, step.x, step.p, step.x_prev, step.p_prev, step.p_cross)
+        if self.e_step == "per_goal":
+            frame_cost = np.empty(len(self.goals))
+            steps = []
+            for j, (ekf, goal) in enumerate(zip(self.filters, self.goals)):
+                step = ekf.step(z, lambda x, goal=goal: model(x, goal))
+                stats = self._statistics(step, xbar)
+                frame_cost[j] = expected_transition_cost(model, stats, goal)[0][0] + self._measurement_cost(z, step)
+                steps.append(step)
+            self.cost = self.forgetting * self.cost + frame_cost
+            best = int(np.argmin(self.cost))
+            self.g_hat = self.goals[best].copy()
+            state = steps[best].x
         else:
-            zero = np.zeros_like(step.p)
-            stats = model.statistics(self.xbar_prev, xbar, xbar, zero, self.xbar_prev, zero, zero)
+            g_prev = self.g_hat
+            step = self.filters[0].step(z, lambda x: model(x, g_prev))
+            stats = self._statistics(step, xbar)
+            if self.m_step == "direct":
+                self.cost = self.forgetting * self.cost + expected_transition_cost(model, stats, self.goals)[0]
+                self.g_hat = self.goals[int(np.argmin(self.cost))].copy()
+            else:
+                self.history.append(stats)
+                self.g_hat = self._newton(stack_statistics(self.history), self.g_hat)
+            state = step.x
         self.xbar_prev = xbar
-        if self.m_step == "direct":
-            self.cost = self.cost + expected_transition_cost(model, stats, self.goals)[0]
-            self.g_hat = self.goals[int(np.argmin(self.cost))].copy()
-        else:
-            self.history.append(stats)
-            self.g_hat = self._newton(stack_statistics(self.history), self.g_hat)
         if self.identifier is not None:
-            self.identifier.step(step.x, self.g_hat)
+            self.identifier.step(state, self.g_hat)
             self._model = TransitionModel(self.identifier.network, self.q, self.ts)
         return self.g_hat
 
@@ -261,4 +332,7 @@ class Anie:
             indices[i], estimates[i], states[i] = self.nearest_candidate(g), g, self.filter.x
             if self.m_step == "direct":
                 costs[i] = self.cost
+        if self.adaptation is not None:
+            self.adaptation.add_reach(z @ self.h_pinv.T, self.goals[indices[-1]])
+            self._model = TransitionModel(self.adaptation.network, self.q, self.ts)
         return AnieResult(indices=indices, goals=estimates, costs=costs, states=states, frame_seconds=seconds)

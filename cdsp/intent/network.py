@@ -14,6 +14,17 @@ re-estimation). The weights start from a random ``U`` (inputs standardised, so t
 start in their responsive range) with the closed-form ridge solution for ``W`` (the problem
 is linear in ``W`` for fixed ``U``), then ``U`` and ``W`` are refined together by L-BFGS
 (scipy) on the same objective with its analytic gradient.
+
+Goal-relative inputs (``inputs="goal_relative"``, our choice, not the seed's): the network is
+trained on the shoulder, elbow and wrist positions relative to the goal (``p_j - g``), the
+joint velocities and the palm-to-goal vector ``g - p_palm``, instead of the absolute ``[x; g]``.
+Why: reaching towards a goal depends on where the goal is *relative to the arm*, and ten
+training reaches give only ten distinct absolute goal values, too few for the network to
+learn that relation from ``[x; g]`` (on the synthetic reaches the true goal's one-step
+prediction cost was lowest in the first half of 50% of new reaches with absolute inputs
+against 60% goal-relative; G-MMIE makes the same translation assumption). The map is linear,
+``phi = M^T [x; g]``, so it folds exactly into the seed's form: ``U_phys = M U`` and the
+stored network is still ``W^T sigma(U^T [x; g; 1])``.
 """
 
 from __future__ import annotations
@@ -31,6 +42,8 @@ from cdsp.exceptions import ParameterError
 DEFAULT_HIDDEN = 50
 #: Default weight-decay ratio K_beta / K_alpha, per sample, in standardised units.
 DEFAULT_WEIGHT_DECAY = 1e-3
+#: Input maps of :func:`train_network`.
+INPUT_MAPS = ("absolute", "goal_relative")
 
 
 def sigmoid(a: np.ndarray) -> np.ndarray:
@@ -150,6 +163,28 @@ def _check_training_data(states: Any, goals: Any, derivatives: Any) -> tuple[np.
     return x, g, y
 
 
+def input_map(kind: str, n_x: int, n_g: int = 3, n_points: int = 4) -> np.ndarray:
+    """The linear map M, shape (n_x + n_g, m), with network features ``[x, g] @ M``.
+
+    ``"absolute"`` is the identity (the seed's ``[x; g]``). ``"goal_relative"`` (needs the
+    4-point arm layout: ``n_points`` positions then their velocities, 3-D each) gives
+    ``[p_1 - g, p_2 - g, p_3 - g, velocities, g - p_4]`` (p_4 the palm); its last ``n_g`` columns take the
+    place of the goal.
+    """
+    eye = np.eye(n_x + n_g)
+    if kind == "absolute":
+        return eye
+    if kind != "goal_relative":
+        raise ParameterError(f"inputs must be one of {INPUT_MAPS}, got {kind!r}")
+    if n_g != 3 or n_x != 6 * n_points:
+        raise ParameterError(f"goal_relative inputs need a state of {n_points} 3-D positions and velocities "
+                             f"and a 3-D goal, got n_x={n_x}, n_g={n_g}")
+    goal = eye[:, n_x:]
+    positions = [eye[:, 3 * j : 3 * j + 3] - goal for j in range(n_points - 1)]  # the palm's is the last block
+    palm = eye[:, 3 * (n_points - 1) : 3 * n_points]
+    return np.hstack([*positions, eye[:, 3 * n_points : n_x], goal - palm])
+
+
 def train_network(
     states: Any,
     goals: Any,
@@ -159,6 +194,7 @@ def train_network(
     weight_decay: float = DEFAULT_WEIGHT_DECAY,
     max_iterations: int = 400,
     seed: int = 0,
+    inputs: str = "absolute",
 ) -> SigmoidNetwork:
     """Fit ``xdot = W^T sigma(U^T [x; g; 1])`` to labelled samples (seed section 2.3.2).
 
@@ -175,6 +211,8 @@ def train_network(
         weight_decay: ratio K_beta / K_alpha (per sample, standardised units).
         max_iterations: L-BFGS iterations (0 keeps the random U and ridge W).
         seed: random generator seed for U.
+        inputs: ``"absolute"`` (the seed's ``[x; g]``) or ``"goal_relative"`` (see the
+            module docstring; folded back, so the result has the same form).
 
     Returns:
         The trained :class:`SigmoidNetwork` in physical units.
@@ -186,12 +224,13 @@ def train_network(
         raise ParameterError(f"weight_decay must be >= 0, got {weight_decay}")
     n, n_x = x.shape
     n_g = g.shape[1]
-    inputs = np.hstack([x, g])
-    mean = inputs.mean(axis=0)
+    feature_map = input_map(inputs, n_x, n_g)
+    features = np.hstack([x, g]) @ feature_map
+    mean = features.mean(axis=0)
     # A floor on the spread: a coordinate that barely varies (goal heights) must not blow up.
-    spread = np.maximum(inputs.std(axis=0), 1e-2 * max(inputs.std(axis=0).max(), 1e-12))
+    spread = np.maximum(features.std(axis=0), 1e-2 * max(features.std(axis=0).max(), 1e-12))
     out_scale = np.maximum(np.sqrt(np.mean(y**2, axis=0)), 1e-9)
-    s_n = np.hstack([(inputs - mean) / spread, np.ones((n, 1))])
+    s_n = np.hstack([(features - mean) / spread, np.ones((n, 1))])
     y_n = y / out_scale
     rng = np.random.default_rng(seed)
     n_in = s_n.shape[1]
@@ -219,5 +258,7 @@ def train_network(
     u_n = theta[: u0.size].reshape(shapes[0])
     w_n = theta[u0.size :].reshape(shapes[1])
     # Fold the standardisation into the weights: U^T [ (in - mean)/spread ; 1 ] = U_phys^T [in; 1].
-    u_phys = np.vstack([u_n[:-1] / spread[:, None], u_n[-1] - (mean / spread) @ u_n[:-1]])
+    u_feat = np.vstack([u_n[:-1] / spread[:, None], u_n[-1] - (mean / spread) @ u_n[:-1]])
+    # And the input map: U_feat^T [M^T [x; g]; 1] = U_phys^T [x; g; 1] with U_phys = [M U_feat_rows; bias].
+    u_phys = np.vstack([feature_map @ u_feat[:-1], u_feat[-1:]])
     return SigmoidNetwork(u=u_phys, w=w_n * out_scale[None, :], n_x=n_x, n_g=n_g)

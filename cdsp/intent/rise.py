@@ -21,6 +21,10 @@ of the update when a weight matrix is on or outside its ball, then rescale onto 
 each ball's radius ``weight_bound`` times the matrix's norm when the identifier is created.
 The identifier's state (xhat_id, nu, x~_0) is reset at the start of each reach; the weights
 carry over, so the model keeps adapting to the same person across reaches.
+
+Measured (``cdsp bench intent``, experiment 2): with the seed's gains these laws raise the
+model's one-step velocity error on new subjects' true states (0.093 -> 0.22 m/s) and lower
+ANIE's accuracy; :mod:`cdsp.intent.adaptation` is the alternative the benchmark uses.
 """
 
 from __future__ import annotations

@@ -15,7 +15,9 @@ def test_quick_intent_benchmark_writes_results_and_figure(tmp_path, capsys):
     document = json.loads((tmp_path / "results.json").read_text())
     assert document["synthetic"] is True
     assert set(document["results"]) == {"exp1", "exp2", "gradem_exp1_subset"}
-    assert "anie_point_online" in document["results"]["exp2"]
+    assert {"anie_full_online", "anie_full_rise", "anie_full_shared"} <= set(document["results"]["exp2"])
+    ident = document["identification_error_exp2"]
+    assert all(ident[k] > 0 for k in ("offline", "anie_full_online", "anie_full_rise"))
     for entry in document["results"]["exp1"].values():
         assert 0 <= entry["sc2"] <= entry["n"] and len(entry["accuracy_vs_observed"]) == 21
     assert (tmp_path / "accuracy_vs_observed.png").stat().st_size > 1000

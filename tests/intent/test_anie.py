@@ -49,3 +49,19 @@ def test_gradem_moves_the_continuous_estimate_and_online_learning_changes_the_we
     assert not np.allclose(online.network.w, network.w)
     online.reset_adaptation()
     np.testing.assert_array_equal(online.network.w, network.w)
+
+
+def test_per_goal_e_step_does_not_depend_on_the_first_guess(network, camera, test_trials):
+    """With one EKF per candidate the estimates are the same whatever g_hat_0; bad settings are refused."""
+    trial = test_trials[3]
+    h = camera.state_measurement_matrix()
+    anie = Anie(network, h, forgetting=0.97)
+    runs = [anie.infer(trial.z, trial.goals, initial_goal=g).indices for g in trial.goals]
+    for run in runs[1:]:
+        np.testing.assert_array_equal(run[1:], runs[0][1:])
+    with pytest.raises(ParameterError, match="per_goal"):
+        Anie(network, h, m_step="gradem", e_step="per_goal")
+    with pytest.raises(ParameterError, match="forgetting"):
+        Anie(network, h, forgetting=1.5)
+    with pytest.raises(ParameterError, match="e_step"):
+        Anie(network, h, e_step="each")

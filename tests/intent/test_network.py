@@ -35,3 +35,20 @@ def test_bad_training_data_is_refused():
     x[2, 0] = np.nan
     with pytest.raises(ParameterError, match="NaN"):
         train_network(x, np.zeros((5, 3)), np.zeros((5, 2)))
+
+
+def test_goal_relative_network_is_translation_invariant_and_in_seed_form(training_trials, camera):
+    """Trained on goal-relative inputs, the folded network W^T sigma(U^T [x; g; 1]) ignores a common shift of arm and goal."""
+    from cdsp.intent import simulator as sim
+
+    x, g, y = sim.training_arrays(training_trials, camera)
+    net = train_network(x, g, y, weight_decay=1e-2, seed=0, max_iterations=50, inputs="goal_relative")
+    assert net.u.shape == (28, 50)
+    shift = np.array([0.1, -0.2, 0.05])
+    moved = x.copy()
+    moved[:, :12] += np.tile(shift, 4)  # positions move, velocities do not
+    np.testing.assert_allclose(net(moved, g + shift), net(x, g), atol=1e-9)
+    absolute = train_network(x, g, y, weight_decay=1e-2, seed=0, max_iterations=50)
+    assert not np.allclose(absolute(moved, g + shift), absolute(x, g), atol=1e-3)
+    with pytest.raises(ParameterError, match="inputs must be one of"):
+        train_network(x, g, y, inputs="relative")
