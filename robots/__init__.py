@@ -1,0 +1,60 @@
+"""robots: play cdsp movement primitives on Baxter (Pinocchio kinematics, IK, toppra, meshcat).
+
+``cdsp`` never imports this package (its CLI's ``demo`` command aside). The pieces:
+
+- :mod:`robots.baxter`: the Baxter model from example-robot-data, one arm at a time
+  (:class:`BaxterArm`), its gripper frames and joint limits.
+- :mod:`robots.fields`: the task-space velocity field protocol the controller plays
+  (cdsp's ``PosePrimitive`` is one) and adapters for position-only primitives.
+- :mod:`robots.ik`: the differential-IK step (a small QP within the joint limits).
+- :mod:`robots.playback`: the closed-loop control at 100 Hz, pushes and goal changes.
+- :mod:`robots.retiming`: toppra time-parameterisation of a joint path.
+- :mod:`robots.viewer`: meshcat scenes, saved as standalone HTML (imported on demand: it
+  pulls in meshcat).
+- :mod:`robots.demos`: the demos behind ``cdsp demo ...``.
+"""
+
+import importlib
+from typing import Any
+
+# Names -> defining module. Imported on first use, so that ``import robots.cli`` (which the
+# ``cdsp`` command line does to build its parser) does not load Pinocchio and meshcat.
+_EXPORTS = {
+    "ARMS": "robots.baxter", "BaxterArm": "robots.baxter", "JointLimits": "robots.baxter",
+    "HeldOrientation": "robots.fields", "PlanarField": "robots.fields", "PointAttractor": "robots.fields",
+    "PositionField": "robots.fields", "TaskSpaceField": "robots.fields",
+    "DifferentialIK": "robots.ik", "IkProblem": "robots.ik", "IkStep": "robots.ik",
+    "GoalChange": "robots.playback", "PlaybackReport": "robots.playback", "Push": "robots.playback",
+    "play": "robots.playback", "reach": "robots.playback",
+    "RetimedPath": "robots.retiming", "retime": "robots.retiming",
+}  # fmt: skip
+
+
+def __getattr__(name: str) -> Any:
+    if name in _EXPORTS:
+        value = getattr(importlib.import_module(_EXPORTS[name]), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module 'robots' has no attribute {name!r}")
+
+
+__all__ = [
+    "ARMS",
+    "BaxterArm",
+    "DifferentialIK",
+    "GoalChange",
+    "HeldOrientation",
+    "IkProblem",
+    "IkStep",
+    "JointLimits",
+    "PlanarField",
+    "PlaybackReport",
+    "PointAttractor",
+    "PositionField",
+    "Push",
+    "RetimedPath",
+    "TaskSpaceField",
+    "play",
+    "reach",
+    "retime",
+]

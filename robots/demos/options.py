@@ -1,0 +1,35 @@
+"""Command-line options of the demos, kept apart so the ``cdsp`` parser can be built without
+loading Pinocchio or meshcat (the demo modules import them)."""
+
+from __future__ import annotations
+
+import argparse
+
+from cdsp.datasets.lasa import LASA_SHAPES
+
+
+def add_common_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options every demo has."""
+    parser.add_argument("--out", default="demo_out", help="folder for the HTML file (default demo_out)")
+    parser.add_argument("--no-html", action="store_true", help="do not write the HTML file")
+    parser.add_argument("--fast", action="store_true", help="quick fit (one K, no refinement) and coarse meshes: for tests")
+
+
+def add_draw_arguments(parser: argparse.ArgumentParser) -> None:
+    """The draw demo's options."""
+    parser.add_argument("--shape", default="Sshape", choices=LASA_SHAPES, metavar="SHAPE", help="LASA shape (default Sshape)")
+    parser.add_argument("--arm", default="right", choices=("left", "right"))
+    parser.add_argument("--size", type=float, default=0.2, help="largest extent of the drawing [m] (default 0.2)")
+    add_common_arguments(parser)
+
+
+def add_pose_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options of the pose demos (pour, pick_and_place, insert_wire)."""
+    parser.add_argument("--data", default=None, help="your own recordings (.npy/.npz/.csv/bag); default: the shipped synthetic ones")
+    parser.add_argument(
+        "--columns", default=None,
+        help="column layout of --data (default: t,px,py,pz,qw,qx,qy,qz for 8 columns, px,py,pz,qw,qx,qy,qz for 7)",
+    )  # fmt: skip
+    parser.add_argument("--duration", type=float, default=10.0, help="seconds per demonstration for files without time (default 10)")
+    parser.add_argument("--extent", type=float, default=0.35, help="largest extent of the motion in Baxter's workspace [m] (default 0.35)")
+    add_common_arguments(parser)

@@ -1,0 +1,179 @@
+"""What the pour, pick_and_place and insert_wire demos share: learn a pose primitive, play it.
+
+1. Read the demonstrations: the task's shipped synthetic recordings
+   (``robots/demos/data/<task>.npy``, made by ``demos/record_tasks.py``), or the user's own
+   file with ``--data FILE`` (anything ``cdsp.recordings`` reads; a NumPy stack of 7 columns
+   ``px,py,pz,qw,qx,qy,qz`` without time, like ``../shared/data/robottasks/pouring.npy``,
+   gets a uniform clock of ``--duration`` seconds per demonstration).
+2. Place them in Baxter's workspace (:func:`to_workspace`): one rigid motion and one uniform
+   scale for all demonstrations, so that their common final position becomes the task's goal
+   position for Baxter's right gripper, the whole motion fits in a ``--extent`` metre box,
+   and the start and goal poses are reachable. The shipped recordings are already there
+   (the motion is the identity).
+3. Learn a pose primitive with ``cdsp.pose.fit_pose`` (position and orientation primitives,
+   each with its contraction certificate).
+4. Play it three times from the first demonstration's start (:mod:`robots.scenarios`):
+   plain, with a 10 cm push at 35 % of the demonstration's duration, and with a goal change
+   (5 cm towards the middle of the workspace and 0.1 rad about the vertical) at that moment;
+   write the HTML file.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from cdsp import quaternion as quat
+from cdsp.exceptions import CdspError, ParameterError
+from cdsp.pose import fit_pose
+from cdsp.pose_demonstration import PoseDemonstration
+from cdsp.recordings import UniformClock, read_recordings
+from robots.baxter import BaxterArm
+from robots.demos import options
+from robots.playback import reach
+from robots.scenarios import run_demo, summary
+from robots.synthetic_tasks import COLUMNS, TASKS
+
+DATA_DIR = Path(__file__).parent / "data"
+PUSH = (0.0, 0.06, 0.08)  # [m], 10 cm
+GOAL_SHIFT = 0.05  # [m], towards the middle of the workspace
+WORKSPACE_MIDDLE = (0.65, -0.30, 0.0)  # [m], right arm, base frame
+GOAL_TURN = 0.1  # [rad] about the vertical
+
+
+add_arguments = options.add_pose_arguments
+
+
+def _columns_of(path: Path) -> str | None:
+    if path.suffix.lower() != ".npy":
+        return None
+    try:
+        width = np.load(path, mmap_mode="r").shape[-1]
+    except (OSError, ValueError, IndexError):
+        return None  # the reader reports what is wrong with the file
+    return {8: COLUMNS, 7: "px,py,pz,qw,qx,qy,qz"}.get(width)
+
+
+def read_demonstrations(path: Path, columns: str | None, duration: float, *, align_goals: bool = False) -> list[PoseDemonstration]:
+    """Pose demonstrations of a file (see the module docstring for the defaults).
+
+    ``align_goals`` moves demonstrations that end at slightly different poses onto their mean
+    final pose (``cdsp.recordings``); the shipped recordings share their goal exactly.
+    """
+    columns = columns or _columns_of(path)
+    reader: dict = {"columns": columns} if columns else {}
+    if columns and not columns.startswith("t,"):
+        reader["clock"] = UniformClock(duration_s=duration)
+    demos, _ = read_recordings([path], kind="pose", align_goals=align_goals, **reader)
+    return list(demos)
+
+
+def _moved(demos: list[PoseDemonstration], rotation: np.ndarray, goal_position: np.ndarray, scale: float) -> list[PoseDemonstration]:
+    matrix = quat.to_matrix(rotation)
+    return [
+        PoseDemonstration.from_arrays(
+            d.t, goal_position + scale * (d.position - d.goal_position) @ matrix.T,
+            quat.multiply(rotation, d.quaternion), normalize=True, label=d.label,
+        )  # fmt: skip
+        for d in demos
+    ]
+
+
+def to_workspace(
+    arm: BaxterArm, demos: list[PoseDemonstration], goal_position: np.ndarray, goal_quaternion: np.ndarray, extent: float
+) -> tuple[list[PoseDemonstration], float, str]:
+    """Move the demonstrations rigidly (and scale them) into Baxter's workspace.
+
+    ``p' = g + s R (p - p_goal)``, ``q' = R q``: one rotation ``R``, one uniform scale
+    ``s = min(1, extent / size)`` and the translation that puts the common final position at
+    the task's goal position ``g``. A rigid motion keeps the shape of the motion and the
+    orientation change along it. ``R`` is the first candidate for which the gripper can
+    reach both the goal pose and the first demonstration's start pose: first the rotation
+    that takes the recorded final orientation onto the task's goal orientation (exact for
+    the shipped recordings: the identity), then the recorded orientations as they are,
+    each also turned about the vertical in steps of 30 degrees (the recording robot's base
+    may face another way than Baxter's).
+
+    Returns:
+        the moved demonstrations, the scale s, and a description of the rotation chosen.
+
+    Raises:
+        ParameterError: no candidate makes both poses reachable.
+    """
+    points = np.concatenate([d.position for d in demos])
+    size = float(np.max(np.ptp(points, axis=0)))
+    scale = min(1.0, extent / size) if size > 0 else 1.0
+    align = quat.multiply(goal_quaternion, quat.conjugate(demos[0].goal_quaternion))
+    first = demos[0]
+    for base_name, base in (("goal orientation aligned", align), ("recorded orientations", quat.IDENTITY)):
+        for step in range(12):
+            yaw = step * np.pi / 6
+            rotation = quat.multiply(quat.from_rotation_vector([0.0, 0.0, yaw]), base)
+            start = goal_position + scale * quat.to_matrix(rotation) @ (first.start_position - first.goal_position)
+            at_goal = reach(arm, goal_position, quat.multiply(rotation, first.goal_quaternion))
+            if not at_goal.converged:
+                continue
+            at_start = reach(arm, start, quat.multiply(rotation, first.start_quaternion), at_goal.q[-1])
+            if at_start.converged:
+                return _moved(demos, rotation, goal_position, scale), scale, f"{base_name}, turned {np.degrees(yaw):.0f} deg about the vertical"
+    raise ParameterError(
+        "the demonstrations cannot be placed in Baxter's workspace: for no tried rotation can the right "
+        "gripper reach both their goal pose and their start pose (try a smaller --extent)"
+    )
+
+
+def run_task(task_name: str, args: argparse.Namespace) -> int:
+    """Run one pose demo with parsed options; returns the exit code."""
+    task = TASKS[task_name]
+    path = Path(args.data) if args.data else DATA_DIR / f"{task_name}.npy"
+    if not (args.extent > 0 and args.duration > 0):
+        print(f"error: --extent and --duration must be positive, got {args.extent}, {args.duration}", file=sys.stderr)
+        return 2
+    try:
+        demos = read_demonstrations(path, args.columns, args.duration, align_goals=args.data is not None)
+    except CdspError as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 2
+    goal_position = np.array(task.positions[-1])
+    goal_quaternion = np.array(task.quaternions[-1])
+    arm = BaxterArm("right")
+    try:
+        demos, scale, placement = to_workspace(arm, demos, goal_position, goal_quaternion, args.extent)
+    except CdspError as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 2
+    tic = time.perf_counter()
+    fit_options = {"n_components": (8,), "refine": False} if args.fast else {}
+    primitive = fit_pose(demos, align_goals=args.data is not None, **fit_options)
+    fit_seconds = time.perf_counter() - tic
+
+    turned = quat.multiply(quat.from_rotation_vector([0.0, 0.0, GOAL_TURN]), primitive.goal_quaternion)
+    inwards = np.array(WORKSPACE_MIDDLE) - primitive.goal_position
+    new_goal = primitive.goal_position + GOAL_SHIFT * inwards / np.linalg.norm(inwards)
+    html = None if args.no_html else Path(args.out) / f"{task_name}.html"
+    try:
+        result = run_demo(
+            f"{task_name} ({task.description})", arm, primitive, demos[0].start_position, demos[0].start_quaternion,
+            event_time=0.35 * demos[0].duration, push=np.array(PUSH),
+            new_goal_position=new_goal, new_goal_quaternion=turned,
+            html=html, demonstrations=[d.position for d in demos], max_faces=800 if args.fast else 3000,
+        )  # fmt: skip
+    except CdspError as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 2
+    source = f"{path}" + (" (synthetic recordings)" if args.data is None else "")
+    print(f"learned a pose primitive from {len(demos)} demonstrations of {source} in {fit_seconds:.1f} s"
+          f" (placed in Baxter's workspace: {placement}, scale {scale:.3g})")  # fmt: skip
+    print(summary(result))
+    return 0 if result.ok else 1
+
+
+def main_for(task_name: str, argv: list[str] | None, doc: str) -> int:
+    """``main(argv)`` of one pose demo."""
+    parser = argparse.ArgumentParser(prog=task_name, description=doc.split("\n\n")[0])
+    add_arguments(parser)
+    return run_task(task_name, parser.parse_args(argv))

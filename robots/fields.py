@@ -1,0 +1,267 @@
+"""Task-space velocity fields: what the controller asks of the gripper at each pose.
+
+The playback loop (:mod:`robots.playback`) needs one thing from a movement primitive: a
+*task-space velocity field*, ``twist(position, quaternion) -> (v, omega)`` in the world frame,
+with its goal pose and a way to move that goal (:class:`TaskSpaceField`). cdsp's
+``PosePrimitive`` (position and orientation primitives side by side) is such a field as it
+is. The adapters here make one from a *position* field when the orientation is not learned:
+
+- :class:`PlanarField` puts a 2-D position primitive (LASA handwriting) on a plane in the
+  world, scaled to metres, with a proportional term that keeps the gripper on the plane.
+- :class:`HeldOrientation` adds a proportional orientation term that holds a fixed
+  orientation (the pen of the draw demo), ``omega = -k * 2 log(q * conj(q_goal))``.
+
+Both proportional terms are exponentially stable and decoupled from the learned part, so
+the composite field keeps the learned primitive's convergence to the goal.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Protocol, runtime_checkable
+
+import numpy as np
+
+from cdsp import quaternion as quat
+from cdsp.exceptions import ParameterError
+
+
+@runtime_checkable
+class TaskSpaceField(Protocol):
+    """A task-space velocity field with a goal pose (cdsp's ``PosePrimitive`` is one).
+
+    ``twist`` returns the world-frame linear velocity (3,) [m/s] and angular velocity (3,)
+    [rad/s] wanted at a gripper pose (position (3,) [m], unit quaternion (4,) wxyz).
+    """
+
+    @property
+    def goal_position(self) -> np.ndarray: ...
+
+    @property
+    def goal_quaternion(self) -> np.ndarray: ...
+
+    def twist(self, position: np.ndarray, quaternion: np.ndarray) -> tuple[np.ndarray, np.ndarray]: ...
+
+    def with_goal(self, position: Any | None = None, quaternion: Any | None = None) -> TaskSpaceField: ...
+
+
+@runtime_checkable
+class PositionField(Protocol):
+    """A position velocity field ``xdot = f(x)`` with a goal (cdsp's ``PositionPrimitive`` is one)."""
+
+    @property
+    def goal(self) -> np.ndarray: ...
+
+    def velocity(self, x: Any) -> np.ndarray: ...
+
+    def with_goal(self, goal: np.ndarray) -> PositionField: ...
+
+
+def _vector(value: Any, size: int, name: str) -> np.ndarray:
+    out = np.array(value, dtype=np.float64)
+    if out.shape != (size,) or not np.all(np.isfinite(out)):
+        raise ParameterError(f"{name} must be a finite vector of shape ({size},), got shape {out.shape}")
+    return out
+
+
+class PlanarField:
+    """A 2-D position primitive drawn on a plane in the world, in metres.
+
+    .. math::
+        u = A^T (p - o) / s, \\qquad
+        \\dot p = s A f(u) - k_n\\, n\\, n^T (p - o)
+
+    with ``o`` the plane's origin, ``A`` (3, 2) its orthonormal in-plane axes, ``n`` their
+    normal, ``s`` metres per data unit and ``k_n`` the (proportional) gain that pulls the
+    gripper back onto the plane.
+
+    Args:
+        primitive: a 2-D position field in data units (e.g. a LASA primitive, mm).
+        origin: shape (3,) [m], where the data origin lands on the plane.
+        axes: shape (3, 2), orthonormal columns: the world directions of the data's x and y.
+        scale: metres per data unit (1e-3 for mm at life size).
+        normal_gain: [1/s], rate at which an offset from the plane decays.
+    """
+
+    def __init__(self, primitive: PositionField, origin: Any, axes: Any, *, scale: float = 1e-3, normal_gain: float = 4.0) -> None:
+        if np.shape(primitive.goal) != (2,):
+            raise ParameterError(f"PlanarField needs a 2-D position field, got a goal of shape {np.shape(primitive.goal)}")
+        axes = np.array(axes, dtype=np.float64)
+        if axes.shape != (3, 2) or not np.allclose(axes.T @ axes, np.eye(2), atol=1e-9):
+            raise ParameterError(f"axes must be a (3, 2) matrix with orthonormal columns, got {axes.shape}")
+        if not (np.isfinite(scale) and scale > 0) or not (np.isfinite(normal_gain) and normal_gain > 0):
+            raise ParameterError(f"scale and normal_gain must be positive, got {scale}, {normal_gain}")
+        self._primitive = primitive
+        self._origin = _vector(origin, 3, "origin")
+        self._axes = axes
+        self._normal = np.cross(axes[:, 0], axes[:, 1])
+        self._scale = float(scale)
+        self._normal_gain = float(normal_gain)
+
+    @property
+    def primitive(self) -> PositionField:
+        """The 2-D field in data units."""
+        return self._primitive
+
+    @property
+    def origin(self) -> np.ndarray:
+        """shape (3,) [m]."""
+        return self._origin.copy()
+
+    @property
+    def axes(self) -> np.ndarray:
+        """shape (3, 2)."""
+        return self._axes.copy()
+
+    @property
+    def scale(self) -> float:
+        """Metres per data unit."""
+        return self._scale
+
+    @property
+    def goal(self) -> np.ndarray:
+        """shape (3,) [m], on the plane."""
+        return self.to_world(self._primitive.goal)
+
+    def to_world(self, u: Any) -> np.ndarray:
+        """Plane coordinates (..., 2) [data units] -> world points (..., 3) [m]."""
+        return self._origin + self._scale * np.asarray(u, dtype=np.float64) @ self._axes.T
+
+    def to_plane(self, p: Any) -> np.ndarray:
+        """World points (..., 3) [m] -> plane coordinates (..., 2) [data units]."""
+        return (np.asarray(p, dtype=np.float64) - self._origin) @ self._axes / self._scale
+
+    def velocity(self, x: Any) -> np.ndarray:
+        """The velocity (3,) [m/s] at a world point (3,) [m]."""
+        offset = np.asarray(x, dtype=np.float64) - self._origin
+        u = offset @ self._axes / self._scale
+        v = self._scale * self._axes @ self._primitive.velocity(u)
+        return v - self._normal_gain * self._normal * (self._normal @ offset)
+
+    def with_goal(self, goal: Any) -> PlanarField:
+        """The same drawing with its goal moved to ``goal`` (3,) [m].
+
+        The plane is shifted along its normal to pass through the new goal, and the 2-D field
+        is translated to the goal's in-plane coordinates (no re-planning).
+        """
+        offset = _vector(goal, 3, "goal") - self._origin
+        origin = self._origin + self._normal * (self._normal @ offset)
+        moved = PlanarField(self._primitive, origin, self._axes, scale=self._scale, normal_gain=self._normal_gain)
+        return PlanarField(
+            self._primitive.with_goal(moved.to_plane(goal)), origin, self._axes, scale=self._scale, normal_gain=self._normal_gain
+        )
+
+
+class HeldOrientation:
+    """A position field plus a proportional term that holds one orientation.
+
+    .. math::
+        v = f(p), \\qquad \\omega = -k\\, 2 \\log(q \\otimes \\bar q^*)
+
+    (world frame). Along ``qdot = 0.5 (0, omega) q`` the rotation error's angle decays as
+    ``exp(-k t)``: a proportional controller, not a learned primitive. Used where the task
+    does not need a demonstrated orientation (a pen kept vertical).
+
+    Args:
+        position_field: a 3-D position field in metres (a :class:`PlanarField`, or a 3-D
+            ``PositionPrimitive`` trained in metres).
+        quaternion: shape (4,) wxyz, the orientation to hold.
+        gain: k [1/s].
+    """
+
+    def __init__(self, position_field: PositionField, quaternion: Any, *, gain: float = 3.0) -> None:
+        if np.shape(position_field.goal) != (3,):
+            raise ParameterError(f"HeldOrientation needs a 3-D position field, got a goal of shape {np.shape(position_field.goal)}")
+        if not (np.isfinite(gain) and gain > 0):
+            raise ParameterError(f"gain must be a positive rate [1/s], got {gain}")
+        self._position_field = position_field
+        self._quaternion = quat.check_unit(quaternion, "held quaternion")
+        self._gain = float(gain)
+
+    @property
+    def position_field(self) -> PositionField:
+        """The position part."""
+        return self._position_field
+
+    @property
+    def gain(self) -> float:
+        """The orientation gain k [1/s]."""
+        return self._gain
+
+    @property
+    def goal_position(self) -> np.ndarray:
+        """shape (3,) [m]."""
+        return np.asarray(self._position_field.goal, dtype=np.float64).copy()
+
+    @property
+    def goal_quaternion(self) -> np.ndarray:
+        """shape (4,) wxyz."""
+        return self._quaternion.copy()
+
+    def twist(self, position: np.ndarray, quaternion: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(v (3,) [m/s], omega (3,) [rad/s])`` at a gripper pose, world frame."""
+        error = quat.to_rotation_vector(quat.multiply(quaternion, quat.conjugate(self._quaternion)))
+        return self._position_field.velocity(position), -self._gain * error
+
+    def with_goal(self, position: Any | None = None, quaternion: Any | None = None) -> HeldOrientation:
+        """The same field with a new goal position and/or held orientation."""
+        field = self._position_field if position is None else self._position_field.with_goal(_vector(position, 3, "goal position"))
+        held = self._quaternion if quaternion is None else quaternion
+        return HeldOrientation(field, held, gain=self._gain)
+
+
+class PointAttractor:
+    """A proportional point-to-point field with a speed cap: how the arm moves to a start pose.
+
+    .. math::
+        v = -k (p - p^*) \\min(1, v_{max} / (k |p - p^*|)), \\qquad
+        \\omega = -k\\, 2 \\log(q \\otimes \\bar q^*) \\min(1, \\omega_{max} / (k\\, |2 \\log(\\cdot)|))
+
+    Not a learned primitive: it carries the gripper to where a reproduction starts (the
+    demos' "pen up" move). Straight lines at a capped speed, exponential at the end.
+
+    Args:
+        position: shape (3,) [m].
+        quaternion: shape (4,) wxyz.
+        gain: k [1/s].
+        max_speed: [m/s].
+        max_angular_speed: [rad/s].
+    """
+
+    def __init__(self, position: Any, quaternion: Any, *, gain: float = 2.0, max_speed: float = 0.25, max_angular_speed: float = 1.0) -> None:
+        for name, value in (("gain", gain), ("max_speed", max_speed), ("max_angular_speed", max_angular_speed)):
+            if not (np.isfinite(value) and value > 0):
+                raise ParameterError(f"{name} must be positive, got {value}")
+        self._position = _vector(position, 3, "position")
+        self._quaternion = quat.check_unit(quaternion, "quaternion")
+        self._gain, self._max_speed, self._max_angular = float(gain), float(max_speed), float(max_angular_speed)
+
+    @property
+    def goal_position(self) -> np.ndarray:
+        """shape (3,) [m]."""
+        return self._position.copy()
+
+    @property
+    def goal_quaternion(self) -> np.ndarray:
+        """shape (4,) wxyz."""
+        return self._quaternion.copy()
+
+    @staticmethod
+    def _capped(error: np.ndarray, gain: float, cap: float) -> np.ndarray:
+        norm = float(np.linalg.norm(error))
+        return -gain * error * (1.0 if gain * norm <= cap else cap / (gain * norm))
+
+    def twist(self, position: np.ndarray, quaternion: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(v (3,) [m/s], omega (3,) [rad/s])`` at a gripper pose, world frame."""
+        rotation_error = quat.to_rotation_vector(quat.multiply(quaternion, quat.conjugate(self._quaternion)))
+        return (
+            self._capped(np.asarray(position) - self._position, self._gain, self._max_speed),
+            self._capped(rotation_error, self._gain, self._max_angular),
+        )
+
+    def with_goal(self, position: Any | None = None, quaternion: Any | None = None) -> PointAttractor:
+        """The same field towards a new pose."""
+        return PointAttractor(
+            self._position if position is None else position,
+            self._quaternion if quaternion is None else quaternion,
+            gain=self._gain, max_speed=self._max_speed, max_angular_speed=self._max_angular,
+        )  # fmt: skip

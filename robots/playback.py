@@ -1,0 +1,359 @@
+"""Closed-loop playback of a task-space field on a Baxter arm.
+
+Each control tick (default 100 Hz):
+
+1. forward kinematics: the gripper pose ``(p, q)`` and Jacobian at the joint angles;
+2. the field: ``(v, omega) = field.twist(p, q)``;
+3. the IK step (:class:`robots.ik.DifferentialIK`): joint velocities within the limits;
+4. explicit Euler: ``q_joints += dt * qdot``.
+
+Because the field is evaluated at the measured pose every tick, a push (a sudden joint
+displacement, :class:`Push`) or a goal change (:class:`GoalChange`) needs no re-planning:
+the next tick simply starts from where the arm is, towards the goal in force.
+
+The run ends when the gripper is within tolerance of the goal (after the last event), when
+it stalls away from the goal (``"unreachable"``, or ``"singular"`` when the Jacobian is
+near-singular; the message names the joints at their limits), or at ``duration``
+(``"timeout"``). It never raises for an unreachable goal: the :class:`PlaybackReport` says
+what happened, with every tick recorded.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from cdsp import quaternion as quat
+from cdsp.exceptions import ParameterError
+from robots.baxter import BaxterArm, JointLimits
+from robots.fields import PointAttractor, TaskSpaceField
+from robots.ik import DifferentialIK
+
+STATUSES = ("converged", "unreachable", "singular", "timeout")
+
+#: A blocked run whose Jacobian's smallest singular value is below this ends as "singular".
+SINGULAR_SIGMA = 0.02
+
+
+@dataclasses.dataclass(frozen=True)
+class Push:
+    """A sudden displacement of the arm at ``time`` [s].
+
+    Give exactly one of:
+        joint_displacement: shape (7,) [rad], added to the joint angles (clipped to the limits).
+        gripper_displacement: shape (3,) [m], the gripper is moved by this much (resolved into a
+            joint displacement at the moment of the push by a few Gauss-Newton steps on the
+            position rows, within the limits; orientation follows the arm).
+    """
+
+    time: float
+    joint_displacement: Any | None = None
+    gripper_displacement: Any | None = None
+
+    def __post_init__(self) -> None:
+        if (self.joint_displacement is None) == (self.gripper_displacement is None):
+            raise ParameterError("a Push needs exactly one of joint_displacement (7,) or gripper_displacement (3,)")
+        for name, size in (("joint_displacement", 7), ("gripper_displacement", 3)):
+            value = getattr(self, name)
+            if value is not None:
+                value = np.array(value, dtype=np.float64)
+                if value.shape != (size,) or not np.all(np.isfinite(value)):
+                    raise ParameterError(f"Push.{name} must be a finite vector of shape ({size},), got {value.shape}")
+                object.__setattr__(self, name, value)
+
+
+@dataclasses.dataclass(frozen=True)
+class GoalChange:
+    """The goal moves at ``time`` [s]: a new position (3,) [m] and/or quaternion (4,) wxyz."""
+
+    time: float
+    position: Any | None = None
+    quaternion: Any | None = None
+
+    def __post_init__(self) -> None:
+        if self.position is None and self.quaternion is None:
+            raise ParameterError("a GoalChange needs a position (3,) and/or a quaternion (4,)")
+        if self.position is not None:
+            position = np.array(self.position, dtype=np.float64)
+            if position.shape != (3,) or not np.all(np.isfinite(position)):
+                raise ParameterError(f"GoalChange.position must be a finite vector of shape (3,), got {position.shape}")
+            object.__setattr__(self, "position", position)
+        if self.quaternion is not None:
+            object.__setattr__(self, "quaternion", quat.check_unit(self.quaternion, "GoalChange.quaternion"))
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class PlaybackReport:
+    """Everything a playback did, tick by tick (all arrays read-only).
+
+    Row i describes tick i: the state at its start (after any event applied at that tick) and
+    the command computed from it; ``q[i + 1] = q[i] + dt * qdot[i]`` between events.
+
+    Attributes:
+        arm, frame: which arm and frame were controlled.
+        dt: control period [s].
+        t: shape (n,) [s].
+        q: shape (n, 7) [rad].
+        qdot: shape (n, 7) [rad/s], the commanded joint velocities.
+        position: shape (n, 3) [m], gripper position.
+        quaternion: shape (n, 4) wxyz, gripper orientation.
+        goal_position: shape (n, 3) [m], the goal in force.
+        goal_quaternion: shape (n, 4).
+        twist: shape (n, 6), the field's request ``[v; omega]``.
+        achieved_twist: shape (n, 6), ``J qdot``.
+        sigma_min: shape (n,), smallest singular value of the Jacobian.
+        tick_seconds: shape (n,) [s], wall time of each tick (kinematics + field + IK).
+        events: what happened when, e.g. ``"t=2.00 s: push 0.100 m"``.
+        status: one of :data:`STATUSES`.
+        message: a sentence describing the outcome.
+        final_position_error: [m] at the last tick.
+        final_orientation_error: [rad] at the last tick.
+        limits: the joint limits that were enforced.
+    """
+
+    arm: str
+    frame: str
+    dt: float
+    t: np.ndarray
+    q: np.ndarray
+    qdot: np.ndarray
+    position: np.ndarray
+    quaternion: np.ndarray
+    goal_position: np.ndarray
+    goal_quaternion: np.ndarray
+    twist: np.ndarray
+    achieved_twist: np.ndarray
+    sigma_min: np.ndarray
+    tick_seconds: np.ndarray
+    events: tuple[str, ...]
+    status: str
+    message: str
+    final_position_error: float
+    final_orientation_error: float
+    limits: JointLimits
+
+    @property
+    def converged(self) -> bool:
+        """Whether the run ended within tolerance of its goal."""
+        return self.status == "converged"
+
+    @property
+    def duration(self) -> float:
+        """Simulated time covered [s]."""
+        return float(self.t[-1] + self.dt) if len(self.t) else 0.0
+
+    def limit_violations(self, atol: float = 1e-9) -> list[str]:
+        """Joint position or velocity limits broken at any tick (empty when none)."""
+        return self.limits.violations(self.q, self.qdot, atol=atol)
+
+    def position_errors(self) -> np.ndarray:
+        """Distance to the goal in force at each tick, shape (n,) [m]."""
+        return np.linalg.norm(self.position - self.goal_position, axis=1)
+
+    def orientation_errors(self) -> np.ndarray:
+        """Rotation angle to the goal orientation at each tick, shape (n,) [rad]."""
+        return np.asarray(quat.distance(self.quaternion, self.goal_quaternion))
+
+    def summary(self) -> str:
+        """One line: status, duration, final errors, median tick time."""
+        return (
+            f"{self.status} after {self.duration:.2f} s ({len(self.t)} ticks): "
+            f"final error {1e3 * self.final_position_error:.2f} mm, {self.final_orientation_error:.4f} rad; "
+            f"median tick {1e6 * float(np.median(self.tick_seconds)):.0f} us"
+        )
+
+
+def resolve_gripper_push(arm: BaxterArm, q: np.ndarray, displacement: np.ndarray, iterations: int = 30) -> np.ndarray:
+    """Joint angles that move the gripper by ``displacement`` (3,) [m] from ``q``, within the limits.
+
+    Gauss-Newton on the position rows (least-norm joint change each iteration), clipped to
+    the position limits; stops when within 0.1 mm. The result may fall short of the request
+    near the workspace boundary: compare the gripper positions to see what was achieved.
+    """
+    lower, upper = arm.limits.lower, arm.limits.upper
+    start, _, _ = arm.pose_and_jacobian(q)
+    target = start + displacement
+    out = q.copy()
+    for _ in range(iterations):
+        position, _, jacobian = arm.pose_and_jacobian(out)
+        error = target - position
+        if np.linalg.norm(error) < 1e-4:
+            break
+        out = np.clip(out + np.linalg.lstsq(jacobian[:3], error, rcond=1e-6)[0], lower, upper)
+    return out
+
+
+def _outcome_message(arm: BaxterArm, status: str, pos_err: float, ori_err: float, at_bound: np.ndarray, q: np.ndarray, sigma: float) -> str:
+    where = f"{1e3 * pos_err:.1f} mm and {ori_err:.3f} rad from the goal"
+    if status == "converged":
+        return f"the {arm.arm} gripper reached the goal ({where})"
+    limits = arm.limits
+    near = [
+        f"{name} ({'lower' if q[j] - limits.lower[j] < limits.upper[j] - q[j] else 'upper'} limit)"
+        for j, name in enumerate(limits.names)
+        if at_bound[j] and min(q[j] - limits.lower[j], limits.upper[j] - q[j]) < 0.05
+    ]
+    joints = f"; joints at their limits: {', '.join(near)}" if near else ""
+    if status == "singular":
+        return (f"the {arm.arm} arm stalled at a singular posture (smallest singular value of the Jacobian "
+                f"{sigma:.4f}), {where}{joints}")  # fmt: skip
+    if status == "unreachable":
+        return f"the {arm.arm} gripper stalled {where}{joints}: the goal is probably out of reach"
+    return f"the {arm.arm} gripper did not reach the goal within the time allowed ({where}){joints}"
+
+
+def play(
+    arm: BaxterArm,
+    field: TaskSpaceField,
+    q0: Any | None = None,
+    *,
+    dt: float = 0.01,
+    duration: float = 30.0,
+    events: Sequence[Push | GoalChange] = (),
+    ik: DifferentialIK | None = None,
+    position_tol: float = 1e-3,
+    orientation_tol: float = 5e-3,
+    stop_when_converged: bool = True,
+    stall_speed: float = 1e-3,
+    stall_time: float = 1.0,
+) -> PlaybackReport:
+    """Play ``field`` on ``arm`` in closed loop from ``q0`` (see the module docstring).
+
+    Args:
+        arm: the arm model.
+        field: a :class:`robots.fields.TaskSpaceField` in metres (e.g. cdsp's ``PosePrimitive``).
+        q0: shape (7,) [rad], within the limits; default the untucked posture.
+        dt: control period [s] (0.01 = 100 Hz).
+        duration: the longest simulated time [s].
+        events: pushes and goal changes, applied at the first tick at or after their time.
+        ik: the IK (its ``dt`` must equal ``dt``); default ``DifferentialIK(arm, dt=dt)``.
+        position_tol: [m] and
+        orientation_tol: [rad]: the run is converged when both errors are within these.
+        stop_when_converged: end at convergence after the last event (else run to ``duration``).
+        stall_speed: [m/s, rad/s] below which the gripper counts as stopped.
+        stall_time: [s] blocked away from the goal (the field asks for more than twice
+            ``stall_speed``, the arm produces less than half of it and moves slower than
+            ``stall_speed``) before the run ends as unreachable or singular.
+
+    Returns:
+        The :class:`PlaybackReport`.
+
+    Raises:
+        ParameterError: bad ``q0``, ``dt``, ``duration``, events, or an ``ik`` with another dt.
+    """
+    if not (np.isfinite(dt) and dt > 0) or not (np.isfinite(duration) and duration > 0):
+        raise ParameterError(f"dt and duration must be positive numbers of seconds, got {dt}, {duration}")
+    ik = DifferentialIK(arm, dt=dt) if ik is None else ik
+    if abs(ik.dt - dt) > 1e-12:
+        raise ParameterError(f"the IK was built for dt={ik.dt} s but the playback runs at dt={dt} s")
+    q = arm.neutral.copy() if q0 is None else arm.check_configuration(q0, "q0")
+    for event in events:
+        if not isinstance(event, Push | GoalChange):
+            raise ParameterError(f"events must be Push or GoalChange objects, got {type(event).__name__}")
+        if not (np.isfinite(event.time) and event.time >= 0):
+            raise ParameterError(f"event times must be >= 0 s, got {event.time}")
+    pending = sorted(events, key=lambda e: e.time)
+    last_event_time = pending[-1].time if pending else -np.inf
+    n_max = int(np.ceil(duration / dt))
+
+    rows: dict[str, list[np.ndarray]] = {k: [] for k in ("q", "qdot", "p", "quat", "gp", "gq", "twist", "achieved")}
+    sigmas, ticks, log = [], [], []
+    goal_p, goal_q = field.goal_position, field.goal_quaternion
+    status, stalled_since = "timeout", None
+    step = None
+    pos_err = ori_err = np.inf
+    for i in range(n_max):
+        t = i * dt
+        while pending and pending[0].time <= t + 1e-12:
+            event = pending.pop(0)
+            if isinstance(event, Push):
+                before, _ = arm.forward_kinematics(q)
+                if event.joint_displacement is not None:
+                    q = np.clip(q + event.joint_displacement, arm.limits.lower, arm.limits.upper)
+                else:
+                    q = resolve_gripper_push(arm, q, event.gripper_displacement)
+                after, _ = arm.forward_kinematics(q)
+                log.append(f"t={t:.2f} s: push, gripper moved {np.linalg.norm(after - before):.3f} m")
+            else:
+                field = field.with_goal(position=event.position, quaternion=event.quaternion)
+                goal_p, goal_q = field.goal_position, field.goal_quaternion
+                log.append(f"t={t:.2f} s: goal moved to {np.round(goal_p, 3).tolist()} m")
+        start = time.perf_counter()
+        position, orientation, jacobian = arm.pose_and_jacobian(q)
+        v, omega = field.twist(position, orientation)
+        twist = np.concatenate([v, omega])
+        step = ik.step(q, twist, jacobian)
+        ticks.append(time.perf_counter() - start)
+
+        for key, value in (("q", q), ("qdot", step.qdot), ("p", position), ("quat", orientation), ("gp", goal_p),
+                           ("gq", goal_q), ("twist", twist), ("achieved", step.achieved)):  # fmt: skip
+            rows[key].append(value)
+        sigmas.append(step.sigma_min)
+
+        pos_err = float(np.linalg.norm(position - goal_p))
+        ori_err = float(quat.distance(orientation, goal_q))
+        settled = t > last_event_time
+        if pos_err <= position_tol and ori_err <= orientation_tol and settled:
+            status = "converged"
+            if stop_when_converged:
+                break
+        elif settled:
+            status = "timeout"
+            # Blocked: the field asks for motion, the arm delivers less than half of it and barely moves.
+            # (A field that is merely slow near its goal is not blocked: it gets what it asks.)
+            request = float(twist @ twist)
+            delivered = float(step.achieved @ twist) / request if request > 0 else 1.0
+            speed = max(float(np.linalg.norm(step.achieved[:3])), float(np.linalg.norm(step.achieved[3:])))
+            asked = max(float(np.linalg.norm(twist[:3])), float(np.linalg.norm(twist[3:])))
+            blocked = delivered < 0.5 and speed < stall_speed and asked > 2.0 * stall_speed
+            stalled_since = None if not blocked else (t if stalled_since is None else stalled_since)
+            if stalled_since is not None and t - stalled_since >= stall_time:
+                status = "singular" if step.sigma_min < SINGULAR_SIGMA else "unreachable"
+                break
+        q = q + dt * step.qdot
+
+    def stack(key: str, width: int) -> np.ndarray:
+        out = np.array(rows[key], dtype=np.float64).reshape(-1, width)
+        out.setflags(write=False)
+        return out
+
+    def vector(values: list[float]) -> np.ndarray:
+        out = np.array(values, dtype=np.float64)
+        out.setflags(write=False)
+        return out
+
+    q_last = rows["q"][-1]
+    message = _outcome_message(arm, status, pos_err, ori_err, step.at_bound, q_last, step.sigma_min)
+    return PlaybackReport(
+        arm=arm.arm, frame=arm.frame_name, dt=float(dt),
+        t=vector([k * dt for k in range(len(ticks))]),
+        q=stack("q", 7), qdot=stack("qdot", 7), position=stack("p", 3), quaternion=stack("quat", 4),
+        goal_position=stack("gp", 3), goal_quaternion=stack("gq", 4), twist=stack("twist", 6),
+        achieved_twist=stack("achieved", 6), sigma_min=vector(sigmas), tick_seconds=vector(ticks),
+        events=tuple(log), status=status, message=message,
+        final_position_error=pos_err, final_orientation_error=ori_err, limits=arm.limits,
+    )  # fmt: skip
+
+
+def reach(
+    arm: BaxterArm,
+    position: Any,
+    quaternion: Any,
+    q0: Any | None = None,
+    *,
+    dt: float = 0.01,
+    duration: float = 20.0,
+    position_tol: float = 1e-4,
+    orientation_tol: float = 1e-3,
+) -> PlaybackReport:
+    """Move the gripper to a pose with a :class:`robots.fields.PointAttractor` (closed loop, limits kept).
+
+    The joint angles at the pose are ``report.q[-1]`` when ``report.converged``; otherwise
+    ``report.message`` says why the pose was not reached (out of reach, a singularity).
+    """
+    field = PointAttractor(position, quaternion)
+    return play(arm, field, q0, dt=dt, duration=duration, position_tol=position_tol, orientation_tol=orientation_tol)

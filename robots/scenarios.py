@@ -1,0 +1,178 @@
+"""The three runs every demo shows: plain playback, a mid-motion push, a mid-motion goal change.
+
+Each run starts from the same joint configuration (the gripper at the reproduction's start)
+and plays the same field in closed loop; the push run displaces the gripper by
+``push`` [m] at ``event_time``, the goal-change run moves the goal there. None of them
+re-plans. :func:`write_scene` puts all three in one meshcat HTML file (the robot animated
+through them in turn, the demonstrations and the three gripper paths as lines, the goal
+frame), and :func:`summary` prints what happened.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from cdsp.exceptions import ParameterError
+from robots.baxter import BaxterArm
+from robots.fields import TaskSpaceField
+from robots.playback import GoalChange, PlaybackReport, Push, play, reach
+from robots.retiming import RetimedPath, retime
+from robots.viewer import COLORS, PlaybackScene
+
+#: Run names, in the order they are played and animated.
+RUNS = ("playback", "push", "goal_change")
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class DemoResult:
+    """What a demo produced.
+
+    Attributes:
+        name: the demo.
+        approach: the move from the untucked posture to the reproduction's start.
+        reports: run name -> playback report (see :data:`RUNS`).
+        retimed: toppra time-parameterisation of the plain playback's joint path.
+        html: the HTML file written (None when not asked).
+        html_bytes: its size.
+    """
+
+    name: str
+    approach: PlaybackReport
+    reports: dict[str, PlaybackReport]
+    retimed: RetimedPath
+    html: Path | None
+    html_bytes: int
+
+    @property
+    def ok(self) -> bool:
+        """Every run converged and no limit was broken at any tick."""
+        return all(r.converged and not r.limit_violations() for r in self.reports.values())
+
+
+def start_configuration(arm: BaxterArm, position: Any, quaternion: Any, *, dt: float = 0.01) -> PlaybackReport:
+    """Move from the untucked posture to a start pose; raises if the pose cannot be reached."""
+    report = reach(arm, position, quaternion, dt=dt)
+    if not report.converged:
+        raise ParameterError(f"the reproduction's start pose cannot be reached: {report.message}")
+    return report
+
+
+def run_three(
+    arm: BaxterArm,
+    field: TaskSpaceField,
+    q_start: np.ndarray,
+    *,
+    event_time: float,
+    push: Any,
+    new_goal_position: Any,
+    new_goal_quaternion: Any | None = None,
+    dt: float = 0.01,
+    duration: float = 30.0,
+) -> dict[str, PlaybackReport]:
+    """Play ``field`` from ``q_start`` three times: plain, pushed, with a goal change."""
+    events = {
+        "playback": [],
+        "push": [Push(event_time, gripper_displacement=push)],
+        "goal_change": [GoalChange(event_time, position=new_goal_position, quaternion=new_goal_quaternion)],
+    }
+    return {name: play(arm, field, q_start, dt=dt, duration=duration, events=events[name]) for name in RUNS}
+
+
+def write_scene(
+    arm: BaxterArm,
+    reports: dict[str, PlaybackReport],
+    path: str | Path,
+    *,
+    demonstrations: Sequence[np.ndarray] = (),
+    approach: PlaybackReport | None = None,
+    table: tuple[np.ndarray, np.ndarray, tuple[float, float]] | None = None,
+    max_faces: int = 3000,
+) -> Path:
+    """Write the standalone HTML file of a demo.
+
+    Args:
+        arm: the arm.
+        reports: the runs (animated in :data:`RUNS` order after ``approach``).
+        path: the HTML file.
+        demonstrations: each (n, 3) [m], drawn as grey lines.
+        approach: the move to the start pose, animated first.
+        table: ``(center (3,), axes (3, 2), (width, depth))`` of a table top to draw.
+        max_faces: triangle budget per robot mesh.
+    """
+    scene = PlaybackScene(arm, max_faces=max_faces)
+    if table is not None:
+        scene.add_plane("top", *table)
+    for i, demo in enumerate(demonstrations):
+        scene.add_line(f"demonstration_{i}", demo, color=COLORS["demonstration"], width=1.0)
+    colors = {"playback": COLORS["reproduction"], "push": COLORS["push"], "goal_change": COLORS["goal_change"]}
+    for name in RUNS:
+        if name in reports:
+            scene.add_line(f"reproduction_{name}", reports[name].position, color=colors[name], width=3.0)
+    first = reports[RUNS[0]]
+    scene.add_frame("goal", first.goal_position[0], first.goal_quaternion[0])
+    sequence = ([approach] if approach is not None else []) + [reports[n] for n in RUNS if n in reports]
+    scene.animate(sequence)
+    return scene.save_html(path)
+
+
+def summary(result: DemoResult) -> str:
+    """A few lines: per run, status and final errors; limits; tick time; toppra; HTML size."""
+    lines = [f"{result.name}: {'OK' if result.ok else 'FAILED'}"]
+    for name, report in result.reports.items():
+        broken = report.limit_violations()
+        lines.append(
+            f"  {name:<12} {report.status:<11} {report.duration:6.2f} s  final error "
+            f"{1e3 * report.final_position_error:6.2f} mm {report.final_orientation_error:7.4f} rad  "
+            f"limits {'kept' if not broken else 'BROKEN: ' + '; '.join(broken)}"
+            + (f"  [{'; '.join(report.events)}]" if report.events else "")
+        )
+        if not report.converged:
+            lines.append(f"    {report.message}")
+    ticks = np.concatenate([r.tick_seconds for r in result.reports.values()])
+    lines.append(f"  control tick (FK + field + IK): median {1e6 * np.median(ticks):.0f} us over {ticks.size} ticks")
+    lines.append(
+        f"  toppra: the playback's joint path takes {result.retimed.duration:.2f} s under the velocity and "
+        f"acceleration limits (closed loop took {result.reports['playback'].duration:.2f} s)"
+    )
+    if result.html is not None:
+        lines.append(f"  HTML: {result.html} ({result.html_bytes / 1e6:.1f} MB), open it in a browser")
+    return "\n".join(lines)
+
+
+def run_demo(
+    name: str,
+    arm: BaxterArm,
+    field: TaskSpaceField,
+    start_position: Any,
+    start_quaternion: Any,
+    *,
+    event_time: float,
+    push: Any,
+    new_goal_position: Any,
+    new_goal_quaternion: Any | None = None,
+    html: str | Path | None,
+    demonstrations: Sequence[np.ndarray] = (),
+    table: tuple[np.ndarray, np.ndarray, tuple[float, float]] | None = None,
+    dt: float = 0.01,
+    duration: float = 30.0,
+    max_faces: int = 3000,
+) -> DemoResult:
+    """Reach the start, run the three runs, retime the playback, write the HTML file."""
+    approach = start_configuration(arm, start_position, start_quaternion, dt=dt)
+    q_start = approach.q[-1]
+    reports = run_three(
+        arm, field, q_start, event_time=event_time, push=push, new_goal_position=new_goal_position,
+        new_goal_quaternion=new_goal_quaternion, dt=dt, duration=duration,
+    )  # fmt: skip
+    retimed = retime(reports["playback"].q, arm.limits)
+    path = None
+    size = 0
+    if html is not None:
+        path = write_scene(arm, reports, html, demonstrations=demonstrations, approach=approach, table=table, max_faces=max_faces)
+        size = path.stat().st_size
+    return DemoResult(name=name, approach=approach, reports=reports, retimed=retimed, html=path, html_bytes=size)

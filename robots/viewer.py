@@ -1,0 +1,408 @@
+"""meshcat scenes of a playback: the robot, demonstrations, reproductions and the goal frame.
+
+A :class:`PlaybackScene` records meshcat commands (``set_object``, ``set_transform``,
+``set_property``, ``set_animation``) instead of sending them to a server. From the record it
+
+- writes one standalone HTML file (:meth:`PlaybackScene.save_html`) that holds meshcat's
+  viewer script and every command, and plays the animation in any browser without a server;
+- or replays the commands to a live viewer (:meth:`PlaybackScene.send`), for example one
+  started by :func:`live_visualizer`, bound to 127.0.0.1.
+
+File size: meshcat's own ``static_html()`` of Baxter's DAE meshes is 42 MB (DESIGN.md): the
+meshes hold about 410 000 triangles, sent once per geometry (both arms repeat the same
+files). Here each mesh file is loaded once through Pinocchio, simplified with
+fast-simplification (quadric decimation) to at most ``max_faces`` triangles, and sent as
+binary float32/uint32 buffers with vertex normals: a whole playback file is a few MB.
+"""
+
+from __future__ import annotations
+
+import base64
+import functools
+import os
+import select
+import subprocess
+import sys
+import tempfile
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import fast_simplification
+import meshcat
+import meshcat.geometry as mg
+import numpy as np
+import pinocchio as pin
+import umsgpack
+from meshcat.animation import Animation
+
+from cdsp import quaternion as quat
+from cdsp.exceptions import ParameterError
+from robots.baxter import BaxterArm, baxter_urdf_path
+from robots.playback import PlaybackReport
+
+#: Colours (0xRRGGBB) used by the demos.
+COLORS = {"demonstration": 0x808080, "reproduction": 0x1F77B4, "push": 0xFF7F0E, "goal_change": 0x2CA02C}
+
+_VIEWER_JS = Path(meshcat.__file__).parent / "viewer" / "dist" / "main.min.js"
+_ROBOT = "baxter"
+
+
+@functools.lru_cache(maxsize=1)
+def _visual_model() -> pin.GeometryModel:
+    urdf, package_dir = baxter_urdf_path()
+    model = pin.buildModelFromUrdf(str(urdf))
+    return pin.buildGeomFromUrdf(model, str(urdf), pin.GeometryType.VISUAL, package_dirs=[str(package_dir)])
+
+
+def _vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    corners = vertices[faces]
+    face_normals = np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
+    normals = np.zeros_like(vertices)
+    for k in range(3):
+        np.add.at(normals, faces[:, k], face_normals)
+    length = np.linalg.norm(normals, axis=1, keepdims=True)
+    normals = np.where(length > 0, normals / np.where(length > 0, length, 1.0), [0.0, 0.0, 1.0])  # faces that cancel out
+    return normals.astype(np.float32)
+
+
+@functools.lru_cache(maxsize=None)
+def simplified_mesh(mesh_path: str, max_faces: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """One of Baxter's visual meshes, decimated to at most ``max_faces`` triangles.
+
+    Args:
+        mesh_path: the ``meshPath`` of a geometry of the visual model.
+        max_faces: the triangle budget.
+
+    Returns:
+        ``(vertices (n, 3) float32 [m], faces (m, 3) uint32, normals (n, 3) float32)``.
+    """
+    geometry = next(g.geometry for g in _visual_model().geometryObjects if g.meshPath == mesh_path)
+    vertices = np.asarray(geometry.vertices(), dtype=np.float32)
+    triangles = (geometry.tri_indices(i) for i in range(geometry.num_tris))
+    faces = np.array([[t[0], t[1], t[2]] for t in triangles], dtype=np.int32)
+    if len(faces) > max_faces:
+        vertices, faces = fast_simplification.simplify(vertices, faces, target_reduction=1.0 - max_faces / len(faces))
+    # Decimation leaves degenerate faces and vertices no face uses (no normal): drop them.
+    vertices, faces = np.asarray(vertices, dtype=np.float64), np.asarray(faces)
+    corners = vertices[faces]
+    area = np.linalg.norm(np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0]), axis=1)
+    faces = faces[area > 1e-12]
+    used, faces = np.unique(faces, return_inverse=True)
+    vertices = np.asarray(vertices, dtype=np.float32)[used]
+    faces = faces.reshape(-1, 3).astype(np.uint32)
+    return vertices, faces, _vertex_normals(vertices, faces)
+
+
+class _MeshGeometry(mg.Geometry):
+    """A triangle mesh with vertex normals (meshcat's TriangularMeshGeometry has none: flat black)."""
+
+    def __init__(self, vertices: np.ndarray, faces: np.ndarray, normals: np.ndarray) -> None:
+        super().__init__()
+        self.vertices, self.faces, self.normals = vertices, faces, normals
+
+    def lower(self, object_data: Any) -> dict[str, Any]:
+        return {
+            "uuid": self.uuid,
+            "type": "BufferGeometry",
+            "data": {
+                "attributes": {
+                    "position": mg.pack_numpy_array(self.vertices.T),
+                    "normal": mg.pack_numpy_array(self.normals.T),
+                },
+                "index": mg.pack_numpy_array(self.faces.T),
+            },
+        }
+
+
+class _Lowered:
+    """A command already lowered to meshcat's message dict (what ``ViewerWindow.send`` takes)."""
+
+    def __init__(self, data: dict[str, Any]) -> None:
+        self._data = data
+
+    def lower(self) -> dict[str, Any]:
+        return self._data
+
+
+def _color(rgba: np.ndarray) -> tuple[int, float]:
+    r, g, b, a = (float(c) for c in rgba)
+    return (int(r * 255) << 16) | (int(g * 255) << 8) | int(b * 255), a
+
+
+def _matrix(placement: pin.SE3) -> np.ndarray:
+    return np.asarray(placement.homogeneous, dtype=np.float64)
+
+
+_Y_UP_TO_Z_UP = np.array([[1.0, 0, 0, 0], [0, 0, -1, 0], [0, 1, 0, 0], [0, 0, 0, 1]])  # meshcat cylinders lie along y
+
+
+class PlaybackScene:
+    """A recorded meshcat scene of Baxter and its playbacks.
+
+    Args:
+        arm: the arm whose playbacks are shown (the other arm stays in its locked posture).
+        max_faces: triangle budget per mesh (the file size scales with it).
+        fps: animation frame rate [1/s].
+    """
+
+    def __init__(self, arm: BaxterArm, *, max_faces: int = 4000, fps: int = 25) -> None:
+        if max_faces < 100 or fps < 1:
+            raise ParameterError(f"max_faces must be >= 100 and fps >= 1, got {max_faces}, {fps}")
+        self._arm = arm
+        self._max_faces = int(max_faces)
+        self._fps = int(fps)
+        self._commands: list[dict[str, Any]] = []
+        self._geometry = _visual_model()
+        self._full = arm.full_model
+        self._full_data = self._full.createData()
+        self._geometry_data = pin.GeometryData(self._geometry)
+        self._shown = [i for i, g in enumerate(self._geometry.geometryObjects) if not g.name.startswith("collision_")]
+        self._animation_frames = 0
+        # Only geometries that move with the arm are animated (a smaller file).
+        still, moved = self._placements(arm.neutral), self._placements(arm.neutral + 0.1 * (arm.limits.upper - arm.neutral))
+        self._moving = [i for i, a, b in zip(self._shown, still, moved) if not np.allclose(a, b)]
+        self._add_robot()
+        self._set_camera()
+
+    # --- commands --------------------------------------------------------------------------
+    def _record(self, command: Any) -> None:
+        self._commands.append(command.lower())
+
+    def _path(self, *parts: str) -> meshcat.path.Path:
+        return meshcat.path.Path(("meshcat",) + tuple(p for part in parts for p in part.split("/") if p))
+
+    def set_object(self, path: str, obj: Any) -> None:
+        """Record a ``set_object`` of a meshcat object (Mesh, Line, ...) at ``path``."""
+        self._record(meshcat.commands.SetObject(obj, path=self._path(path)))
+
+    def set_transform(self, path: str, matrix: np.ndarray) -> None:
+        """Record a ``set_transform`` (4x4) at ``path``."""
+        self._record(meshcat.commands.SetTransform(np.asarray(matrix, dtype=np.float64), self._path(path)))
+
+    def set_property(self, path: str, key: str, value: Any) -> None:
+        """Record a ``set_property`` at ``path`` (an absolute meshcat path when it starts with /)."""
+        path_obj = meshcat.path.Path(tuple(p for p in path.split("/") if p)) if path.startswith("/") else self._path(path)
+        self._record(meshcat.commands.SetProperty(key, value, path_obj))
+
+    @property
+    def n_commands(self) -> int:
+        """Number of recorded commands."""
+        return len(self._commands)
+
+    # --- content ---------------------------------------------------------------------------
+    def _add_robot(self) -> None:
+        for i in self._shown:
+            g = self._geometry.geometryObjects[i]
+            color, opacity = _color(g.meshColor)
+            material = mg.MeshPhongMaterial(color=color, opacity=opacity, transparent=opacity < 1.0)
+            geometry, local = self._primitive(g)
+            self.set_object(f"{_ROBOT}/{g.name}/shape", mg.Mesh(geometry, material))
+            if local is not None:
+                self.set_transform(f"{_ROBOT}/{g.name}/shape", local)
+        self.show_configuration(self._arm.neutral)
+
+    def _primitive(self, g: pin.GeometryObject) -> tuple[Any, np.ndarray | None]:
+        shape = g.geometry
+        kind = type(shape).__name__
+        if kind.startswith("BVHModel"):
+            return _MeshGeometry(*simplified_mesh(g.meshPath, self._max_faces)), None
+        if kind == "Box":
+            return mg.Box(2.0 * np.asarray(shape.halfSide)), None
+        if kind == "Cylinder":
+            return mg.Cylinder(2.0 * shape.halfLength, shape.radius), _Y_UP_TO_Z_UP
+        if kind == "Sphere":
+            return mg.Sphere(shape.radius), None
+        raise ParameterError(f"cannot draw geometry {g.name!r} of type {kind}")
+
+    def _placements(self, q_arm: np.ndarray, which: Sequence[int] | None = None) -> list[np.ndarray]:
+        q_full = self._arm.full_configuration(q_arm)
+        pin.forwardKinematics(self._full, self._full_data, q_full)
+        pin.updateGeometryPlacements(self._full, self._full_data, self._geometry, self._geometry_data)
+        return [_matrix(self._geometry_data.oMg[i]) for i in (self._shown if which is None else which)]
+
+    def show_configuration(self, q: Any) -> None:
+        """Place the robot at the arm configuration ``q`` (7,) [rad] (the still picture)."""
+        q = self._arm.check_configuration(q)
+        for i, matrix in zip(self._shown, self._placements(q)):
+            self.set_transform(f"{_ROBOT}/{self._geometry.geometryObjects[i].name}", matrix)
+
+    def _set_camera(self) -> None:
+        # meshcat's camera lives in a y-up frame: world (x, y, z) is (x, z, -y) there.
+        self.set_property("/Cameras/default/rotated/<object>", "position", [1.7, 0.8, -0.8])
+        # The grid lies at z = 0, through Baxter's torso: hide it.
+        self.set_property("/Grid", "visible", False)
+        self.set_property("/Axes", "visible", False)
+
+    def add_line(self, name: str, points: Any, *, color: int = COLORS["reproduction"], width: float = 2.0) -> None:
+        """A polyline through ``points`` (n, 3) [m] at ``lines/<name>``."""
+        points = np.asarray(points, dtype=np.float64)
+        if points.ndim != 2 or points.shape[1] != 3 or len(points) < 2 or not np.all(np.isfinite(points)):
+            raise ParameterError(f"a line needs finite points of shape (n >= 2, 3), got {points.shape}")
+        geometry = mg.PointsGeometry(points.T.astype(np.float32))
+        self.set_object(f"lines/{name}", mg.Line(geometry, mg.LineBasicMaterial(color=color, linewidth=width)))
+
+    def add_frame(self, name: str, position: Any, quaternion: Any, *, size: float = 0.08) -> None:
+        """A coordinate triad (x red, y green, z blue) of ``size`` [m] at a pose, at ``frames/<name>``."""
+        self.set_object(f"frames/{name}", mg.triad(size))
+        self.set_transform(f"frames/{name}", _pose_matrix(position, quaternion))
+
+    def add_plane(self, name: str, center: Any, axes: Any, size: tuple[float, float], *, color: int = 0xD8C9A8) -> None:
+        """A thin box (a table top) centred at ``center`` (3,) [m] spanned by ``axes`` (3, 2)."""
+        axes = np.asarray(axes, dtype=np.float64)
+        matrix = np.eye(4)
+        matrix[:3, :3] = np.column_stack([axes[:, 0], axes[:, 1], np.cross(axes[:, 0], axes[:, 1])])
+        matrix[:3, 3] = np.asarray(center, dtype=np.float64) - 0.006 * matrix[:3, 2]
+        self.set_object(f"table/{name}", mg.Mesh(mg.Box([size[0], size[1], 0.01]), mg.MeshPhongMaterial(color=color)))
+        self.set_transform(f"table/{name}", matrix)
+
+    def animate(self, reports: Sequence[PlaybackReport], *, goal_frame: str | None = "goal", repetitions: int = 1000) -> None:
+        """Animate the robot through the playbacks, one after the other (and the goal frame).
+
+        The reports' ticks are sampled at the scene's ``fps``; the animation starts playing
+        when the page opens, and loops ``repetitions`` times.
+        """
+        if not reports:
+            raise ParameterError("animate needs at least one playback report")
+        animation = Animation(default_framerate=self._fps)
+        frame = 0
+        names = [self._geometry.geometryObjects[i].name for i in self._moving]
+        for report in reports:
+            stride = max(1, int(round(1.0 / (self._fps * report.dt))))
+            rows = list(range(0, len(report.t), stride))
+            if rows[-1] != len(report.t) - 1:
+                rows.append(len(report.t) - 1)
+            for row in rows:
+                for name, matrix in zip(names, self._placements(report.q[row], self._moving)):
+                    with animation.at_frame(_PathHolder(self._path(_ROBOT, name)), frame) as f:
+                        f.set_transform(matrix)
+                if goal_frame is not None:
+                    with animation.at_frame(_PathHolder(self._path("frames", goal_frame)), frame) as f:
+                        f.set_transform(_pose_matrix(report.goal_position[row], report.goal_quaternion[row]))
+                frame += 1
+        self._animation_frames = frame
+        self._record(meshcat.commands.SetAnimation(animation, play=True, repetitions=int(repetitions)))
+
+    @property
+    def animation_seconds(self) -> float:
+        """Length of the recorded animation [s] (0 before :meth:`animate`)."""
+        return self._animation_frames / self._fps
+
+    # --- output ----------------------------------------------------------------------------
+    def html(self) -> str:
+        """The standalone HTML page: meshcat's viewer script and every recorded command."""
+        script = _VIEWER_JS.read_text(encoding="utf-8")
+        # Commands go in one array of base64 msgpack blobs, decoded in order on load (the
+        # meshcat server's static page uses one fetch() per command; this needs no fetch).
+        blobs = ",\n".join(f'"{base64.b64encode(umsgpack.packb(c)).decode("ascii")}"' for c in self._commands)
+        return _PAGE.format(script=script, blobs=blobs)
+
+    def save_html(self, path: str | os.PathLike[str]) -> Path:
+        """Write :meth:`html` to ``path`` atomically; returns the path."""
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+        try:
+            with os.fdopen(handle, "w", encoding="utf-8") as out:
+                out.write(self.html())
+            os.chmod(temporary, 0o644)
+            os.replace(temporary, path)
+        except BaseException:
+            Path(temporary).unlink(missing_ok=True)
+            raise
+        return path
+
+    def send(self, visualizer: meshcat.Visualizer) -> None:
+        """Replay every recorded command to a live meshcat visualizer."""
+        for command in self._commands:
+            visualizer.window.send(_Lowered(command))
+
+
+class _PathHolder:
+    """The one attribute ``Animation.at_frame`` reads from a visualizer."""
+
+    def __init__(self, path: meshcat.path.Path) -> None:
+        self.path = path
+
+
+def _pose_matrix(position: Any, quaternion: Any) -> np.ndarray:
+    matrix = np.eye(4)
+    matrix[:3, :3] = quat.to_matrix(quaternion)
+    matrix[:3, 3] = position
+    return matrix
+
+
+_PAGE = """<!DOCTYPE html>
+<html>
+<head><meta charset="utf-8"><title>cdsp: Baxter playback</title>
+<style>body {{ margin: 0; }} #meshcat-pane {{ width: 100vw; height: 100vh; overflow: hidden; }}</style>
+</head>
+<body>
+<div id="meshcat-pane"></div>
+<script>
+{script}
+</script>
+<script>
+var viewer = new MeshCat.Viewer(document.getElementById("meshcat-pane"));
+var commands = [
+{blobs}
+];
+for (var i = 0; i < commands.length; i++) {{
+  var text = atob(commands[i]);
+  var bytes = new Uint8Array(text.length);
+  for (var j = 0; j < text.length; j++) {{ bytes[j] = text.charCodeAt(j); }}
+  viewer.handle_command_bytearray(bytes);
+}}
+</script>
+</body>
+</html>
+"""
+
+
+def live_visualizer(timeout: float = 20.0) -> tuple[meshcat.Visualizer, subprocess.Popen]:
+    """Start a meshcat server bound to 127.0.0.1 and connect a visualizer to it.
+
+    meshcat's own ``Visualizer()`` starts a server whose web port listens on every
+    interface; this one listens on the loopback interface only. Open ``visualizer.url()`` in
+    a browser on this machine. Stop the server with ``process.terminate()``.
+
+    Returns:
+        ``(visualizer, server_process)``.
+    """
+    process = subprocess.Popen(
+        [sys.executable, "-u", "-c", _LOOPBACK_SERVER],
+        stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, start_new_session=True,
+    )  # fmt: skip
+    zmq_url = None
+    ready, _, _ = select.select([process.stdout], [], [], timeout)
+    if ready:
+        line = process.stdout.readline().decode("utf-8").strip()
+        if line.startswith("zmq_url="):
+            zmq_url = line.split("=", 1)[1]
+    if zmq_url is None:
+        process.kill()
+        raise ParameterError(f"the meshcat server did not start within {timeout} s")
+    process.stdout.readline()  # web_url=
+    return meshcat.Visualizer(zmq_url=zmq_url), process
+
+
+# A meshcat server whose tornado application listens on 127.0.0.1 only.
+_LOOPBACK_SERVER = """
+import tornado.web
+from meshcat.servers import zmqserver
+
+class LoopbackApplication(tornado.web.Application):
+    def listen(self, port, address="127.0.0.1", **kwargs):
+        return super().listen(port, address="127.0.0.1", **kwargs)
+
+class LoopbackBridge(zmqserver.ZMQWebSocketBridge):
+    def make_app(self):
+        app = super().make_app()
+        app.__class__ = LoopbackApplication
+        return app
+
+bridge = LoopbackBridge(host="127.0.0.1")
+print("zmq_url=" + bridge.zmq_url, flush=True)
+print("web_url=" + bridge.web_url, flush=True)
+bridge.run()
+"""
