@@ -11,6 +11,7 @@ reproduces ``q = q* exp(e / 2)``, which is unit by construction; contraction of 
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -90,6 +91,8 @@ class OrientationPrimitive:
         if goal.shape != (4,):
             raise ParameterError(f"expected one goal quaternion of shape (4,), got {goal.shape}")
         self._goal = readonly_copy(goal)
+        self._goal_tuple = tuple(float(value) for value in goal)
+        self._goal_matrix = quat.to_matrix(goal).tolist()
         self._info = dict(info or {})
 
     # --- read-only views -------------------------------------------------------------
@@ -156,10 +159,56 @@ class OrientationPrimitive:
         Returns:
             shape (3,) or (n, 3).
         """
+        if np.shape(q) == (4,):
+            return self._angular_velocity_one(q)
         q = self._quaternions(q, "q")
         e = np.atleast_2d(self.tangent(q))
         out = self._omega(e, self._goal)
         return out[0] if q.ndim == 1 else out
+
+    def _angular_velocity_one(self, q: Any) -> np.ndarray:
+        """:meth:`angular_velocity` for one quaternion in scalar arithmetic.
+
+        A robot calls this at every control tick; numpy's per-call overhead on (4,) arrays
+        made it ~6x slower than the learned field's own evaluation. The tests check it
+        against the batched path.
+        """
+        try:
+            w, x, y, z = (float(value) for value in q)
+        except (TypeError, ValueError):
+            raise ParameterError(f"expected q to be 4 numbers (w, x, y, z), got {q!r}") from None
+        norm = math.sqrt(w * w + x * x + y * y + z * z)
+        if not math.isfinite(norm) or abs(norm - 1.0) > quat.UNIT_TOL:
+            raise ParameterError(f"q is not unit: norm {norm:.6g} (cdsp expects a finite unit quaternion w, x, y, z)")
+        gw, gx, gy, gz = self._goal_tuple
+        # r = conj(q*) q, on the shortest arc
+        rw = gw * w + gx * x + gy * y + gz * z
+        rx = gw * x - gx * w - gy * z + gz * y
+        ry = gw * y + gx * z - gy * w - gz * x
+        rz = gw * z - gx * y + gy * x - gz * w
+        if rw < 0.0:
+            rw, rx, ry, rz = -rw, -rx, -ry, -rz
+        s = math.sqrt(rx * rx + ry * ry + rz * rz)
+        scale = 2.0 / max(rw, 1e-12) if s < 1e-8 else 2.0 * math.atan2(s, rw) / s
+        e = (scale * rx, scale * ry, scale * rz)
+        vx, vy, vz = (float(value) for value in self._field.velocity(np.array(e)))
+        # J(e) v = v + c1 (e x v) + c2 (e x (e x v))
+        ex, ey, ez = e
+        theta = math.sqrt(ex * ex + ey * ey + ez * ez)
+        if theta < 1e-6:
+            c1, c2 = 0.5 - theta * theta / 24.0, 1.0 / 6.0 - theta * theta / 120.0
+        else:
+            c1 = (1.0 - math.cos(theta)) / theta**2
+            c2 = (theta - math.sin(theta)) / theta**3
+        cx, cy, cz = ey * vz - ez * vy, ez * vx - ex * vz, ex * vy - ey * vx
+        ccx, ccy, ccz = ey * cz - ez * cy, ez * cx - ex * cz, ex * cy - ey * cx
+        jx, jy, jz = vx + c1 * cx + c2 * ccx, vy + c1 * cy + c2 * ccy, vz + c1 * cz + c2 * ccz
+        r = self._goal_matrix
+        return np.array([
+            r[0][0] * jx + r[0][1] * jy + r[0][2] * jz,
+            r[1][0] * jx + r[1][1] * jy + r[1][2] * jz,
+            r[2][0] * jx + r[2][1] * jy + r[2][2] * jz,
+        ])  # fmt: skip
 
     def rollout(
         self,

@@ -423,3 +423,22 @@ def test_single_demonstration_fits(pose_demos):
     assert model.certified and model.info["n_demonstrations"] == 1
     run = model.rollout(demo.start_quaternion, demo.mean_dt, until_converged=True, tol=GOAL_TOL)
     assert run.converged
+
+
+def test_single_quaternion_fast_path_matches_the_batched_one(pose_demos):
+    """The scalar path used at every control tick gives the batched path's angular velocity."""
+    from cdsp.orientation import fit_orientation
+
+    primitive = fit_orientation(pose_demos, n_components=3)
+    rng = np.random.default_rng(5)
+    qs = rng.normal(size=(50, 4))
+    qs /= np.linalg.norm(qs, axis=1, keepdims=True)
+    qs[0] = primitive.goal
+    qs[1] = -primitive.goal
+    batched = primitive.angular_velocity(qs)
+    single = np.array([primitive.angular_velocity(q) for q in qs])
+    np.testing.assert_allclose(single, batched, atol=1e-12, rtol=1e-10)
+    with pytest.raises(ParameterError, match="unit"):
+        primitive.angular_velocity([1.0, 0.1, 0.0, 0.0])
+    with pytest.raises(ParameterError, match="4 numbers"):
+        primitive.angular_velocity(["a", 0, 0, 0])
