@@ -13,6 +13,7 @@ from cdsp.exceptions import (
     ParameterError,
     QuaternionError,
     RecordingError,
+    RegionWarning,
     SolverError,
 )
 from cdsp.io import load, save
@@ -20,6 +21,8 @@ from cdsp.learn import fit
 from cdsp.orientation import OrientationPrimitive, fit_orientation, hold_orientation
 from cdsp.pose import PosePrimitive, fit_pose
 from cdsp.pose_demonstration import PoseDemonstration
+from cdsp.region import Box
+from cdsp.state_dependent_ds import StateDependentPrimitive
 
 try:
     __version__ = _metadata.version("cdsp")
@@ -27,6 +30,7 @@ except _metadata.PackageNotFoundError:  # running from a source tree that was ne
     __version__ = "0+unknown"
 
 __all__ = [
+    "Box",
     "CdspError",
     "CertificateError",
     "Demonstration",
@@ -40,8 +44,10 @@ __all__ = [
     "PositionPrimitive",
     "QuaternionError",
     "RecordingError",
+    "RegionWarning",
     "Rollout",
     "SolverError",
+    "StateDependentPrimitive",
     "check_common_goal",
     "fit",
     "fit_orientation",

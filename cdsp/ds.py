@@ -72,6 +72,10 @@ class PositionPrimitive:
         info: what produced the model (solver status, iterations, times, hyper-parameters).
     """
 
+    #: Methods this class accepts, and those that need a constant metric (subclasses override).
+    _methods: tuple[str, ...] = METHODS
+    _metric_methods: tuple[str, ...] = CERTIFIED_METHODS
+
     def __init__(
         self,
         *,
@@ -86,8 +90,8 @@ class PositionPrimitive:
         method: str = "cdsp",
         info: Mapping[str, Any] | None = None,
     ) -> None:
-        if method not in METHODS:
-            raise ParameterError(f"method must be one of {METHODS}, got {method!r}")
+        if method not in self._methods:
+            raise ParameterError(f"method must be one of {self._methods}, got {method!r}")
         self._goal = _readonly(goal)
         d = self._goal.shape[0]
         k = mixture.n_components
@@ -100,7 +104,7 @@ class PositionPrimitive:
             )
         if not (length_scale > 0 and time_scale > 0):
             raise ParameterError(f"scales must be positive, got L={length_scale}, T={time_scale}")
-        if method in CERTIFIED_METHODS and (metric is None or gamma is None or np.any(self._b != 0)):
+        if method in self._metric_methods and (metric is None or gamma is None or np.any(self._b != 0)):
             raise ParameterError(f"a {method} primitive needs a metric, a rate gamma and b = 0")
         self._metric = None if metric is None else _readonly(metric)
         self._gamma = None if gamma is None else float(gamma)

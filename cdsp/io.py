@@ -47,6 +47,7 @@ _REQUIRED_KEYS = ("format", "version", "kind", "model")
 # Kinds that ship with cdsp, resolved lazily (module, class name) to avoid import cycles.
 _BUILTIN_KINDS: dict[str, tuple[str, str]] = {
     "position": ("cdsp.ds", "PositionPrimitive"),
+    "position-sd": ("cdsp.state_dependent_ds", "StateDependentPrimitive"),
     "orientation": ("cdsp.orientation", "OrientationPrimitive"),
     "pose": ("cdsp.pose", "PosePrimitive"),
 }

@@ -170,3 +170,42 @@ def _padded(x: np.ndarray, n: int) -> np.ndarray:
     if x.shape[0] >= n:
         return x[:n]
     return np.concatenate([x, np.repeat(x[-1:], n - x.shape[0], axis=0)])
+
+
+#: Random starts drawn in a state-dependent model's certified region (issue 3's protocol).
+REGION_STARTS = 200
+
+
+def evaluate_region_starts(
+    primitive: Any, dt: float, n_steps: int, *, n_starts: int = REGION_STARTS, seed: int = 0,
+    tol: float = CONVERGENCE_TOL,
+) -> dict[str, Any]:
+    """Roll out ``n_starts`` random starts of a ``cdsp-sd`` model's certified region.
+
+    Args:
+        primitive: with ``sample_certified_region(n, seed)`` and ``rollout``.
+        dt: Euler step [s].
+        n_steps: steps per rollout.
+        tol: convergence tolerance [data units].
+
+    Returns:
+        ``{"region_starts", "region_starts_converged", "region_final_dist_max",
+        "region_start_warnings"}``: the last is 1 if a rollout left the certified region
+        (a RegionWarning; none should, the region is forward invariant), else 0.
+    """
+    import warnings
+
+    from cdsp.exceptions import RegionWarning
+
+    starts = primitive.sample_certified_region(n_starts, seed=seed)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", RegionWarning)
+        run = primitive.rollout(starts, dt, n_steps)
+    finals = np.linalg.norm(np.asarray(run.x)[-1] - np.asarray(run.goal)[-1], axis=1)
+    finals = np.where(np.isfinite(finals), finals, np.inf)
+    return {
+        "region_starts": int(len(starts)),
+        "region_starts_converged": int(np.sum(finals <= tol)),
+        "region_final_dist_max": float(finals.max()),
+        "region_start_warnings": sum(issubclass(w.category, RegionWarning) for w in caught),
+    }

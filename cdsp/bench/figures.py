@@ -66,6 +66,23 @@ class MotionPanel:
     failed: bool = False
 
 
+@dataclasses.dataclass(frozen=True)
+class DistancePanel:
+    """The squared-distance diagnostic of one motion (state-dependent metrics).
+
+    Attributes:
+        title: Panel title.
+        t: Times of each demonstration [s], one (n_i,) array each.
+        euclidean: ``|x - x*|^2`` along each demonstration, one (n_i,) array each.
+        generalised: ``V(x) = (x - x*)^T M(x) (x - x*)`` along each demonstration.
+    """
+
+    title: str
+    t: tuple[np.ndarray, ...]
+    euclidean: tuple[np.ndarray, ...]
+    generalised: tuple[np.ndarray, ...]
+
+
 def bounding_box(paths: Sequence[np.ndarray], margin: float = FIELD_MARGIN) -> np.ndarray:
     """Return the bounding box of 2-D paths enlarged by ``margin`` of its size per side.
 
@@ -195,6 +212,51 @@ def plot_metric_bars(summary: Mapping[str, Mapping[str, Any]], path: str | os.Pa
         ax.tick_params(axis="y", labelsize=6)
         ax.margins(y=0.15)
     fig.tight_layout(pad=0.4)
+    return _save(fig, path)
+
+
+def plot_distance_grid(
+    panels: Sequence[DistancePanel], path: str | os.PathLike, *, title: str = "", max_columns: int = 6
+) -> Path:
+    """One panel per motion: Euclidean and generalised squared distances over time, to a PNG.
+
+    Each curve is divided by its value at the start, so that 1 is where the motion begins:
+    a constant metric forces the generalised curve to fall monotonically; motions that swing
+    away from the goal show a Euclidean curve that rises above 1 first.
+
+    Args:
+        panels: The panels, in reading order.
+        path: Output PNG file.
+        title: Figure title.
+        max_columns: Panels per row.
+
+    Returns:
+        The path written.
+    """
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    n = max(len(panels), 1)
+    columns = min(max_columns, n)
+    rows = math.ceil(n / columns)
+    title_height = 0.35 if title else 0.0  # [inch]
+    height = 2.0 * rows + title_height
+    fig = Figure(figsize=(max(2.4 * columns, 4.0), height), dpi=DPI)
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(rows, columns, squeeze=False)
+    for ax in axes.ravel()[len(panels):]:
+        ax.set_axis_off()
+    for ax, panel in zip(axes.ravel(), panels):
+        for t, euclid, general in zip(panel.t, panel.euclidean, panel.generalised):
+            ax.plot(t, euclid / max(euclid[0], 1e-300), color="0.55", linewidth=0.7)
+            ax.plot(t, general / max(general[0], 1e-300), color="C0", linewidth=0.8)
+        ax.axhline(1.0, color="k", linewidth=0.4, linestyle=":")
+        ax.set_title(panel.title, fontsize=7, pad=2)
+        ax.tick_params(labelsize=5)
+        ax.set_xlabel("t [s]", fontsize=5, labelpad=1)
+    if title:
+        fig.suptitle(title, fontsize=7, y=0.995, va="top")
+    fig.tight_layout(pad=0.4, h_pad=0.5, w_pad=0.4, rect=(0.0, 0.0, 1.0, 1.0 - title_height / height))
     return _save(fig, path)
 
 

@@ -24,19 +24,26 @@ import platform
 import statistics
 import sys
 import time
+import warnings
 from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from cdsp.bench.evaluation import CONVERGENCE_HORIZON, CONVERGENCE_TOL, evaluate_primitive
-from cdsp.bench.figures import MotionPanel, bounding_box, sample_field
+from cdsp.bench.evaluation import (
+    CONVERGENCE_HORIZON,
+    CONVERGENCE_TOL,
+    REGION_STARTS,
+    evaluate_primitive,
+    evaluate_region_starts,
+)
+from cdsp.bench.figures import DistancePanel, MotionPanel, bounding_box, sample_field
 from cdsp.datasets.lasa import LASA_SHAPES, load_lasa
 from cdsp.demonstration import Demonstration
-from cdsp.exceptions import CdspError, DemonstrationError
+from cdsp.exceptions import CdspError, DemonstrationError, RegionWarning
 
-METHODS: tuple[str, ...] = ("cdsp", "seds", "gmr")
+METHODS: tuple[str, ...] = ("cdsp", "cdsp-sd", "seds", "gmr")
 """Methods the benchmark knows, in display order."""
 
 PROTOCOLS: tuple[str, ...] = ("all", "holdout")
@@ -68,10 +75,12 @@ class TaskResult:
     Attributes:
         record: The JSON-able result record (see :func:`run_task`).
         panel: Data for the motion's panel in the method's grid figure.
+        distance: For state-dependent models, the squared-distance diagnostic's panel.
     """
 
     record: dict[str, Any]
     panel: MotionPanel
+    distance: DistancePanel | None = None
 
 
 def resolve_shapes(names: Sequence[str] | None) -> list[str]:
@@ -145,7 +154,7 @@ def run_task(
 
     Args:
         shape: LASA motion name.
-        method: ``"cdsp"``, ``"seds"`` or ``"gmr"``.
+        method: ``"cdsp"``, ``"cdsp-sd"``, ``"seds"`` or ``"gmr"``.
         protocol: ``"all"`` or ``"holdout"``.
         fit_options: Extra keyword arguments for :func:`cdsp.fit` (``n_components``,
             ``gamma``, ``seed``, ...).
@@ -154,7 +163,11 @@ def run_task(
         The :class:`TaskResult`. Its record holds ``shape, method, protocol, n_train,
         n_test, sea, vrmse, dtwd, final_dist_max, converged, fit_s, lmi_max_eig,
         n_components, solver_status, iterations, error``, per-demonstration lists,
-        rollout cost and the small entries of ``primitive.info``.
+        rollout cost and the small entries of ``primitive.info``. ``cdsp-sd`` records also
+        hold ``certified_margin``, ``lipschitz_margin``, ``certified_box``, ``certified_level``,
+        ``state_dependent`` (whether the selected metric varies), ``starts_in_region`` (test
+        starts inside the certified region), ``demo_region_warnings`` (test reproductions
+        that were outside it at some step) and the :func:`~cdsp.bench.evaluation.evaluate_region_starts` counts.
     """
     from cdsp import learn  # the learning engine, looked up at call time
 
@@ -199,8 +212,13 @@ def run_task(
     record["solver_status"] = _first(info, "solver_status", "status", "return_status")
     record["iterations"] = _first(info, "iterations", "iter_count", "n_iterations")
     record["lmi_max_eig"] = _lmi_max_eig(primitive)
+    state_dependent = hasattr(primitive, "certified_region")
     try:
-        evaluation = evaluate_primitive(primitive, test)
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always", RegionWarning)
+            evaluation = evaluate_primitive(primitive, test)
+        if state_dependent:
+            record.update(_region_record(primitive, test, info, caught))
     except CdspError as exc:
         record["error"] = f"evaluation failed: {_describe(exc)}"
         panel = MotionPanel(shape, demo_paths, (), goal, note="evaluation failed", failed=True)
@@ -217,7 +235,32 @@ def run_task(
         note=f"SEA {evaluation.sea:.0f}" + ("" if evaluation.converged else "  not converged"),
         failed=not evaluation.converged,
     )
-    return TaskResult(record, panel)
+    distance = None
+    if state_dependent:
+        distance = DistancePanel(
+            title=shape,
+            t=tuple(d.t for d in test),
+            euclidean=tuple(np.sum((d.x - primitive.goal) ** 2, axis=1) for d in test),
+            generalised=tuple(np.asarray(primitive.generalised_squared_distance(d.x)) for d in test),
+        )
+    return TaskResult(record, panel, distance)
+
+
+def _region_record(primitive: Any, test: Sequence[Demonstration], info: Mapping[str, Any], caught) -> dict[str, Any]:
+    """The certificate's entries of a ``cdsp-sd`` record, and its region's random starts."""
+    steps = CONVERGENCE_HORIZON * (max(d.n_samples for d in test) - 1)
+    dt = float(np.mean([d.mean_dt for d in test]))
+    out = {
+        "certified_margin": float(primitive.certified_margin),
+        "lipschitz_margin": info.get("lipschitz_margin"),
+        "certified_box": primitive.certified_region.box.to_dict(),
+        "certified_level": primitive.certified_region.level,
+        "state_dependent": info.get("state_dependent"),
+        "starts_in_region": int(np.sum(primitive.in_certified_region(np.array([d.x[0] for d in test])))),
+        "demo_region_warnings": sum(issubclass(w.category, RegionWarning) for w in caught),
+    }
+    out.update(evaluate_region_starts(primitive, dt, steps, n_starts=REGION_STARTS))
+    return out
 
 
 def run_lasa_benchmark(
@@ -301,7 +344,9 @@ def summarize(records: Sequence[Mapping[str, Any]], methods: Sequence[str]) -> d
     Returns:
         ``{method: {"sea", "vrmse", "dtwd", "final_dist_max", "median_fit_s",
         "max_fit_s", "converged_all", "n_converged", "n_motions", "n_failed",
-        "lmi_max_eig_max"}}``.
+        "lmi_max_eig_max"}}``, plus for ``cdsp-sd`` ``"certified_margin_max"``,
+        ``"region_starts_converged"`` and ``"region_starts"`` (summed over the motions) and
+        ``"n_state_dependent"`` (motions whose selected metric varies with the state).
     """
     summary: dict[str, Any] = {}
     for method in methods:
@@ -320,6 +365,12 @@ def summarize(records: Sequence[Mapping[str, Any]], methods: Sequence[str]) -> d
         entry["n_failed"] = len(mine) - len(ok)
         eigs = [r["lmi_max_eig"] for r in ok if _finite(r.get("lmi_max_eig"))]
         entry["lmi_max_eig_max"] = max(eigs) if eigs else None
+        if any("certified_margin" in r for r in ok):
+            margins = [r["certified_margin"] for r in ok if _finite(r.get("certified_margin"))]
+            entry["certified_margin_max"] = max(margins) if margins else None
+            entry["region_starts_converged"] = sum(int(r.get("region_starts_converged") or 0) for r in ok)
+            entry["region_starts"] = sum(int(r.get("region_starts") or 0) for r in ok)
+            entry["n_state_dependent"] = sum(bool(r.get("state_dependent")) for r in ok)
         summary[method] = entry
     return summary
 
@@ -352,7 +403,7 @@ def format_table(document: Mapping[str, Any]) -> str:
 
 def format_task_line(record: Mapping[str, Any]) -> str:
     """One line describing a finished task, for the progress output."""
-    head = f"{record['shape']:<16} {record['method']:<5}"
+    head = f"{record['shape']:<16} {record['method']:<7}"
     if record.get("error"):
         return f"{head} FAILED after {_fmt(record.get('fit_s'), '.2f', ' s')}: {record['error']}"
     return (
@@ -361,6 +412,11 @@ def format_task_line(record: Mapping[str, Any]) -> str:
         f"K {record['n_components']}  lmi {_fmt(record['lmi_max_eig'], '.2e')}  "
         f"{'converged' if record['converged'] else 'NOT converged'}"
         f" (final {_fmt(record['final_dist_max'], '.2g')})  {record.get('solver_status')}"
+        + (
+            f"  margin {_fmt(record['certified_margin'], '.2e')}, region starts "
+            f"{record.get('region_starts_converged')}/{record.get('region_starts')} converged"
+            if "certified_margin" in record else ""
+        )
     )
 
 
@@ -485,7 +541,7 @@ def _write_figures(
     summary: Mapping[str, Any],
     protocol: str,
 ) -> None:
-    from cdsp.bench.figures import plot_metric_bars, plot_motion_grid
+    from cdsp.bench.figures import plot_distance_grid, plot_metric_bars, plot_motion_grid
 
     for method in methods:
         panels = [finished[(shape, method)].panel for shape in shapes]
@@ -497,6 +553,14 @@ def _write_figures(
         )
         plot_motion_grid(panels, out / f"grid_{method}.png", title=title)
     plot_metric_bars(summary, out / "metrics.png")
+    for method in methods:
+        distances = [finished[(shape, method)].distance for shape in shapes]
+        if any(d is not None for d in distances):
+            plot_distance_grid(
+                [d for d in distances if d is not None], out / f"distance_{method}.png",
+                title=f"LASA, {method}: squared distance to the goal along the demonstrations, "
+                "Euclidean (grey) and generalised V = e^T M(x) e (blue), each over its start value",
+            )  # fmt: skip
 
 
 # --------------------------------------------------------------------------- helpers

@@ -13,7 +13,7 @@ EXIT_OK = 0
 EXIT_ERROR = 2
 EXIT_INTERRUPTED = 130
 
-_METHODS = ("cdsp", "seds", "gmr")
+_METHODS = ("cdsp", "cdsp-sd", "seds", "gmr")
 
 # Options whose value may start with "-" (a negative coordinate), e.g. "--start -3,4".
 _VECTOR_OPTIONS = ("--start",)

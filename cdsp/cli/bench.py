@@ -38,9 +38,9 @@ def register(commands: Any) -> None:
     )
     lasa.add_argument("--shapes", type=_name_list, default=None, metavar="S1,S2",
                       help="comma-separated LASA motions (default: all 30)")
-    lasa.add_argument("--methods", type=_method_list, default=list(_METHODS),
-                      metavar="M1,M2", help="comma-separated methods from cdsp,seds,gmr "
-                      "(default: all three)")
+    lasa.add_argument("--methods", type=_method_list, default=["cdsp", "seds", "gmr"],
+                      metavar="M1,M2", help="comma-separated methods from "
+                      f"{','.join(_METHODS)} (default: cdsp,seds,gmr)")
     lasa.add_argument("--protocol", choices=("all", "holdout"), default="all",
                       help="evaluation protocol (default: all)")
     lasa.add_argument("--out", type=Path, default=Path("bench_lasa"), metavar="DIR",

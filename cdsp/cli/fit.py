@@ -75,7 +75,8 @@ def register(commands: Any) -> None:
                      help="what to learn (default: pose when every recording holds "
                      "quaternions, else position)")
     fit.add_argument("--method", choices=_METHODS, default="cdsp",
-                     help="cdsp: learned contraction metric (default); seds: metric fixed to "
+                     help="cdsp: learned constant contraction metric (default); cdsp-sd: "
+                     "state-dependent metric, certified on a region; seds: metric fixed to "
                      "the identity; gmr: unconstrained regression, no convergence guarantee")
     fit.add_argument("--components", type=_components, default=None, metavar="K|K1,K2|auto",
                      help="number of Gaussian components K; candidates K1,K2,... (the best "

@@ -16,6 +16,12 @@ a sample to the goal and T = the mean duration):
 
 ``gmr`` stops after step 1: plain Gaussian mixture regression, no guarantee (the baseline
 that shows what the constraints cost and buy).
+
+``cdsp-sd`` runs steps 1-3 as ``cdsp``, then the state-dependent stage of
+:mod:`cdsp.learn.state_dependent` from the best constant-metric candidate(s); every
+candidate is verified on a dense grid over the region box, and the passing one whose
+reproductions sweep the least error area is returned as a
+:class:`~cdsp.state_dependent_ds.StateDependentPrimitive`.
 """
 
 from __future__ import annotations
@@ -36,8 +42,14 @@ from cdsp.ds import METHODS, PositionPrimitive
 from cdsp.exceptions import CertificateError, ParameterError, SolverError
 from cdsp.gmm import GaussianMixture, fit_joint_mixture
 from cdsp.learn import problem as problems
+from cdsp.learn import state_dependent
 from cdsp.learn.solve import solve_problem
 from cdsp.metrics import swept_error_area
+from cdsp.region import CertifiedRegion, resolve_region
+from cdsp.state_dependent_ds import StateDependentPrimitive
+
+#: Methods :func:`fit` accepts: the position primitive's, and the state-dependent metric.
+FIT_METHODS = (*METHODS, "cdsp-sd")
 
 #: Defaults, chosen on the LASA benchmark (see benchmarks/README.md).
 DEFAULT_COMPONENTS = (6, 8, 10)
@@ -175,6 +187,8 @@ def fit(
     max_iter: int = 500,
     align_goals: bool = False,
     verbose: bool = False,
+    region: Any = None,
+    sd_options: Any = None,
 ) -> PositionPrimitive:
     """Learn a position primitive from demonstrations that share a goal.
 
@@ -184,8 +198,9 @@ def fit(
 
     Args:
         demos: the demonstrations (same dimension, common goal).
-        method: ``"cdsp"`` (learned constant metric M), ``"seds"`` (M = I) or ``"gmr"``
-            (unconstrained regression, no guarantee).
+        method: ``"cdsp"`` (learned constant metric M), ``"seds"`` (M = I), ``"gmr"``
+            (unconstrained regression, no guarantee) or ``"cdsp-sd"`` (state-dependent
+            metric M(x), certified on a region; see :mod:`cdsp.learn.state_dependent`).
         n_components: K, a sequence of candidate K, or ``"bic"`` to choose K by BIC among 3..10.
         gamma: contraction rate in time scaled by the demonstrations' mean duration T
             (the physical rate is gamma / T per second).
@@ -200,18 +215,31 @@ def fit(
         align_goals: translate demonstrations onto their mean goal instead of refusing
             demonstrations that end at different goals.
         verbose: print progress to stderr.
+        region: ``cdsp-sd`` only: the box the condition is enforced and verified on, as a
+            :class:`~cdsp.region.Box` or a (d, 2) array of ``[low, high]`` rows [data units];
+            None for the demonstrations' bounding box (goal included) enlarged by
+            ``sd_options["region_margin"]`` (25 %) of its size per side.
+        sd_options: ``cdsp-sd`` only: a dict or
+            :class:`~cdsp.learn.state_dependent.StateDependentOptions`.
 
     Returns:
         The learned :class:`~cdsp.ds.PositionPrimitive`; for ``cdsp``/``seds`` it has passed
-        the numerical contraction check.
+        the numerical contraction check. For ``cdsp-sd`` a
+        :class:`~cdsp.state_dependent_ds.StateDependentPrimitive` (same interface) that has
+        passed the dense pointwise check on its region.
 
     Raises:
         DemonstrationError: unusable demonstrations.
         SolverError: IPOPT failed.
-        CertificateError: the solution violates the contraction inequalities.
+        CertificateError: the solution violates the contraction inequalities (for
+            ``cdsp-sd``: no candidate passes the dense check on the region).
+        ParameterError: bad hyper-parameters; for ``cdsp-sd`` an empty region box or one
+            that does not contain the goal.
     """
-    if method not in METHODS:
-        raise ParameterError(f"method must be one of {METHODS}, got {method!r}")
+    if method not in FIT_METHODS:
+        raise ParameterError(f"method must be one of {FIT_METHODS}, got {method!r}")
+    if method != "cdsp-sd" and (region is not None or sd_options is not None):
+        raise ParameterError(f"region and sd_options apply to method 'cdsp-sd' only, not {method!r}")
     if not (np.isfinite(gamma) and gamma > 0):
         raise ParameterError(f"gamma must be a positive number, got {gamma!r}")
     k_candidates = _component_candidates(n_components)
@@ -227,6 +255,9 @@ def fit(
     z_demos = [(dm.x - goal) / length for dm in demos]
     dts = [dm.mean_dt / duration for dm in demos]
     em_index = _even_subsample(len(z), em_samples)
+    if method == "cdsp-sd":  # bad regions and options are refused before any solving
+        sd = state_dependent.StateDependentOptions.from_value(sd_options).resolved(d)
+        box = resolve_region(region, x, goal, sd.region_margin)
     info: dict[str, Any] = {
         "method": method, "gamma": gamma, "seed": seed,
         "n_demonstrations": len(demos), "n_samples": int(len(z)),
@@ -256,8 +287,8 @@ def fit(
                     velocity_mse_scaled=_velocity_mse(field, z, v))
         return PositionPrimitive(mixture=mixture, a=a_em, b=b_em, method="gmr", info=info, **common)
 
-    learn_metric = method == "cdsp"
-    scoring = (gamma, method, z, v, z_demos, dts)
+    learn_metric = method in ("cdsp", "cdsp-sd")
+    scoring = (gamma, "cdsp" if method == "cdsp-sd" else method, z, v, z_demos, dts)
     candidates: list[_Candidate] = []
     stages: list[dict[str, Any]] = []
     solve_s = 0.0
@@ -296,6 +327,10 @@ def fit(
             _log(verbose, f"joint problem from {base.label}: {entry['status']} in {entry['iterations']} it "
                  f"({entry['seconds']:.2f} s), reproduction SEA {entry.get('reproduction_sea_scaled', float('nan')):.4g}")
 
+    if method == "cdsp-sd":
+        return _fit_state_dependent(feasible, candidates, stages, solve_s, info, common, z, v, z_demos, dts, box,
+                                    gamma, ridge, sd, seed, started, verbose)  # fmt: skip
+
     # --- step 4: the guarantee is checked, not assumed -------------------------------
     # With no feasible candidate, the least violating one goes to the check, which refuses it.
     chosen = min(feasible, key=lambda c: c.reproduction_sea) if feasible else min(candidates, key=lambda c: c.worst)
@@ -308,6 +343,61 @@ def fit(
     return certified_primitive(
         mixture=chosen.mixture, a=chosen.a, metric=chosen.metric, gamma=gamma, method=method, info=info, **common
     )
+
+
+def _fit_state_dependent(feasible, candidates, stages, solve_s, info, common, z, v, z_demos, dts, box, gamma,
+                         ridge, options, seed, started, verbose) -> StateDependentPrimitive:
+    """Steps 5-6 of ``cdsp-sd``: the state-dependent stage from the constant-metric candidates, then the check.
+
+    See :mod:`cdsp.learn.state_dependent`. Every candidate (each constant-metric one, and the
+    state-dependent solution started from the best ``options.n_bases`` of them) is verified
+    on the dense grid over ``box``; the passing one with the least reproduction error wins.
+    """
+    goal, length = common["goal"], common["length_scale"]
+    scaled_box = box.scaled(goal, length)
+    info["hyper_parameters"]["state_dependent"] = dataclasses.asdict(options)
+    info["hyper_parameters"]["region"] = box.to_dict()
+    if not feasible:  # not even a constant metric: nothing to start from
+        chosen = min(candidates, key=lambda c: c.worst)
+        raise CertificateError(
+            f"the cdsp-sd fit found no constant-metric candidate to start from: largest LMI eigenvalue "
+            f"{chosen.worst:.3g} (must be < 0); solver status {chosen.status}. The model is refused.",
+            status=chosen.status, worst_eigenvalue=float(chosen.worst),
+        )  # fmt: skip
+    bases = sorted(feasible, key=lambda c: c.reproduction_sea)
+    sd_candidates, sd_stages = state_dependent.state_dependent_candidates(
+        bases, z, v, scaled_box, gamma, ridge, options, seed, log=lambda message: _log(verbose, message)
+    )
+    stages = stages + sd_stages
+    solve_s += sum(s["seconds"] for s in sd_stages)
+    by_label = {f"{c.label} (constant M)": c for c in bases}
+    scores = {}
+    for cand in sd_candidates:
+        if cand.passed:
+            base = by_label.get(cand.label)
+            field = _scaled_field(cand.mixture, cand.a, method="gmr")  # the field only; certified separately
+            scores[cand.label] = (base.reproduction_sea if base is not None else _reproduction_sea(field, z_demos, dts),
+                                  _velocity_mse(field, z, v))  # fmt: skip
+    passed = [c for c in sd_candidates if c.passed]
+    if not passed:
+        raise state_dependent.refuse(sd_candidates, str(stages[-1].get("status", "?")))
+    chosen = min(passed, key=lambda c: scores[c.label][0])
+    check = chosen.verification
+    fit_s = time.perf_counter() - started
+    region = CertifiedRegion(box=box, goal=goal, level=check["level"] * length**2, margin=check["margin"],
+                             per_axis=check["per_axis"], lipschitz_margin=check["lipschitz_margin"])  # fmt: skip
+    info.update(
+        n_components=chosen.mixture.n_components, selected=chosen.label, solver_status=chosen.status,
+        iterations=sum(int(s.get("iterations", 0)) for s in stages), solve_s=solve_s, fit_s=fit_s, stages=stages,
+        velocity_mse_scaled=scores[chosen.label][1], reproduction_sea_scaled=scores[chosen.label][0],
+        state_dependent=not chosen.label.endswith("(constant M)"), certified_margin=check["margin"],
+        lipschitz_margin=check["lipschitz_margin"], certified_level=region.level, certified_box=box.to_dict(),
+        n_checked=check["n_checked"], n_refused=sum(not c.passed for c in sd_candidates),
+    )  # fmt: skip
+    _log(verbose, f"selected {chosen.label}: certified margin {check['margin']:.3g} on {check['n_checked']} grid "
+         f"states of {box}, level {region.level:.4g}, fit {fit_s:.2f} s")  # fmt: skip
+    return StateDependentPrimitive(mixture=chosen.mixture, a=chosen.a, metric_mixture=chosen.metric_mixture,
+                                   metrics=chosen.metrics, gamma=gamma, region=region, info=info, **common)  # fmt: skip
 
 
 def _refine(base, z, v, learn_metric, gamma, margin, ridge, max_iter, refine_samples, refine_iterations):

@@ -32,7 +32,7 @@ class SolveResult:
     Attributes:
         x: shape (n,), the final point.
         objective: objective value there.
-        constraint_violation: max |g| there (every constraint is an equality).
+        constraint_violation: largest violation of the constraints' bounds there.
         status: IPOPT's return status.
         iterations: IPOPT iterations.
         seconds: wall time of the solve.
@@ -76,7 +76,7 @@ def solve_problem(
     tol: float = 1e-8,
     max_seconds: float = 60.0,
 ) -> SolveResult:
-    """Run IPOPT on ``problem`` from ``x0`` (all constraints are equalities ``g = 0``).
+    """Run IPOPT on ``problem`` from ``x0`` (constraints ``g = 0``, or within the problem's ``lbg``/``ubg``).
 
     Raises:
         SolverError: IPOPT stopped on an error (NaN in the evaluation, restoration failure,
@@ -88,7 +88,9 @@ def solve_problem(
     ubx = np.full(n, np.inf) if ubx is None else ubx
     start = time.perf_counter()
     try:
-        solution = solver(x0=x0, p=parameters, lbx=lbx, ubx=ubx, lbg=0.0, ubg=0.0)
+        lbg = 0.0 if problem.lbg is None else problem.lbg
+        ubg = 0.0 if problem.ubg is None else problem.ubg
+        solution = solver(x0=x0, p=parameters, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
     except RuntimeError as exc:  # CasADi raises RuntimeError for evaluation failures
         raise SolverError(f"IPOPT failed on the {problem.name} problem: {exc}", status="Exception", iterations=0) from None
     seconds = time.perf_counter() - start
@@ -98,7 +100,10 @@ def solve_problem(
     x = np.asarray(solution["x"], dtype=np.float64).ravel()
     g = np.asarray(solution["g"], dtype=np.float64).ravel()
     objective = float(solution["f"])
-    violation = float(np.abs(g).max()) if g.size else 0.0
+    if problem.lbg is None:
+        violation = float(np.abs(g).max()) if g.size else 0.0
+    else:
+        violation = float(max(np.max(problem.lbg - g, initial=0.0), np.max(g - problem.ubg, initial=0.0)))
     finite = bool(np.all(np.isfinite(x)) and np.isfinite(objective))
     success = status in _ACCEPTED_STATUSES and finite
     if not finite:

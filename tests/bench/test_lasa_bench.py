@@ -203,7 +203,7 @@ def test_summary_means_and_fit_times():
 
 
 def test_unknown_method_and_bad_jobs_are_refused():
-    """Methods outside cdsp/seds/gmr and jobs < 1 raise ValueError before any work."""
+    """Methods outside cdsp/cdsp-sd/seds/gmr and jobs < 1 raise ValueError before any work."""
     with pytest.raises(ValueError, match="expected methods from"):
         run_lasa_benchmark(["Angle"], ["dmp"], progress=False)
     with pytest.raises(ValueError, match="expected jobs >= 1"):
@@ -247,3 +247,39 @@ def test_bounding_box_adds_ten_percent_per_side():
     """The field's box is the demonstrations' box enlarged by 10 % of its size per side."""
     box = bounding_box([np.array([[0.0, 0.0], [10.0, 20.0]])])
     assert np.allclose(box, [[-1.0, 11.0], [-2.0, 22.0]])
+
+
+# --------------------------------------------------------------------- state-dependent metric
+
+
+_SD_FAST = {"n_components": 2, "refine_iterations": 5,
+            "sd_options": {"demo_points": 40, "region_points": 32, "spare_points": 16, "pool_points": 256,
+                           "check_per_axis": 40, "max_iter": 20, "max_seconds": 1.0}}  # fmt: skip
+
+
+def test_cdsp_sd_records_its_certificate_and_region_starts(tmp_path):
+    """A cdsp-sd task records certified_margin, the region, 200 converged region starts, and the distance figure."""
+    document = run_lasa_benchmark(["Line"], ["cdsp-sd"], out_dir=tmp_path, jobs=1, fit_options=_SD_FAST,
+                                  progress=False)  # fmt: skip
+    (record,) = document["results"]
+    assert record["error"] is None
+    assert record["certified_margin"] < 0 and record["lmi_max_eig"] == record["certified_margin"]
+    assert record["region_starts"] == 200 and record["region_starts_converged"] == 200
+    assert record["region_start_warnings"] == 0
+    assert 0 <= record["starts_in_region"] <= 7 and record["demo_region_warnings"] == 7 - record["starts_in_region"]
+    assert set(record["certified_box"]) == {"lower", "upper"}
+    summary = document["summary"]["cdsp-sd"]
+    assert summary["certified_margin_max"] == record["certified_margin"]
+    assert summary["region_starts_converged"] == 200
+    assert (tmp_path / "distance_cdsp-sd.png").read_bytes()[:4] == b"\x89PNG"
+    assert "cdsp-sd" in format_table(document)
+
+
+def test_distance_figure_is_written(tmp_path):
+    """The squared-distance diagnostic draws one panel per motion to a PNG."""
+    from cdsp.bench.figures import DistancePanel, plot_distance_grid
+
+    t = np.linspace(0.0, 1.0, 50)
+    panel = DistancePanel("m", (t,), (np.exp(-t) + t * (1 - t),), (np.exp(-2 * t),))
+    path = plot_distance_grid([panel, panel], tmp_path / "d.png", title="test")
+    assert path.read_bytes()[:4] == b"\x89PNG"

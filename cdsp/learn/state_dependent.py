@@ -1,0 +1,320 @@
+"""The ``cdsp-sd`` stage of :func:`cdsp.fit`: a state-dependent contraction metric.
+
+The constant-metric fit (``cdsp``) gives candidates (mixture, A_k, M), each certified
+globally by K LMIs. This stage keeps a candidate's mixture, frees A_k and the matrices M_j
+of ``M(z) = sum_j w_j(z) M_j`` and enforces the condition of DESIGN.md section 2,
+``J^T M + M J + Mdot + gamma M <= -margin I``, at training states: an even subsample of the
+demonstrations, a Sobol sample of the region box, and spare slots
+(:func:`cdsp.learn.problem.state_dependent_problem`, solved by IPOPT).
+
+Design choices, and why:
+
+- The weights w_j are the responsibilities of a *metric mixture*: the field's priors and
+  means with covariances ``Sigma_j + s^2 I`` (``metric_bandwidth`` s). The field's own
+  responsibilities switch sharply between narrow components, and Mdot grows with the
+  weights' gradients; with the field's h_k as weights the solutions violated the condition by
+  orders of magnitude between the sample points.
+- The training constraint is the sufficient per-component form: Mdot is linear in
+  ``f = sum_k h_k A_k z``, so the condition is exactly ``sum_k h_k(z) P_k(z) <= 0`` with
+  ``P_k = A_k^T M + M A_k + Mdot_k + gamma M``, ``Mdot_k = sum_j (grad w_j . A_k z) M_j``.
+  ``P_k <= -margin I`` for every k depends on z only through the smooth weights, so a finite
+  sample generalises to the whole box far better (it reduces to the cdsp LMIs when all M_j
+  are equal).
+- The per-state principal-minor constraints are aggregated per group of states by a
+  Kreisselmeier-Steinhauser bound (conservative), because IPOPT's sparse KKT solves cost
+  ~0.3 ms per constraint row on this problem of ~100 variables.
+- A constant metric (every M_j equal to the candidate's M) satisfies the condition
+  everywhere, so the warm start is certified; the constant-metric candidates stay in the
+  competition (each verified like any other), so a state-dependent solution is returned only
+  when it passes the check *and* reproduces the demonstrations better.
+
+A finite sample certifies only approximately, hence three steps after each fit:
+
+1. cutting planes: after each solve the condition is evaluated on a pool of further Sobol
+   states; the worst of them replace the spare slots and the problem is solved again
+   (``rounds`` times at most, within ``max_seconds``);
+2. verification of the exact condition on a regular grid of cell centres over the box
+   (``check_per_axis``^d states), which the solver never saw: a candidate whose largest
+   eigenvalue there is not negative is refused;
+3. the certified region: ``{x in box : V(x) <= level}`` with level the minimum of
+   ``V(z) = z^T M(z) z`` over a dense sample of the box's faces, shrunk by
+   :data:`LEVEL_SAFETY` (DESIGN.md section 2: that sublevel set is forward invariant).
+
+What is guaranteed: the condition holds at every check point with the reported margin, and
+(by the sublevel argument) trajectories that start in the certified region stay in it and
+converge, *if* the condition holds between check points too. That last step is not proved:
+``lipschitz_margin`` estimates the worst value between grid points (margin + the largest
+finite-difference slope x half a cell per axis); it is reported, not enforced, and is often
+positive. Demonstration starts usually lie outside the certified sublevel set (the goal sits
+near the edge of the demonstrations' box, which caps the level), so reproductions from
+them are covered by the check on the box, not by the invariance argument.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+
+from cdsp.contraction import pointwise_max_eigenvalues, responsibilities_and_gradients, verify_pointwise_condition
+from cdsp.exceptions import CertificateError, ParameterError, SolverError
+from cdsp.gmm import GaussianMixture
+from cdsp.learn import problem as problems
+from cdsp.learn.solve import solve_problem
+from cdsp.region import DEFAULT_REGION_MARGIN, Box
+
+#: The certified sublevel is the minimum of V on the box's faces times this (sampling safety).
+LEVEL_SAFETY = 0.98
+
+
+@dataclasses.dataclass(frozen=True)
+class StateDependentOptions:
+    """Hyper-parameters of the ``cdsp-sd`` stage (sizes per problem; scaled units).
+
+    Attributes:
+        demo_points: training states taken evenly from the demonstrations.
+        region_points: training states from a Sobol sample of the box (None: 96 in 2-D,
+            192 in 3-D).
+        spare_points: training slots refilled with the worst pool states after each solve.
+        pool_points: Sobol states (another scramble) the cutting planes pick from.
+        rounds: cutting-plane rounds (solves) per candidate.
+        check_per_axis: the verification grid has ``check_per_axis``^d cell centres (None:
+            160 in 2-D, 36 in 3-D).
+        margin: the condition is enforced as ``<= -margin I`` at training states.
+        smoothing: weight of ``sum_j |M_j - mean M|_F^2`` in the objective.
+        max_iter: IPOPT iterations per solve.
+        max_seconds: wall-time budget of IPOPT per candidate, split evenly between its
+            rounds (IPOPT's sparse KKT solves cost ~0.3 ms per constraint row here).
+        n_bases: constant-metric candidates (best reproduction first) the stage starts from
+            (0: only the constant-metric candidates, each verified as a state-dependent model).
+        region_margin: the default region is the demonstrations' bounding box (goal
+            included) enlarged by this fraction of its size per side.
+        metric_bandwidth: s of the metric mixture (covariances Sigma_j + s^2 I), scaled units.
+        sharpness: rho of the aggregated constraints (see
+            :func:`cdsp.learn.problem.state_dependent_problem`).
+        group_size: training states per aggregated constraint.
+        per_component: enforce the sufficient per-component condition (see
+            :func:`cdsp.learn.problem.state_dependent_problem`) instead of the condition itself.
+    """
+
+    demo_points: int = 100
+    region_points: int | None = None
+    spare_points: int = 48
+    pool_points: int = 4096
+    rounds: int = 2
+    check_per_axis: int | None = None
+    margin: float = 1e-3
+    smoothing: float = 1e-3
+    max_iter: int = 60
+    max_seconds: float = 1.5
+    n_bases: int = 1
+    region_margin: float = DEFAULT_REGION_MARGIN
+    metric_bandwidth: float = 0.25
+    sharpness: float = 500.0
+    group_size: int = 16
+    per_component: bool = True
+
+    @classmethod
+    def from_value(cls, value: Any) -> StateDependentOptions:
+        if value is None:
+            return cls()
+        if isinstance(value, cls):
+            return value
+        if isinstance(value, Mapping):
+            names = {f.name for f in dataclasses.fields(cls)}
+            unknown = sorted(set(value) - names)
+            if unknown:
+                raise ParameterError(f"unknown state-dependent option(s) {unknown}; expected some of {sorted(names)}")
+            return cls(**value)
+        raise ParameterError(f"expected state-dependent options as a dict or StateDependentOptions, got {value!r}")
+
+    def resolved(self, dim: int) -> StateDependentOptions:
+        """Defaults that depend on the dimension filled in, and every value checked."""
+        out = dataclasses.replace(
+            self,
+            region_points=self.region_points if self.region_points is not None else (96 if dim == 2 else 192),
+            check_per_axis=self.check_per_axis if self.check_per_axis is not None else (160 if dim == 2 else 36),
+        )
+        for name in ("demo_points", "region_points", "pool_points", "rounds", "check_per_axis", "max_iter",
+                     "group_size"):  # fmt: skip
+            value = getattr(out, name)
+            if int(value) != value or value < 1:
+                raise ParameterError(f"state-dependent option {name} must be a positive integer, got {value!r}")
+        for name in ("spare_points", "n_bases"):
+            value = getattr(out, name)
+            if int(value) != value or value < 0:
+                raise ParameterError(f"state-dependent option {name} must be an integer >= 0, got {value!r}")
+        if not (np.isfinite(out.metric_bandwidth) and out.metric_bandwidth > 0):
+            raise ParameterError(f"state-dependent option metric_bandwidth must be positive, got {out.metric_bandwidth!r}")
+        for name in ("margin", "smoothing", "region_margin", "max_seconds", "sharpness"):
+            value = getattr(out, name)
+            if not (np.isfinite(value) and value >= 0):
+                raise ParameterError(f"state-dependent option {name} must be a non-negative number, got {value!r}")
+        return out
+
+
+@dataclasses.dataclass
+class StateDependentCandidate:
+    """A verified (or refused) state-dependent solution."""
+
+    label: str
+    mixture: GaussianMixture
+    a: np.ndarray
+    metric_mixture: GaussianMixture
+    metrics: np.ndarray
+    verification: dict[str, Any]
+    status: str
+    iterations: int
+    seconds: float
+
+    @property
+    def passed(self) -> bool:
+        return bool(self.verification["margin"] < 0)
+
+
+def metric_mixture(mixture: GaussianMixture, bandwidth: float) -> GaussianMixture:
+    """The weights of M(z): the field's priors and means, covariances ``Sigma_j + s^2 I``.
+
+    The field's responsibilities switch sharply between narrow components (their covariance
+    floor is 0.01 in scaled units), and Mdot grows with the weights' gradients; widened
+    covariances bound ``|grad w_j|`` by about ``|z - mu_j| / s^2`` so that the condition
+    holds between the sample points too, not only at them.
+    """
+    widened = mixture.covariances + bandwidth**2 * np.eye(mixture.dim)[None]
+    return GaussianMixture(mixture.priors, mixture.means, widened)
+
+
+def _parameters(built, mixture, weights, states, z, v, gamma, options: StateDependentOptions, ridge):
+    k, d = mixture.n_components, z.shape[1]
+    h_all = mixture.responsibilities(z)
+    phi = (h_all[:, :, None] * z[:, None, :]).reshape(len(z), k * d)
+    w, grad_w = responsibilities_and_gradients(weights, states)
+    return built.parameters.pack(
+        {
+            "z": states.T, "h": mixture.responsibilities(states).T, "w": w.T,
+            "grad_w": np.transpose(grad_w, (2, 1, 0)), "gram": phi.T @ phi / len(z), "cross": phi.T @ v / len(z),
+            "gamma": gamma, "margin": options.margin, "ridge": ridge, "smoothing": options.smoothing,
+            "sharpness": options.sharpness,
+        }
+    )  # fmt: skip
+
+
+def _even(n: int, m: int) -> np.ndarray:
+    return np.unique(np.linspace(0, n - 1, min(n, m)).round().astype(int))
+
+
+def training_states(z: np.ndarray, box: Box, options: StateDependentOptions, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """The fixed training states (demonstration subsample + region Sobol) and the cutting-plane pool.
+
+    Both Sobol samples are scrambled with seeds derived from ``seed`` (deterministic), and
+    differ from each other; neither includes a point of the verification grid (cell centres
+    of a regular grid; a scrambled Sobol point lands on one with probability zero).
+    """
+    fixed = np.vstack([z[_even(len(z), options.demo_points)], box.sample(options.region_points, seed=2 * seed + 1)])
+    pool = box.sample(options.pool_points, seed=2 * seed + 2)
+    return fixed, pool
+
+
+def solve_candidate(base, z, v, box: Box, gamma: float, ridge: float, options: StateDependentOptions, seed: int):
+    """Cutting-plane solves of the state-dependent problem from a constant-metric ``base``.
+
+    Args:
+        base: an object with ``mixture``, ``a`` (K, d, d), ``metric`` (d, d), ``label``.
+        z, v: scaled training positions and velocities, shape (n, d).
+        box: the region in scaled, goal-centred coordinates.
+
+    Returns:
+        (A (K, d, d), metric mixture, metrics (K, d, d), stage record).
+    """
+    mixture = base.mixture
+    weights = metric_mixture(mixture, options.metric_bandwidth)
+    k, d = mixture.n_components, z.shape[1]
+    fixed, pool = training_states(z, box, options, seed)
+    spare = pool[: options.spare_points]
+    built = problems.state_dependent_problem(k, k, d, len(fixed) + len(spare), options.group_size,
+                                             bool(options.per_component))  # fmt: skip
+    a, metrics = base.a, np.repeat(base.metric[None], k, axis=0)
+    x0 = built.variables.pack({"a": a, "metric_factors": problems.factors_from_metrics(metrics)})
+    record: dict[str, Any] = {"problem": "state-dependent", "base": base.label, "n_components": k,
+                              "n_points": int(len(fixed) + len(spare)), "rounds": [], "seconds": 0.0, "iterations": 0}
+    # One wall-time cap per solve, the same every round: solvers (and their exact Hessians, 1-3 s
+    # to build) are cached per problem and options, so a changing cap would rebuild them.
+    per_solve = options.max_seconds / options.rounds
+    for _ in range(options.rounds):
+        params = _parameters(built, mixture, weights, np.vstack([fixed, spare]), z, v, gamma, options, ridge)
+        result = solve_problem(built, x0, params, max_iter=options.max_iter, tol=1e-6, max_seconds=per_solve)
+        record["seconds"] += result.seconds
+        record["iterations"] += result.iterations
+        record["status"] = result.status
+        if not result.success:
+            raise SolverError(
+                f"IPOPT did not solve the {built.name} problem: {result.status} after {result.iterations} iterations",
+                status=result.status, iterations=result.iterations,
+            )  # fmt: skip
+        values = built.variables.unpack(result.x)
+        a, metrics = values["a"], problems.metrics_from_factors(values["metric_factors"])
+        x0 = result.x
+        pool_eig = pointwise_max_eigenvalues(pool, mixture, a, weights, metrics, gamma)
+        record["rounds"].append({"status": result.status, "iterations": result.iterations,
+                                 "pool_max_eig": float(pool_eig.max()), "constraint_violation": result.constraint_violation})
+        # Cutting plane: the worst pool states (by the condition) take the spare slots.
+        if pool_eig.max() < -0.5 * options.margin or not len(spare):
+            break
+        spare = pool[np.argsort(pool_eig)[::-1][: len(spare)]]
+    return a, weights, metrics, record
+
+
+def certificate(mixture, a, weights, metrics, gamma, box: Box, options: StateDependentOptions) -> dict[str, Any]:
+    """The dense check on the box's grid, and the certified sublevel (scaled units)."""
+    return verify_pointwise_condition(mixture, a, weights, metrics, gamma, box, options.check_per_axis,
+                                      level_safety=LEVEL_SAFETY)  # fmt: skip
+
+
+def state_dependent_candidates(
+    bases: Sequence[Any], z, v, box: Box, gamma: float, ridge: float, options: StateDependentOptions, seed: int,
+    log=lambda message: None,
+) -> tuple[list[StateDependentCandidate], list[dict[str, Any]]]:
+    """Verified candidates: each base as a constant metric, and its state-dependent solution.
+
+    Returns:
+        (candidates, stage records); each candidate carries its verification.
+    """
+    candidates, stages = [], []
+    for base in bases:
+        k = base.mixture.n_components
+        weights = metric_mixture(base.mixture, options.metric_bandwidth)
+        constant = np.repeat(base.metric[None], k, axis=0)
+        check = certificate(base.mixture, base.a, weights, constant, gamma, box, options)
+        candidates.append(StateDependentCandidate(f"{base.label} (constant M)", base.mixture, base.a, weights,
+                                                  constant, check, base.status, base.iterations, 0.0))  # fmt: skip
+    for base in bases[: options.n_bases]:
+        try:
+            a, weights, metrics, record = solve_candidate(base, z, v, box, gamma, ridge, options, seed)
+        except SolverError as exc:
+            stages.append({"problem": "state-dependent", "base": base.label, "status": exc.status,
+                           "iterations": exc.iterations, "seconds": 0.0})  # fmt: skip
+            log(f"state-dependent from {base.label}: {exc.status}, skipped")
+            continue
+        check = certificate(base.mixture, a, weights, metrics, gamma, box, options)
+        record.update(margin=check["margin"], lipschitz_margin=check["lipschitz_margin"], refused=check["margin"] >= 0)
+        stages.append(record)
+        candidates.append(StateDependentCandidate(f"state-dependent from {base.label}", base.mixture, a, weights,
+                                                  metrics, check, record["status"], record["iterations"], record["seconds"]))  # fmt: skip
+        log(f"state-dependent from {base.label}: {record['status']} in {record['iterations']} it "
+            f"({record['seconds']:.2f} s), check margin {check['margin']:.3g} on {check['n_checked']} states"
+            + (" -> refused" if check["margin"] >= 0 else ""))  # fmt: skip
+    return candidates, stages
+
+
+def refuse(candidates: Sequence[StateDependentCandidate], status: str) -> CertificateError:
+    """The error raised when no candidate passes the dense check."""
+    worst = min((c.verification["margin"] for c in candidates), default=np.inf)
+    return CertificateError(
+        f"the cdsp-sd fit violates its pointwise contraction condition on the check set: the least "
+        f"violating candidate has largest eigenvalue {worst:.3g} of J^T M + M J + Mdot + gamma M "
+        f"(must be < 0); solver status {status}. The model is refused.",
+        status=status,
+        worst_eigenvalue=float(worst),
+    )

@@ -1,0 +1,285 @@
+"""Position primitives certified by a state-dependent contraction metric (method ``cdsp-sd``).
+
+The field is a :class:`~cdsp.ds.PositionPrimitive`'s, ``xdot = sum_k h_k(z) A_k z L / T``;
+the certificate is different (DESIGN.md section 2): with ``M(z) = sum_j w_j(z) M_j`` the
+pointwise condition ``J^T M + M J + Mdot <= -gamma M`` was verified on a dense grid over a box,
+and ``V(x) = (x - x*)^T M(z) (x - x*)`` decays like ``exp(-gamma t / T)`` while the state stays
+in the box. The certified region is the sublevel ``{x in box : V(x) <= level}`` inside it
+(:class:`cdsp.region.CertifiedRegion`). Outside it the model has no guarantee, and
+:meth:`StateDependentPrimitive.rollout` warns (:class:`~cdsp.exceptions.RegionWarning`) when a
+state leaves it.
+"""
+
+from __future__ import annotations
+
+import warnings
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+
+from cdsp._arrays import readonly_copy
+from cdsp.contraction import generalised_squared_distance, state_dependent_metric, verify_pointwise_condition
+from cdsp.ds import PositionPrimitive, Rollout
+from cdsp.exceptions import CertificateError, ParameterError, RegionWarning
+from cdsp.gmm import GaussianMixture
+from cdsp.io import register_kind, to_jsonable
+from cdsp.region import CertifiedRegion
+
+#: Model-file kind of :class:`StateDependentPrimitive` (see :func:`cdsp.io.register_kind`).
+KIND = "position-sd"
+
+
+class StateDependentPrimitive(PositionPrimitive):
+    """A position primitive certified by ``M(z) = sum_j w_j(z) M_j`` on a region.
+
+    It has :class:`~cdsp.ds.PositionPrimitive`'s interface (``goal``, ``dim``,
+    ``velocity``, ``rollout``, ``with_goal``, ``method``, ``info``, ``certified``,
+    ``to_dict``/``from_dict``), plus the certificate: ``metrics``, ``certified_region``,
+    ``certified_margin``, ``generalised_squared_distance`` and ``in_certified_region``.
+    ``metric`` is None (there is no constant metric); ``lmi_max_eig()`` returns the certified
+    margin, the largest eigenvalue of ``J^T M + M J + Mdot + gamma M`` over the check grid.
+
+    Args:
+        goal: shape (d,) [data units].
+        length_scale: L [data units].
+        time_scale: T [s].
+        mixture: responsibilities h_k over z = (x - goal) / L of the field.
+        metric_mixture: responsibilities w_j of the metric.
+        a: shape (K, d, d), scaled units.
+        metrics: shape (K, d, d), the symmetric positive definite M_j (dimensionless).
+        gamma: contraction rate in scaled time.
+        region: where the condition was verified, for ``goal`` (data units).
+        method: ``"cdsp-sd"``.
+        info: what produced the model.
+    """
+
+    _methods = ("cdsp-sd",)
+    _metric_methods = ()
+
+    def __init__(
+        self,
+        *,
+        goal: np.ndarray,
+        length_scale: float,
+        time_scale: float,
+        mixture: GaussianMixture,
+        a: np.ndarray,
+        metric_mixture: GaussianMixture,
+        metrics: np.ndarray,
+        gamma: float,
+        region: CertifiedRegion,
+        method: str = "cdsp-sd",
+        info: Mapping[str, Any] | None = None,
+    ) -> None:
+        super().__init__(goal=goal, length_scale=length_scale, time_scale=time_scale, mixture=mixture, a=a,
+                         gamma=gamma, method=method, info=info)  # fmt: skip
+        metrics = readonly_copy(metrics)
+        k, d = metric_mixture.n_components, self.dim
+        if metric_mixture.dim != d or metrics.shape != (k, d, d):
+            raise ParameterError(
+                f"expected a metric mixture of dimension {d} and metrics of shape ({k}, {d}, {d}), "
+                f"got dimension {metric_mixture.dim} and {metrics.shape}"
+            )
+        if not np.all(np.isfinite(metrics)) or not np.allclose(metrics, np.swapaxes(metrics, 1, 2)):
+            raise ParameterError("the metrics M_j must be finite and symmetric")
+        if np.linalg.eigvalsh(metrics).min() <= 0:
+            raise ParameterError("the metrics M_j must be positive definite")
+        if not (gamma is not None and np.isfinite(gamma) and gamma > 0):
+            raise ParameterError(f"a cdsp-sd primitive needs a positive rate gamma, got {gamma!r}")
+        if not isinstance(region, CertifiedRegion) or region.box.dim != d:
+            raise ParameterError(f"expected a CertifiedRegion of dimension {d}, got {region!r}")
+        self._metrics = metrics
+        self._metric_mixture = metric_mixture
+        self._region = region.with_goal(self.goal)
+
+    # --- the certificate ---------------------------------------------------------------
+    @property
+    def metrics(self) -> np.ndarray:
+        """The M_j, shape (K, d, d) (dimensionless: M(z) is a metric on z = (x - goal) / L)."""
+        return self._metrics
+
+    @property
+    def metric_mixture(self) -> GaussianMixture:
+        """The weights w_j(z) of ``M(z) = sum_j w_j(z) M_j`` (the field's mixture, widened)."""
+        return self._metric_mixture
+
+    @property
+    def metric(self) -> None:
+        """None: the metric depends on the state (see :meth:`metric_at`)."""
+        return None
+
+    @property
+    def certified(self) -> bool:
+        return True
+
+    @property
+    def certified_region(self) -> CertifiedRegion:
+        """Box and sublevel where the certificate holds (moves with :meth:`with_goal`)."""
+        return self._region
+
+    @property
+    def certified_margin(self) -> float:
+        """Largest eigenvalue of ``J^T M + M J + Mdot + gamma M`` over the check grid (< 0)."""
+        return self._region.margin
+
+    def lmi_max_eig(self) -> float:
+        """The certified margin (the state-dependent counterpart of the LMIs' largest eigenvalue)."""
+        return self._region.margin
+
+    def metric_at(self, x: Any) -> np.ndarray:
+        """M(z) at states (d,) or (n, d) [dimensionless], shape (d, d) or (n, d, d)."""
+        x = self._check_states(x)
+        out = state_dependent_metric((np.atleast_2d(x) - self.goal) / self.length_scale, self._metric_mixture,
+                                     self._metrics)  # fmt: skip
+        return out[0] if x.ndim == 1 else out
+
+    def generalised_squared_distance(self, x: Any) -> np.ndarray | float:
+        """``V(x) = (x - goal)^T M(z) (x - goal)`` [data units^2] for states (d,) or (n, d)."""
+        x = self._check_states(x)
+        out = self._distance(np.atleast_2d(x), self.goal)
+        return float(out[0]) if x.ndim == 1 else out
+
+    def _distance(self, x: np.ndarray, goal: np.ndarray) -> np.ndarray:
+        z = (x - goal) / self.length_scale
+        return self.length_scale**2 * generalised_squared_distance(z, self._metric_mixture, self._metrics)
+
+    def in_certified_region(self, x: Any) -> np.ndarray | bool:
+        """Whether states (d,) or (n, d) lie in the certified region (box and sublevel)."""
+        x = self._check_states(x)
+        inside = self._inside(np.atleast_2d(x), self.goal)
+        return bool(inside[0]) if x.ndim == 1 else inside
+
+    def _inside(self, x: np.ndarray, goal: np.ndarray) -> np.ndarray:
+        return self._inside_many(x, np.broadcast_to(goal, x.shape))
+
+    def sample_certified_region(self, n: int, seed: int = 0) -> np.ndarray:
+        """``n`` uniform random states of the certified region (rejection from its box), shape (n, d).
+
+        Raises:
+            ParameterError: the region holds (almost) none of the box (fewer than 1 in 10^5 draws).
+        """
+        rng = np.random.default_rng(seed)
+        box, found, drawn = self._region.box, [], 0
+        while sum(len(f) for f in found) < n:
+            draws = box.lower + rng.random((max(4 * n, 1000), self.dim)) * box.size
+            drawn += len(draws)
+            found.append(draws[self._inside(draws, self.goal)])
+            if drawn >= 100_000 and sum(len(f) for f in found) < n * drawn / 1e7:
+                raise ParameterError(f"the certified region holds almost none of its box {box}")
+        return np.vstack(found)[:n]
+
+    def verify(self) -> dict[str, Any]:
+        """Repeat the dense check on the certified box's grid (as :func:`cdsp.fit` ran it)."""
+        box = self._region.box.scaled(self._region.goal, self.length_scale)
+        return verify_pointwise_condition(self.mixture, self.a, self._metric_mixture, self._metrics, self.gamma, box,
+                                          self._region.per_axis)  # fmt: skip
+
+    # --- evaluation --------------------------------------------------------------------
+    def rollout(self, x0: Any, dt: float, n_steps: int | None = None, **kwargs: Any) -> Rollout:
+        """:meth:`PositionPrimitive.rollout`, warning once if a state is outside the certified region.
+
+        The region moves with the goal in force (``goal_changes``). Arguments and result as
+        for :meth:`cdsp.ds.PositionPrimitive.rollout`.
+
+        Warns:
+            RegionWarning: some state of the rollout (the start included) is outside the
+                certified region: the certificate does not cover that part of the motion.
+        """
+        run = super().rollout(x0, dt, n_steps, **kwargs)
+        states = run.x if run.x.ndim == 3 else run.x[:, None, :]
+        steps, starts, d = states.shape
+        goals = np.repeat(run.goal[:, None, :], starts, axis=1).reshape(-1, d)
+        flat = states.reshape(-1, d)
+        outside = np.ones(len(flat), dtype=bool)
+        for chunk in range(0, len(flat), 100_000):
+            part = slice(chunk, chunk + 100_000)
+            outside[part] = ~self._inside_many(flat[part], goals[part])
+        if np.any(outside):
+            first = int(np.flatnonzero(outside)[0])
+            step, start = divmod(first, starts)
+            where = f"start {start} " if starts > 1 else ""
+            warnings.warn(
+                f"cdsp-sd rollout: {where}left the certified region at step {step} "
+                f"(x = {np.round(flat[first], 6).tolist()}; region: box {self._region.box.to_dict()} around goal "
+                f"{self._region.goal.tolist()}, V <= {self._region.level:.6g}); the contraction certificate "
+                f"does not hold there ({int(outside.sum())} of {len(flat)} states outside)",
+                RegionWarning,
+                stacklevel=2,
+            )
+        return run
+
+    def _inside_many(self, x: np.ndarray, goals: np.ndarray) -> np.ndarray:
+        """:meth:`_inside` with one goal per state."""
+        region = self._region
+        in_box = region.box.contains(x - goals + region.goal)
+        inside = np.zeros(len(x), dtype=bool)
+        if np.any(in_box):
+            z = (x[in_box] - goals[in_box]) / self.length_scale
+            v = self.length_scale**2 * generalised_squared_distance(z, self._metric_mixture, self._metrics)
+            inside[in_box] = v <= region.level
+        return inside
+
+    def with_goal(self, goal: np.ndarray) -> StateDependentPrimitive:
+        """The same primitive, translated to a new goal (the certified region moves with it)."""
+        goal = np.asarray(goal, dtype=np.float64)
+        if goal.shape != self.goal.shape or not np.all(np.isfinite(goal)):
+            raise ParameterError(f"expected a finite goal of shape {self.goal.shape}, got {goal.shape}")
+        return StateDependentPrimitive(
+            goal=goal, length_scale=self.length_scale, time_scale=self.time_scale, mixture=self.mixture, a=self.a,
+            metric_mixture=self._metric_mixture, metrics=self._metrics, gamma=self.gamma, region=self._region.with_goal(goal), method=self.method,
+            info=self._info,
+        )  # fmt: skip
+
+    # --- serialisation -----------------------------------------------------------------
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-able description; see :func:`cdsp.io.save` (kind ``"position-sd"``)."""
+        return {
+            "method": self.method,
+            "goal": self.goal.tolist(),
+            "length_scale": self.length_scale,
+            "time_scale": self.time_scale,
+            "mixture": self.mixture.to_dict(),
+            "a": self.a.tolist(),
+            "metric_mixture": self._metric_mixture.to_dict(),
+            "metrics": self._metrics.tolist(),
+            "gamma": self.gamma,
+            "region": self._region.to_dict(),
+            "info": to_jsonable(self._info, "info"),
+        }
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> StateDependentPrimitive:
+        """Inverse of :meth:`to_dict`; repeats the dense check and refuses a model that fails it."""
+        region = CertifiedRegion.from_dict(data["region"])
+        primitive = cls(
+            goal=np.asarray(data["goal"], dtype=np.float64),
+            length_scale=float(data["length_scale"]),
+            time_scale=float(data["time_scale"]),
+            mixture=GaussianMixture.from_dict(data["mixture"]),
+            a=np.asarray(data["a"], dtype=np.float64),
+            metric_mixture=GaussianMixture.from_dict(data["metric_mixture"]),
+            metrics=np.asarray(data["metrics"], dtype=np.float64),
+            gamma=float(data["gamma"]),
+            region=region,
+            method=str(data["method"]),
+            info=data.get("info") or {},
+        )
+        check = primitive.verify()
+        if not check["margin"] < 0 or check["margin"] > region.margin + 1e-9 * max(1.0, abs(region.margin)):
+            raise CertificateError(
+                f"stored cdsp-sd model fails its pointwise contraction check: largest eigenvalue "
+                f"{check['margin']:.3g} on the check grid (stored margin {region.margin:.3g})",
+                status=str(primitive.info.get("solver_status", "loaded")),
+                worst_eigenvalue=float(check["margin"]),
+            )
+        return primitive
+
+    def __repr__(self) -> str:
+        return (
+            f"StateDependentPrimitive(method={self.method!r}, dim={self.dim}, K={self.n_components}, "
+            f"goal={self.goal.tolist()}, certified_margin={self.certified_margin:.3g})"
+        )
+
+
+register_kind(KIND, StateDependentPrimitive)
