@@ -298,7 +298,13 @@ def fit(
         mixture = joint.position_marginal()
         a_em, _ = joint.regression()
         a0 = _feasible_start(a_em, gamma, margin)
-        result, a, metric, _ = _solve_regression(mixture, a0, np.eye(d), z, v, learn_metric, gamma, margin, ridge, max_iter)
+        try:
+            result, a, metric, _ = _solve_regression(mixture, a0, np.eye(d), z, v, learn_metric, gamma, margin, ridge, max_iter)
+        except SolverError as exc:  # one K failing must not lose the others: recorded, skipped
+            stages.append({"problem": "regression", "n_components": mixture.n_components, "status": exc.status,
+                           "iterations": exc.iterations, "error": str(exc)})
+            _log(verbose, f"K={mixture.n_components}: {exc}; candidate skipped")
+            continue
         solve_s += result.seconds
         cand = _Candidate(f"regression K={mixture.n_components}", mixture, a, metric,
                           lmi_max_eigenvalue(a, metric, gamma), result.status, result.iterations)
@@ -309,6 +315,10 @@ def fit(
                        "lmi_max_eig": cand.worst, "reproduction_sea_scaled": cand.reproduction_sea})
         _log(verbose, f"K={mixture.n_components}: EM + regression problem {result.status} in {result.iterations} it "
              f"({result.seconds:.2f} s), lmi max eig {cand.worst:.2g}, reproduction SEA {cand.reproduction_sea:.4g}")
+    if not candidates:
+        failures = "; ".join(f"K={st['n_components']}: {st['status']}" for st in stages)
+        raise SolverError(f"IPOPT solved the regression problem for no candidate K ({failures})",
+                          status=str(stages[-1]["status"]), iterations=int(stages[-1]["iterations"]))
     feasible = [c for c in candidates if c.worst < 0]
 
     # --- step 3: everything free, warm-started from the best candidate -----------------

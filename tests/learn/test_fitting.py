@@ -96,6 +96,26 @@ def test_solver_failure_is_reported(spiral2d, monkeypatch):
     assert info.value.status == "Restoration_Failed" and info.value.iterations == 7
 
 
+def test_one_failing_candidate_does_not_lose_the_others(spiral2d, monkeypatch):
+    """IPOPT failing for one K skips that candidate (recorded in info); the others still fit."""
+    from cdsp.learn.solve import SolveResult
+
+    real = fit_module.solve_problem
+    calls = []
+
+    def first_fails(problem, x0, parameters, **kwargs):
+        calls.append(1)
+        if len(calls) == 1:
+            return SolveResult(x0, 0.0, 1.0, "Error_In_Step_Computation", 3, 0.0, False)
+        return real(problem, x0, parameters, **kwargs)
+
+    monkeypatch.setattr(fit_module, "solve_problem", first_fails)
+    primitive = cdsp.fit(spiral2d, n_components=(3, 4), refine=False)
+    assert primitive.lmi_max_eig() < 0 and primitive.n_components == 4
+    failed = [s for s in primitive.info["stages"] if s.get("error")]
+    assert len(failed) == 1 and failed[0]["status"] == "Error_In_Step_Computation"
+
+
 def test_goals_that_differ_are_refused_unless_aligned():
     """Demonstrations ending at different goals: clear error, or aligned on request."""
     demos = spiral_demonstrations(2, n_demos=2)
