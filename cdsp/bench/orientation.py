@@ -11,7 +11,8 @@ Both reproduce each demonstration from its start on the demonstration's clock, a
 start from 20 perturbed orientations (the mean start turned by 0.2-0.5 rad about a random
 axis), scored against the mean demonstration. Metrics (``shared/DESIGN.md`` section 3):
 mean log quaternion error ``2 |log(q1 conj(q2))|`` over the time-aligned samples, the final
-orientation error after three times the motion's duration, the largest ``| |q| - 1 |``,
+orientation error (cdsp: run until converged, and how long that took relative to the
+motion's duration; the DMP: after three times the duration), the largest ``| |q| - 1 |``,
 and the fit time. cdsp is also run from 100 random orientations until it converges.
 """
 
@@ -33,7 +34,8 @@ from cdsp import quaternion as quat
 METHODS = ("cdsp", "dmp")
 N_PERTURBED = 20
 N_RANDOM = 100
-FINAL_HORIZON = 3  # final error after this many times the motion's duration
+FINAL_HORIZON = 3  # the DMP's final error after this many times the motion's duration
+FINAL_CAP = 200  # cdsp runs until converged, for at most this many times the motion's length
 CONVERGENCE_TOL = 1e-3  # [rad]
 FIGURE_MOTIONS = 4
 
@@ -77,6 +79,11 @@ def run_task(index: int, method: str, fit_options: dict[str, Any]) -> dict[str, 
 
         def reproduce(q0: np.ndarray, dt: float, n: int) -> np.ndarray:
             return primitive.rollout(q0, dt, n_steps=n - 1).q
+
+        def final(q0: np.ndarray, dt: float, n: int) -> tuple[float, float]:
+            # run on until converged: the certificate promises the goal, not a time
+            run = primitive.rollout(q0, dt, until_converged=True, tol=CONVERGENCE_TOL / 10, max_steps=FINAL_CAP * n)
+            return run.final_angle, float(run.t[-1])
     elif method == "dmp":
         from cdsp.bench.dmp import fit_dmp, run_dmp
 
@@ -85,23 +92,31 @@ def run_task(index: int, method: str, fit_options: dict[str, Any]) -> dict[str, 
         def reproduce(q0: np.ndarray, dt: float, n: int) -> np.ndarray:
             dmp.dt_ = dt  # the test demonstration's clock
             return run_dmp(dmp, np.zeros(3), q0, np.zeros(3), goal, n)[1]
+
+        def final(q0: np.ndarray, dt: float, n: int) -> tuple[float, float]:
+            # a DMP's clock ends the motion: FINAL_HORIZON times the duration is enough
+            return float(quat.distance(reproduce(q0, dt, FINAL_HORIZON * n)[-1], goal)), FINAL_HORIZON * n * dt
     else:
         raise ValueError(f"expected a method from {METHODS}, got {method!r}")
 
-    demo_err, demo_final, norm_err, first = [], [], [], None
+    demo_err, demo_final, norm_err, settle, first = [], [], [], [], None
     for demo in demos:
         n, dt = demo.n_samples, demo.mean_dt
-        q = reproduce(demo.start_quaternion, dt, FINAL_HORIZON * n)
-        demo_err.append(float(np.mean(quat.distance(q[:n], demo.quaternion))))
-        demo_final.append(float(quat.distance(q[-1], goal)))
+        q = reproduce(demo.start_quaternion, dt, n)
+        demo_err.append(float(np.mean(quat.distance(q, demo.quaternion))))
+        angle, seconds = final(demo.start_quaternion, dt, n)
+        demo_final.append(angle)
+        settle.append(seconds / demo.duration)
         norm_err.append(float(np.max(np.abs(np.linalg.norm(q, axis=1) - 1.0))))
         if first is None:
-            first = q[:n]
+            first = q
     pert_err, pert_final = [], []
     for q0 in starts:
-        q = reproduce(q0, dt_mean, FINAL_HORIZON * n_mean)
-        pert_err.append(float(np.mean(quat.distance(q[:n_mean], q_mean))))
-        pert_final.append(float(quat.distance(q[-1], goal)))
+        q = reproduce(q0, dt_mean, n_mean)
+        pert_err.append(float(np.mean(quat.distance(q, q_mean))))
+        angle, seconds = final(q0, dt_mean, n_mean)
+        pert_final.append(angle)
+        settle.append(seconds / float(t_mean[-1]))
         norm_err.append(float(np.max(np.abs(np.linalg.norm(q, axis=1) - 1.0))))
     random_converged = None
     if method == "cdsp" and primitive.certified:
@@ -120,6 +135,7 @@ def run_task(index: int, method: str, fit_options: dict[str, Any]) -> dict[str, 
         "perturbed_err": float(np.mean(pert_err)),
         "perturbed_final_max": float(np.max(pert_final)),
         "unit_norm_err_max": float(np.max(norm_err)),
+        "settle_max": float(np.max(settle)),
         "random_converged": random_converged,
         "converged": bool(max(np.max(demo_final), np.max(pert_final)) < CONVERGENCE_TOL
                           and (random_converged in (None, N_RANDOM))),
@@ -145,6 +161,7 @@ def summarize(records: Sequence[dict[str, Any]]) -> dict[str, Any]:
             "unit_norm_err_max": float(np.max([r["unit_norm_err_max"] for r in rows])),
             "fit_s_median": float(statistics.median(r["fit_s"] for r in rows)),
             "fit_s_max": float(max(r["fit_s"] for r in rows)),
+            "settle_max": float(max(r["settle_max"] for r in rows)),
             "converged": int(sum(r["converged"] for r in rows)),
         }
     if "cdsp" in summary and "dmp" in summary:
@@ -227,7 +244,7 @@ def run_orientation_benchmark(
         "benchmark": "orientation",
         "config": {
             "motions": indices, "methods": list(methods), "jobs": jobs, "fit_options": dict(fit_options or {}),
-            "n_perturbed": N_PERTURBED, "n_random": N_RANDOM, "final_horizon": FINAL_HORIZON,
+            "n_perturbed": N_PERTURBED, "n_random": N_RANDOM, "final_horizon_dmp": FINAL_HORIZON, "final_cap_cdsp": FINAL_CAP,
             "started": started.isoformat(timespec="seconds"), "python": platform.python_version(),
             "machine": platform.machine(), "cpus": os.cpu_count(),
         },
