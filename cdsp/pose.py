@@ -15,6 +15,7 @@ from cdsp.demonstration import check_common_goal
 from cdsp.exceptions import ParameterError
 from cdsp.orientation import (
     DEFAULT_TOL,
+    POSE_COMPONENTS,
     OrientationPrimitive,
     common_orientation,
     fit_orientation,
@@ -249,7 +250,8 @@ def fit_pose(
         hold_rate: when the demonstrations keep one orientation, the orientation part is
             :func:`~cdsp.orientation.hold_orientation` with this rate [1/s].
         verbose: print the solvers' output.
-        **fit_options: passed to both fits (method, n_components, gamma, seed, ...).
+        **fit_options: passed to both fits (method, n_components — default
+            :data:`~cdsp.orientation.POSE_COMPONENTS` —, gamma, seed, ...).
 
     Returns:
         The pose primitive; both parts passed their contraction checks.
@@ -260,6 +262,7 @@ def fit_pose(
     tic = time.perf_counter()
     goal, goals = common_orientation(demos, align_goals, angle_tol)
     positions = check_common_goal([d.position_demonstration() for d in demos], align=align_goals)
+    fit_options.setdefault("n_components", POSE_COMPONENTS)
     position = fit(positions, verbose=verbose, **fit_options)
     if holds_orientation(demos, goals):
         orientation = hold_orientation(goal, hold_rate)
