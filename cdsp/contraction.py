@@ -128,6 +128,27 @@ def generalised_squared_distance(z: np.ndarray, metric_mixture, metrics: np.ndar
     return np.einsum("ni,nij,nj->n", z, state_dependent_metric(z, metric_mixture, metrics), z)
 
 
+def face_exit_points(faces: np.ndarray, box, mixture, a: np.ndarray) -> np.ndarray:
+    """Which face points of ``box`` the field ``f = sum_k h_k A_k z`` does not enter the box from.
+
+    A point on the face ``x_i = upper_i`` is an exit point when ``f_i >= 0``, on ``x_i = lower_i``
+    when ``f_i <= 0`` (on an edge or corner, when that holds for any face it lies on).
+
+    Args:
+        faces: shape (n, d), points on the box's faces (:meth:`cdsp.region.Box.boundary`).
+        box: the :class:`cdsp.region.Box`.
+        mixture, a: the field (scaled, goal-centred coordinates).
+
+    Returns:
+        shape (n,), bool.
+    """
+    f = np.einsum("nk,kij,nj->ni", mixture.responsibilities(faces), a, faces)
+    tol = 1e-12 * np.maximum(1.0, np.abs(box.size))
+    on_upper = np.abs(faces - box.upper) <= tol
+    on_lower = np.abs(faces - box.lower) <= tol
+    return np.any((on_upper & (f >= 0)) | (on_lower & (f <= 0)), axis=1)
+
+
 def verify_pointwise_condition(mixture, a, metric_mixture, metrics, gamma: float, box, per_axis: int, *,
                                level_safety: float = 0.98) -> dict:  # fmt: skip
     """The dense check of a state-dependent model on a box (scaled, goal-centred coordinates).
@@ -139,8 +160,10 @@ def verify_pointwise_condition(mixture, a, metric_mixture, metrics, gamma: float
         mixture, a, metric_mixture, metrics, gamma: as for :func:`pointwise_condition_matrices`.
         box: the region, containing the goal (the origin) in its interior.
         per_axis: grid cells per axis.
-        level_safety: the reported sublevel is this fraction of the minimum of V found on
-            the box's faces (the faces are sampled, not searched).
+        level_safety: the reported sublevel is this fraction of the minimum of V over the
+            face points where the field does not point strictly into the box (the faces are
+            sampled, not searched); with no such point, every state of the box (level above
+            the largest V sampled on the box).
 
     Returns:
         ``{"margin"``: largest eigenvalue of the condition over the grid (negative: verified),
@@ -148,6 +171,8 @@ def verify_pointwise_condition(mixture, a, metric_mixture, metrics, gamma: float
         ``"lipschitz_margin"``: margin + (finite-difference Lipschitz constant per axis) x
         (half a cell per axis), an estimate of the worst value between grid points,
         ``"level"``: the certified sublevel of ``V(z) = z^T M(z) z`` inside the box,
+        ``"exit_fraction"``: share of the sampled face points where the field does not point
+        strictly into the box,
         ``"box"``: the box as a dict ``}``.
     """
     grid = box.grid(per_axis)
@@ -160,7 +185,15 @@ def verify_pointwise_condition(mixture, a, metric_mixture, metrics, gamma: float
             slope = np.abs(np.diff(cube, axis=axis)).max() / cell[axis]
             slope_bound += slope * cell[axis] / 2
     faces = box.boundary(max(8, int(round(per_axis * (2.5 if box.dim == 2 else 1.5)))))
-    level = level_safety * float(generalised_squared_distance(faces, metric_mixture, metrics).min())
+    v_faces = generalised_squared_distance(faces, metric_mixture, metrics)
+    exits = face_exit_points(faces, box, mixture, a)
+    # {x in box : V <= c} is forward invariant when V falls inside the box (the condition) and the
+    # field points into the box wherever the sublevel touches a face: c below V at every face
+    # point where the field does not point strictly inwards (all of V on the box if there is none).
+    if np.any(exits):
+        level = level_safety * float(v_faces[exits].min())
+    else:
+        level = float(max(v_faces.max(), generalised_squared_distance(grid, metric_mixture, metrics).max())) * 1.01
     worst = int(np.argmax(eig))
     return {
         "margin": float(eig[worst]),
@@ -169,5 +202,6 @@ def verify_pointwise_condition(mixture, a, metric_mixture, metrics, gamma: float
         "per_axis": int(per_axis),
         "lipschitz_margin": float(eig[worst] + slope_bound),
         "level": level,
+        "exit_fraction": float(np.mean(exits)),
         "box": box.to_dict(),
     }

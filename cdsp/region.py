@@ -6,8 +6,10 @@ so its certificate only holds on the region where it was checked. :class:`Box` i
 box, the sublevel ``{x in box : V(x - goal) <= level}`` of the generalised squared distance
 ``V(e) = e^T M(x) e`` that lies inside it, and the worst margin found by the dense check.
 
-The default box is the demonstrations' bounding box (goal included) enlarged by a fraction of
-its size per side, the same rule as the benchmark figures use for their field.
+The default box is the demonstrations' bounding box (goal included) enlarged by a multiple of
+its size per side (:data:`DEFAULT_REGION_MARGIN`): the goal of a demonstration lies on the
+edge of the demonstrations' own box, and the certified sublevel is capped by the box's
+faces, so a small enlargement certifies little more than a neighbourhood of the goal.
 """
 
 from __future__ import annotations
@@ -22,8 +24,10 @@ import numpy as np
 from cdsp._arrays import readonly_copy
 from cdsp.exceptions import ParameterError
 
-#: Default enlargement of the demonstrations' bounding box, as a fraction of its size per side.
-DEFAULT_REGION_MARGIN = 0.25
+#: Default enlargement of the demonstrations' bounding box, as a multiple of its size per side
+#: (2: the box is 5 times the demonstrations' extent; with 0.25 the certified sublevel held
+#: 23 of the 210 LASA demonstration starts).
+DEFAULT_REGION_MARGIN = 2.0
 
 
 @dataclasses.dataclass(frozen=True, eq=False)

@@ -50,8 +50,9 @@ goal = demos[0].goal
 # %% [markdown]
 # ## 1. Fit and certificate
 #
-# The region defaults to the demonstrations' bounding box (goal included) enlarged by 25 %
-# per side; `region=[[x_lo, x_hi], [y_lo, y_hi]]` gives another box. Every candidate (the
+# The region defaults to the demonstrations' bounding box (goal included) enlarged by twice
+# its size per side (the certified sublevel must reach the demonstrations' starts, and the
+# goal sits at the edge of their own box); `region=[[x_lo, x_hi], [y_lo, y_hi]]` gives another box. Every candidate (the
 # constant-metric ones of `cdsp`, which satisfy the pointwise condition everywhere, and the
 # state-dependent solution) goes through the dense check; the one that reproduces the
 # demonstrations best is returned.
@@ -67,6 +68,8 @@ for stage in model.info["stages"]:
         print("state-dependent candidate: check margin", stage.get("margin"), "refused" if stage.get("refused") else "passed")
 assert model.certified_margin < 0
 assert model.metric is None and model.metrics.shape == (model.n_components, 2, 2)
+# The certified region covers every demonstration's start (sublevel of V inside the verified box).
+assert np.all(model.in_certified_region(np.array([d.x[0] for d in demos])))
 
 # %% [markdown]
 # ## 2. The dense check, by hand

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from cdsp.contraction import (
+    face_exit_points,
     generalised_squared_distance,
     lmi_matrices,
     pointwise_condition_matrices,
@@ -81,3 +82,25 @@ def test_verification_flags_an_unstable_model():
     assert bad["margin"] > 0
     eig = pointwise_max_eigenvalues(box.grid(30), mixture, -stable, mixture, metrics, 1.0)
     assert bad["margin"] == pytest.approx(eig.max())
+
+
+def test_boundary_argument_sets_the_certified_level():
+    """A field entering the box on every face certifies the whole box; one leaving it caps the level by V there."""
+    rng = np.random.default_rng(6)
+    k, d = 2, 2
+    mixture = _mixture(rng, k, d)
+    box = Box([-1.0, -2.0], [3.0, 1.0])
+    metrics = np.repeat(np.eye(d)[None], k, 0)
+    faces = box.boundary(20)
+    inward = np.repeat(-2.0 * np.eye(d)[None], k, 0)  # f = -2 z: enters the box everywhere (goal 0 inside)
+    assert not face_exit_points(faces, box, mixture, inward).any()
+    whole = verify_pointwise_condition(mixture, inward, mixture, metrics, 1.0, box, 30)
+    assert whole["exit_fraction"] == 0.0
+    assert whole["level"] >= generalised_squared_distance(box.grid(30), mixture, metrics).max()
+    # A rotation makes the field leave through part of the boundary: the level drops to V at those points.
+    swirl = np.repeat(np.array([[-0.6, 3.0], [-3.0, -0.6]])[None], k, 0)
+    exits = face_exit_points(faces, box, mixture, swirl)
+    assert 0 < exits.mean() < 1
+    capped = verify_pointwise_condition(mixture, swirl, mixture, metrics, 1.0, box, 30)
+    v_faces = generalised_squared_distance(box.boundary(max(8, round(30 * 2.5))), mixture, metrics)
+    assert capped["level"] < whole["level"] and capped["level"] <= v_faces.max()

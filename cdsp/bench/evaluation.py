@@ -175,6 +175,9 @@ def _padded(x: np.ndarray, n: int) -> np.ndarray:
 #: Random starts drawn in a state-dependent model's certified region (issue 3's protocol).
 REGION_STARTS = 200
 
+#: Region starts run until converged, for at most this many times ``n_steps``.
+REGION_HORIZON = 20
+
 
 def evaluate_region_starts(
     primitive: Any, dt: float, n_steps: int, *, n_starts: int = REGION_STARTS, seed: int = 0,
@@ -185,7 +188,8 @@ def evaluate_region_starts(
     Args:
         primitive: with ``sample_certified_region(n, seed)`` and ``rollout``.
         dt: Euler step [s].
-        n_steps: steps per rollout.
+        n_steps: the usual rollout length; region starts run until converged, for at most
+            ``REGION_HORIZON * n_steps`` steps.
         tol: convergence tolerance [data units].
 
     Returns:
@@ -200,7 +204,9 @@ def evaluate_region_starts(
     starts = primitive.sample_certified_region(n_starts, seed=seed)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", RegionWarning)
-        run = primitive.rollout(starts, dt, n_steps)
+        # until converged (capped): the certificate promises the goal from the region, not a
+        # time, and starts far out in a large region may need longer than the demonstrations
+        run = primitive.rollout(starts, dt, until_converged=True, tol=tol, max_steps=REGION_HORIZON * n_steps)
     finals = np.linalg.norm(np.asarray(run.x)[-1] - np.asarray(run.goal)[-1], axis=1)
     finals = np.where(np.isfinite(finals), finals, np.inf)
     return {
@@ -208,4 +214,5 @@ def evaluate_region_starts(
         "region_starts_converged": int(np.sum(finals <= tol)),
         "region_final_dist_max": float(finals.max()),
         "region_start_warnings": sum(issubclass(w.category, RegionWarning) for w in caught),
+        "region_steps": int(len(run.t) - 1),
     }

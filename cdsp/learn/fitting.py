@@ -218,7 +218,7 @@ def fit(
         region: ``cdsp-sd`` only: the box the condition is enforced and verified on, as a
             :class:`~cdsp.region.Box` or a (d, 2) array of ``[low, high]`` rows [data units];
             None for the demonstrations' bounding box (goal included) enlarged by
-            ``sd_options["region_margin"]`` (25 %) of its size per side.
+            ``sd_options["region_margin"]`` (2, i.e. twice) of its size per side.
         sd_options: ``cdsp-sd`` only: a dict or
             :class:`~cdsp.learn.state_dependent.StateDependentOptions`.
 

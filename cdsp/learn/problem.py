@@ -315,9 +315,14 @@ def _principal_minors(c: dict, d: int) -> list:
     return minors
 
 
+#: Value given to the minors of inactive (state, component) pairs in the aggregated constraints.
+_INACTIVE_MINOR = 1e3
+
+
 @functools.lru_cache(maxsize=32)
 def state_dependent_problem(
-    n_components: int, n_metrics: int, dim: int, n_points: int, group_size: int = 16, per_component: bool = True
+    n_components: int, n_metrics: int, dim: int, n_points: int, group_size: int = 16, per_component: bool = True,
+    active_only: bool = False,
 ) -> BuiltProblem:
     """A_k and the metrics M_j of ``M(z) = sum_j w_j(z) M_j`` with both mixtures fixed.
 
@@ -346,8 +351,20 @@ def state_dependent_problem(
     any responsibilities. P_k depends on z only through the smooth metric weights, not on the
     field's sharply switching h_k, so a sample of states covers the box far better. With
     ``M_j = L_j L_j^T + eps I`` every M(z) is uniformly positive definite. Without
-    ``per_component``, the condition itself (J = sum_k h_k A_k) is constrained. With
-    ``M_j = L_j L_j^T + eps I`` every M(z) is uniformly positive definite. Written with
+    ``per_component``, the condition itself (J = sum_k h_k A_k) is constrained.
+
+    With ``per_component`` and ``active_only``, P_k(z_i) is constrained only where component
+    k is active, ``h_k(z_i) >= tau`` (parameter "active", (K, n), 1 or 0, set by the caller):
+    since ``Q = sum_k h_k P_k``, the components with negligible weight at z_i hardly matter
+    there, so each A_k needs to contract in M(z) only where it acts, not in every metric of
+    the box (the freedom a constant metric, for which P_k does not depend on z, cannot give).
+    Inactive minors are replaced by a large positive constant (never binding) before the aggregation.
+
+    Parameter "allowance" (one per group, >= 0) relaxes each aggregated constraint to
+    ``KS <= allowance``: the fitter sets it to the start point's excess, so that a certified
+    start (whose aggregated values exceed 0 by the KS conservativeness) is feasible; the dense
+    verification, not these constraints, decides whether a solution is certified.
+    Written with
     vectorised MX: every entry is one 1 x n row operation (see :func:`joint_problem`).
     """
     if dim not in (2, 3):
@@ -359,7 +376,7 @@ def state_dependent_problem(
         (
             ("z", (d, n)), ("h", (k, n)), ("w", (km, n)), ("grad_w", (d, km, n)), ("gram", (k * d, k * d)),
             ("cross", (k * d, d)), ("gamma", (1,)), ("margin", (1,)), ("ridge", (1,)), ("smoothing", (1,)),
-            ("sharpness", (1,)),
+            ("sharpness", (1,)), ("active", (k, n)), ("allowance", (-(-n // group_size),)),
         )
     )  # fmt: skip
     x = ca.MX.sym("x", variables.size)
@@ -402,7 +419,11 @@ def state_dependent_problem(
         blocks = []
         for c in range(k):
             jac_c = ca.repmat(a_entries[:, c], 1, n)  # A_c at every point
-            blocks.append(minors_of(jac_c, rate_of(jac_c)))
+            block = minors_of(jac_c, rate_of(jac_c))
+            if active_only:  # an inactive state's minors are set to +INACTIVE: never the binding ones
+                on = ca.repmat(pv["active"][c * n : (c + 1) * n].T, block.shape[0], 1)
+                block = on * block + (1 - on) * _INACTIVE_MINOR
+            blocks.append(block)
         minors = ca.vertcat(*blocks)
     else:
         jac = a_entries @ h  # row i*d + j: J_ij at every point
@@ -412,7 +433,7 @@ def state_dependent_problem(
     for start in range(0, n, group_size):
         values = -ca.vec(minors[:, start : min(n, start + group_size)])
         shift = ca.mmax(values)  # cancels exactly in value and derivative; keeps exp() finite
-        groups.append(shift + ca.log(ca.sum1(ca.exp(rho * (values - shift)))) / rho)
+        groups.append(shift + ca.log(ca.sum1(ca.exp(rho * (values - shift)))) / rho - pv["allowance"][len(groups)])
     g = ca.vertcat(*groups, sum(ca.trace(m_c) for m_c in metrics) - km * d)
     theta = ca.vertcat(*[a_c.T for a_c in a_list])  # row c*d + b, column r: A_c[r, b]
     gram = _matrix_from_rows(pv["gram"], k * d, k * d)

@@ -45,14 +45,31 @@ What is guaranteed: the condition holds at every check point with the reported m
 converge, *if* the condition holds between check points too. That last step is not proved:
 ``lipschitz_margin`` estimates the worst value between grid points (margin + the largest
 finite-difference slope x half a cell per axis); it is reported, not enforced, and is often
-positive. Demonstration starts usually lie outside the certified sublevel set (the goal sits
-near the edge of the demonstrations' box, which caps the level), so reproductions from
-them are covered by the check on the box, not by the invariance argument.
+positive.
+
+The certified level uses a boundary argument: ``{x in box : V <= c}`` is forward invariant
+if V falls inside the box and the field enters the box wherever the sublevel meets a face,
+so c is the least V over the sampled face points where the field does not point strictly
+inwards (:func:`cdsp.contraction.face_exit_points`). The default box is the demonstrations'
+bounding box enlarged by twice its size per side (``region_margin`` 2): with the 25 % of the
+first version the goal sat close to a face and the sublevel held 23 of the 210 LASA
+demonstration starts; with the larger box the constant-metric certificates (which hold
+everywhere) reach the starts. The price: the state-dependent candidates must satisfy the
+condition on a larger box.
+
+What changed the objective: ``corrective_samples`` (perturbed demonstration states whose
+target velocity pulls back onto the demonstration) make the regression reproduction-aware,
+and ``active_threshold`` constrains each P_k only where its component acts. On LASA the
+unconstrained least-squares field with corrective samples reproduces far better than
+cdsp (Sharpc / Snake swept error area about 110-130 against 225 / 254), but the solutions
+IPOPT reaches within the time budget violate the dense check, so they are refused and the
+constant-metric candidate is returned (see benchmarks/results/lasa_all_sd).
 """
 
 from __future__ import annotations
 
 import dataclasses
+import functools
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -97,6 +114,15 @@ class StateDependentOptions:
         group_size: training states per aggregated constraint.
         per_component: enforce the sufficient per-component condition (see
             :func:`cdsp.learn.problem.state_dependent_problem`) instead of the condition itself.
+        active_threshold: with ``per_component``, P_k is constrained only at states where
+            ``h_k >= active_threshold`` (0: everywhere, the fully per-component condition).
+        correction_gain: the reproduction-aware part of the objective (see
+            :func:`corrective_samples`): gain kappa of the corrective velocities, scaled units.
+        correction_spread: standard deviation of the perturbations of the demonstration
+            states, scaled units (0: no corrective samples, plain velocity error).
+        correction_copies: perturbed copies of every demonstration sample.
+        blends: after the solve, the convex blends ``(1 - t) base + t solution`` (A_k and M_j)
+            for these t are verified and compete too (a reproduction-aware line search).
     """
 
     demo_points: int = 100
@@ -115,6 +141,11 @@ class StateDependentOptions:
     sharpness: float = 500.0
     group_size: int = 16
     per_component: bool = True
+    active_threshold: float = 1e-3
+    correction_gain: float = 10.0
+    correction_spread: float = 0.03
+    correction_copies: int = 1
+    blends: tuple[float, ...] = ()
 
     @classmethod
     def from_value(cls, value: Any) -> StateDependentOptions:
@@ -142,13 +173,16 @@ class StateDependentOptions:
             value = getattr(out, name)
             if int(value) != value or value < 1:
                 raise ParameterError(f"state-dependent option {name} must be a positive integer, got {value!r}")
-        for name in ("spare_points", "n_bases"):
+        for name in ("spare_points", "n_bases", "correction_copies"):
             value = getattr(out, name)
             if int(value) != value or value < 0:
                 raise ParameterError(f"state-dependent option {name} must be an integer >= 0, got {value!r}")
         if not (np.isfinite(out.metric_bandwidth) and out.metric_bandwidth > 0):
             raise ParameterError(f"state-dependent option metric_bandwidth must be positive, got {out.metric_bandwidth!r}")
-        for name in ("margin", "smoothing", "region_margin", "max_seconds", "sharpness"):
+        if not all(np.isfinite(t) and 0 < t < 1 for t in out.blends):
+            raise ParameterError(f"state-dependent option blends must lie strictly between 0 and 1, got {out.blends!r}")
+        for name in ("margin", "smoothing", "region_margin", "max_seconds", "sharpness", "active_threshold",
+                     "correction_gain", "correction_spread"):  # fmt: skip
             value = getattr(out, name)
             if not (np.isfinite(value) and value >= 0):
                 raise ParameterError(f"state-dependent option {name} must be a non-negative number, got {value!r}")
@@ -186,7 +220,30 @@ def metric_mixture(mixture: GaussianMixture, bandwidth: float) -> GaussianMixtur
     return GaussianMixture(mixture.priors, mixture.means, widened)
 
 
-def _parameters(built, mixture, weights, states, z, v, gamma, options: StateDependentOptions, ridge):
+def corrective_samples(z: np.ndarray, v: np.ndarray, options: StateDependentOptions, seed: int):
+    """The regression data of the ``cdsp-sd`` objective: the demonstrations plus corrective samples.
+
+    Each demonstration state ``z_i`` is perturbed ``correction_copies`` times,
+    ``z_i + delta`` with ``delta ~ N(0, correction_spread^2 I)``, and given the target
+    velocity ``v_i - correction_gain * delta``: the demonstrated velocity plus a pull back
+    onto the demonstration. Fitting these makes the field attract towards the demonstrated
+    paths, which is what the swept error area of reproductions rewards; the plain velocity
+    error only scores the field *on* the paths, where Euler reproductions do not stay.
+    Deterministic for a seed.
+
+    Returns:
+        (states, velocities), shape (n (1 + copies), d) each.
+    """
+    if options.correction_spread <= 0 or options.correction_copies == 0:
+        return z, v
+    rng = np.random.default_rng(1000 + seed)
+    delta = rng.normal(scale=options.correction_spread, size=(options.correction_copies * len(z), z.shape[1]))
+    zc = np.vstack([z, np.tile(z, (options.correction_copies, 1)) + delta])
+    vc = np.vstack([v, np.tile(v, (options.correction_copies, 1)) - options.correction_gain * delta])
+    return zc, vc
+
+
+def _parameters(built, mixture, weights, states, z, v, gamma, options: StateDependentOptions, ridge, allowance=None):
     k, d = mixture.n_components, z.shape[1]
     h_all = mixture.responsibilities(z)
     phi = (h_all[:, :, None] * z[:, None, :]).reshape(len(z), k * d)
@@ -196,7 +253,8 @@ def _parameters(built, mixture, weights, states, z, v, gamma, options: StateDepe
             "z": states.T, "h": mixture.responsibilities(states).T, "w": w.T,
             "grad_w": np.transpose(grad_w, (2, 1, 0)), "gram": phi.T @ phi / len(z), "cross": phi.T @ v / len(z),
             "gamma": gamma, "margin": options.margin, "ridge": ridge, "smoothing": options.smoothing,
-            "sharpness": options.sharpness,
+            "sharpness": options.sharpness, "active": (mixture.responsibilities(states) >= options.active_threshold).T,
+            "allowance": np.zeros(-(-len(states) // options.group_size)) if allowance is None else allowance,
         }
     )  # fmt: skip
 
@@ -217,6 +275,14 @@ def training_states(z: np.ndarray, box: Box, options: StateDependentOptions, see
     return fixed, pool
 
 
+@functools.lru_cache(maxsize=32)
+def _constraints(built):
+    """The constraint function g(x, p) of a built problem (cached per problem)."""
+    import casadi as ca
+
+    return ca.Function("g", [built.nlp["x"], built.nlp["p"]], [built.nlp["g"]])
+
+
 def solve_candidate(base, z, v, box: Box, gamma: float, ridge: float, options: StateDependentOptions, seed: int):
     """Cutting-plane solves of the state-dependent problem from a constant-metric ``base``.
 
@@ -234,7 +300,7 @@ def solve_candidate(base, z, v, box: Box, gamma: float, ridge: float, options: S
     fixed, pool = training_states(z, box, options, seed)
     spare = pool[: options.spare_points]
     built = problems.state_dependent_problem(k, k, d, len(fixed) + len(spare), options.group_size,
-                                             bool(options.per_component))  # fmt: skip
+                                             bool(options.per_component), options.active_threshold > 0)  # fmt: skip
     a, metrics = base.a, np.repeat(base.metric[None], k, axis=0)
     x0 = built.variables.pack({"a": a, "metric_factors": problems.factors_from_metrics(metrics)})
     record: dict[str, Any] = {"problem": "state-dependent", "base": base.label, "n_components": k,
@@ -242,8 +308,13 @@ def solve_candidate(base, z, v, box: Box, gamma: float, ridge: float, options: S
     # One wall-time cap per solve, the same every round: solvers (and their exact Hessians, 1-3 s
     # to build) are cached per problem and options, so a changing cap would rebuild them.
     per_solve = options.max_seconds / options.rounds
+    zc, vc = corrective_samples(z, v, options, seed)
     for _ in range(options.rounds):
-        params = _parameters(built, mixture, weights, np.vstack([fixed, spare]), z, v, gamma, options, ridge)
+        states = np.vstack([fixed, spare])
+        params = _parameters(built, mixture, weights, states, zc, vc, gamma, options, ridge)
+        # The start (certified) exceeds the aggregated bounds by their conservativeness: allow that much.
+        excess = np.asarray(_constraints(built)(x0, params)).ravel()[:-1]
+        params = _parameters(built, mixture, weights, states, zc, vc, gamma, options, ridge, np.maximum(excess, 0.0))
         result = solve_problem(built, x0, params, max_iter=options.max_iter, tol=1e-6, max_seconds=per_solve)
         record["seconds"] += result.seconds
         record["iterations"] += result.iterations
@@ -302,6 +373,14 @@ def state_dependent_candidates(
         stages.append(record)
         candidates.append(StateDependentCandidate(f"state-dependent from {base.label}", base.mixture, a, weights,
                                                   metrics, check, record["status"], record["iterations"], record["seconds"]))  # fmt: skip
+        constant = np.repeat(base.metric[None], k, axis=0)
+        for t in options.blends:  # a line search between the certified start and the solution
+            a_t, m_t = (1 - t) * base.a + t * a, (1 - t) * constant + t * metrics
+            check_t = certificate(base.mixture, a_t, weights, m_t, gamma, box, options)
+            candidates.append(StateDependentCandidate(f"state-dependent from {base.label} (blend {t:g})", base.mixture,
+                                                      a_t, weights, m_t, check_t, record["status"], record["iterations"],
+                                                      record["seconds"]))  # fmt: skip
+            record.setdefault("blend_margins", {})[f"{t:g}"] = check_t["margin"]
         log(f"state-dependent from {base.label}: {record['status']} in {record['iterations']} it "
             f"({record['seconds']:.2f} s), check margin {check['margin']:.3g} on {check['n_checked']} states"
             + (" -> refused" if check["margin"] >= 0 else ""))  # fmt: skip

@@ -15,7 +15,7 @@ from cdsp.gmm import GaussianMixture
 from cdsp.learn import fitting as fit_module
 from cdsp.learn import problem as problems
 from cdsp.learn import state_dependent
-from cdsp.region import Box
+from cdsp.region import DEFAULT_REGION_MARGIN, Box
 from cdsp.state_dependent_ds import StateDependentPrimitive
 
 FAST = dict(n_components=3, refine_samples=100, refine_iterations=10)
@@ -43,7 +43,8 @@ def test_problem_constraints_bound_the_pointwise_minors(dim):
     p = built.parameters.pack({"z": z.T, "h": mixture.responsibilities(z).T, "w": w.T,
                                "grad_w": np.transpose(grad_w, (2, 1, 0)), "gram": np.eye(k * dim),
                                "cross": np.zeros((k * dim, dim)), "gamma": 1.0, "margin": 0.1, "ridge": 0.0,
-                               "smoothing": 0.0, "sharpness": 50.0})  # fmt: skip
+                               "smoothing": 0.0, "sharpness": 50.0, "active": np.ones((k, n)),
+                               "allowance": np.zeros(n // group)})  # fmt: skip
     x = built.variables.pack({"a": a, "metric_factors": problems.factors_from_metrics(metrics)})
     g = np.asarray(ca.Function("g", [built.nlp["x"], built.nlp["p"]], [built.nlp["g"]])(x, p)).ravel()
     c = -pointwise_condition_matrices(z, mixture, a, weights, metrics, 1.0) - 0.1 * np.eye(dim)
@@ -66,10 +67,10 @@ def test_cdsp_sd_fit_is_certified_on_its_region(sd_model, spiral2d):
     for key in ("certified_margin", "lipschitz_margin", "certified_box", "certified_level", "n_checked",
                 "selected", "stages", "fit_s", "state_dependent"):  # fmt: skip
         assert key in p.info
-    # The default region: the demonstrations' bounding box (goal included) enlarged by 25 % per side.
+    # The default region: the demonstrations' bounding box (goal included) enlarged per side.
     x = np.vstack([d.x for d in spiral2d] + [p.goal[None]])
     size = x.max(0) - x.min(0)
-    np.testing.assert_allclose(p.certified_region.box.lower, x.min(0) - 0.25 * size)
+    np.testing.assert_allclose(p.certified_region.box.lower, x.min(0) - DEFAULT_REGION_MARGIN * size)
     # The same interface as PositionPrimitive.
     assert p.velocity(p.goal).shape == (2,) and p.velocity(np.zeros((4, 2))).shape == (4, 2)
     assert p.metric_at(x[:3]).shape == (3, 2, 2)
@@ -209,3 +210,63 @@ def test_cdsp_sd_in_3d(spiral3d):
         warnings.simplefilter("error", RegionWarning)
         run = p.rollout(starts, dt=0.005, n_steps=3000, tol=1e-3)
     assert run.converged, run.final_distance
+
+
+def _problem_values(dim, k, n, group, active, allowance, rng):
+    mixture = GaussianMixture(rng.dirichlet(np.ones(k)), rng.normal(size=(k, dim)),
+                              np.array([np.eye(dim) * 0.5] * k))  # fmt: skip
+    weights = state_dependent.metric_mixture(mixture, 0.3)
+    z, a = rng.normal(size=(n, dim)), rng.normal(size=(k, dim, dim))
+    metrics = np.array([np.eye(dim) * s for s in (1.0, 1.5, 0.5)])
+    w, grad_w = responsibilities_and_gradients(weights, z)
+    values = {"z": z.T, "h": mixture.responsibilities(z).T, "w": w.T, "grad_w": np.transpose(grad_w, (2, 1, 0)),
+              "gram": np.eye(k * dim), "cross": np.zeros((k * dim, dim)), "gamma": 1.0, "margin": 0.1, "ridge": 0.0,
+              "smoothing": 0.0, "sharpness": 50.0, "active": active, "allowance": allowance}  # fmt: skip
+    return values, {"a": a, "metric_factors": problems.factors_from_metrics(metrics)}
+
+
+def test_active_only_constraints_ignore_inactive_components():
+    """With active_only, a component marked inactive at every state no longer binds; all active equals per-component."""
+    k, n, group, dim = 3, 16, 8, 2
+    every = problems.state_dependent_problem(k, k, dim, n, group, per_component=True)
+    masked = problems.state_dependent_problem(k, k, dim, n, group, per_component=True, active_only=True)
+    g_of = {b: ca.Function("g", [b.nlp["x"], b.nlp["p"]], [b.nlp["g"]]) for b in (every, masked)}
+    ones = np.ones((k, n))
+    values, x = _problem_values(dim, k, n, group, ones, np.zeros(n // group), np.random.default_rng(4))
+    g_all = np.asarray(g_of[every](every.variables.pack(x), every.parameters.pack(values))).ravel()
+    g_on = np.asarray(g_of[masked](masked.variables.pack(x), masked.parameters.pack(values))).ravel()
+    np.testing.assert_allclose(g_on, g_all, rtol=1e-12)
+    values["active"] = np.zeros((k, n))
+    g_off = np.asarray(g_of[masked](masked.variables.pack(x), masked.parameters.pack(values))).ravel()
+    assert np.all(g_off[:-1] < -100) and np.all(g_all[:-1] > -100)
+    values["active"], values["allowance"] = ones, np.array([0.5, 2.0])
+    g_relaxed = np.asarray(g_of[masked](masked.variables.pack(x), masked.parameters.pack(values))).ravel()
+    np.testing.assert_allclose(g_relaxed[:-1], g_all[:-1] - [0.5, 2.0], rtol=1e-12)
+
+
+def test_corrective_samples_pull_back_onto_the_demonstrations():
+    """Perturbed states get the demonstrated velocity minus gain x perturbation; deterministic; off when spread is 0."""
+    rng = np.random.default_rng(5)
+    z, v = rng.normal(size=(30, 2)), rng.normal(size=(30, 2))
+    options = state_dependent.StateDependentOptions(correction_gain=4.0, correction_spread=0.1, correction_copies=2)
+    zc, vc = state_dependent.corrective_samples(z, v, options, seed=3)
+    assert zc.shape == vc.shape == (90, 2)
+    np.testing.assert_array_equal(zc[:30], z)
+    delta = zc[30:] - np.tile(z, (2, 1))
+    np.testing.assert_allclose(vc[30:], np.tile(v, (2, 1)) - 4.0 * delta)
+    assert 0.05 < delta.std() < 0.2
+    np.testing.assert_array_equal(state_dependent.corrective_samples(z, v, options, seed=3)[0], zc)
+    off = state_dependent.StateDependentOptions(correction_spread=0.0)
+    assert state_dependent.corrective_samples(z, v, off, seed=3)[0] is z
+
+
+def test_demonstration_starts_lie_in_the_certified_region(sd_model, spiral2d):
+    """With the default region every training demonstration's start is certified (sublevel inside the box)."""
+    starts = np.array([d.x[0] for d in spiral2d])
+    assert np.all(sd_model.in_certified_region(starts))
+
+
+def test_bad_blends_are_refused(spiral2d):
+    """Blend fractions outside (0, 1) get a ParameterError."""
+    with pytest.raises(ParameterError, match="blends"):
+        cdsp.fit(spiral2d, method="cdsp-sd", sd_options={"blends": (0.5, 1.0)}, **FAST)
