@@ -15,7 +15,6 @@ writes ``results.json`` (atomically), ``grid_<method>.png`` and ``metrics.png``.
 from __future__ import annotations
 
 import concurrent.futures
-import contextlib
 import dataclasses
 import datetime
 import multiprocessing
@@ -25,7 +24,7 @@ import statistics
 import sys
 import time
 import warnings
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -39,6 +38,7 @@ from cdsp.bench.evaluation import (
     evaluate_region_starts,
 )
 from cdsp.bench.figures import DistancePanel, MotionPanel, bounding_box, sample_field
+from cdsp.bench.runner import init_worker, single_blas_thread, single_threaded_children
 from cdsp.datasets.lasa import LASA_SHAPES, load_lasa
 from cdsp.demonstration import Demonstration
 from cdsp.exceptions import CdspError, DemonstrationError, RegionWarning
@@ -54,15 +54,6 @@ HOLDOUT_TRAIN = 4
 
 DEFAULT_JOBS = 2
 """Worker processes used by default."""
-
-_THREAD_VARIABLES = (
-    "OMP_NUM_THREADS",
-    "OPENBLAS_NUM_THREADS",
-    "MKL_NUM_THREADS",
-    "BLIS_NUM_THREADS",
-    "VECLIB_MAXIMUM_THREADS",
-    "NUMEXPR_NUM_THREADS",
-)
 
 # Entries of primitive.info longer than this are left out of the records.
 _MAX_INFO_LIST = 64
@@ -446,14 +437,14 @@ def _run_tasks(
 
     with bar:
         if jobs == 1:
-            with _single_blas_thread():
+            with single_blas_thread():
                 for task in tasks:
                     done(task, _guarded_task(*task, protocol, fit_options))
         else:
-            with _single_threaded_children(), concurrent.futures.ProcessPoolExecutor(
+            with single_threaded_children(), concurrent.futures.ProcessPoolExecutor(
                 max_workers=jobs,
                 mp_context=multiprocessing.get_context("spawn"),
-                initializer=_init_worker,
+                initializer=init_worker,
             ) as pool:
                 futures = {
                     pool.submit(_guarded_task, *task, protocol, fit_options): task
@@ -490,47 +481,6 @@ def _guarded_task(
         panel = MotionPanel(shape, tuple(d.x for d in demos), (), np.asarray(demos[0].goal),
                             note="task failed", failed=True)  # fmt: skip
         return TaskResult(record, panel)
-
-
-def _init_worker() -> None:
-    """Pin a worker process to one BLAS / OpenMP thread (the environment is set too)."""
-    for name in _THREAD_VARIABLES:
-        os.environ[name] = "1"
-    try:
-        from threadpoolctl import threadpool_limits
-    except ImportError:
-        return
-    threadpool_limits(1)
-
-
-@contextlib.contextmanager
-def _single_threaded_children() -> Iterator[None]:
-    """Set the thread variables while worker processes are spawned, then restore them.
-
-    Spawned workers read them when they load numpy, which happens before any initializer
-    runs; the parent's own, already loaded, libraries are unaffected.
-    """
-    saved = {name: os.environ.get(name) for name in _THREAD_VARIABLES}
-    os.environ.update({name: "1" for name in _THREAD_VARIABLES})
-    try:
-        yield
-    finally:
-        for name, value in saved.items():
-            if value is None:
-                os.environ.pop(name, None)
-            else:
-                os.environ[name] = value
-
-
-@contextlib.contextmanager
-def _single_blas_thread() -> Iterator[None]:
-    try:
-        from threadpoolctl import threadpool_limits
-    except ImportError:
-        yield
-        return
-    with threadpool_limits(1):
-        yield
 
 
 def _write_figures(
