@@ -267,7 +267,9 @@ def fit_pose(
     if holds_orientation(demos, goals):
         orientation = hold_orientation(goal, hold_rate)
     else:
-        orientation = fit_orientation(demos, align_goals=align_goals, angle_tol=angle_tol, verbose=verbose, **fit_options)
+        # a region (cdsp-sd) is a box of positions: the orientation field lives in radians
+        orientation_options = {k: v for k, v in fit_options.items() if k != "region"}
+        orientation = fit_orientation(demos, align_goals=align_goals, angle_tol=angle_tol, verbose=verbose, **orientation_options)
     info = {
         "n_demonstrations": len(demos),
         "n_samples": int(sum(d.n_samples for d in demos)),

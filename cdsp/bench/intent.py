@@ -236,10 +236,9 @@ def plot_accuracy(document: dict[str, Any], path: Path) -> Path:
         ax.grid(alpha=0.3)
     ax.legend(fontsize=7, loc="lower right")
     fig.tight_layout()
-    tmp = path.with_name(f".{path.name}.tmp.png")
-    fig.savefig(tmp, dpi=110)
-    tmp.replace(path)
-    return path
+    from cdsp.bench.figures import _save
+
+    return _save(fig, path)
 
 
 def format_table(document: dict[str, Any]) -> str:

@@ -175,8 +175,9 @@ def _run_fit(args: argparse.Namespace) -> int:
     components = args.components
     if components is None:
         from cdsp.learn import fit
+        from cdsp.orientation import POSE_COMPONENTS
 
-        default = inspect.signature(fit).parameters["n_components"].default
+        default = inspect.signature(fit).parameters["n_components"].default if kind == "position" else POSE_COMPONENTS
         components = f"{_components_text(default)} (default)"
     else:
         components = _components_text(components)

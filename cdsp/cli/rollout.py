@@ -58,6 +58,10 @@ def _run_rollout(args: argparse.Namespace) -> int:
     from cdsp.metrics import final_distance
 
     primitive = load(args.model)
+    if not hasattr(primitive, "dim"):
+        kind = type(primitive).__name__
+        raise UsageError(f"{args.model}: cdsp rollout runs position models; this is a {kind} "
+                         "(use cdsp play for a pose model, or the Python API's rollout)")  # fmt: skip
     x0 = args.start
     if x0.shape != (primitive.dim,):
         raise UsageError(

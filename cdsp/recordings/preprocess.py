@@ -290,6 +290,9 @@ def _trim(recording, t, p, q, options, report):
 
 def _smooth(recording, t, p, q, cutoff_hz, report):
     p_smooth, velocity = rts_smooth(t, p, cutoff_hz)
+    # The recorded final pose is the goal (as trimming keeps it): recordings that share a goal
+    # must still share it after smoothing, and the motion ends at rest there.
+    p_smooth[-1], velocity[-1] = p[-1], 0.0
     change = float(np.abs(p_smooth - p).max())
     text = f"Kalman/RTS smoothing, cutoff {cutoff_hz:g} Hz: positions moved by up to {change:.3g}"
     if q is not None:
@@ -302,6 +305,7 @@ def _smooth(recording, t, p, q, cutoff_hz, report):
                 "too far to smooth in its tangent space; do not smooth this recording"
             )
         e_smooth, _ = rts_smooth(t, e, cutoff_hz)
+        e_smooth[-1] = 0.0
         q_smooth = quat.multiply(goal, quat.from_rotation_vector(e_smooth))
         text += f", orientations by up to {float(np.max(quat.distance(q_smooth, q))):.3g} rad"
         q = q_smooth

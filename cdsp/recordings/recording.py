@@ -44,6 +44,9 @@ class Recording:
         t = np.array(self.t, dtype=np.float64)
         if t.shape != (n,):
             raise self.error(f"expected {n} timestamps to match the positions, got shape {t.shape}")
+        infinite = np.flatnonzero(np.isinf(t))  # NaN is a missing stamp (dropped later); inf is an error
+        if infinite.size:
+            raise self.error(f"timestamp at sample {int(infinite[0])} is infinite")
         _check_finite(self, "position", position)
         quaternion = None
         if self.quaternion is not None:

@@ -45,7 +45,10 @@ def rts_smooth(t: np.ndarray, y: np.ndarray, cutoff_hz: float) -> tuple[np.ndarr
     y = np.asarray(y, dtype=np.float64)
     n, d = y.shape
     r = 1.0  # the mean depends on q / r only
-    q = r * (2.0 * np.pi * cutoff_hz) ** 6
+    # Per-sample noise r is white noise of density r * dt; the white-jerk model's steady-state
+    # smoother then halves the amplitude at omega_c with omega_c^6 = q / (r dt).
+    dt_typical = float(np.median(np.diff(t))) if n > 1 else 1.0
+    q = r * dt_typical * (2.0 * np.pi * cutoff_hz) ** 6
     span = max(float(np.ptp(y, axis=0).max()), 1e-12)
     duration = max(float(t[-1] - t[0]), 1e-12)
     h = np.array([1.0, 0.0, 0.0])

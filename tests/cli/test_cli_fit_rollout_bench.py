@@ -266,3 +266,14 @@ def test_bench_unknown_shape(capsys, tmp_path):
     code, _, err = run(capsys, "bench", "lasa", "--shapes", "Angle,Circle", "--out", tmp_path)
     assert code == 2
     assert_one_line_error(err, "unknown LASA motion 'Circle'", "Sshape")
+
+
+def test_rollout_of_a_pose_model_is_a_clear_usage_error(tmp_path, capsys):
+    """cdsp rollout runs position models; an orientation model gets a one-line error, not a traceback."""
+    import cdsp
+
+    path = tmp_path / "hold.json"
+    cdsp.save(cdsp.hold_orientation([1.0, 0.0, 0.0, 0.0]), path)
+    assert main(["rollout", str(path), "--start", "1,2,3"]) == 2
+    err = capsys.readouterr().err
+    assert "position models" in err and "Traceback" not in err

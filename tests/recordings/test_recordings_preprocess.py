@@ -101,3 +101,54 @@ def test_orientation_goals_are_turned_onto_the_mean(motion):
     assert quat.distance(aligned[0].goal_quaternion, aligned[1].goal_quaternion) < 1e-12
     assert np.array_equal(aligned[1].position, p)
     assert "orientation spread 0.05 rad" in lines[0]
+
+
+def test_smoother_cutoff_is_the_half_gain_frequency_at_any_rate():
+    """A sinusoid at the requested cutoff keeps half its amplitude, at 100 Hz and at 1 kHz."""
+    import numpy as np
+
+    from cdsp.recordings.smoothing import rts_smooth
+
+    for rate in (100.0, 1000.0):
+        t = np.arange(0.0, 12.0, 1.0 / rate)
+        middle = slice(len(t) // 4, 3 * len(t) // 4)
+        for frequency, low, high in ((0.5, 0.95, 1.01), (2.0, 0.45, 0.55), (6.0, 0.0, 0.01)):
+            y = np.sin(2 * np.pi * frequency * t)[:, None]
+            smooth, _ = rts_smooth(t, y, 2.0)
+            gain = np.std(smooth[middle]) / np.std(y[middle])
+            assert low <= gain <= high, (rate, frequency, gain)
+
+
+def test_smoothing_keeps_a_shared_goal(tmp_path):
+    """Two noisy recordings ending at the same pose still share it after smoothing."""
+    import numpy as np
+
+    from cdsp.recordings import read_recordings
+    from cdsp.recordings.preprocess import Preprocessing
+
+    rng = np.random.default_rng(3)
+    paths = []
+    for i in range(2):
+        t = np.linspace(0.0, 2.0, 200)
+        x = np.stack([np.cos(t) * (2 - t), np.sin(t) * (2 - t)], axis=1) + rng.normal(scale=1e-3, size=(200, 2))
+        x[-1] = [0.0, 0.0]
+        path = tmp_path / f"r{i}.npz"
+        np.savez(path, t=t, x=x)
+        paths.append(path)
+    demos, _ = read_recordings(paths, preprocessing=Preprocessing(smooth_hz=2.0))
+    assert np.allclose(demos[0].x[-1], demos[1].x[-1]) and np.allclose(demos[0].xdot[-1], 0.0)
+
+
+def test_infinite_timestamps_are_refused(tmp_path):
+    import numpy as np
+    import pytest
+
+    from cdsp.exceptions import RecordingError
+    from cdsp.recordings import read_recording
+
+    t = np.linspace(0.0, 1.0, 50)
+    t[20] = np.inf
+    path = tmp_path / "inf.npz"
+    np.savez(path, t=t, x=np.stack([t, t], axis=1))
+    with pytest.raises(RecordingError, match="infinite"):
+        read_recording(path)
