@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 
 from cdsp import quaternion as quat
+from cdsp.quaternion import left_jacobian
 from cdsp._arrays import readonly_copy
 from cdsp.demonstration import Demonstration
 from cdsp.exceptions import DemonstrationError, ParameterError, QuaternionError
@@ -61,21 +62,6 @@ class OrientationRollout:
     def final_angle(self) -> float:
         """Largest angle [rad] between a final orientation and the final goal."""
         return float(np.max(quat.distance(self.q[-1], self.goal[-1])))
-
-
-def left_jacobian(e: np.ndarray) -> np.ndarray:
-    """SO(3) left Jacobian ``J(e)``, shape (..., 3, 3): ``d/dt Exp(e) Exp(e)^T = [J(e) edot]x``."""
-    e = np.asarray(e, dtype=np.float64)
-    theta = np.linalg.norm(e, axis=-1)[..., None, None]
-    skew = np.zeros(e.shape[:-1] + (3, 3))
-    skew[..., 0, 1], skew[..., 0, 2], skew[..., 1, 2] = -e[..., 2], e[..., 1], -e[..., 0]
-    skew[..., 1, 0], skew[..., 2, 0], skew[..., 2, 1] = e[..., 2], -e[..., 1], e[..., 0]
-    small = theta < 1e-6
-    safe = np.where(small, 1.0, theta)
-    # Series near 0: (1 - cos)/t^2 -> 1/2 - t^2/24, (t - sin)/t^3 -> 1/6 - t^2/120.
-    c1 = np.where(small, 0.5 - theta**2 / 24.0, (1.0 - np.cos(safe)) / safe**2)
-    c2 = np.where(small, 1.0 / 6.0 - theta**2 / 120.0, (safe - np.sin(safe)) / safe**3)
-    return np.eye(3) + c1 * skew + c2 * (skew @ skew)
 
 
 class OrientationPrimitive:
@@ -445,8 +431,6 @@ def common_orientation(
         ``goal``); with ``align`` ``goal`` is the mean final orientation and ``goals`` the
         demonstrations' own.
     """
-    from cdsp.pose_demonstration import mean_quaternion
-
     if not demos:
         raise DemonstrationError("expected at least one pose demonstration, got none")
     for i, demo in enumerate(demos):
@@ -454,7 +438,7 @@ def common_orientation(
             raise DemonstrationError(f"demonstration {i}: expected a PoseDemonstration, got {type(demo).__name__}", index=i)
     finals = np.stack([d.goal_quaternion for d in demos])
     if align:
-        return mean_quaternion(finals), finals
+        return quat.mean_quaternion(finals), finals
     angles = quat.distance(finals, finals[0][None, :])
     worst = int(np.argmax(angles))
     if angles[worst] > angle_tol:

@@ -11,6 +11,7 @@ import numpy as np
 from cdsp import quaternion as quat
 from cdsp.demonstration import Demonstration, _checked_t_x, check_common_goal
 from cdsp.exceptions import DemonstrationError, QuaternionError
+from cdsp.quaternion import mean_quaternion
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -194,14 +195,3 @@ def check_common_goal_pose(
         )
     check_common_goal([d.position_demonstration() for d in demos], tol=tol)
     return demos
-
-
-def mean_quaternion(q: Any) -> np.ndarray:
-    """Average orientation of unit quaternions (n, 4): the principal eigenvector of ``sum q q^T``.
-
-    Sign-invariant (Markley et al. 2007); returned with ``w >= 0``.
-    """
-    q = quat.check_unit(q, "quaternions")
-    _, vectors = np.linalg.eigh(q.T @ q)
-    mean = vectors[:, -1]
-    return mean if mean[0] >= 0 else -mean

@@ -254,3 +254,29 @@ def integrate(q: Any, omega: Any, dt: float) -> np.ndarray:
     step = exp(0.5 * dt * _array(omega, 3, "omega"))
     out = multiply(step, q)
     return out / np.linalg.norm(out, axis=-1, keepdims=True)
+
+
+def mean_quaternion(q: Any) -> np.ndarray:
+    """Average orientation of unit quaternions (n, 4): the principal eigenvector of ``sum q q^T``.
+
+    Sign-invariant (Markley et al. 2007); returned with ``w >= 0``.
+    """
+    q = check_unit(q, "quaternions")
+    _, vectors = np.linalg.eigh(q.T @ q)
+    mean = vectors[:, -1]
+    return mean if mean[0] >= 0 else -mean
+
+
+def left_jacobian(e: np.ndarray) -> np.ndarray:
+    """SO(3) left Jacobian ``J(e)``, shape (..., 3, 3): ``d/dt Exp(e) Exp(e)^T = [J(e) edot]x``."""
+    e = np.asarray(e, dtype=np.float64)
+    theta = np.linalg.norm(e, axis=-1)[..., None, None]
+    skew = np.zeros(e.shape[:-1] + (3, 3))
+    skew[..., 0, 1], skew[..., 0, 2], skew[..., 1, 2] = -e[..., 2], e[..., 1], -e[..., 0]
+    skew[..., 1, 0], skew[..., 2, 0], skew[..., 2, 1] = e[..., 2], -e[..., 1], e[..., 0]
+    small = theta < 1e-6
+    safe = np.where(small, 1.0, theta)
+    # Series near 0: (1 - cos)/t^2 -> 1/2 - t^2/24, (t - sin)/t^3 -> 1/6 - t^2/120.
+    c1 = np.where(small, 0.5 - theta**2 / 24.0, (1.0 - np.cos(safe)) / safe**2)
+    c2 = np.where(small, 1.0 / 6.0 - theta**2 / 120.0, (safe - np.sin(safe)) / safe**3)
+    return np.eye(3) + c1 * skew + c2 * (skew @ skew)

@@ -123,6 +123,20 @@ class StateDependentOptions:
         correction_copies: perturbed copies of every demonstration sample.
         blends: after the solve, the convex blends ``(1 - t) base + t solution`` (A_k and M_j)
             for these t are verified and compete too (a reproduction-aware line search).
+        alternations: rounds of the convex alternation (:func:`alternating_candidates`: metric
+            SDP for the field, then least-squares field under the condition for that metric) from
+            the best constant-metric candidate (0: off).
+        field_margin: the condition is enforced as ``<= -field_margin I`` in the field step (a
+            cushion so that it holds between the sample states too).
+        convex_seconds: wall-time budget of the alternation per fit.
+        slack_cap: the alternation's metric step maximises the mean per-state slack, each
+            capped at this (None: the worst slack only, which left the field no room on LASA).
+        homotopy: run the homotopy candidate (:func:`homotopy_candidates`) from the best
+            constant-metric candidate: field first (least squares), metric second (an SDP).
+        homotopy_steps: bisection steps on lambda after lambda = 1 fails the check.
+        sdp_rounds: metric SDP solves per lambda (worst-case exchange against the pool).
+        min_metric_eigenvalue: lower bound on every M_j in the SDP (the mean M_j has trace d).
+        field_ridge: ridge of the least-squares field, towards the constant-metric A_k.
     """
 
     demo_points: int = 100
@@ -146,6 +160,15 @@ class StateDependentOptions:
     correction_spread: float = 0.03
     correction_copies: int = 1
     blends: tuple[float, ...] = ()
+    homotopy: bool = False
+    alternations: int = 6
+    field_margin: float = 0.02
+    convex_seconds: float = 1.5
+    slack_cap: float | None = 0.5
+    homotopy_steps: int = 5
+    sdp_rounds: int = 3
+    min_metric_eigenvalue: float = 1e-2
+    field_ridge: float = 1e-4
 
     @classmethod
     def from_value(cls, value: Any) -> StateDependentOptions:
@@ -169,11 +192,11 @@ class StateDependentOptions:
             check_per_axis=self.check_per_axis if self.check_per_axis is not None else (160 if dim == 2 else 36),
         )
         for name in ("demo_points", "region_points", "pool_points", "rounds", "check_per_axis", "max_iter",
-                     "group_size"):  # fmt: skip
+                     "group_size", "sdp_rounds"):  # fmt: skip
             value = getattr(out, name)
             if int(value) != value or value < 1:
                 raise ParameterError(f"state-dependent option {name} must be a positive integer, got {value!r}")
-        for name in ("spare_points", "n_bases", "correction_copies"):
+        for name in ("spare_points", "n_bases", "correction_copies", "homotopy_steps", "alternations"):
             value = getattr(out, name)
             if int(value) != value or value < 0:
                 raise ParameterError(f"state-dependent option {name} must be an integer >= 0, got {value!r}")
@@ -182,7 +205,7 @@ class StateDependentOptions:
         if not all(np.isfinite(t) and 0 < t < 1 for t in out.blends):
             raise ParameterError(f"state-dependent option blends must lie strictly between 0 and 1, got {out.blends!r}")
         for name in ("margin", "smoothing", "region_margin", "max_seconds", "sharpness", "active_threshold",
-                     "correction_gain", "correction_spread"):  # fmt: skip
+                     "correction_gain", "correction_spread", "min_metric_eigenvalue", "field_ridge", "field_margin", "convex_seconds"):  # fmt: skip
             value = getattr(out, name)
             if not (np.isfinite(value) and value >= 0):
                 raise ParameterError(f"state-dependent option {name} must be a non-negative number, got {value!r}")
@@ -384,7 +407,179 @@ def state_dependent_candidates(
         log(f"state-dependent from {base.label}: {record['status']} in {record['iterations']} it "
             f"({record['seconds']:.2f} s), check margin {check['margin']:.3g} on {check['n_checked']} states"
             + (" -> refused" if check["margin"] >= 0 else ""))  # fmt: skip
+    if options.alternations and bases:
+        found, record = alternating_candidates(bases[0], z, v, box, gamma, options, seed, log)
+        candidates.extend(found)
+        stages.append(record)
+    if options.homotopy and bases:
+        found, record = homotopy_candidates(bases[0], z, v, box, gamma, options, seed, log)
+        candidates.extend(found)
+        stages.append(record)
     return candidates, stages
+
+
+def reproduction_field(mixture: GaussianMixture, a0: np.ndarray, z, v, options: StateDependentOptions,
+                       seed: int) -> np.ndarray:  # fmt: skip
+    """Field first: the A_k of the fixed mixture that best fit the velocities and corrective samples.
+
+    Least squares, no contraction constraint: with ``phi_i = [h_1(z_i) z_i, ..., h_K(z_i) z_i]``,
+    ``f(z_i) = phi_i B`` with B the stacked ``A_k^T``; the ridge ``field_ridge`` pulls B towards
+    the certified ``a0`` (closed form, a (K d) x (K d) linear solve).
+
+    Args:
+        mixture: the field's mixture (K components).
+        a0: shape (K, d, d), the constant-metric candidate's matrices.
+        z, v: scaled demonstration states and velocities, shape (n, d).
+
+    Returns:
+        shape (K, d, d).
+    """
+    k, d = mixture.n_components, z.shape[1]
+    zc, vc = corrective_samples(z, v, options, seed)
+    h = mixture.responsibilities(zc)
+    phi = (h[:, :, None] * zc[:, None, :]).reshape(len(zc), k * d)
+    b0 = np.swapaxes(a0, 1, 2).reshape(k * d, d)
+    ridge = options.field_ridge * np.eye(k * d)
+    b = np.linalg.solve(phi.T @ phi / len(zc) + ridge, phi.T @ vc / len(zc) + ridge @ b0)
+    return np.swapaxes(b.reshape(k, d, d), 1, 2)
+
+
+def alternating_candidates(base, z, v, box: Box, gamma: float, options: StateDependentOptions, seed: int,
+                           log=lambda message: None) -> tuple[list[StateDependentCandidate], dict[str, Any]]:  # fmt: skip
+    """Metric and field by turns, each step a convex problem, from the certified constant-metric base.
+
+    For a fixed field the condition is linear in the M_j, and for fixed M_j it is affine in the
+    A_k (:mod:`cdsp.learn.metric_sdp`). Each round: (1) the metric SDP re-centres the M_j for the
+    current field (largest uniform slack; the previous M_j are feasible, so it never fails where
+    the last field step succeeded); (2) the field step minimises the reproduction-aware
+    least-squares objective (:func:`corrective_samples`) subject to the condition with cushion
+    ``field_margin`` at the sample states, for those M_j. Pool states that violate the
+    condition after a step join the sample (worst-case exchange). Every field-metric pair is
+    verified on the dense grid (never seen by either step); all that pass are returned.
+
+    Why not the homotopy ``(1 - lambda) A_base + lambda A_ls`` alone: the base's LMIs are
+    active (slack ~ its margin), and on LASA the SDP slack fell about linearly with lambda
+    (Sharpc: -0.1 at lambda = 1/32); the field must move along directions the metric allows.
+
+    Returns:
+        (candidates that passed the dense check, stage record).
+    """
+    from cdsp.learn.metric_sdp import fit_field, fit_metric
+
+    started = _now()
+    mixture = base.mixture
+    weights = metric_mixture(mixture, options.metric_bandwidth)
+    zc, vc = corrective_samples(z, v, options, seed)
+    fixed, pool = training_states(z, box, options, seed)
+    sample, a = fixed, base.a
+    metrics = np.repeat(base.metric[None], mixture.n_components, axis=0)
+    metrics = metrics * (mixture.n_components * z.shape[1] / np.trace(metrics, axis1=1, axis2=2).sum())
+    record: dict[str, Any] = {"problem": "convex alternation", "base": base.label, "rounds": [], "status": "none",
+                              "iterations": 0}  # fmt: skip
+    found: list[StateDependentCandidate] = []
+    exchange = max(options.spare_points, 1)
+    for round_index in range(options.alternations):
+        if _now() - started > options.convex_seconds:
+            break
+        entry: dict[str, Any] = {"round": round_index}
+        sol = fit_metric(sample, pool, mixture, a, weights, gamma, margin=options.margin, rounds=options.sdp_rounds,
+                         exchange=exchange, min_eigenvalue=options.min_metric_eigenvalue,
+                         spread_cap=options.slack_cap)  # fmt: skip
+        record["iterations"] += sol["solves"]
+        entry.update(sdp_slack=sol["slack"], sdp_status=sol.get("status"))
+        if sol["metrics"] is not None and sol["slack"] >= options.margin:
+            metrics, sample = sol["metrics"], sol["sample"]
+        a_new, status, seconds = fit_field(zc, vc, sample, mixture, weights, metrics, gamma, a,
+                                           margin=options.field_margin, ridge=options.field_ridge)  # fmt: skip
+        entry.update(field_status=status, field_seconds=seconds)
+        if a_new is None:
+            record["rounds"].append(entry)
+            break
+        a = a_new
+        eig = pointwise_max_eigenvalues(pool, mixture, a, weights, metrics, gamma)
+        entry["pool_max_eig"] = float(eig.max())
+        if eig.max() > -0.5 * options.margin:
+            sample = np.vstack([sample, pool[np.argsort(eig)[::-1][:exchange]]])
+        check = certificate(mixture, a, weights, metrics, gamma, box, options)
+        entry["margin"] = check["margin"]
+        entry["passed"] = bool(check["margin"] < 0)
+        if entry["passed"]:
+            found.append(StateDependentCandidate(f"convex round {round_index} from {base.label}", mixture, a, weights,
+                                                 metrics, check, status, record["iterations"], _now() - started))  # fmt: skip
+        record["rounds"].append(entry)
+    record["status"] = "certified" if found else "none certified"
+    record["seconds"] = _now() - started
+    log(f"convex alternation from {base.label}: {len(found)} of {len(record['rounds'])} rounds certified "
+        f"({record['seconds']:.2f} s)")  # fmt: skip
+    return found, record
+
+
+def homotopy_candidates(base, z, v, box: Box, gamma: float, options: StateDependentOptions, seed: int,
+                        log=lambda message: None) -> tuple[list[StateDependentCandidate], dict[str, Any]]:  # fmt: skip
+    """Field first, metric second, along the homotopy from the certified field to the least-squares one.
+
+    ``A(lambda) = (1 - lambda) A_base + lambda A_ls`` (:func:`reproduction_field`); lambda = 0 is
+    certified by the base's constant metric. For a fixed field the metric is a convex problem
+    (:func:`cdsp.learn.metric_sdp.fit_metric`). lambda = 1 is tried first, then lambda is bisected
+    between the largest certified and the smallest refused value (``homotopy_steps`` times).
+    Each metric that the SDP finds is verified on the dense grid (:func:`certificate`), which
+    neither the SDP nor its exchange pool saw; every verified one is returned, so the caller's
+    selection (least reproduction error) decides.
+
+    Returns:
+        (candidates that passed the dense check, stage record).
+    """
+    from cdsp.learn.metric_sdp import fit_metric
+
+    started = _now()
+    weights = metric_mixture(base.mixture, options.metric_bandwidth)
+    a_ls = reproduction_field(base.mixture, base.a, z, v, options, seed)
+    fixed, pool = training_states(z, box, options, seed)
+    record: dict[str, Any] = {"problem": "metric SDP homotopy", "base": base.label, "attempts": [], "status": "none",
+                              "iterations": 0}  # fmt: skip
+    found: list[StateDependentCandidate] = []
+
+    def attempt(lam: float) -> bool:
+        a = (1 - lam) * base.a + lam * a_ls
+        sol = fit_metric(fixed, pool, base.mixture, a, weights, gamma, margin=options.margin,
+                         rounds=options.sdp_rounds, exchange=max(options.spare_points, 1),
+                         min_eigenvalue=options.min_metric_eigenvalue)  # fmt: skip
+        entry = {"lambda": lam, "sdp_slack": sol["slack"], "pool_max_eig": sol["pool_max_eig"], "solves": sol["solves"],
+                 "sdp_seconds": sol["seconds"], "sdp_status": sol.get("status")}  # fmt: skip
+        record["iterations"] += sol["solves"]
+        passed = False
+        if sol["metrics"] is not None and sol["slack"] >= options.margin:
+            check = certificate(base.mixture, a, weights, sol["metrics"], gamma, box, options)
+            entry["margin"] = check["margin"]
+            passed = check["margin"] < 0
+            if passed:
+                found.append(StateDependentCandidate(f"homotopy lambda={lam:.4g} from {base.label}", base.mixture, a,
+                                                     weights, sol["metrics"], check, str(sol.get("status")),
+                                                     sol["solves"], sol["seconds"]))  # fmt: skip
+        entry["passed"] = passed
+        record["attempts"].append(entry)
+        return passed
+
+    if not attempt(1.0):
+        low, high = 0.0, 1.0
+        for _ in range(options.homotopy_steps):
+            mid = 0.5 * (low + high)
+            if attempt(mid):
+                low = mid
+            else:
+                high = mid
+    record["largest_lambda"] = max((e["lambda"] for e in record["attempts"] if e["passed"]), default=0.0)
+    record["status"] = "certified" if found else "none certified"
+    record["seconds"] = _now() - started
+    log(f"homotopy from {base.label}: largest certified lambda {record['largest_lambda']:.3g} "
+        f"({len(record['attempts'])} SDPs + checks, {record['seconds']:.2f} s)")  # fmt: skip
+    return found, record
+
+
+def _now() -> float:
+    import time
+
+    return time.perf_counter()
 
 
 def refuse(candidates: Sequence[StateDependentCandidate], status: str) -> CertificateError:

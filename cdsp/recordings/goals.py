@@ -18,7 +18,8 @@ import numpy as np
 from cdsp import quaternion as quat
 from cdsp.demonstration import Demonstration, check_common_goal
 from cdsp.exceptions import RecordingError
-from cdsp.pose_demonstration import PoseDemonstration, mean_quaternion
+from cdsp.pose_demonstration import PoseDemonstration
+from cdsp.quaternion import mean_quaternion
 
 #: Default largest position spread accepted by alignment, as a fraction of the motion scale.
 ALIGN_MAX_FRACTION = 0.1
