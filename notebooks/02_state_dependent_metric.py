@@ -54,8 +54,10 @@ goal = demos[0].goal
 # its size per side (the certified sublevel must reach the demonstrations' starts, and the
 # goal sits at the edge of their own box); `region=[[x_lo, x_hi], [y_lo, y_hi]]` gives another box. Every candidate (the
 # constant-metric ones of `cdsp`, which satisfy the pointwise condition everywhere, and the
-# state-dependent solution) goes through the dense check; the one that reproduces the
-# demonstrations best is returned.
+# state-dependent ones of the convex steps: A_k and M_j moved together under the linearised
+# condition, a small conic problem each) goes through the dense check; the one that
+# reproduces the demonstrations best is returned, so `cdsp-sd` never reproduces the training
+# demonstrations worse than `cdsp`.
 
 # %%
 model = cdsp.fit(demos, method="cdsp-sd")
@@ -64,8 +66,11 @@ region = model.certified_region
 print("box", region.box, "\nsublevel V <=", region.level, "mm^2, checked on", region.n_checked, "grid states")
 print("selected:", model.info["selected"], "| state-dependent:", model.info["state_dependent"])
 for stage in model.info["stages"]:
-    if stage["problem"] == "state-dependent":
-        print("state-dependent candidate: check margin", stage.get("margin"), "refused" if stage.get("refused") else "passed")
+    if stage["problem"] == "convex sequential":
+        steps = [r for r in stage["rounds"] if "margin" in r]
+        print(f"convex steps: {stage['iterations']} solves, grid margins", [round(r["margin"], 5) for r in steps])
+        # a step is accepted only when the dense check passes
+        assert all(r["margin"] < 0 for r in stage["rounds"] if r.get("accepted"))
 assert model.certified_margin < 0
 assert model.metric is None and model.metrics.shape == (model.n_components, 2, 2)
 # The certified region covers every demonstration's start (sublevel of V inside the verified box).

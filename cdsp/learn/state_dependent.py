@@ -4,8 +4,32 @@ The constant-metric fit (``cdsp``) gives candidates (mixture, A_k, M), each cert
 globally by K LMIs. This stage keeps a candidate's mixture, frees A_k and the matrices M_j
 of ``M(z) = sum_j w_j(z) M_j`` and enforces the condition of DESIGN.md section 2,
 ``J^T M + M J + Mdot + gamma M <= -margin I``, at training states: an even subsample of the
-demonstrations, a Sobol sample of the region box, and spare slots
-(:func:`cdsp.learn.problem.state_dependent_problem`, solved by IPOPT).
+demonstrations, a Sobol sample of the region box, and states exchanged in from a pool.
+
+Default path (``scheme="sequential"``, :func:`sequential_candidates`): convex steps. The
+condition is bilinear in (A_k, M_j): linear in the M_j for a fixed field and affine in the
+A_k for fixed M_j (:mod:`cdsp.learn.metric_sdp`). Each step minimises the reproduction-aware
+least-squares objective (:func:`corrective_samples`) subject to the condition linearised at
+the current pair (a QP with small LMIs, Clarabel, ~0.1 s on LASA), then checks the exact
+condition on the sample and a 16384-state Sobol pool with a backtracking line search, and
+the dense grid (:func:`certificate`); a refused step shrinks the trust region. The start is
+the best constant-metric candidate plus one broad *background* component at the goal
+(:func:`with_background`, certified by the same constant metric): without it the widest
+demonstration components dominate h far from the demonstrations, their A_k must then be
+contracting on their own there, and on Sharpc even 5 % of the step towards the
+least-squares field violated the condition on 92 % of the box (3 % with the background,
+all within ~0.1 of the demonstrations). Measured on LASA (``cdsp bench lasa --methods
+cdsp,cdsp-sd,seds``, benchmarks/results/lasa_all_sd): mean SEA 211.4 against cdsp's 219.1, a
+state-dependent model selected on 12 of 30 motions (Sharpc 225 -> 158, JShape_2 451 -> 385,
+PShape 360 -> 311), never worse than cdsp (the selection keeps the constant-metric
+candidates), 6000 of 6000 region starts converged, median fit 3.5 s. What did not work: the homotopy
+``(1 - lambda) A_base + lambda A_ls`` with a metric SDP per lambda (:func:`homotopy_candidates`,
+off by default; the base's LMIs are active, so the SDP's best slack fell like -3 lambda), and
+alternating metric SDP / constrained field (:func:`alternating_candidates`: stalls at the first
+field step, whose constraints the re-centred metric cannot relax).
+
+The earlier IPOPT path (``n_bases`` >= 1, :func:`solve_candidate`,
+:func:`cdsp.learn.problem.state_dependent_problem`) is kept, off by default:
 
 Design choices, and why:
 
@@ -62,8 +86,8 @@ target velocity pulls back onto the demonstration) make the regression reproduct
 and ``active_threshold`` constrains each P_k only where its component acts. On LASA the
 unconstrained least-squares field with corrective samples reproduces far better than
 cdsp (Sharpc / Snake swept error area about 110-130 against 225 / 254), but the solutions
-IPOPT reaches within the time budget violate the dense check, so they are refused and the
-constant-metric candidate is returned (see benchmarks/results/lasa_all_sd).
+IPOPT reaches within the time budget violated the dense check, so they were refused and the
+constant-metric candidate was returned (29 of 30 LASA motions); hence the convex path above.
 """
 
 from __future__ import annotations
@@ -128,9 +152,26 @@ class StateDependentOptions:
             the best constant-metric candidate (0: off).
         field_margin: the condition is enforced as ``<= -field_margin I`` in the field step (a
             cushion so that it holds between the sample states too).
-        convex_seconds: wall-time budget of the alternation per fit.
+        convex_seconds: wall-time cap of the convex scheme per fit (a safety net: below it the
+            scheme is deterministic, bounded by ``max_solves``).
+        max_solves: convex solves of the sequential scheme per fit (~0.1-0.2 s each with
+            its checks on LASA).
         slack_cap: the alternation's metric step maximises the mean per-state slack, each
             capped at this (None: the worst slack only, which left the field no room on LASA).
+        scheme: ``"sequential"`` (default: convex steps in A_k and M_j together, the condition
+            linearised, :func:`sequential_candidates`) or ``"alternating"``
+            (:func:`alternating_candidates`).
+        step_weight: initial weight of the sequential scheme's step penalty (raised x4 when
+            a step fails the exact condition, lowered /2 when it passes).
+        background_prior: the convex schemes add one broad mixture component (this prior, the
+            others scaled by 1 - it) centred at the goal, with a contracting A to start
+            (certified by any constant metric): far from the demonstrations it, not the
+            widest demonstration component, dominates h, so the demonstration components
+            are free to change where they act (0: no background component).
+        background_scale: its standard deviation, as a fraction of the box's largest side.
+        background_rate: its starting matrix is ``-background_rate gamma I`` (> 1/2: contracting
+            at rate gamma in any metric; 1 left far starts of the box more than 0.1 mm from the
+            goal after 5 durations).
         homotopy: run the homotopy candidate (:func:`homotopy_candidates`) from the best
             constant-metric candidate: field first (least squares), metric second (an SDP).
         homotopy_steps: bisection steps on lambda after lambda = 1 fails the check.
@@ -142,14 +183,14 @@ class StateDependentOptions:
     demo_points: int = 100
     region_points: int | None = None
     spare_points: int = 48
-    pool_points: int = 4096
+    pool_points: int = 16384
     rounds: int = 2
     check_per_axis: int | None = None
     margin: float = 1e-3
     smoothing: float = 1e-3
     max_iter: int = 60
     max_seconds: float = 1.5
-    n_bases: int = 1
+    n_bases: int = 0
     region_margin: float = DEFAULT_REGION_MARGIN
     metric_bandwidth: float = 0.25
     sharpness: float = 500.0
@@ -161,10 +202,16 @@ class StateDependentOptions:
     correction_copies: int = 1
     blends: tuple[float, ...] = ()
     homotopy: bool = False
-    alternations: int = 6
-    field_margin: float = 0.02
-    convex_seconds: float = 1.5
+    alternations: int = 30
+    field_margin: float = 0.01
+    convex_seconds: float = 3.0
+    max_solves: int = 10
     slack_cap: float | None = 0.5
+    scheme: str = "sequential"
+    background_prior: float = 1e-2
+    background_scale: float = 0.5
+    background_rate: float = 1.5
+    step_weight: float = 1e-2
     homotopy_steps: int = 5
     sdp_rounds: int = 3
     min_metric_eigenvalue: float = 1e-2
@@ -192,7 +239,7 @@ class StateDependentOptions:
             check_per_axis=self.check_per_axis if self.check_per_axis is not None else (160 if dim == 2 else 36),
         )
         for name in ("demo_points", "region_points", "pool_points", "rounds", "check_per_axis", "max_iter",
-                     "group_size", "sdp_rounds"):  # fmt: skip
+                     "group_size", "sdp_rounds", "max_solves"):  # fmt: skip
             value = getattr(out, name)
             if int(value) != value or value < 1:
                 raise ParameterError(f"state-dependent option {name} must be a positive integer, got {value!r}")
@@ -202,10 +249,14 @@ class StateDependentOptions:
                 raise ParameterError(f"state-dependent option {name} must be an integer >= 0, got {value!r}")
         if not (np.isfinite(out.metric_bandwidth) and out.metric_bandwidth > 0):
             raise ParameterError(f"state-dependent option metric_bandwidth must be positive, got {out.metric_bandwidth!r}")
+        if not out.background_rate > 0.5:
+            raise ParameterError(f"state-dependent option background_rate must exceed 0.5, got {out.background_rate!r}")
+        if out.scheme not in ("sequential", "alternating"):
+            raise ParameterError(f"state-dependent option scheme must be 'sequential' or 'alternating', got {out.scheme!r}")
         if not all(np.isfinite(t) and 0 < t < 1 for t in out.blends):
             raise ParameterError(f"state-dependent option blends must lie strictly between 0 and 1, got {out.blends!r}")
         for name in ("margin", "smoothing", "region_margin", "max_seconds", "sharpness", "active_threshold",
-                     "correction_gain", "correction_spread", "min_metric_eigenvalue", "field_ridge", "field_margin", "convex_seconds"):  # fmt: skip
+                     "correction_gain", "correction_spread", "min_metric_eigenvalue", "field_ridge", "field_margin", "convex_seconds", "step_weight", "background_prior", "background_scale", "background_rate"):  # fmt: skip
             value = getattr(out, name)
             if not (np.isfinite(value) and value >= 0):
                 raise ParameterError(f"state-dependent option {name} must be a non-negative number, got {value!r}")
@@ -407,15 +458,45 @@ def state_dependent_candidates(
         log(f"state-dependent from {base.label}: {record['status']} in {record['iterations']} it "
             f"({record['seconds']:.2f} s), check margin {check['margin']:.3g} on {check['n_checked']} states"
             + (" -> refused" if check["margin"] >= 0 else ""))  # fmt: skip
+    convex_base = with_background(bases[0], box, gamma, options) if bases else None
     if options.alternations and bases:
-        found, record = alternating_candidates(bases[0], z, v, box, gamma, options, seed, log)
+        scheme = sequential_candidates if options.scheme == "sequential" else alternating_candidates
+        found, record = scheme(convex_base, z, v, box, gamma, options, seed, log)
         candidates.extend(found)
         stages.append(record)
     if options.homotopy and bases:
-        found, record = homotopy_candidates(bases[0], z, v, box, gamma, options, seed, log)
+        found, record = homotopy_candidates(convex_base, z, v, box, gamma, options, seed, log)
         candidates.extend(found)
         stages.append(record)
     return candidates, stages
+
+
+@dataclasses.dataclass
+class ConvexBase:
+    """The start of the convex schemes: a certified constant-metric field (possibly with a background component)."""
+
+    label: str
+    mixture: GaussianMixture
+    a: np.ndarray
+    metric: np.ndarray
+
+
+def with_background(base, box: Box, gamma: float, options: StateDependentOptions) -> ConvexBase:
+    """``base`` with one broad component at the goal (see ``background_prior``), still certified by its M.
+
+    The new component has ``A = -c gamma I`` (c = ``background_rate`` > 1/2):
+    ``A^T M + M A + gamma M = (1 - 2 c) gamma M < 0`` for every M, so the constant-metric
+    certificate of the base carries over unchanged.
+    """
+    mixture, d = base.mixture, base.mixture.dim
+    if options.background_prior <= 0:
+        return ConvexBase(base.label, mixture, base.a, base.metric)
+    p = min(options.background_prior, 0.5)
+    sigma = options.background_scale * float(np.max(box.size))
+    augmented = GaussianMixture(np.append((1 - p) * mixture.priors, p), np.vstack([mixture.means, np.zeros((1, d))]),
+                                np.concatenate([mixture.covariances, sigma**2 * np.eye(d)[None]]))  # fmt: skip
+    a = np.concatenate([base.a, -options.background_rate * gamma * np.eye(d)[None]])
+    return ConvexBase(f"{base.label} + background", augmented, a, base.metric)
 
 
 def reproduction_field(mixture: GaussianMixture, a0: np.ndarray, z, v, options: StateDependentOptions,
@@ -442,6 +523,93 @@ def reproduction_field(mixture: GaussianMixture, a0: np.ndarray, z, v, options: 
     ridge = options.field_ridge * np.eye(k * d)
     b = np.linalg.solve(phi.T @ phi / len(zc) + ridge, phi.T @ vc / len(zc) + ridge @ b0)
     return np.swapaxes(b.reshape(k, d, d), 1, 2)
+
+
+def sequential_candidates(base, z, v, box: Box, gamma: float, options: StateDependentOptions, seed: int,
+                          log=lambda message: None) -> tuple[list[StateDependentCandidate], dict[str, Any]]:  # fmt: skip
+    """Convex steps in A_k and M_j together from the certified constant-metric base.
+
+    Each step (:func:`cdsp.learn.metric_sdp.joint_step`) minimises the reproduction-aware
+    least-squares objective (:func:`corrective_samples`) plus a step penalty, subject to the
+    condition *linearised* at the current pair, with cushion ``field_margin``, at the sample
+    states. The exact condition is then evaluated on the sample and the pool: a step that
+    meets it (``<= -margin / 2`` on the pool) is accepted and the penalty halved; otherwise it
+    is rejected and the penalty raised x4 (a trust region). Violating pool states join the
+    sample. Every accepted pair is verified on the dense grid, which no step saw; all that
+    pass are returned (at most ``alternations`` accepted steps and ``max_solves`` solves, within
+    ``convex_seconds``).
+
+    Returns:
+        (candidates that passed the dense check, stage record).
+    """
+    from cdsp.learn.metric_sdp import ConditionEvaluator, joint_step, least_squares_terms
+
+    started = _now()
+    mixture = base.mixture
+    weights = metric_mixture(mixture, options.metric_bandwidth)
+    zc, vc = corrective_samples(z, v, options, seed)
+    fixed, pool = training_states(z, box, options, seed)
+    sample, a = fixed, base.a
+    metrics = np.repeat(base.metric[None], mixture.n_components, axis=0)
+    metrics = metrics * (mixture.n_components * z.shape[1] / np.trace(metrics, axis1=1, axis2=2).sum())
+    record: dict[str, Any] = {"problem": "convex sequential", "base": base.label, "rounds": [], "status": "none",
+                              "iterations": 0}  # fmt: skip
+    found: list[StateDependentCandidate] = []
+    exchange, weight, accepted = max(options.spare_points, 1), options.step_weight, 0
+    least_squares = least_squares_terms(zc, vc, mixture)
+    pool_condition = ConditionEvaluator(pool, mixture, weights)
+    gram, cross = least_squares
+    objective = lambda a_: float(a_.ravel() @ gram @ a_.ravel() - 2 * cross @ a_.ravel())  # noqa: E731 (+ const)
+    while (accepted < options.alternations and record["iterations"] < options.max_solves
+           and _now() - started < options.convex_seconds):
+        a_new, m_new, status, seconds = joint_step(least_squares, sample, mixture, weights, a, metrics, gamma,
+                                                   margin=options.field_margin, step_weight=weight,
+                                                   min_eigenvalue=options.min_metric_eigenvalue,
+                                                   ridge=options.field_ridge)  # fmt: skip
+        record["iterations"] += 1
+        entry: dict[str, Any] = {"step_weight": weight, "status": status, "seconds": seconds}
+        if a_new is None:
+            weight *= 4.0
+            record["rounds"].append(entry)
+            continue
+        # Backtracking along the step: the exact condition on the sample and the pool.
+        new_states = pool[:0]
+        sample_condition = ConditionEvaluator(sample, mixture, weights)
+        for fraction in (1.0, 0.5, 0.25):
+            a_try, m_try = a + fraction * (a_new - a), metrics + fraction * (m_new - metrics)
+            pool_eig = pool_condition.max_eigenvalues(a_try, m_try, gamma)
+            eig = np.concatenate([sample_condition.max_eigenvalues(a_try, m_try, gamma), pool_eig])
+            if eig.max() <= -0.5 * options.margin:
+                break
+            if fraction == 1.0:  # the full step's violators join the sample
+                bad = np.argsort(pool_eig)[::-1][:exchange]
+                new_states = pool[bad[pool_eig[bad] > -options.field_margin]]
+        entry.update(max_eig=float(eig.max()), fraction=fraction)
+        sample = np.vstack([sample, new_states])
+        if eig.max() > -0.5 * options.margin:
+            weight *= 4.0
+            entry["accepted"] = False
+            record["rounds"].append(entry)
+            continue
+        a_new, m_new = a_try, m_try
+        check = certificate(mixture, a_new, weights, m_new, gamma, box, options)
+        entry.update(margin=check["margin"], passed=bool(check["margin"] < 0), accepted=bool(check["margin"] < 0))
+        if not entry["passed"]:  # refused by the grid check: a smaller step from the same pair
+            weight *= 4.0
+            record["rounds"].append(entry)
+            continue
+        a, metrics, accepted = a_new, m_new, accepted + 1
+        weight = weight / 2.0 if fraction == 1.0 else weight * (2.0 if fraction < 0.5 else 1.0)
+        entry["objective"] = objective(a)
+        if entry["passed"]:
+            found.append(StateDependentCandidate(f"convex step {accepted} from {base.label}", mixture, a, weights,
+                                                 metrics, check, status, record["iterations"], _now() - started))  # fmt: skip
+        record["rounds"].append(entry)
+    record["status"] = "certified" if found else "none certified"
+    record["seconds"] = _now() - started
+    log(f"convex sequential from {base.label}: {len(found)} certified of {accepted} accepted steps, "
+        f"{record['iterations']} solves ({record['seconds']:.2f} s)")  # fmt: skip
+    return found, record
 
 
 def alternating_candidates(base, z, v, box: Box, gamma: float, options: StateDependentOptions, seed: int,

@@ -20,7 +20,7 @@ from cdsp.state_dependent_ds import StateDependentPrimitive
 
 FAST = dict(n_components=3, refine_samples=100, refine_iterations=10)
 SD_FAST = dict(demo_points=40, region_points=32, spare_points=16, pool_points=256, check_per_axis=40,
-               max_iter=30, max_seconds=1.5)  # fmt: skip
+               max_iter=30, max_seconds=1.5, n_bases=1, alternations=0)  # fmt: skip
 
 
 @pytest.fixture(scope="module")
