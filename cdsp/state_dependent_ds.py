@@ -273,6 +273,15 @@ class StateDependentPrimitive(PositionPrimitive):
                 status=str(primitive.info.get("solver_status", "loaded")),
                 worst_eigenvalue=float(check["margin"]),
             )
+        # The stored region is what rollouts trust: its level must not exceed the re-checked one.
+        level = float(check["level"]) * primitive.length_scale**2
+        if region.level > level * (1.0 + 1e-9) + 1e-300:
+            raise CertificateError(
+                f"stored cdsp-sd model claims a certified level {region.level:.6g} above the "
+                f"re-checked {level:.6g}: its certified region was edited or is stale",
+                status=str(primitive.info.get("solver_status", "loaded")),
+                worst_eigenvalue=float(check["margin"]),
+            )
         return primitive
 
     def __repr__(self) -> str:

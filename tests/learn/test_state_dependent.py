@@ -191,6 +191,19 @@ def test_save_load_round_trip_and_tampering(sd_model, tmp_path):
         cdsp.load(path)
 
 
+def test_an_enlarged_stored_region_is_refused_on_load(sd_model, tmp_path):
+    """A file whose certified level was raised (a larger claimed region) is refused on load."""
+    import json
+
+    path = cdsp.save(sd_model, tmp_path / "sd.json")
+    document = json.loads(path.read_text())
+    region = document["model"]["region"]
+    region["level"] = 10.0 * float(region["level"])
+    path.write_text(json.dumps(document))
+    with pytest.raises(ModelFileError, match="level"):
+        cdsp.load(path)
+
+
 def test_pointwise_margin_matches_the_model(sd_model):
     """The recorded margin is the largest eigenvalue of the condition on the grid, recomputed here."""
     p = sd_model
