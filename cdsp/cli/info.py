@@ -53,6 +53,16 @@ def _run_info(args: argparse.Namespace) -> int:
     ]
     if kind == "position":
         rows += _position_rows("", primitive, "data units")
+    elif kind == "position-sd":
+        rows += _position_rows("", primitive, "data units")
+        region = primitive.certified_region
+        rows += [
+            ("metric M(x)", f"{len(primitive.metrics)} SPD matrices mixed by smooth weights"),
+            ("certified margin", f"{primitive.certified_margin:.3e} (largest eigenvalue of the pointwise "
+                                 "condition on the dense check grid; < 0: certified)"),
+            ("certified region", f"box {_vec(region.box.lower)} .. {_vec(region.box.upper)}, "
+                                 f"V(x) <= {region.level:.4g}"),
+        ]
     elif kind == "orientation":
         rows.append(("goal quaternion", f"{_vec(primitive.goal)} (w, x, y, z)"))
         rows += _orientation_extra(primitive.info)

@@ -74,3 +74,17 @@ def test_fit_pose_csv_files_from_the_command_line(tmp_path, capsys):
     assert "position lmi_max_eig" in captured.out and "orientation lmi_max_eig" in captured.out
     assert main(["info", str(out)]) == 0
     assert "goal quaternion" in capsys.readouterr().out
+
+
+def test_info_describes_a_state_dependent_model(tmp_path, capsys, spiral2d):
+    """cdsp info on a cdsp-sd model shows its certified margin and region."""
+    import cdsp
+    from cdsp.cli import main as cli_main
+
+    model = cdsp.fit(spiral2d, method="cdsp-sd", n_components=3, refine_samples=100, refine_iterations=15,
+                     sd_options={"check_per_axis": 60, "pool_points": 2048})  # fmt: skip
+    path = cdsp.save(model, tmp_path / "sd.json")
+    assert cli_main(["info", str(path)]) == 0
+    out = capsys.readouterr().out
+    assert "position-sd" in out and "certified margin" in out and "certified region" in out
+    assert f"{model.certified_margin:.3e}" in out
