@@ -238,7 +238,7 @@ def _summary(kind: str, primitive: Any, demos: list[Any], output: Path, fit_s: f
     info = dict(getattr(primitive, "info", {}) or {})
     if kind == "position":
         parts = {"": primitive}
-        what = f"position, d = {primitive.dim}"
+        what = f"{'position-sd' if hasattr(primitive, 'certified_region') else 'position'}, d = {primitive.dim}"
     elif kind == "orientation":
         parts = {"": primitive.field}
         what = "orientation"
@@ -273,8 +273,19 @@ def _summary(kind: str, primitive: Any, demos: list[Any], output: Path, fit_s: f
     if info.get("orientation_goal_spread_rad") is not None:
         rows.append(("goal spread", f"{info['orientation_goal_spread_rad']:.3g} rad (orientation)"))
     for prefix, part in parts.items():
-        rows.append((f"{prefix}lmi_max_eig", _certificate(_lmi_max_eig(part), part.method)))
+        region = getattr(part, "certified_region", None)
+        if region is not None:  # cdsp-sd: a pointwise certificate on a region, not LMIs
+            rows.append((f"{prefix}certified margin", f"{part.certified_margin:.3e} (< 0: the pointwise "
+                         "condition holds on the dense check grid)"))
+            rows.append((f"{prefix}certified region", f"box {_vec_text(region.box.lower)} .. "
+                         f"{_vec_text(region.box.upper)}, V(x) <= {region.level:.4g}"))
+        else:
+            rows.append((f"{prefix}lmi_max_eig", _certificate(_lmi_max_eig(part), part.method)))
     return rows
+
+
+def _vec_text(x: Any) -> str:
+    return "(" + ", ".join(f"{value:.4g}" for value in np.asarray(x, dtype=float)) + ")"
 
 
 def read_demonstration_file(path: str | os.PathLike) -> Any:

@@ -277,3 +277,12 @@ def test_rollout_of_a_pose_model_is_a_clear_usage_error(tmp_path, capsys):
     assert main(["rollout", str(path), "--start", "1,2,3"]) == 2
     err = capsys.readouterr().err
     assert "position models" in err and "Traceback" not in err
+
+
+def test_fit_cdsp_sd_reports_its_region(tmp_path, capsys):
+    """cdsp fit --method cdsp-sd prints the pointwise certificate and the certified region."""
+    out_path = tmp_path / "angle_sd.json"
+    assert main(["fit", "--lasa", "Angle", "--method", "cdsp-sd", "--components", "3", "-o", str(out_path)]) == 0
+    out = capsys.readouterr().out
+    assert "position-sd, d = 2" in out and "certified margin" in out and "certified region" in out
+    assert out_path.is_file()
