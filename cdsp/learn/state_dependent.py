@@ -6,7 +6,7 @@ of ``M(z) = sum_j w_j(z) M_j`` and enforces the condition of DESIGN.md section 2
 ``J^T M + M J + Mdot + gamma M <= -margin I``, at training states: an even subsample of the
 demonstrations, a Sobol sample of the region box, and states exchanged in from a pool.
 
-Default path (``scheme="sequential"``, :func:`sequential_candidates`): convex steps. The
+Default path (:func:`sequential_candidates`): convex steps. The
 condition is bilinear in (A_k, M_j): linear in the M_j for a fixed field and affine in the
 A_k for fixed M_j (:mod:`cdsp.learn.metric_sdp`). Each step minimises the reproduction-aware
 least-squares objective (:func:`corrective_samples`) subject to the condition linearised at
@@ -22,10 +22,10 @@ all within ~0.1 of the demonstrations). Measured on LASA (``cdsp bench lasa --me
 cdsp,cdsp-sd,seds``, benchmarks/results/lasa_all_sd): mean SEA 211.4 against cdsp's 219.1, a
 state-dependent model selected on 12 of 30 motions (Sharpc 225 -> 158, JShape_2 451 -> 385,
 PShape 360 -> 311), never worse than cdsp (the selection keeps the constant-metric
-candidates), 6000 of 6000 region starts converged, median fit 3.5 s. What did not work: the homotopy
-``(1 - lambda) A_base + lambda A_ls`` with a metric SDP per lambda (:func:`homotopy_candidates`,
-off by default; the base's LMIs are active, so the SDP's best slack fell like -3 lambda), and
-alternating metric SDP / constrained field (:func:`alternating_candidates`: stalls at the first
+candidates), 6000 of 6000 region starts converged, median fit 3.5 s. What did not work, and
+was removed: the homotopy ``(1 - lambda) A_base + lambda A_ls`` with a metric SDP per lambda
+(the base's LMIs are active, so the SDP's best slack fell like -3 lambda: no lambda > 0 was
+certified on Sharpc), and alternating metric SDP / constrained field (it stalls at the first
 field step, whose constraints the re-centred metric cannot relax).
 
 The earlier IPOPT path (``n_bases`` >= 1, :func:`solve_candidate`,
@@ -147,20 +147,14 @@ class StateDependentOptions:
         correction_copies: perturbed copies of every demonstration sample.
         blends: after the solve, the convex blends ``(1 - t) base + t solution`` (A_k and M_j)
             for these t are verified and compete too (a reproduction-aware line search).
-        alternations: rounds of the convex alternation (:func:`alternating_candidates`: metric
-            SDP for the field, then least-squares field under the condition for that metric) from
-            the best constant-metric candidate (0: off).
+        alternations: accepted convex steps of :func:`sequential_candidates` from the best
+            constant-metric candidate (0: no convex steps).
         field_margin: the condition is enforced as ``<= -field_margin I`` in the field step (a
             cushion so that it holds between the sample states too).
         convex_seconds: wall-time cap of the convex scheme per fit (a safety net: below it the
             scheme is deterministic, bounded by ``max_solves``).
         max_solves: convex solves of the sequential scheme per fit (~0.1-0.2 s each with
             its checks on LASA).
-        slack_cap: the alternation's metric step maximises the mean per-state slack, each
-            capped at this (None: the worst slack only, which left the field no room on LASA).
-        scheme: ``"sequential"`` (default: convex steps in A_k and M_j together, the condition
-            linearised, :func:`sequential_candidates`) or ``"alternating"``
-            (:func:`alternating_candidates`).
         step_weight: initial weight of the sequential scheme's step penalty (raised x4 when
             a step fails the exact condition, lowered /2 when it passes).
         background_prior: the convex schemes add one broad mixture component (this prior, the
@@ -172,12 +166,8 @@ class StateDependentOptions:
         background_rate: its starting matrix is ``-background_rate gamma I`` (> 1/2: contracting
             at rate gamma in any metric; 1 left far starts of the box more than 0.1 mm from the
             goal after 5 durations).
-        homotopy: run the homotopy candidate (:func:`homotopy_candidates`) from the best
-            constant-metric candidate: field first (least squares), metric second (an SDP).
-        homotopy_steps: bisection steps on lambda after lambda = 1 fails the check.
-        sdp_rounds: metric SDP solves per lambda (worst-case exchange against the pool).
-        min_metric_eigenvalue: lower bound on every M_j in the SDP (the mean M_j has trace d).
-        field_ridge: ridge of the least-squares field, towards the constant-metric A_k.
+        min_metric_eigenvalue: lower bound on every M_j in a convex step (the mean M_j has trace d).
+        field_ridge: ridge of a convex step's field, towards the current A_k.
     """
 
     demo_points: int = 100
@@ -201,19 +191,14 @@ class StateDependentOptions:
     correction_spread: float = 0.03
     correction_copies: int = 1
     blends: tuple[float, ...] = ()
-    homotopy: bool = False
     alternations: int = 30
     field_margin: float = 0.01
     convex_seconds: float = 3.0
     max_solves: int = 10
-    slack_cap: float | None = 0.5
-    scheme: str = "sequential"
     background_prior: float = 1e-2
     background_scale: float = 0.5
     background_rate: float = 1.5
     step_weight: float = 1e-2
-    homotopy_steps: int = 5
-    sdp_rounds: int = 3
     min_metric_eigenvalue: float = 1e-2
     field_ridge: float = 1e-4
 
@@ -239,11 +224,11 @@ class StateDependentOptions:
             check_per_axis=self.check_per_axis if self.check_per_axis is not None else (160 if dim == 2 else 36),
         )
         for name in ("demo_points", "region_points", "pool_points", "rounds", "check_per_axis", "max_iter",
-                     "group_size", "sdp_rounds", "max_solves"):  # fmt: skip
+                     "group_size", "max_solves"):  # fmt: skip
             value = getattr(out, name)
             if int(value) != value or value < 1:
                 raise ParameterError(f"state-dependent option {name} must be a positive integer, got {value!r}")
-        for name in ("spare_points", "n_bases", "correction_copies", "homotopy_steps", "alternations"):
+        for name in ("spare_points", "n_bases", "correction_copies", "alternations"):
             value = getattr(out, name)
             if int(value) != value or value < 0:
                 raise ParameterError(f"state-dependent option {name} must be an integer >= 0, got {value!r}")
@@ -251,8 +236,6 @@ class StateDependentOptions:
             raise ParameterError(f"state-dependent option metric_bandwidth must be positive, got {out.metric_bandwidth!r}")
         if not out.background_rate > 0.5:
             raise ParameterError(f"state-dependent option background_rate must exceed 0.5, got {out.background_rate!r}")
-        if out.scheme not in ("sequential", "alternating"):
-            raise ParameterError(f"state-dependent option scheme must be 'sequential' or 'alternating', got {out.scheme!r}")
         if not all(np.isfinite(t) and 0 < t < 1 for t in out.blends):
             raise ParameterError(f"state-dependent option blends must lie strictly between 0 and 1, got {out.blends!r}")
         for name in ("margin", "smoothing", "region_margin", "max_seconds", "sharpness", "active_threshold",
@@ -460,12 +443,7 @@ def state_dependent_candidates(
             + (" -> refused" if check["margin"] >= 0 else ""))  # fmt: skip
     convex_base = with_background(bases[0], box, gamma, options) if bases else None
     if options.alternations and bases:
-        scheme = sequential_candidates if options.scheme == "sequential" else alternating_candidates
-        found, record = scheme(convex_base, z, v, box, gamma, options, seed, log)
-        candidates.extend(found)
-        stages.append(record)
-    if options.homotopy and bases:
-        found, record = homotopy_candidates(convex_base, z, v, box, gamma, options, seed, log)
+        found, record = sequential_candidates(convex_base, z, v, box, gamma, options, seed, log)
         candidates.extend(found)
         stages.append(record)
     return candidates, stages
@@ -497,32 +475,6 @@ def with_background(base, box: Box, gamma: float, options: StateDependentOptions
                                 np.concatenate([mixture.covariances, sigma**2 * np.eye(d)[None]]))  # fmt: skip
     a = np.concatenate([base.a, -options.background_rate * gamma * np.eye(d)[None]])
     return ConvexBase(f"{base.label} + background", augmented, a, base.metric)
-
-
-def reproduction_field(mixture: GaussianMixture, a0: np.ndarray, z, v, options: StateDependentOptions,
-                       seed: int) -> np.ndarray:  # fmt: skip
-    """Field first: the A_k of the fixed mixture that best fit the velocities and corrective samples.
-
-    Least squares, no contraction constraint: with ``phi_i = [h_1(z_i) z_i, ..., h_K(z_i) z_i]``,
-    ``f(z_i) = phi_i B`` with B the stacked ``A_k^T``; the ridge ``field_ridge`` pulls B towards
-    the certified ``a0`` (closed form, a (K d) x (K d) linear solve).
-
-    Args:
-        mixture: the field's mixture (K components).
-        a0: shape (K, d, d), the constant-metric candidate's matrices.
-        z, v: scaled demonstration states and velocities, shape (n, d).
-
-    Returns:
-        shape (K, d, d).
-    """
-    k, d = mixture.n_components, z.shape[1]
-    zc, vc = corrective_samples(z, v, options, seed)
-    h = mixture.responsibilities(zc)
-    phi = (h[:, :, None] * zc[:, None, :]).reshape(len(zc), k * d)
-    b0 = np.swapaxes(a0, 1, 2).reshape(k * d, d)
-    ridge = options.field_ridge * np.eye(k * d)
-    b = np.linalg.solve(phi.T @ phi / len(zc) + ridge, phi.T @ vc / len(zc) + ridge @ b0)
-    return np.swapaxes(b.reshape(k, d, d), 1, 2)
 
 
 def sequential_candidates(base, z, v, box: Box, gamma: float, options: StateDependentOptions, seed: int,
@@ -609,138 +561,6 @@ def sequential_candidates(base, z, v, box: Box, gamma: float, options: StateDepe
     record["seconds"] = _now() - started
     log(f"convex sequential from {base.label}: {len(found)} certified of {accepted} accepted steps, "
         f"{record['iterations']} solves ({record['seconds']:.2f} s)")  # fmt: skip
-    return found, record
-
-
-def alternating_candidates(base, z, v, box: Box, gamma: float, options: StateDependentOptions, seed: int,
-                           log=lambda message: None) -> tuple[list[StateDependentCandidate], dict[str, Any]]:  # fmt: skip
-    """Metric and field by turns, each step a convex problem, from the certified constant-metric base.
-
-    For a fixed field the condition is linear in the M_j, and for fixed M_j it is affine in the
-    A_k (:mod:`cdsp.learn.metric_sdp`). Each round: (1) the metric SDP re-centres the M_j for the
-    current field (largest uniform slack; the previous M_j are feasible, so it never fails where
-    the last field step succeeded); (2) the field step minimises the reproduction-aware
-    least-squares objective (:func:`corrective_samples`) subject to the condition with cushion
-    ``field_margin`` at the sample states, for those M_j. Pool states that violate the
-    condition after a step join the sample (worst-case exchange). Every field-metric pair is
-    verified on the dense grid (never seen by either step); all that pass are returned.
-
-    Why not the homotopy ``(1 - lambda) A_base + lambda A_ls`` alone: the base's LMIs are
-    active (slack ~ its margin), and on LASA the SDP slack fell about linearly with lambda
-    (Sharpc: -0.1 at lambda = 1/32); the field must move along directions the metric allows.
-
-    Returns:
-        (candidates that passed the dense check, stage record).
-    """
-    from cdsp.learn.metric_sdp import fit_field, fit_metric
-
-    started = _now()
-    mixture = base.mixture
-    weights = metric_mixture(mixture, options.metric_bandwidth)
-    zc, vc = corrective_samples(z, v, options, seed)
-    fixed, pool = training_states(z, box, options, seed)
-    sample, a = fixed, base.a
-    metrics = np.repeat(base.metric[None], mixture.n_components, axis=0)
-    metrics = metrics * (mixture.n_components * z.shape[1] / np.trace(metrics, axis1=1, axis2=2).sum())
-    record: dict[str, Any] = {"problem": "convex alternation", "base": base.label, "rounds": [], "status": "none",
-                              "iterations": 0}  # fmt: skip
-    found: list[StateDependentCandidate] = []
-    exchange = max(options.spare_points, 1)
-    for round_index in range(options.alternations):
-        if _now() - started > options.convex_seconds:
-            break
-        entry: dict[str, Any] = {"round": round_index}
-        sol = fit_metric(sample, pool, mixture, a, weights, gamma, margin=options.margin, rounds=options.sdp_rounds,
-                         exchange=exchange, min_eigenvalue=options.min_metric_eigenvalue,
-                         spread_cap=options.slack_cap)  # fmt: skip
-        record["iterations"] += sol["solves"]
-        entry.update(sdp_slack=sol["slack"], sdp_status=sol.get("status"))
-        if sol["metrics"] is not None and sol["slack"] >= options.margin:
-            metrics, sample = sol["metrics"], sol["sample"]
-        a_new, status, seconds = fit_field(zc, vc, sample, mixture, weights, metrics, gamma, a,
-                                           margin=options.field_margin, ridge=options.field_ridge)  # fmt: skip
-        entry.update(field_status=status, field_seconds=seconds)
-        if a_new is None:
-            record["rounds"].append(entry)
-            break
-        a = a_new
-        eig = pointwise_max_eigenvalues(pool, mixture, a, weights, metrics, gamma)
-        entry["pool_max_eig"] = float(eig.max())
-        if eig.max() > -0.5 * options.margin:
-            sample = np.vstack([sample, pool[np.argsort(eig)[::-1][:exchange]]])
-        check = certificate(mixture, a, weights, metrics, gamma, box, options)
-        entry["margin"] = check["margin"]
-        entry["passed"] = bool(check["margin"] < 0)
-        if entry["passed"]:
-            found.append(StateDependentCandidate(f"convex round {round_index} from {base.label}", mixture, a, weights,
-                                                 metrics, check, status, record["iterations"], _now() - started))  # fmt: skip
-        record["rounds"].append(entry)
-    record["status"] = "certified" if found else "none certified"
-    record["seconds"] = _now() - started
-    log(f"convex alternation from {base.label}: {len(found)} of {len(record['rounds'])} rounds certified "
-        f"({record['seconds']:.2f} s)")  # fmt: skip
-    return found, record
-
-
-def homotopy_candidates(base, z, v, box: Box, gamma: float, options: StateDependentOptions, seed: int,
-                        log=lambda message: None) -> tuple[list[StateDependentCandidate], dict[str, Any]]:  # fmt: skip
-    """Field first, metric second, along the homotopy from the certified field to the least-squares one.
-
-    ``A(lambda) = (1 - lambda) A_base + lambda A_ls`` (:func:`reproduction_field`); lambda = 0 is
-    certified by the base's constant metric. For a fixed field the metric is a convex problem
-    (:func:`cdsp.learn.metric_sdp.fit_metric`). lambda = 1 is tried first, then lambda is bisected
-    between the largest certified and the smallest refused value (``homotopy_steps`` times).
-    Each metric that the SDP finds is verified on the dense grid (:func:`certificate`), which
-    neither the SDP nor its exchange pool saw; every verified one is returned, so the caller's
-    selection (least reproduction error) decides.
-
-    Returns:
-        (candidates that passed the dense check, stage record).
-    """
-    from cdsp.learn.metric_sdp import fit_metric
-
-    started = _now()
-    weights = metric_mixture(base.mixture, options.metric_bandwidth)
-    a_ls = reproduction_field(base.mixture, base.a, z, v, options, seed)
-    fixed, pool = training_states(z, box, options, seed)
-    record: dict[str, Any] = {"problem": "metric SDP homotopy", "base": base.label, "attempts": [], "status": "none",
-                              "iterations": 0}  # fmt: skip
-    found: list[StateDependentCandidate] = []
-
-    def attempt(lam: float) -> bool:
-        a = (1 - lam) * base.a + lam * a_ls
-        sol = fit_metric(fixed, pool, base.mixture, a, weights, gamma, margin=options.margin,
-                         rounds=options.sdp_rounds, exchange=max(options.spare_points, 1),
-                         min_eigenvalue=options.min_metric_eigenvalue)  # fmt: skip
-        entry = {"lambda": lam, "sdp_slack": sol["slack"], "pool_max_eig": sol["pool_max_eig"], "solves": sol["solves"],
-                 "sdp_seconds": sol["seconds"], "sdp_status": sol.get("status")}  # fmt: skip
-        record["iterations"] += sol["solves"]
-        passed = False
-        if sol["metrics"] is not None and sol["slack"] >= options.margin:
-            check = certificate(base.mixture, a, weights, sol["metrics"], gamma, box, options)
-            entry["margin"] = check["margin"]
-            passed = check["margin"] < 0
-            if passed:
-                found.append(StateDependentCandidate(f"homotopy lambda={lam:.4g} from {base.label}", base.mixture, a,
-                                                     weights, sol["metrics"], check, str(sol.get("status")),
-                                                     sol["solves"], sol["seconds"]))  # fmt: skip
-        entry["passed"] = passed
-        record["attempts"].append(entry)
-        return passed
-
-    if not attempt(1.0):
-        low, high = 0.0, 1.0
-        for _ in range(options.homotopy_steps):
-            mid = 0.5 * (low + high)
-            if attempt(mid):
-                low = mid
-            else:
-                high = mid
-    record["largest_lambda"] = max((e["lambda"] for e in record["attempts"] if e["passed"]), default=0.0)
-    record["status"] = "certified" if found else "none certified"
-    record["seconds"] = _now() - started
-    log(f"homotopy from {base.label}: largest certified lambda {record['largest_lambda']:.3g} "
-        f"({len(record['attempts'])} SDPs + checks, {record['seconds']:.2f} s)")  # fmt: skip
     return found, record
 
 

@@ -37,50 +37,23 @@ def test_operators_reproduce_the_condition_matrices(dim):
     np.testing.assert_allclose(constant + np.einsum("c,ncij->nij", a.ravel(), linear), expected, atol=1e-12)
 
 
-def test_metric_sdp_certifies_a_contracting_field_and_not_an_expanding_one():
-    """A stable field gets M_j (normalised, >= eps I) meeting the condition; A_k = +I gets negative slack."""
-    rng = np.random.default_rng(2)
-    mixture = _mixture(rng)
-    a = np.array([-2.0 * np.eye(2) + s * np.array([[0.0, 1.0], [-1.0, 0.0]]) for s in range(3)])
-    z = rng.normal(size=(200, 2))
-    sol = metric_sdp.solve_metric_sdp(metric_sdp.condition_operator(z, mixture, a, mixture, 1.0), 3, 2, 0.05)
-    assert sol.slack > 0.5
-    assert np.trace(sol.metrics, axis1=1, axis2=2).sum() == pytest.approx(6.0, rel=1e-6)
-    assert np.linalg.eigvalsh(sol.metrics).min() >= 0.05 - 1e-6
-    assert pointwise_max_eigenvalues(z, mixture, a, mixture, sol.metrics, 1.0).max() <= -sol.slack + 1e-6
-    bad = metric_sdp.solve_metric_sdp(metric_sdp.condition_operator(z, mixture, np.repeat(np.eye(2)[None], 3, 0),
-                                                                    mixture, 1.0), 3, 2)  # fmt: skip
-    assert bad.slack < 0
-
-
-def test_spread_objective_keeps_the_floor_and_every_state_inside():
-    """Mean-slack metric: every state at least at the floor (with the per-state slack reported as the least)."""
-    rng = np.random.default_rng(3)
-    mixture = _mixture(rng)
-    a = np.array([-1.5 * np.eye(2) + s * np.array([[0.0, 0.7], [-0.7, 0.0]]) for s in range(3)])
-    z = rng.normal(size=(150, 2))
-    op = metric_sdp.condition_operator(z, mixture, a, mixture, 1.0)
-    sol = metric_sdp.solve_metric_sdp(op, 3, 2, spread=(0.01, 0.5))
-    assert 0.01 - 1e-6 <= sol.slack <= 0.5 + 1e-6
-    assert pointwise_max_eigenvalues(z, mixture, a, mixture, sol.metrics, 1.0).max() <= -0.01 + 1e-6
-
-
-def test_field_step_meets_the_condition_the_unconstrained_fit_violates():
-    """Least squares towards an expanding field: the constrained A_k meet Q <= -margin I at the states."""
+def test_joint_step_moves_towards_the_data_within_the_condition():
+    """From a contracting pair towards an expanding least-squares target: the step moves A_k
+    towards the data, yet (small step) the exact condition still holds at the sample states."""
     rng = np.random.default_rng(4)
     mixture = _mixture(rng)
     z_fit = rng.normal(size=(300, 2))
     v_fit = 0.5 * z_fit  # the best unconstrained field is expanding: A_k = 0.5 I
-    metrics = np.repeat(np.eye(2)[None], 3, axis=0)
     states = rng.normal(size=(120, 2))
     a0 = np.repeat(-np.eye(2)[None], 3, axis=0)
-    free = state_dependent.reproduction_field(mixture, a0, z_fit, v_fit,
-                                              state_dependent.StateDependentOptions(correction_spread=0.0), 0)  # fmt: skip
-    assert pointwise_max_eigenvalues(states, mixture, free, mixture, metrics, 1.0).max() > 0
-    a, status, _ = metric_sdp.fit_field(z_fit, v_fit, states, mixture, mixture, metrics, 1.0, a0, margin=0.05,
-                                        ridge=1e-6)  # fmt: skip
-    assert "Solved" in status
-    assert pointwise_max_eigenvalues(states, mixture, a, mixture, metrics, 1.0).max() <= -0.05 + 1e-6
+    metrics0 = np.repeat(np.eye(2)[None], 3, axis=0)
+    terms = metric_sdp.least_squares_terms(z_fit, v_fit, mixture)
+    a, metrics, status, _ = metric_sdp.joint_step(terms, states, mixture, mixture, a0, metrics0, 1.0, margin=0.05,
+                                                 step_weight=1.0, min_eigenvalue=1e-2)  # fmt: skip
+    assert a is not None and "Solved" in status
+    assert np.trace(a, axis1=1, axis2=2).mean() > np.trace(a0, axis1=1, axis2=2).mean()  # moved towards 0.5 I
+    assert pointwise_max_eigenvalues(states, mixture, a, mixture, metrics, 1.0).max() < 0
+    assert np.linalg.eigvalsh(metrics).min() >= 1e-2 - 1e-8
 
 
 def test_convex_fit_is_certified_on_the_grid_and_never_worse(spiral2d):
@@ -93,14 +66,6 @@ def test_convex_fit_is_certified_on_the_grid_and_never_worse(spiral2d):
     constant = cdsp.fit(spiral2d, method="cdsp-sd", sd_options={**SD_CONVEX, "alternations": 0}, **FAST)
     assert constant.info["selected"].endswith("(constant M)")
     assert p.info["reproduction_sea_scaled"] <= constant.info["reproduction_sea_scaled"] + 1e-12
-
-
-def test_alternating_scheme_runs_and_is_verified(spiral2d):
-    """The alternating scheme (metric SDP, then field step) records its rounds and their grid margins."""
-    p = cdsp.fit(spiral2d, method="cdsp-sd", sd_options={**SD_CONVEX, "scheme": "alternating"}, **FAST)
-    (stage,) = [s for s in p.info["stages"] if s["problem"] == "convex alternation"]
-    assert stage["rounds"] and all("margin" in r for r in stage["rounds"])
-    assert p.certified_margin < 0
 
 
 def test_a_convex_step_failing_the_check_is_refused(spiral2d, monkeypatch):
@@ -116,22 +81,6 @@ def test_a_convex_step_failing_the_check_is_refused(spiral2d, monkeypatch):
     (stage,) = [s for s in p.info["stages"] if s["problem"] == "convex sequential"]
     assert stage["rounds"] and not any(r.get("accepted") for r in stage["rounds"])
     assert p.info["selected"].endswith("(constant M)") and p.certified_margin < 0
-
-
-def test_bad_scheme_is_refused(spiral2d):
-    """An unknown scheme name gets a ParameterError naming the option."""
-    with pytest.raises(cdsp.exceptions.ParameterError, match="scheme"):
-        cdsp.fit(spiral2d, method="cdsp-sd", sd_options={"scheme": "bogus"}, **FAST)
-
-
-def test_homotopy_candidates_are_verified(spiral2d):
-    """The (off by default) homotopy records each lambda tried; every returned candidate passed the grid check."""
-    p = cdsp.fit(spiral2d, method="cdsp-sd", sd_options={**SD_CONVEX, "alternations": 0, "homotopy": True,
-                                                          "homotopy_steps": 2}, **FAST)  # fmt: skip
-    (stage,) = [s for s in p.info["stages"] if s["problem"] == "metric SDP homotopy"]
-    assert [e["lambda"] for e in stage["attempts"]][0] == 1.0 and len(stage["attempts"]) in (1, 3)
-    assert all(e["margin"] < 0 for e in stage["attempts"] if e["passed"])
-    assert p.certified_margin < 0
 
 
 def test_background_component_keeps_the_constant_certificate():
