@@ -14,14 +14,11 @@ writes ``results.json`` (atomically), ``grid_<method>.png`` and ``metrics.png``.
 
 from __future__ import annotations
 
-import concurrent.futures
 import dataclasses
 import datetime
-import multiprocessing
 import os
 import platform
 import statistics
-import sys
 import time
 import warnings
 from collections.abc import Mapping, Sequence
@@ -38,7 +35,6 @@ from cdsp.bench.evaluation import (
     evaluate_region_starts,
 )
 from cdsp.bench.figures import DistancePanel, MotionPanel, bounding_box, sample_field
-from cdsp.bench.runner import init_worker, single_blas_thread, single_threaded_children
 from cdsp.datasets.lasa import LASA_SHAPES, load_lasa
 from cdsp.demonstration import Demonstration
 from cdsp.exceptions import CdspError, DemonstrationError, RegionWarning
@@ -421,43 +417,16 @@ def _run_tasks(
     jobs: int,
     progress: bool,
 ) -> dict[tuple[str, str], TaskResult]:
-    from tqdm import tqdm
+    from cdsp.bench.runner import run_tasks
 
-    finished: dict[tuple[str, str], TaskResult] = {}
-    bar = tqdm(
-        total=len(tasks), desc=f"lasa/{protocol}", unit="task", file=sys.stderr,
-        disable=not progress, dynamic_ncols=True,
+    results = run_tasks(
+        _guarded_task, [(shape, method, protocol, fit_options) for shape, method in tasks], jobs=jobs,
+        progress=progress, desc=f"lasa/{protocol}", describe=lambda result: format_task_line(result.record),
     )  # fmt: skip
-
-    def done(task: tuple[str, str], result: TaskResult) -> None:
-        finished[task] = result
-        if progress:
-            bar.write(format_task_line(result.record), file=sys.stderr)
-        bar.update(1)
-
-    with bar:
-        if jobs == 1:
-            with single_blas_thread():
-                for task in tasks:
-                    done(task, _guarded_task(*task, protocol, fit_options))
-        else:
-            with single_threaded_children(), concurrent.futures.ProcessPoolExecutor(
-                max_workers=jobs,
-                mp_context=multiprocessing.get_context("spawn"),
-                initializer=init_worker,
-            ) as pool:
-                futures = {
-                    pool.submit(_guarded_task, *task, protocol, fit_options): task
-                    for task in tasks
-                }
-                try:
-                    for future in concurrent.futures.as_completed(futures):
-                        done(futures[future], future.result())
-                except BaseException:
-                    for future in futures:
-                        future.cancel()
-                    raise
-    return finished
+    for result in results:  # _guarded_task records its own failures; anything else is a bug
+        if isinstance(result, BaseException):
+            raise result
+    return dict(zip(tasks, results))
 
 
 def _guarded_task(
