@@ -251,7 +251,7 @@ class OrientationPrimitive:
         single = q.ndim == 1
         goal = self._goal
         e = np.atleast_2d(quat.to_rotation_vector(quat.multiply(quat.conjugate(goal), q)))
-        es, goals = [e], [goal]
+        es, goals, edots = [e], [goal], []
         i = 0
         while i < steps:
             if i in changes or i in kicks:
@@ -265,7 +265,9 @@ class OrientationPrimitive:
                 es[-1] = e
             if until_converged and i > last_event and np.linalg.norm(e, axis=1).max() <= tol:
                 break
-            e = e + dt * self._field.velocity(e)
+            edot = self._field.velocity(e)
+            edots.append(edot)  # kept for the angular velocities: the field is evaluated once per state
+            e = e + dt * edot
             if not np.all(np.isfinite(e)):
                 break
             es.append(e)
@@ -276,11 +278,12 @@ class OrientationPrimitive:
         q_all = quat.multiply(goal_all[:, None, :], quat.exp(0.5 * e_all))
         q_all /= np.linalg.norm(q_all, axis=-1, keepdims=True)
         # q = q* exp(e/2) may change sign where the goal changes: keep each path continuous.
-        flips = np.einsum("mpi,mpi->mp", q_all[1:], q_all[:-1]) < 0.0
-        signs = np.concatenate([np.ones((1, q_all.shape[1])), np.where(np.cumsum(flips, axis=0) % 2 == 1, -1.0, 1.0)])
-        q_all *= signs[..., None]
+        q_all = quat.make_continuous(q_all)
         with np.errstate(over="ignore", invalid="ignore"):  # an uncertified (gmr) field may diverge
-            omega = np.stack([self._omega(e_i, g) for e_i, g in zip(e_all, goal_all)])
+            if len(edots) < len(es):
+                edots.append(self._field.velocity(es[-1]) if np.all(np.isfinite(es[-1])) else np.full_like(es[-1], np.nan))
+            spatial = np.einsum("mpij,mpj->mpi", left_jacobian(e_all), np.array(edots))
+            omega = np.einsum("mij,mpj->mpi", quat.to_matrix(goal_all), spatial)
         final = quat.distance(q_all[-1], goal_all[-1][None, :])
         converged = bool(np.all(np.isfinite(e_all[-1])) and np.max(final) <= tol)
         return OrientationRollout(

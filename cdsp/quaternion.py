@@ -174,19 +174,23 @@ def distance(q1: Any, q2: Any) -> np.ndarray | float:
 
 
 def make_continuous(q: Any) -> np.ndarray:
-    """Flip signs along a sequence (n, 4) so that consecutive quaternions have ``<q_i, q_i+1> >= 0``.
+    """Flip signs along a sequence so that consecutive quaternions have ``<q_i, q_i+1> >= 0``.
 
     Demonstrations must be sign-continuous before learning: a recorder may return ``-q``
     for the same rotation at any sample.
+
+    Args:
+        q: shape (n, 4), or (n, ..., 4) for several sequences side by side (along axis 0).
     """
     q = _array(q, 4, "quaternions")
-    if q.ndim != 2:
+    if q.ndim < 2:
         raise QuaternionError(f"expected a sequence of shape (n, 4), got {q.shape}")
     if len(q) < 2:
         return q.copy()
-    flips = np.einsum("ij,ij->i", q[1:], q[:-1]) < 0.0
-    signs = np.concatenate([[1.0], np.where(np.cumsum(flips) % 2 == 1, -1.0, 1.0)])
-    return q * signs[:, None]
+    flips = np.sum(q[1:] * q[:-1], axis=-1) < 0.0
+    signs = np.where(np.cumsum(flips, axis=0) % 2 == 1, -1.0, 1.0)
+    signs = np.concatenate([np.ones((1,) + signs.shape[1:]), signs])
+    return q * signs[..., None]
 
 
 def check_unit(q: Any, name: str = "quaternion", *, tol: float = UNIT_TOL, normalize: bool = False) -> np.ndarray:

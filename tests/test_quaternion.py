@@ -129,3 +129,13 @@ def test_check_unit_normalises_on_request():
     np.testing.assert_array_equal(q, [1.0, 0, 0, 0])
     with pytest.raises(QuaternionError, match="row 1"):
         quat.check_unit([[1.0, 0, 0, 0], [0.5, 0, 0, 0]])
+
+
+def test_make_continuous_handles_sequences_side_by_side():
+    q = quat.exp(np.linspace(0, 1, 30)[:, None, None] * np.array([[0.3, -0.2, 0.5], [0.1, 0.4, -0.2]]))
+    flipped = q * np.where(np.arange(30) % 4 == 1, -1.0, 1.0)[:, None, None]
+    fixed = quat.make_continuous(flipped)
+    assert fixed.shape == (30, 2, 4)
+    assert np.all(np.sum(fixed[1:] * fixed[:-1], axis=-1) > 0)
+    for j in range(2):
+        np.testing.assert_array_equal(fixed[:, j], quat.make_continuous(flipped[:, j]))
