@@ -147,26 +147,35 @@ def plot_motion_grid(
     Returns:
         The path written.
     """
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    n = max(len(panels), 1)
-    columns = min(max_columns, n)
-    rows = math.ceil(n / columns)
     title_height = 0.12 + 0.16 * (title.count("\n") + 1) if title else 0.0  # [inch]
-    height = 2.3 * rows + title_height
-    fig = Figure(figsize=(max(2.3 * columns, 4.0), height), dpi=DPI)
-    FigureCanvasAgg(fig)
-    axes = fig.subplots(rows, columns, squeeze=False)
-    for ax in axes.ravel()[len(panels):]:
-        ax.set_axis_off()
-    for ax, panel in zip(axes.ravel(), panels):
+    fig, axes, top = _panel_grid(len(panels), max_columns, 2.3, 2.3, title_height)
+    for ax, panel in zip(axes, panels):
         _draw_panel(ax, panel)
     if title:
         fig.suptitle(title, fontsize=8, y=0.995, va="top")
-    top = 1.0 - title_height / height
     fig.tight_layout(pad=0.4, h_pad=0.6, w_pad=0.4, rect=(0.0, 0.0, 1.0, top))
     return _save(fig, path)
+
+
+def _panel_grid(n_panels: int, max_columns: int, width: float, height: float, title_height: float):
+    """An Agg figure with a grid of ``n_panels`` axes (spare ones hidden) [inches per panel].
+
+    Returns:
+        (figure, the used axes in reading order, the top of the panels as a figure fraction).
+    """
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    n = max(n_panels, 1)
+    columns = min(max_columns, n)
+    rows = math.ceil(n / columns)
+    total_height = height * rows + title_height
+    fig = Figure(figsize=(max(width * columns, 4.0), total_height), dpi=DPI)
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(rows, columns, squeeze=False).ravel()
+    for ax in axes[n_panels:]:
+        ax.set_axis_off()
+    return fig, axes[:n_panels], 1.0 - title_height / total_height
 
 
 def plot_metric_bars(summary: Mapping[str, Mapping[str, Any]], path: str | os.PathLike) -> Path:
@@ -233,20 +242,9 @@ def plot_distance_grid(
     Returns:
         The path written.
     """
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    n = max(len(panels), 1)
-    columns = min(max_columns, n)
-    rows = math.ceil(n / columns)
-    title_height = 0.35 if title else 0.0  # [inch]
-    height = 2.0 * rows + title_height
-    fig = Figure(figsize=(max(2.4 * columns, 4.0), height), dpi=DPI)
-    FigureCanvasAgg(fig)
-    axes = fig.subplots(rows, columns, squeeze=False)
-    for ax in axes.ravel()[len(panels):]:
-        ax.set_axis_off()
-    for ax, panel in zip(axes.ravel(), panels):
+    title_height = 0.12 + 0.16 * (title.count("\n") + 1) if title else 0.0  # [inch]
+    fig, axes, top = _panel_grid(len(panels), max_columns, 2.4, 2.0, title_height)
+    for ax, panel in zip(axes, panels):
         for t, euclid, general in zip(panel.t, panel.euclidean, panel.generalised):
             ax.plot(t, euclid / max(euclid[0], 1e-300), color="0.55", linewidth=0.7)
             ax.plot(t, general / max(general[0], 1e-300), color="C0", linewidth=0.8)
@@ -256,7 +254,7 @@ def plot_distance_grid(
         ax.set_xlabel("t [s]", fontsize=5, labelpad=1)
     if title:
         fig.suptitle(title, fontsize=7, y=0.995, va="top")
-    fig.tight_layout(pad=0.4, h_pad=0.5, w_pad=0.4, rect=(0.0, 0.0, 1.0, 1.0 - title_height / height))
+    fig.tight_layout(pad=0.4, h_pad=0.5, w_pad=0.4, rect=(0.0, 0.0, 1.0, top))
     return _save(fig, path)
 
 

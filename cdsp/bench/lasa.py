@@ -477,7 +477,7 @@ def _write_figures(
         if any(d is not None for d in distances):
             plot_distance_grid(
                 [d for d in distances if d is not None], out / f"distance_{method}.png",
-                title=f"LASA, {method}: squared distance to the goal along the demonstrations, "
+                title=f"LASA, {method}: squared distance to the goal along the demonstrations,\n"
                 "Euclidean (grey) and generalised V = e^T M(x) e (blue), each over its start value",
             )  # fmt: skip
 
