@@ -11,7 +11,8 @@ from typing import Any
 import numpy as np
 from dtw import dtw, symmetric1
 
-from cdsp.exceptions import MetricInputError
+from cdsp import quaternion as quat
+from cdsp.exceptions import MetricInputError, QuaternionError
 
 
 def _as_array(name: str, value: Any) -> np.ndarray:
@@ -151,6 +152,37 @@ def dtw_distance(a: np.ndarray, b: np.ndarray, step: int = 10) -> float:
         a[::step], b[::step], dist_method="euclidean", step_pattern=symmetric1, distance_only=True
     )
     return float(alignment.distance)
+
+
+def orientation_path_error(q_a: Any, q_b: Any) -> float:
+    """Mean angle between two quaternion sequences after dynamic time warping [rad].
+
+    The time-aligned log quaternion error (``shared/DESIGN.md`` section 3) counts timing:
+    a reproduction that turns along the demonstrated path but early or late is charged for
+    it. This error aligns the two sequences first, with the same DTW as
+    :func:`dtw_distance` (``symmetric1``, both ends matched) on the local cost
+    ``2 |log(q_a conj(q_b))|``, and returns the mean local cost along the warping path:
+    how far apart the two paths of orientations are, whatever their timing. It is never
+    larger than the time-aligned error of two sequences of the same length.
+
+    Args:
+        q_a: unit quaternions (w, x, y, z), shape (n, 4).
+        q_b: unit quaternions, shape (m, 4); the lengths may differ.
+
+    Raises:
+        MetricInputError: wrong shapes, NaN or inf, or quaternions that are not unit.
+    """
+    sequences = []
+    for name, value in (("q_a", q_a), ("q_b", q_b)):
+        q = _as_trajectory(name, value, dims=(4,))
+        try:
+            sequences.append(quat.check_unit(q))
+        except QuaternionError as error:
+            raise MetricInputError(f"{name}: {error}", argument=name) from error
+    a, b = sequences
+    cost = quat.distance(a[:, None, :], b[None, :, :])
+    alignment = dtw(cost, step_pattern=symmetric1)
+    return float(alignment.distance / len(alignment.index1))
 
 
 def final_distance(x: np.ndarray, goal: np.ndarray) -> float:

@@ -9,7 +9,14 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
 from cdsp.exceptions import MetricInputError
-from cdsp.metrics import dtw_distance, final_distance, swept_error_area, velocity_rmse
+from cdsp import quaternion as quat
+from cdsp.metrics import (
+    dtw_distance,
+    final_distance,
+    orientation_path_error,
+    swept_error_area,
+    velocity_rmse,
+)
 
 coordinates = st.floats(-100.0, 100.0, allow_nan=False)
 
@@ -185,6 +192,34 @@ def test_final_distance_uses_the_last_sample():
 def test_final_distance_of_one_point():
     """A single position (d,) is measured directly."""
     assert final_distance(np.array([0.0, 3.0, 4.0]), np.zeros(3)) == pytest.approx(5.0)
+
+
+def _turn(angles, axis=(0.0, 0.0, 1.0)):
+    return quat.from_rotation_vector(np.outer(angles, axis))
+
+
+def test_orientation_path_error_ignores_timing_but_not_the_path():
+    """The same turn on another time law has (almost) no path error, unlike the time-aligned error."""
+    tau = np.linspace(0.0, 1.0, 200)
+    uniform, late = _turn(tau), _turn(tau**3)
+    assert orientation_path_error(uniform, late) < 0.01
+    assert np.mean(quat.distance(uniform, late)) > 0.2
+    tilted = quat.multiply(quat.from_rotation_vector([0.1, 0.0, 0.0]), late)
+    assert orientation_path_error(uniform, tilted) == pytest.approx(0.1, abs=0.01)
+
+
+def test_orientation_path_error_is_symmetric_and_allows_different_lengths():
+    a, b = _turn(np.linspace(0.0, 1.0, 50)), _turn(np.linspace(0.0, 0.8, 80) ** 2, axis=(0.6, 0.0, 0.8))
+    assert orientation_path_error(a, b) == pytest.approx(orientation_path_error(b, a))
+    assert orientation_path_error(a, -a) == 0.0  # q and -q are the same rotation
+
+
+def test_orientation_path_error_refuses_non_unit_quaternions():
+    with pytest.raises(MetricInputError, match="q_b") as info:
+        orientation_path_error(_turn([0.0, 0.5]), 2.0 * _turn([0.0, 0.5]))
+    assert info.value.argument == "q_b"
+    with pytest.raises(MetricInputError, match=r"d in \(4,\)"):
+        orientation_path_error(np.zeros((3, 3)), _turn([0.0]))
 
 
 # --- input errors -------------------------------------------------------------------------

@@ -14,6 +14,10 @@ mean log quaternion error ``2 |log(q1 conj(q2))|`` over the time-aligned samples
 orientation error (cdsp: run until converged, and how long that took relative to the
 motion's duration; the DMP: after three times the duration), the largest ``| |q| - 1 |``,
 and the fit time. cdsp is also run from 100 random orientations until it converges.
+
+The time-aligned error counts timing as well as the path. To tell the two apart, every
+reproduction is also scored by :func:`cdsp.metrics.orientation_path_error` (the mean angle
+after dynamic time warping): the "path" errors.
 """
 
 from __future__ import annotations
@@ -30,6 +34,7 @@ from typing import Any
 import numpy as np
 
 from cdsp import quaternion as quat
+from cdsp.metrics import orientation_path_error
 
 METHODS = ("cdsp", "dmp")
 N_PERTURBED = 20
@@ -99,21 +104,23 @@ def run_task(index: int, method: str, fit_options: dict[str, Any]) -> dict[str, 
     else:
         raise ValueError(f"expected a method from {METHODS}, got {method!r}")
 
-    demo_err, demo_final, norm_err, settle, first = [], [], [], [], None
+    demo_err, demo_path, demo_final, norm_err, settle, first = [], [], [], [], [], None
     for demo in demos:
         n, dt = demo.n_samples, demo.mean_dt
         q = reproduce(demo.start_quaternion, dt, n)
         demo_err.append(float(np.mean(quat.distance(q, demo.quaternion))))
+        demo_path.append(orientation_path_error(q, demo.quaternion))
         angle, seconds = final(demo.start_quaternion, dt, n)
         demo_final.append(angle)
         settle.append(seconds / demo.duration)
         norm_err.append(float(np.max(np.abs(np.linalg.norm(q, axis=1) - 1.0))))
         if first is None:
             first = q
-    pert_err, pert_final = [], []
+    pert_err, pert_path, pert_final = [], [], []
     for q0 in starts:
         q = reproduce(q0, dt_mean, n_mean)
         pert_err.append(float(np.mean(quat.distance(q, q_mean))))
+        pert_path.append(orientation_path_error(q, q_mean))
         angle, seconds = final(q0, dt_mean, n_mean)
         pert_final.append(angle)
         settle.append(seconds / float(t_mean[-1]))
@@ -133,6 +140,8 @@ def run_task(index: int, method: str, fit_options: dict[str, Any]) -> dict[str, 
         "demo_err": float(np.mean(demo_err)),
         "demo_final_max": float(np.max(demo_final)),
         "perturbed_err": float(np.mean(pert_err)),
+        "demo_path_err": float(np.mean(demo_path)),
+        "perturbed_path_err": float(np.mean(pert_path)),
         "perturbed_final_max": float(np.max(pert_final)),
         "unit_norm_err_max": float(np.max(norm_err)),
         "settle_max": float(np.max(settle)),
@@ -156,6 +165,8 @@ def summarize(records: Sequence[dict[str, Any]]) -> dict[str, Any]:
             "n_motions": len(rows),
             "demo_err_mean": float(np.mean([r["demo_err"] for r in rows])),
             "perturbed_err_mean": float(np.mean([r["perturbed_err"] for r in rows])),
+            "demo_path_err_mean": float(np.mean([r["demo_path_err"] for r in rows])),
+            "perturbed_path_err_mean": float(np.mean([r["perturbed_path_err"] for r in rows])),
             "demo_final_max": float(np.max([r["demo_final_max"] for r in rows])),
             "perturbed_final_max": float(np.max([r["perturbed_final_max"] for r in rows])),
             "unit_norm_err_max": float(np.max([r["unit_norm_err_max"] for r in rows])),
@@ -169,6 +180,8 @@ def summarize(records: Sequence[dict[str, Any]]) -> dict[str, Any]:
         summary["ratios_cdsp_over_dmp"] = {
             "demo_err": c["demo_err_mean"] / d["demo_err_mean"],
             "perturbed_err": c["perturbed_err_mean"] / d["perturbed_err_mean"],
+            "demo_path_err": c["demo_path_err_mean"] / d["demo_path_err_mean"],
+            "perturbed_path_err": c["perturbed_path_err_mean"] / d["perturbed_path_err_mean"],
             "fit_s_median": c["fit_s_median"] / d["fit_s_median"],
         }
     return summary
@@ -176,18 +189,22 @@ def summarize(records: Sequence[dict[str, Any]]) -> dict[str, Any]:
 
 def format_table(summary: dict[str, Any]) -> str:
     """A plain-text table of the summary."""
-    lines = ["method  demo err [rad]  perturbed err [rad]  final max [rad]  |q|-1 max  fit s (median)  converged"]
+    lines = ["errors [rad]: time-aligned (path after time warping)",
+             "method  demo err         perturbed err    final max  |q|-1 max  fit s (median)  converged"]
     for method in METHODS:
         if method in summary:
             s = summary[method]
             final = max(s["demo_final_max"], s["perturbed_final_max"])
             lines.append(
-                f"{method:<6}  {s['demo_err_mean']:14.4f}  {s['perturbed_err_mean']:19.4f}  {final:15.2e}  "
+                f"{method:<6}  {s['demo_err_mean']:.4f} ({s['demo_path_err_mean']:.4f})  "
+                f"{s['perturbed_err_mean']:.4f} ({s['perturbed_path_err_mean']:.4f})  {final:9.2e}  "
                 f"{s['unit_norm_err_max']:9.1e}  {s['fit_s_median']:14.3f}  {s['converged']}/{s['n_motions']}"
             )
     if "ratios_cdsp_over_dmp" in summary:
         r = summary["ratios_cdsp_over_dmp"]
-        lines.append(f"cdsp/dmp: demo err {r['demo_err']:.2f}x, perturbed err {r['perturbed_err']:.2f}x, fit time {r['fit_s_median']:.2f}x")
+        lines.append(f"cdsp/dmp: demo err {r['demo_err']:.2f}x (path {r['demo_path_err']:.2f}x), "
+                     f"perturbed err {r['perturbed_err']:.2f}x (path {r['perturbed_path_err']:.2f}x), "
+                     f"fit time {r['fit_s_median']:.2f}x")
     return "\n".join(lines)
 
 
@@ -258,7 +275,7 @@ def run_orientation_benchmark(
             from cdsp.bench.pose_figures import plot_error_distributions, plot_quaternion_panels
 
             plot_quaternion_panels(figure_data, out / "quaternions.png")
-            plot_error_distributions(records, ("demo_err", "perturbed_err"), out / "errors.png")
+            plot_error_distributions(records, ("demo_err", "demo_path_err", "perturbed_err", "perturbed_path_err"), out / "errors.png")
     return document
 
 

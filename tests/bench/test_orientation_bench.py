@@ -51,11 +51,15 @@ def test_benchmark_writes_results_and_figures(tmp_path):
     for record in saved["results"]:
         assert record["unit_norm_err_max"] < 1e-12
         assert record["demo_final_max"] < 1e-3
+        # the path after time warping can only be closer than the time-aligned samples
+        assert 0.0 < record["demo_path_err"] <= record["demo_err"]
+        assert 0.0 < record["perturbed_path_err"] <= record["perturbed_err"]
     cdsp = next(r for r in saved["results"] if r["method"] == "cdsp")
     assert cdsp["random_converged"] == 100
     assert (tmp_path / "quaternions.png").stat().st_size > 10_000
     assert (tmp_path / "errors.png").stat().st_size > 5_000
     assert "cdsp/dmp" in format_table(document["summary"])
+    assert set(document["summary"]["ratios_cdsp_over_dmp"]) >= {"demo_path_err", "perturbed_path_err"}
 
 
 def test_bad_arguments_are_refused():
