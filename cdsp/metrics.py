@@ -1,4 +1,5 @@
-"""Reproduction metrics, defined exactly as in the benchmark anchors (shared/ANCHORS.md).
+"""Reproduction metrics, defined exactly as in the benchmark anchors (shared/ANCHORS.md),
+and one timing-free orientation error (:func:`orientation_path_error`).
 
 All functions take row-major trajectories, shape (n, d), and return a Python float in the
 units of the inputs (areas in units squared).
