@@ -6,6 +6,11 @@ machinery as positions (:func:`cdsp.fit` on 3-D "positions" ``e`` with goal ``0`
 reproduces ``q = q* exp(e / 2)``, which is unit by construction; contraction of ``f`` makes
 ``e -> 0``, i.e. ``q -> q*``, from every start. Changing the goal orientation only changes
 ``q*``: the learned field is kept, as for a position primitive.
+
+By default a fitted primitive also carries a :class:`~cdsp.time_law.TimeLaw`: rollouts then
+follow the demonstrations' timing along the field's paths (a bounded positive speed factor,
+which keeps the certificate at a lower rate while the law runs, and the field itself
+afterwards). :meth:`OrientationPrimitive.angular_velocity` is always the field itself.
 """
 
 from __future__ import annotations
@@ -23,6 +28,7 @@ from cdsp._arrays import readonly_copy
 from cdsp.demonstration import Demonstration
 from cdsp.exceptions import DemonstrationError, ParameterError, QuaternionError
 from cdsp.pose_demonstration import PoseDemonstration
+from cdsp.time_law import TimeLaw, fit_time_law, lyapunov
 
 #: Default convergence tolerance of :meth:`OrientationPrimitive.rollout` [rad].
 DEFAULT_TOL = 1e-4
@@ -72,9 +78,10 @@ class OrientationPrimitive:
             primitive with the same interface), in radians and seconds.
         goal: the goal orientation ``q*``, unit, (w, x, y, z).
         info: what produced the model (demonstrations, fit time, ...).
+        time_law: the demonstrations' timing for rollouts (None: the field's own speed).
     """
 
-    def __init__(self, field: Any, goal: Any, info: Mapping[str, Any] | None = None) -> None:
+    def __init__(self, field: Any, goal: Any, info: Mapping[str, Any] | None = None, time_law: TimeLaw | None = None) -> None:
         if getattr(field, "dim", None) != 3:
             raise ParameterError(f"an orientation field must be 3-D, got dim {getattr(field, 'dim', None)}")
         if np.any(np.asarray(field.goal) != 0.0):
@@ -87,6 +94,11 @@ class OrientationPrimitive:
         self._goal_tuple = tuple(float(value) for value in goal)
         self._goal_matrix = quat.to_matrix(goal).tolist()
         self._info = dict(info or {})
+        if time_law is not None:
+            if not isinstance(time_law, TimeLaw):
+                raise ParameterError(f"time_law must be a cdsp.time_law.TimeLaw, got {type(time_law).__name__}")
+            lyapunov(field, np.zeros((1, 3)))  # refuses a field without a constant metric
+        self._time_law = time_law
 
     # --- read-only views -------------------------------------------------------------
     @property
@@ -111,14 +123,23 @@ class OrientationPrimitive:
     def info(self) -> dict[str, Any]:
         return dict(self._info)
 
+    @property
+    def time_law(self) -> TimeLaw | None:
+        """The timing rollouts follow (None: the field's own speed)."""
+        return self._time_law
+
     def lmi_max_eig(self) -> float | None:
         """The field's certificate (negative: contracting); None for uncertified methods."""
         worst = getattr(self._field, "lmi_max_eig", None)
         return worst() if callable(worst) else None
 
     def with_goal(self, goal: Any) -> OrientationPrimitive:
-        """The same field around a new goal orientation."""
-        return OrientationPrimitive(self._field, goal, self._info)
+        """The same field (and time law) around a new goal orientation."""
+        return OrientationPrimitive(self._field, goal, self._info, self._time_law)
+
+    def without_time_law(self) -> OrientationPrimitive:
+        """The same primitive whose rollouts move at the field's own speed."""
+        return OrientationPrimitive(self._field, self._goal, self._info)
 
     # --- evaluation ------------------------------------------------------------------
     def _quaternions(self, q: Any, name: str) -> np.ndarray:
@@ -203,6 +224,21 @@ class OrientationPrimitive:
             r[2][0] * jx + r[2][1] * jy + r[2][2] * jz,
         ])  # fmt: skip
 
+    def _timed_step(self, e: np.ndarray, edot: np.ndarray, t: float, dt: float, v_start: np.ndarray, duration: float) -> tuple[np.ndarray, np.ndarray]:
+        """One step of ``rho f(e)``: the next states and the velocity ``rho f(e)`` at ``e``."""
+        metric = self._field.metric
+        v_now = np.einsum("ni,ij,nj->n", e, metric, e)
+        v_rate = 2.0 * np.einsum("ni,ij,nj->n", e, metric, edot)
+        rho = self._time_law.factor(t, v_now, v_start, v_rate, duration)[:, None]
+        # ceil(rho) Euler sub-steps for each start (its own count: a batch equals single rollouts)
+        n_sub = np.ceil(rho[:, 0]).astype(int)
+        step = (dt / n_sub)[:, None] * rho
+        nxt = e + step * edot
+        for k in range(1, int(n_sub.max())):
+            rows = n_sub > k
+            nxt[rows] = nxt[rows] + step[rows] * self._field.velocity(nxt[rows])
+        return nxt, rho * edot
+
     def rollout(
         self,
         q0: Any,
@@ -214,8 +250,12 @@ class OrientationPrimitive:
         max_steps: int = 200_000,
         goal_changes: Mapping[int, Any] | None = None,
         pushes: Mapping[int, Any] | None = None,
+        duration: float | None = None,
     ) -> OrientationRollout:
         """Reproduce from ``q0``: explicit Euler on ``e``, then ``q = q* exp(e/2)``.
+
+        With a :attr:`time_law`, the step is ``rho f(e)`` (split into ``ceil(rho)`` Euler
+        steps where ``rho > 1``) for the law's duration, then ``f(e)``.
 
         Args:
             q0: shape (4,), or (p, 4) for p starts rolled out together.
@@ -227,6 +267,8 @@ class OrientationPrimitive:
             goal_changes: {step: new goal quaternion}, in force from that step on.
             pushes: {step: world-frame rotation vector [rad]} applied to the orientation at
                 that step (a push).
+            duration: the time law's duration for this rollout [s] (default the
+                demonstrations' mean); ignored without a time law.
 
         Returns:
             The :class:`OrientationRollout`; every ``q`` is unit to machine precision.
@@ -247,10 +289,15 @@ class OrientationPrimitive:
         for step, value in kicks.items():
             if value.shape != (3,) or not np.all(np.isfinite(value)):
                 raise ParameterError(f"pushes[{step}] must be a finite rotation vector of shape (3,), got {value.shape}")
+        if duration is not None and not (np.isfinite(duration) and duration > 0):
+            raise ParameterError(f"duration must be a positive number of seconds, got {duration}")
         last_event = max((*changes, *kicks), default=-1)
         single = q.ndim == 1
         goal = self._goal
         e = np.atleast_2d(quat.to_rotation_vector(quat.multiply(quat.conjugate(goal), q)))
+        law = self._time_law
+        law_end = 0.0 if law is None else (law.duration if duration is None else float(duration))
+        v_start = lyapunov(self._field, e)[0] if law is not None else None
         es, goals, edots = [e], [goal], []
         i = 0
         while i < steps:
@@ -266,8 +313,11 @@ class OrientationPrimitive:
             if until_converged and i > last_event and np.linalg.norm(e, axis=1).max() <= tol:
                 break
             edot = self._field.velocity(e)
+            if i * dt < law_end:
+                e, edot = self._timed_step(e, edot, i * dt, dt, v_start, law_end)
+            else:
+                e = e + dt * edot
             edots.append(edot)  # kept for the angular velocities: the field is evaluated once per state
-            e = e + dt * edot
             if not np.all(np.isfinite(e)):
                 break
             es.append(e)
@@ -281,7 +331,10 @@ class OrientationPrimitive:
         q_all = quat.make_continuous(q_all)
         with np.errstate(over="ignore", invalid="ignore"):  # an uncertified (gmr) field may diverge
             if len(edots) < len(es):
-                edots.append(self._field.velocity(es[-1]) if np.all(np.isfinite(es[-1])) else np.full_like(es[-1], np.nan))
+                last = self._field.velocity(es[-1]) if np.all(np.isfinite(es[-1])) else np.full_like(es[-1], np.nan)
+                if (len(es) - 1) * dt < law_end and np.all(np.isfinite(last)):
+                    last = self._timed_step(es[-1], last, (len(es) - 1) * dt, dt, v_start, law_end)[1]
+                edots.append(last)
             spatial = np.einsum("mpij,mpj->mpi", left_jacobian(e_all), np.array(edots))
             omega = np.einsum("mij,mpj->mpi", quat.to_matrix(goal_all), spatial)
         final = quat.distance(q_all[-1], goal_all[-1][None, :])
@@ -300,7 +353,9 @@ class OrientationPrimitive:
         """JSON-able description; see :func:`cdsp.io.save` (kind ``"orientation"``)."""
         from cdsp.io import nested_to_dict, to_jsonable
 
-        return {"goal": self._goal.tolist(), "field": nested_to_dict(self._field), "info": to_jsonable(self._info, "info")}
+        law = None if self._time_law is None else self._time_law.to_dict()
+        return {"goal": self._goal.tolist(), "field": nested_to_dict(self._field), "info": to_jsonable(self._info, "info"),
+                "time_law": law}  # fmt: skip
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> OrientationPrimitive:
@@ -308,12 +363,15 @@ class OrientationPrimitive:
         from cdsp.io import nested_from_dict
 
         try:
-            return cls(nested_from_dict(data["field"]), np.asarray(data["goal"], dtype=np.float64), data.get("info"))
+            law = data.get("time_law")  # absent from files written before time laws
+            law = None if law is None else TimeLaw.from_dict(law)
+            return cls(nested_from_dict(data["field"]), np.asarray(data["goal"], dtype=np.float64), data.get("info"), law)
         except QuaternionError as exc:
             raise ValueError(str(exc)) from None
 
     def __repr__(self) -> str:
-        return f"OrientationPrimitive(goal={np.round(self._goal, 4).tolist()}, field={self._field!r})"
+        timing = "" if self._time_law is None else f", time_law=TimeLaw(duration={self._time_law.duration:.3g} s)"
+        return f"OrientationPrimitive(goal={np.round(self._goal, 4).tolist()}, field={self._field!r}{timing})"
 
 
 def tangent_demonstrations(demos: Sequence[PoseDemonstration], goals: np.ndarray) -> list[Demonstration]:
@@ -357,6 +415,7 @@ def fit_orientation(
     *,
     align_goals: bool = False,
     angle_tol: float = 1e-6,
+    timing: bool | None = None,
     verbose: bool = False,
     **fit_options: Any,
 ) -> OrientationPrimitive:
@@ -368,6 +427,9 @@ def fit_orientation(
             learned relative to its own final orientation (the same as rotating it, in the
             world frame, onto the mean final orientation, which becomes the model's goal).
         angle_tol: accepted spread of the final orientations [rad] without ``align_goals``.
+        timing: learn the demonstrations' time law for rollouts
+            (:mod:`cdsp.time_law`); None (default) does for the constant-metric methods
+            (``cdsp``, ``seds``) and not for the others; True with another method is an error.
         verbose: print the solver's output.
         **fit_options: passed to :func:`cdsp.fit` (method, n_components — default
             :data:`POSE_COMPONENTS` —, gamma, seed, ...).
@@ -390,7 +452,14 @@ def fit_orientation(
             "there is no orientation motion to learn; use cdsp.orientation.hold_orientation(goal) instead"
         )
     fit_options.setdefault("n_components", POSE_COMPONENTS)
-    field = fit(tangent_demonstrations(demos, goals), verbose=verbose, **fit_options)
+    method = fit_options.get("method", "cdsp")
+    if timing and method not in ("cdsp", "seds"):
+        raise ParameterError(f"timing needs a constant-metric method ('cdsp' or 'seds'), got method {method!r}")
+    tangent = tangent_demonstrations(demos, goals)
+    field = fit(tangent, verbose=verbose, **fit_options)
+    law = None
+    if timing or (timing is None and method in ("cdsp", "seds")):
+        law = fit_time_law(field, [d.x for d in tangent], [d.t for d in tangent])
     spread = float(np.max(quat.distance(goals, goal[None, :])))
     info = {
         "n_demonstrations": len(demos),
@@ -398,7 +467,7 @@ def fit_orientation(
         "goal_spread_rad": spread,
         "aligned_goals": bool(align_goals),
     }
-    return OrientationPrimitive(field, goal, info)
+    return OrientationPrimitive(field, goal, info, law)
 
 
 def hold_orientation(goal: Any, rate: float = 2.0) -> OrientationPrimitive:

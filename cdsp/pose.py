@@ -146,6 +146,7 @@ class PosePrimitive:
         max_steps: int = 200_000,
         goal_changes: Mapping[int, tuple[Any | None, Any | None]] | None = None,
         pushes: Mapping[int, tuple[Any | None, Any | None]] | None = None,
+        duration: float | None = None,
     ) -> PoseRollout:
         """Reproduce from a start pose on one clock.
 
@@ -161,6 +162,8 @@ class PosePrimitive:
             max_steps: cap for ``until_converged``.
             goal_changes: {step: (position or None, quaternion or None)}.
             pushes: {step: (displacement or None, world rotation vector or None)}.
+            duration: the orientation part's time law duration [s] (default the
+                demonstrations' mean); see :meth:`OrientationPrimitive.rollout`.
         """
         changes = dict(goal_changes or {})
         kicks = dict(pushes or {})
@@ -176,7 +179,7 @@ class PosePrimitive:
             pushes={k: v[0] for k, v in kicks.items() if v[0] is not None},
         )
         turned = self._orientation.rollout(
-            quaternion0, dt, n_steps, tol=angle_tol, **options,
+            quaternion0, dt, n_steps, tol=angle_tol, duration=duration, **options,
             goal_changes={k: v[1] for k, v in changes.items() if v[1] is not None},
             pushes={k: v[1] for k, v in kicks.items() if v[1] is not None},
         )
@@ -236,6 +239,7 @@ def fit_pose(
     align_goals: bool = False,
     angle_tol: float = 1e-6,
     hold_rate: float = 2.0,
+    timing: bool | None = None,
     verbose: bool = False,
     **fit_options: Any,
 ) -> PosePrimitive:
@@ -249,6 +253,8 @@ def fit_pose(
         angle_tol: accepted spread of the final orientations [rad] without ``align_goals``.
         hold_rate: when the demonstrations keep one orientation, the orientation part is
             :func:`~cdsp.orientation.hold_orientation` with this rate [1/s].
+        timing: the orientation part's time law (see :func:`fit_orientation`; default on
+            for constant-metric methods). The position part moves at its field's speed.
         verbose: print the solvers' output.
         **fit_options: passed to both fits (method, n_components — default
             :data:`~cdsp.orientation.POSE_COMPONENTS` —, gamma, seed, ...).
@@ -269,7 +275,8 @@ def fit_pose(
     else:
         # a region (cdsp-sd) is a box of positions: the orientation field lives in radians
         orientation_options = {k: v for k, v in fit_options.items() if k != "region"}
-        orientation = fit_orientation(demos, align_goals=align_goals, angle_tol=angle_tol, verbose=verbose, **orientation_options)
+        orientation = fit_orientation(demos, align_goals=align_goals, angle_tol=angle_tol, timing=timing,
+                                      verbose=verbose, **orientation_options)  # fmt: skip
     info = {
         "n_demonstrations": len(demos),
         "n_samples": int(sum(d.n_samples for d in demos)),

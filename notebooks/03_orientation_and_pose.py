@@ -159,6 +159,28 @@ print(f"mean orientation error {np.mean(errors):.3f} rad; the demonstrations dif
       f"by {pairwise:.3f} rad on average")
 assert np.mean(errors) < 2.0 * pairwise
 
+# %% [markdown]
+# The orientation part follows the demonstrations' **time law** (`model.orientation.time_law`,
+# see `cdsp.time_law`): a positive speed factor on the learned field that makes its Lyapunov
+# function decrease as it did along the demonstrations. It changes only the speed along the
+# field's paths, so the certificate holds at a lower rate while the law runs and unchanged
+# afterwards. Without it (`without_time_law()`) the field moves at its own speed, which a
+# first-order field cannot keep at zero where demonstrations start at rest: compare the
+# time-aligned errors of the two.
+
+# %%
+untimed = model.orientation.without_time_law()
+untimed_errors = []
+for demo in demos:
+    run = untimed.with_goal(demo.goal_quaternion).rollout(demo.start_quaternion, demo.mean_dt, demo.n_samples - 1)
+    untimed_errors.append(np.mean(quat.distance(run.q, demo.quaternion)))
+print(f"{model.orientation.time_law}\nmean orientation error with the time law {np.mean(errors):.3f} rad, "
+      f"at the field's own speed {np.mean(untimed_errors):.3f} rad")
+if DATA.is_file():  # recorded demonstrations start and end at rest
+    assert np.mean(errors) < 0.8 * np.mean(untimed_errors)
+else:  # the synthetic spirals are the field's own paths at full speed: the law has nothing to add
+    assert np.mean(errors) < 0.05  # (it averages their progress, so it costs a little there)
+
 # %%
 fig, axes = plt.subplots(1, 4, figsize=(15, 3.6), sharex=True)
 for i, (demo, run) in enumerate(zip(demos, runs)):

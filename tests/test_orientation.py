@@ -103,7 +103,10 @@ def test_reproductions_are_unit_and_converge_from_each_demonstration_start(primi
     assert np.max(np.abs(np.linalg.norm(run.q, axis=-1) - 1.0)) < 1e-12
     assert run.converged and run.final_angle <= GOAL_TOL
     assert np.all(quat.distance(run.q[-1], primitive.goal[None, :]) <= GOAL_TOL)
-    # The rollout's angular velocity is the primitive's at each reproduced orientation.
+    # Without the time law the rollout's angular velocity is the primitive's at each reproduced orientation.
+    field_only = primitive.without_time_law()
+    run = field_only.rollout(starts, pose_demos[0].mean_dt, until_converged=True, tol=GOAL_TOL)
+    assert run.converged and field_only.time_law is None
     np.testing.assert_allclose(run.angular_velocity[:, 1], primitive.angular_velocity(run.q[:, 1]), atol=1e-12)
 
 
@@ -143,7 +146,9 @@ def test_goal_change_mid_rollout_converges_to_the_new_goal(primitive, pose_demos
     assert steps[39] < 2 * steps[38] + 1e-9  # changing the goal does not rotate the body
     assert np.max(np.abs(np.linalg.norm(run.q, axis=-1) - 1.0)) < 1e-12
     moved = primitive.with_goal(new_goal)
-    np.testing.assert_allclose(run.angular_velocity[40:], moved.angular_velocity(run.q[40:]), atol=1e-12)
+    late = run.t >= primitive.time_law.duration  # the law has ended: the field itself
+    assert late.sum() > 10
+    np.testing.assert_allclose(run.angular_velocity[late], moved.angular_velocity(run.q[late]), atol=1e-12)
 
 
 def test_reproduced_quaternions_stay_sign_continuous_across_a_goal_change(primitive, pose_demos):

@@ -187,6 +187,7 @@ def test_velocities_are_the_fields_at_each_reproduced_pose(pose_primitive, pose_
     """
     demo = pose_demos[1]
     new_position = pose_primitive.goal_position + [0.0, 0.1, 0.0]
+    pose_primitive = PosePrimitive(pose_primitive.position, pose_primitive.orientation.without_time_law())
     run = pose_primitive.rollout(demo.start_position, demo.start_quaternion, 0.01, 60,
                                  pushes={20: ([0.05, 0.0, 0.0], [0.0, 0.3, 0.0])},
                                  goal_changes={35: (new_position, None)})

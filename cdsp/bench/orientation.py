@@ -2,12 +2,15 @@
 
 For each of the 50 fixed-seed motions of :mod:`cdsp.datasets.synthetic_orientation`:
 
-- cdsp learns one orientation primitive from the motion's demonstrations;
+- cdsp learns one orientation primitive from the motion's demonstrations, with its time law
+  (the default; :mod:`cdsp.time_law`), and ``cdsp-untimed`` is the same fit without it (the
+  field's own speed);
 - the DMP (``movement-primitives``) imitates one trajectory, so it is fitted on the mean
   demonstration (the demonstrations averaged sample by sample in the tangent space at the
   goal), the natural way to give a one-trajectory method several demonstrations.
 
-Both reproduce each demonstration from its start on the demonstration's clock, and both
+All reproduce each demonstration from its start on the demonstration's clock (the DMP and
+the time law are given its duration), and all
 start from 20 perturbed orientations (the mean start turned by 0.2-0.5 rad about a random
 axis), scored against the mean demonstration. Metrics (``shared/DESIGN.md`` section 3):
 mean log quaternion error ``2 |log(q1 conj(q2))|`` over the time-aligned samples, the final
@@ -36,7 +39,7 @@ import numpy as np
 from cdsp import quaternion as quat
 from cdsp.metrics import orientation_path_error
 
-METHODS = ("cdsp", "dmp")
+METHODS = ("cdsp", "cdsp-untimed", "dmp")
 N_PERTURBED = 20
 N_RANDOM = 100
 FINAL_HORIZON = 3  # the DMP's final error after this many times the motion's duration
@@ -75,15 +78,17 @@ def run_task(index: int, method: str, fit_options: dict[str, Any]) -> dict[str, 
     n_mean = len(t_mean)
     dt_mean = float(t_mean[1])
 
-    if method == "cdsp":
+    if method in ("cdsp", "cdsp-untimed"):
         from cdsp.orientation import fit_orientation
 
+        options = dict(fit_options, timing=False) if method == "cdsp-untimed" else fit_options
         tic = time.perf_counter()
-        primitive = fit_orientation(demos, **fit_options)
+        primitive = fit_orientation(demos, **options)
         fit_s = time.perf_counter() - tic
 
         def reproduce(q0: np.ndarray, dt: float, n: int) -> np.ndarray:
-            return primitive.rollout(q0, dt, n_steps=n - 1).q
+            # the reference's duration, as the DMP is given it (ignored without a time law)
+            return primitive.rollout(q0, dt, n_steps=n - 1, duration=(n - 1) * dt).q
 
         def final(q0: np.ndarray, dt: float, n: int) -> tuple[float, float]:
             # run on until converged: the certificate promises the goal, not a time
@@ -126,7 +131,7 @@ def run_task(index: int, method: str, fit_options: dict[str, Any]) -> dict[str, 
         settle.append(seconds / float(t_mean[-1]))
         norm_err.append(float(np.max(np.abs(np.linalg.norm(q, axis=1) - 1.0))))
     random_converged = None
-    if method == "cdsp" and primitive.certified:
+    if method != "dmp" and primitive.certified:
         q0 = quat.check_unit(rng.normal(size=(N_RANDOM, 4)), normalize=True)
         result = primitive.rollout(q0, dt_mean, until_converged=True, tol=CONVERGENCE_TOL / 10, max_steps=200_000)
         finals = quat.distance(result.q[-1], goal[None, :])
@@ -175,36 +180,38 @@ def summarize(records: Sequence[dict[str, Any]]) -> dict[str, Any]:
             "settle_max": float(max(r["settle_max"] for r in rows)),
             "converged": int(sum(r["converged"] for r in rows)),
         }
-    if "cdsp" in summary and "dmp" in summary:
-        c, d = summary["cdsp"], summary["dmp"]
-        summary["ratios_cdsp_over_dmp"] = {
-            "demo_err": c["demo_err_mean"] / d["demo_err_mean"],
-            "perturbed_err": c["perturbed_err_mean"] / d["perturbed_err_mean"],
-            "demo_path_err": c["demo_path_err_mean"] / d["demo_path_err_mean"],
-            "perturbed_path_err": c["perturbed_path_err_mean"] / d["perturbed_path_err_mean"],
-            "fit_s_median": c["fit_s_median"] / d["fit_s_median"],
-        }
+    for method in ("cdsp", "cdsp-untimed"):
+        if method in summary and "dmp" in summary:
+            c, d = summary[method], summary["dmp"]
+            summary[f"ratios_{method.replace('-', '_')}_over_dmp"] = {
+                "demo_err": c["demo_err_mean"] / d["demo_err_mean"],
+                "perturbed_err": c["perturbed_err_mean"] / d["perturbed_err_mean"],
+                "demo_path_err": c["demo_path_err_mean"] / d["demo_path_err_mean"],
+                "perturbed_path_err": c["perturbed_path_err_mean"] / d["perturbed_path_err_mean"],
+                "fit_s_median": c["fit_s_median"] / d["fit_s_median"],
+            }
     return summary
 
 
 def format_table(summary: dict[str, Any]) -> str:
     """A plain-text table of the summary."""
     lines = ["errors [rad]: time-aligned (path after time warping)",
-             "method  demo err         perturbed err    final max  |q|-1 max  fit s (median)  converged"]
+             "method        demo err         perturbed err    final max  |q|-1 max  fit s (median)  converged"]
     for method in METHODS:
         if method in summary:
             s = summary[method]
             final = max(s["demo_final_max"], s["perturbed_final_max"])
             lines.append(
-                f"{method:<6}  {s['demo_err_mean']:.4f} ({s['demo_path_err_mean']:.4f})  "
+                f"{method:<12}  {s['demo_err_mean']:.4f} ({s['demo_path_err_mean']:.4f})  "
                 f"{s['perturbed_err_mean']:.4f} ({s['perturbed_path_err_mean']:.4f})  {final:9.2e}  "
                 f"{s['unit_norm_err_max']:9.1e}  {s['fit_s_median']:14.3f}  {s['converged']}/{s['n_motions']}"
             )
-    if "ratios_cdsp_over_dmp" in summary:
-        r = summary["ratios_cdsp_over_dmp"]
-        lines.append(f"cdsp/dmp: demo err {r['demo_err']:.2f}x (path {r['demo_path_err']:.2f}x), "
-                     f"perturbed err {r['perturbed_err']:.2f}x (path {r['perturbed_path_err']:.2f}x), "
-                     f"fit time {r['fit_s_median']:.2f}x")
+    for method in ("cdsp", "cdsp-untimed"):
+        r = summary.get(f"ratios_{method.replace('-', '_')}_over_dmp")
+        if r is not None:
+            lines.append(f"{method}/dmp: demo err {r['demo_err']:.2f}x (path {r['demo_path_err']:.2f}x), "
+                         f"perturbed err {r['perturbed_err']:.2f}x (path {r['perturbed_path_err']:.2f}x), "
+                         f"fit time {r['fit_s_median']:.2f}x")
     return "\n".join(lines)
 
 

@@ -50,13 +50,14 @@ LPVDS_ANCHORS = {
 
 
 def _score(demo: Any, position: np.ndarray, quaternion: np.ndarray, long_position: np.ndarray, long_quaternion: np.ndarray) -> dict[str, float]:
-    from cdsp.metrics import dtw_distance, swept_error_area
+    from cdsp.metrics import dtw_distance, orientation_path_error, swept_error_area
 
     n = demo.n_samples
     return {
         "sea": swept_error_area(demo.position, position[:n]),
         "dtwd": dtw_distance(demo.position, position[:n]),
         "ori_err": float(np.mean(quat.distance(quaternion[:n], demo.quaternion))),
+        "ori_path_err": orientation_path_error(quaternion[:n], demo.quaternion),
         "pos_final": float(np.linalg.norm(long_position[-1] - demo.goal_position)),
         "ori_final": float(quat.distance(long_quaternion[-1], demo.goal_quaternion)),
     }
@@ -78,7 +79,9 @@ def run_task(folder: str, task: str, protocol: str, method: str, fit_options: di
         for demo in test:
             moved = primitive.with_goal(demo.goal_position, demo.goal_quaternion)
             n = demo.n_samples
-            run = moved.rollout(demo.start_position, demo.start_quaternion, demo.mean_dt, n_steps=HORIZON * n - 1)
+            # the test demonstration's duration, as the DMP is given it (for the orientation's time law)
+            run = moved.rollout(demo.start_position, demo.start_quaternion, demo.mean_dt, n_steps=HORIZON * n - 1,
+                                duration=demo.duration)  # fmt: skip
             scores.append(_score(demo, run.position, run.quaternion, run.position, run.quaternion))
     elif method == "dmp":
         from cdsp.bench.dmp import fit_dmp, run_dmp
@@ -96,7 +99,7 @@ def run_task(folder: str, task: str, protocol: str, method: str, fit_options: di
     else:
         raise ValueError(f"expected a method from {METHODS}, got {method!r}")
     record: dict[str, Any] = {"task": task, "protocol": protocol, "method": method, "fit_s": fit_s}
-    for key in ("sea", "dtwd", "ori_err"):
+    for key in ("sea", "dtwd", "ori_err", "ori_path_err"):
         record[key] = float(np.mean([s[key] for s in scores]))
     record["pos_final_max"] = float(max(s["pos_final"] for s in scores))
     record["ori_final_max"] = float(max(s["ori_final"] for s in scores))
@@ -108,20 +111,20 @@ def run_task(folder: str, task: str, protocol: str, method: str, fit_options: di
 def format_table(records: Sequence[dict[str, Any]]) -> str:
     """Markdown table of the records, with the SE(3) LPV-DS anchors beside them."""
     lines = [
-        "| task | method | protocol | pos SEA | pos DTWD | ori err | pos final max | ori final max | fit s |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+        "| task | method | protocol | pos SEA | pos DTWD | ori err | ori path err | pos final max | ori final max | fit s |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for r in records:
         if "error" in r:
-            lines.append(f"| {r['task']} | {r['method']} | {r['protocol']} | failed: {r['error']} | | | | | |")
+            lines.append(f"| {r['task']} | {r['method']} | {r['protocol']} | failed: {r['error']} | | | | | | |")
             continue
         lines.append(
             f"| {r['task']} | {r['method']} | {r['protocol']} | {r['sea']:.1f} | {r['dtwd']:.1f} | {r['ori_err']:.3f} | "
-            f"{r['pos_final_max']:.1e} | {r['ori_final_max']:.1e} | {r['fit_s']:.2f} |"
+            f"{r['ori_path_err']:.3f} | {r['pos_final_max']:.1e} | {r['ori_final_max']:.1e} | {r['fit_s']:.2f} |"
         )
         anchor = LPVDS_ANCHORS.get((r["task"], r["protocol"]))
         if r["method"] == "cdsp" and anchor:
-            lines.append(f"| {r['task']} | SE(3) LPV-DS (ANCHORS.md) | {r['protocol']} | {anchor[0]} | {anchor[1]} | {anchor[2]} | | {anchor[3]} (ori final) | {anchor[4]} |")
+            lines.append(f"| {r['task']} | SE(3) LPV-DS (ANCHORS.md) | {r['protocol']} | {anchor[0]} | {anchor[1]} | {anchor[2]} | | | {anchor[3]} (ori final) | {anchor[4]} |")
     return "\n".join(lines)
 
 
@@ -136,6 +139,7 @@ def summarize(records: Sequence[dict[str, Any]]) -> dict[str, Any]:
                     "sea_mean": float(np.mean([r["sea"] for r in rows])),
                     "dtwd_mean": float(np.mean([r["dtwd"] for r in rows])),
                     "ori_err_mean": float(np.mean([r["ori_err"] for r in rows])),
+                    "ori_path_err_mean": float(np.mean([r["ori_path_err"] for r in rows])),
                     "fit_s_median": float(statistics.median(r["fit_s"] for r in rows)),
                     "converged": int(sum(r["converged"] for r in rows)),
                     "n_tasks": len(rows),

@@ -94,6 +94,9 @@ def register(commands: Any) -> None:
     fit.add_argument("--max-goal-angle", type=_threshold, default=None, metavar="RAD",
                      help="largest spread of the final orientations --align-goals accepts "
                      "[rad] (default 0.35)")
+    fit.add_argument("--no-timing", action="store_true",
+                     help="orientation and pose: reproduce orientations at the field's own speed "
+                     "instead of the demonstrations' time law (cdsp.time_law)")
     fit.add_argument("-v", "--verbose", action="store_true", help="show the solver's output")
 
     reading = fit.add_argument_group("reading the recordings")
@@ -172,6 +175,10 @@ def _run_fit(args: argparse.Namespace) -> int:
         options["n_components"] = args.components
     if args.gamma is not None:
         options["gamma"] = args.gamma
+    if args.no_timing:
+        if kind == "position":
+            raise UsageError("--no-timing applies to orientation and pose models: position models have no time law")
+        options["timing"] = False
     components = args.components
     if components is None:
         from cdsp.learn import fit
@@ -270,6 +277,11 @@ def _summary(kind: str, primitive: Any, demos: list[Any], output: Path, fit_s: f
         xdot_all = np.concatenate([d.xdot for d in positions])
         vrmse = velocity_rmse(primitive.position.velocity(x_all), xdot_all)
         rows.append(("train vRMSE", f"{vrmse:.4g} (position, data units / s)"))
+    if kind != "position":
+        orientation = primitive if kind == "orientation" else primitive.orientation
+        law = getattr(orientation, "time_law", None)
+        rows.append(("orientation timing", "the field's own speed" if law is None else
+                     f"time law over {law.duration:.3g} s (speed factor in [{law.rho_min:g}, {law.rho_max:g}])"))
     if info.get("orientation_goal_spread_rad") is not None:
         rows.append(("goal spread", f"{info['orientation_goal_spread_rad']:.3g} rad (orientation)"))
     for prefix, part in parts.items():

@@ -65,7 +65,7 @@ def _run_info(args: argparse.Namespace) -> int:
         ]
     elif kind == "orientation":
         rows.append(("goal quaternion", f"{_vec(primitive.goal)} (w, x, y, z)"))
-        rows += _orientation_extra(primitive.info)
+        rows += _orientation_extra(primitive.info) + _timing_rows(primitive)
         rows += _position_rows("", primitive.field, "rad")
     elif kind == "pose":
         rows += [
@@ -74,7 +74,7 @@ def _run_info(args: argparse.Namespace) -> int:
         ]
         rows += _training_rows("", primitive.info)
         rows += _position_rows("position ", primitive.position, "data units", training=False)
-        rows += _orientation_extra(primitive.orientation.info)
+        rows += _orientation_extra(primitive.orientation.info) + _timing_rows(primitive.orientation)
         rows += _position_rows("orientation ", primitive.orientation.field, "rad", training=False)
         rows.append(("certificate", _certificate(_lmi_max_eig(primitive), primitive.method)
                      + " (the worse of the two parts)"))
@@ -129,6 +129,14 @@ def _training_rows(prefix: str, info: dict[str, Any], primitive: Any = None) -> 
     if info.get("aligned_goals"):
         text += ", goals aligned"
     return [(f"{prefix}training data", text)]
+
+
+def _timing_rows(orientation: Any) -> list[tuple[str, Any]]:
+    law = orientation.time_law
+    if law is None:
+        return [("orientation timing", "the field's own speed")]
+    return [("orientation timing", f"time law over {law.duration:.3g} s (speed factor in [{law.rho_min:g}, {law.rho_max:g}], "
+                                   f"certified rate x {law.rho_min:g} while it runs)")]
 
 
 def _orientation_extra(info: dict[str, Any]) -> list[tuple[str, Any]]:

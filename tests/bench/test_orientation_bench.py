@@ -47,19 +47,23 @@ def test_benchmark_writes_results_and_figures(tmp_path):
                                          fit_options={"n_components": 3})  # fmt: skip
     saved = json.loads((tmp_path / "results.json").read_text())
     assert saved["summary"] == document["summary"]
-    assert {r["method"] for r in saved["results"]} == {"cdsp", "dmp"}
+    assert {r["method"] for r in saved["results"]} == {"cdsp", "cdsp-untimed", "dmp"}
     for record in saved["results"]:
         assert record["unit_norm_err_max"] < 1e-12
         assert record["demo_final_max"] < 1e-3
         # the path after time warping can only be closer than the time-aligned samples
         assert 0.0 < record["demo_path_err"] <= record["demo_err"]
         assert 0.0 < record["perturbed_path_err"] <= record["perturbed_err"]
-    cdsp = next(r for r in saved["results"] if r["method"] == "cdsp")
-    assert cdsp["random_converged"] == 100
+    by_method = {r["method"]: r for r in saved["results"]}
+    assert by_method["cdsp"]["random_converged"] == by_method["cdsp-untimed"]["random_converged"] == 100
+    # the same field: the time law changes the timing, hardly the path
+    assert by_method["cdsp"]["demo_err"] < by_method["cdsp-untimed"]["demo_err"]
+    assert by_method["cdsp"]["demo_path_err"] == pytest.approx(by_method["cdsp-untimed"]["demo_path_err"], abs=0.02)
     assert (tmp_path / "quaternions.png").stat().st_size > 10_000
     assert (tmp_path / "errors.png").stat().st_size > 5_000
     assert "cdsp/dmp" in format_table(document["summary"])
-    assert set(document["summary"]["ratios_cdsp_over_dmp"]) >= {"demo_path_err", "perturbed_path_err"}
+    for key in ("ratios_cdsp_over_dmp", "ratios_cdsp_untimed_over_dmp"):
+        assert set(document["summary"][key]) >= {"demo_path_err", "perturbed_path_err"}
 
 
 def test_bad_arguments_are_refused():

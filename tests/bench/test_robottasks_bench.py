@@ -22,6 +22,7 @@ def test_one_task_holdout_converges_and_is_recorded(tmp_path):
         assert record["converged"], record
         assert record["n_test"] == 3
         assert 0 < record["sea"] < 1000 and 0 < record["ori_err"] < 1.0
+        assert 0 < record["ori_path_err"] <= record["ori_err"]
     assert "SE(3) LPV-DS" in format_table(saved["results"])
     assert (tmp_path / "errors.png").exists()
 

@@ -72,8 +72,15 @@ def test_fit_pose_csv_files_from_the_command_line(tmp_path, capsys):
     captured = capsys.readouterr()
     assert code == 0, captured.err
     assert "position lmi_max_eig" in captured.out and "orientation lmi_max_eig" in captured.out
+    assert "orientation timing" in captured.out and "time law over" in captured.out
     assert main(["info", str(out)]) == 0
-    assert "goal quaternion" in capsys.readouterr().out
+    info = capsys.readouterr().out
+    assert "goal quaternion" in info and "time law over" in info
+    untimed = tmp_path / "untimed.json"
+    assert main(["fit", *paths, "--kind", "pose", "--components", "2", "--no-timing", "-o", str(untimed)]) == 0
+    assert "the field's own speed" in capsys.readouterr().out
+    assert main(["fit", *paths, "--kind", "position", "--components", "2", "--no-timing", "-o", str(untimed)]) == 2
+    assert "--no-timing applies to orientation and pose" in capsys.readouterr().err
 
 
 def test_info_describes_a_state_dependent_model(tmp_path, capsys, spiral2d):

@@ -1,0 +1,188 @@
+"""A learned time law: the demonstrations' timing on top of a certified field.
+
+A time-invariant field ``xdot = f(x)`` has its speed fixed by the state, so it cannot wait at
+a start where the demonstrations rest, nor keep their pace afterwards (see
+``docs/orientation_timing.md``). A time law keeps the field's paths and changes only the
+speed along them, with a positive factor ``rho``:
+
+    xdot = rho(t, x) f(x),    rho_min <= rho <= rho_max
+
+Since ``rho`` is a positive scalar, the virtual system ``ydot = rho sum_k h_k A_k y`` still
+contracts in the field's metric M, at rate ``rho_min gamma`` instead of ``gamma``: every
+reproduction still converges to the goal, from any start, and after the law's duration
+``rho = 1`` (the field itself) from then on.
+
+The factor makes the Lyapunov function ``V = z^T M z`` (``z`` the goal-centred, scaled state)
+follow the demonstrations' mean progress ``V(t) / V(0) = l(t / T)``: feed-forward on the
+rate ``l'`` plus a proportional correction towards the level,
+
+    rho = (-l'(u) V0 + k (V - l(u) V0)) / (T (-dV/dt under f)),   u = t / T,
+
+clipped to ``[rho_min, rho_max]``. ``dV/dt`` under ``f`` is negative away from the goal (the
+certificate), so the factor is always defined. A push or a goal change is followed as the
+field follows it, at the pace the law asks for at that time.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+
+from cdsp._arrays import readonly_copy
+from cdsp.exceptions import ParameterError
+
+#: Knots of the progress curve l(u) on u in [0, 1].
+N_KNOTS = 101
+#: Bounds of the speed factor. The certified rate while the law runs is gamma * RHO_MIN.
+RHO_MIN = 0.01
+RHO_MAX = 10.0
+#: Gain of the correction towards the demonstrated level (per duration).
+GAIN = 15.0
+#: The field's path a demonstration is matched to, in multiples of its samples (half steps).
+PATH_LENGTH = 8
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class TimeLaw:
+    """The demonstrations' progress ``V/V0 = l(t/T)`` and the factor that tracks it.
+
+    Attributes:
+        level: l at ``N`` equally spaced knots of ``u = t / T`` in [0, 1], non-increasing
+            from 1.
+        duration: T [s] (the demonstrations' mean duration).
+        gain: k, the correction towards the level per duration.
+        rho_min, rho_max: bounds of the factor.
+    """
+
+    level: np.ndarray
+    duration: float
+    gain: float = GAIN
+    rho_min: float = RHO_MIN
+    rho_max: float = RHO_MAX
+
+    def __post_init__(self) -> None:
+        level = np.asarray(self.level, dtype=np.float64)
+        if level.ndim != 1 or len(level) < 2 or not np.all(np.isfinite(level)):
+            raise ParameterError(f"a time law's level must be a finite curve of at least 2 knots, got shape {level.shape}")
+        if abs(level[0] - 1.0) > 1e-9 or np.any(np.diff(level) > 1e-12) or level[-1] < 0.0:
+            raise ParameterError("a time law's level must start at 1 and not increase (it is V/V0 along the motion)")
+        if not (np.isfinite(self.duration) and self.duration > 0):
+            raise ParameterError(f"a time law's duration must be a positive number of seconds, got {self.duration}")
+        if not (np.isfinite(self.gain) and self.gain >= 0):
+            raise ParameterError(f"a time law's gain must be >= 0, got {self.gain}")
+        if not (0 < self.rho_min <= 1 <= self.rho_max < np.inf):
+            raise ParameterError(f"a time law needs 0 < rho_min <= 1 <= rho_max, got {self.rho_min}, {self.rho_max}")
+        object.__setattr__(self, "level", readonly_copy(level))
+        object.__setattr__(self, "_knots", np.linspace(0.0, 1.0, len(level)))
+        object.__setattr__(self, "_rate", np.gradient(level, self._knots))
+
+    def factor(self, t: float, v_now: np.ndarray, v_start: np.ndarray, v_rate: np.ndarray, duration: float | None = None) -> np.ndarray:
+        """The speed factor at time ``t`` [s] for states with ``V = v_now``.
+
+        Args:
+            t: time since the start of the reproduction [s].
+            v_now: V of each state, shape (p,).
+            v_start: V at the start of each reproduction, shape (p,).
+            v_rate: dV/dt under the field at each state (negative), shape (p,).
+            duration: the reproduction's duration [s]; default the law's.
+
+        Returns:
+            rho, shape (p,): 1 once ``t`` is past the duration.
+        """
+        duration = self.duration if duration is None else float(duration)
+        u = t / duration
+        if u >= 1.0:
+            return np.ones_like(v_now)
+        level = np.interp(u, self._knots, self.level)
+        rate = np.interp(u, self._knots, self._rate)
+        wanted = (-rate * v_start + self.gain * (v_now - level * v_start)) / duration
+        with np.errstate(divide="ignore", invalid="ignore"):
+            rho = wanted / np.maximum(-v_rate, 1e-300)
+        return np.clip(np.nan_to_num(rho, nan=1.0, posinf=self.rho_max), self.rho_min, self.rho_max)
+
+    def __repr__(self) -> str:
+        half = float(np.interp(0.5, self._knots, self.level))
+        return (f"TimeLaw(duration={self.duration:.4g} s, V/V0 at half time {half:.3g}, gain={self.gain:g}, "
+                f"rho in [{self.rho_min:g}, {self.rho_max:g}])")
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"level": self.level.tolist(), "duration": self.duration, "gain": self.gain,
+                "rho_min": self.rho_min, "rho_max": self.rho_max}  # fmt: skip
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> TimeLaw:
+        return cls(np.asarray(data["level"], dtype=np.float64), float(data["duration"]), float(data["gain"]),
+                   float(data["rho_min"]), float(data["rho_max"]))  # fmt: skip
+
+
+def lyapunov(field: Any, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``V = z^T M z`` and ``dV/dt = 2 z^T M zdot`` under ``field`` at goal-centred states ``x`` (n, d).
+
+    ``z`` is the scaled state of the field; the units cancel in the time law's ratios.
+    """
+    metric = getattr(field, "metric", None)
+    if metric is None or getattr(field, "method", None) not in ("cdsp", "seds"):
+        raise ParameterError(
+            "a time law needs a field certified with a constant metric (method 'cdsp' or 'seds'), "
+            f"got method {getattr(field, 'method', None)!r}"
+        )
+    v = np.einsum("ni,ij,nj->n", x, metric, x)
+    rate = 2.0 * np.einsum("ni,ij,nj->n", x, metric, field.velocity(x + field.goal))
+    return v, rate
+
+
+def _monotone_alignment(reference: np.ndarray, path: np.ndarray) -> np.ndarray:
+    """For each reference sample i, the index j(i) into ``path`` (non-decreasing, j(0) = 0) that
+    minimises the summed Euclidean distance (dynamic programming; the end is free)."""
+    cost = np.linalg.norm(reference[:, None, :] - path[None, :, :], axis=2)
+    columns = np.arange(cost.shape[1])
+    total = np.full(cost.shape[1], np.inf)
+    total[0] = cost[0, 0]
+    back = np.empty(cost.shape, dtype=np.int64)
+    for i in range(1, len(cost)):
+        best = np.minimum.accumulate(total)
+        back[i] = np.maximum.accumulate(np.where(total <= best, columns, 0))  # where that minimum sits
+        total = cost[i] + best
+    index = np.empty(len(cost), dtype=np.int64)
+    index[-1] = int(np.argmin(total))
+    for i in range(len(cost) - 1, 0, -1):
+        index[i - 1] = back[i, index[i]]
+    return index
+
+
+def fit_time_law(field: Any, states: Sequence[np.ndarray], times: Sequence[np.ndarray]) -> TimeLaw:
+    """The demonstrations' mean progress, measured on the field's own paths.
+
+    Each demonstration is matched, sample by sample and in order, to the field's path from its
+    start (dynamic time warping with the start fixed); the progress at time t is ``V/V0`` at
+    the matched point of that path. Measured on the path rather than on the demonstration,
+    the progress never increases (V decreases along the field), also where a demonstration
+    leaves the field's metric balls.
+
+    Args:
+        field: the certified field (constant metric) the law will run on, goal at 0.
+        states: each demonstration's goal-centred states, shape (n_i, d).
+        times: their time stamps [s], shape (n_i,).
+
+    Returns:
+        The :class:`TimeLaw` with the demonstrations' mean duration.
+    """
+    knots = np.linspace(0.0, 1.0, N_KNOTS)
+    curves, durations = [], []
+    for x, t in zip(states, times):
+        x, t = np.asarray(x, dtype=np.float64), np.asarray(t, dtype=np.float64)
+        duration = float(t[-1] - t[0])
+        if not duration > 0 or not np.linalg.norm(x[0]) > 0:
+            raise ParameterError("a demonstration for a time law must start away from the goal and last a positive time")
+        step = duration / (len(t) - 1) / 2
+        path = field.rollout(x[0] + field.goal, step, n_steps=PATH_LENGTH * len(t)).x - field.goal
+        v_path, _ = lyapunov(field, path)
+        matched = _monotone_alignment(x, path)
+        curves.append(np.interp(knots, (t - t[0]) / duration, v_path[matched] / v_path[0]))
+        durations.append(duration)
+    level = np.minimum.accumulate(np.clip(np.mean(curves, axis=0), 0.0, 1.0))
+    level[0] = 1.0
+    return TimeLaw(level, float(np.mean(durations)))

@@ -1,0 +1,151 @@
+"""Tests of cdsp.time_law: the demonstrations' timing as a bounded speed factor on a certified field."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+import cdsp
+from cdsp import quaternion as quat
+from cdsp.datasets.synthetic_orientation import synthetic_orientation_motions
+from cdsp.exceptions import ParameterError
+from cdsp.orientation import OrientationPrimitive, fit_orientation
+from cdsp.time_law import RHO_MAX, RHO_MIN, TimeLaw, fit_time_law, lyapunov
+
+
+@pytest.fixture(scope="module")
+def rest_to_rest():
+    """A synthetic motion whose demonstrations start and end at rest (minimum-jerk time law)."""
+    motion = synthetic_orientation_motions(n_motions=1)[0]
+    return motion, fit_orientation(list(motion.demos), n_components=3)
+
+
+def test_the_time_law_brings_the_demonstrations_timing(rest_to_rest):
+    """From each demonstration's start the timed rollout is much closer in time than the field alone."""
+    motion, primitive = rest_to_rest
+    assert primitive.time_law is not None
+    field_only = primitive.without_time_law()
+    timed, untimed = [], []
+    for demo in motion.demos:
+        n = demo.n_samples
+        timed.append(np.mean(quat.distance(primitive.rollout(demo.start_quaternion, demo.mean_dt, n - 1).q, demo.quaternion)))
+        untimed.append(np.mean(quat.distance(field_only.rollout(demo.start_quaternion, demo.mean_dt, n - 1).q, demo.quaternion)))
+    assert np.mean(timed) < 0.6 * np.mean(untimed), (timed, untimed)
+
+
+def test_the_factor_stays_within_its_bounds_and_ends_with_the_law(rest_to_rest):
+    """The rollout's velocity is rho times the field's, rho in [rho_min, rho_max]; 1 after the duration."""
+    motion, primitive = rest_to_rest
+    starts = np.stack([d.start_quaternion for d in motion.demos])
+    run = primitive.rollout(starts, 0.01, until_converged=True, tol=1e-4)
+    field = primitive.angular_velocity(run.q.reshape(-1, 4)).reshape(run.angular_velocity.shape)
+    speed, field_speed = np.linalg.norm(run.angular_velocity, axis=-1), np.linalg.norm(field, axis=-1)
+    moving = field_speed > 1e-9
+    rho = speed[moving] / field_speed[moving]
+    assert rho.min() >= RHO_MIN * (1 - 1e-9) and rho.max() <= RHO_MAX * (1 + 1e-9)
+    parallel = np.einsum("...i,...i->...", run.angular_velocity, field)[moving] / (speed[moving] * field_speed[moving])
+    assert np.all(parallel > 1 - 1e-9)  # the path is the field's: only the speed changes
+    late = run.t >= primitive.time_law.duration
+    np.testing.assert_allclose(run.angular_velocity[late], field[late], atol=1e-12)
+    assert rho.min() < 0.2  # the demonstrations rest at the start: the law waits there
+
+
+def test_timed_rollouts_converge_from_random_orientations_and_stay_unit(rest_to_rest):
+    _, primitive = rest_to_rest
+    starts = np.random.default_rng(0).normal(size=(50, 4))
+    starts /= np.linalg.norm(starts, axis=1, keepdims=True)
+    run = primitive.rollout(starts, 0.01, until_converged=True, tol=1e-3)
+    assert run.converged
+    assert np.max(np.abs(np.linalg.norm(run.q, axis=-1) - 1.0)) < 1e-12
+
+
+def test_a_batch_of_starts_equals_the_single_timed_rollouts(rest_to_rest):
+    _, primitive = rest_to_rest
+    starts = np.random.default_rng(1).normal(size=(3, 4))
+    starts /= np.linalg.norm(starts, axis=1, keepdims=True)
+    together = primitive.rollout(starts, 0.01, n_steps=80)
+    for i, start in enumerate(starts):
+        np.testing.assert_allclose(together.q[:, i], primitive.rollout(start, 0.01, n_steps=80).q, atol=1e-13)
+
+
+def test_a_shorter_duration_speeds_the_rollout_up(rest_to_rest):
+    motion, primitive = rest_to_rest
+    start = motion.demos[0].start_quaternion
+    normal = primitive.rollout(start, 0.01, until_converged=True, tol=1e-3)
+    fast = primitive.rollout(start, 0.01, until_converged=True, tol=1e-3, duration=0.5 * primitive.time_law.duration)
+    halfway = int(0.5 * primitive.time_law.duration / 0.01)
+    assert quat.distance(fast.q[halfway], primitive.goal) < quat.distance(normal.q[halfway], primitive.goal)
+    with pytest.raises(ParameterError, match="duration"):
+        primitive.rollout(start, 0.01, 10, duration=0.0)
+
+
+def test_the_level_is_the_progress_along_the_fields_path(rest_to_rest):
+    """A demonstration that is the field's own path, at twice the field's pace, gives l(u) = V/V0 along it."""
+    _, primitive = rest_to_rest
+    field = primitive.field
+    path = field.rollout(np.array([0.9, -0.4, 0.3]), 0.01, n_steps=400).x
+    t = np.linspace(0.0, 2.0, 201)  # every second state of the path: twice as fast
+    law = fit_time_law(field, [path[::2]], [t])
+    v, _ = lyapunov(field, path[::2])
+    knots = np.linspace(0, 1, len(law.level))
+    np.testing.assert_allclose(law.level, np.interp(knots, t / 2.0, v / v[0]), atol=0.01)  # Euler at half the step
+    assert law.level[0] == 1.0 and np.all(np.diff(law.level) <= 0)
+    assert law.duration == pytest.approx(2.0)
+
+
+def test_monotone_alignment_recovers_a_re_timing():
+    from cdsp.time_law import _monotone_alignment
+
+    path = np.stack([np.linspace(1.0, 0.0, 500), np.zeros(500)], axis=1)
+    chosen = np.unique((499 * np.linspace(0.0, 1.0, 60) ** 3).astype(int))  # slow first, then fast
+    matched = _monotone_alignment(path[chosen], path)
+    np.testing.assert_array_equal(matched, chosen)
+
+
+def test_save_load_keeps_the_time_law_and_old_files_load_without_it(rest_to_rest, tmp_path):
+    motion, primitive = rest_to_rest
+    path = tmp_path / "timed.json"
+    cdsp.save(primitive, path)
+    loaded = cdsp.load(path)
+    np.testing.assert_array_equal(loaded.time_law.level, primitive.time_law.level)
+    start = motion.demos[0].start_quaternion
+    np.testing.assert_array_equal(loaded.rollout(start, 0.01, 100).q, primitive.rollout(start, 0.01, 100).q)
+    document = json.loads(path.read_text())
+    assert "time_law" in json.dumps(document)
+    untimed = OrientationPrimitive.from_dict({k: v for k, v in primitive.to_dict().items() if k != "time_law"})
+    assert untimed.time_law is None
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"level": [0.9, 0.5, 0.0]}, "start at 1"),
+        ({"level": [1.0, 0.5, 0.7]}, "not increase"),
+        ({"level": [1.0]}, "at least 2"),
+        ({"level": [1.0, np.nan]}, "finite"),
+        ({"duration": 0.0}, "duration"),
+        ({"rho_min": 0.0}, "rho_min"),
+        ({"rho_max": 0.5}, "rho_max"),
+        ({"gain": -1.0}, "gain"),
+    ],
+)
+def test_bad_time_laws_are_refused(kwargs, match):
+    arguments = {"level": [1.0, 0.5, 0.0], "duration": 2.0, **kwargs}
+    with pytest.raises(ParameterError, match=match):
+        TimeLaw(**arguments)
+
+
+def test_timing_needs_a_constant_metric(rest_to_rest):
+    motion, primitive = rest_to_rest
+    demos = list(motion.demos)
+    with pytest.raises(ParameterError, match="constant-metric"):
+        fit_orientation(demos, n_components=3, method="gmr", timing=True)
+    assert fit_orientation(demos, n_components=3, method="gmr").time_law is None  # default: off for gmr
+    assert fit_orientation(demos, n_components=3, timing=False).time_law is None
+    gmr = fit_orientation(demos, n_components=3, method="gmr")
+    with pytest.raises(ParameterError, match="constant metric"):
+        OrientationPrimitive(gmr.field, gmr.goal, time_law=primitive.time_law)
+    with pytest.raises(ParameterError, match="TimeLaw"):
+        OrientationPrimitive(primitive.field, primitive.goal, time_law={"level": [1.0, 0.0]})
