@@ -41,8 +41,10 @@ RHO_MIN = 0.01
 RHO_MAX = 10.0
 #: Gain of the correction towards the demonstrated level (per duration).
 GAIN = 15.0
-#: The field's path a demonstration is matched to, in multiples of its samples (half steps).
-PATH_LENGTH = 8
+#: Samples of each demonstration matched to the field's path, and the path's length in
+#: multiples of the demonstration's duration.
+MATCH_SAMPLES = 200
+PATH_LENGTH = 4
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -171,18 +173,24 @@ def fit_time_law(field: Any, states: Sequence[np.ndarray], times: Sequence[np.nd
         The :class:`TimeLaw` with the demonstrations' mean duration.
     """
     knots = np.linspace(0.0, 1.0, N_KNOTS)
-    curves, durations = [], []
+    samples, durations = [], []
     for x, t in zip(states, times):
         x, t = np.asarray(x, dtype=np.float64), np.asarray(t, dtype=np.float64)
         duration = float(t[-1] - t[0])
         if not duration > 0 or not np.linalg.norm(x[0]) > 0:
             raise ParameterError("a demonstration for a time law must start away from the goal and last a positive time")
-        step = duration / (len(t) - 1) / 2
-        path = field.rollout(x[0] + field.goal, step, n_steps=PATH_LENGTH * len(t)).x - field.goal
-        v_path, _ = lyapunov(field, path)
-        matched = _monotone_alignment(x, path)
-        curves.append(np.interp(knots, (t - t[0]) / duration, v_path[matched] / v_path[0]))
+        keep = np.unique(np.linspace(0, len(t) - 1, min(len(t), MATCH_SAMPLES)).astype(int))  # enough for the knots
+        samples.append((x[keep], (t[keep] - t[0]) / duration))
         durations.append(duration)
+    # the field's paths from all starts at once, at half the matched samples' mean step
+    step = float(np.mean(durations)) / (2 * (MATCH_SAMPLES - 1))
+    starts = np.stack([x[0] for x, _ in samples]) + field.goal
+    paths = field.rollout(starts, step, n_steps=2 * PATH_LENGTH * MATCH_SAMPLES).x - field.goal  # (m, p, d)
+    curves = []
+    for j, (x, u) in enumerate(samples):
+        v_path, _ = lyapunov(field, paths[:, j])
+        matched = _monotone_alignment(x, paths[:, j])
+        curves.append(np.interp(knots, u, v_path[matched] / v_path[0]))
     level = np.minimum.accumulate(np.clip(np.mean(curves, axis=0), 0.0, 1.0))
     level[0] = 1.0
     return TimeLaw(level, float(np.mean(durations)))

@@ -10,9 +10,8 @@ For each of the 50 fixed-seed motions of :mod:`cdsp.datasets.synthetic_orientati
   goal), the natural way to give a one-trajectory method several demonstrations.
 
 All reproduce each demonstration from its start on the demonstration's clock (the DMP and
-the time law are given its duration), and all
-start from 20 perturbed orientations (the mean start turned by 0.2-0.5 rad about a random
-axis), scored against the mean demonstration. Metrics (``shared/DESIGN.md`` section 3):
+the time law are given its duration), and all start from 20 perturbed orientations (the mean
+start turned by 0.2-0.5 rad about a random axis), scored against the mean demonstration. Metrics (``shared/DESIGN.md`` section 3):
 mean log quaternion error ``2 |log(q1 conj(q2))|`` over the time-aligned samples, the final
 orientation error (cdsp: run until converged, and how long that took relative to the
 motion's duration; the DMP: after three times the duration), the largest ``| |q| - 1 |``,
