@@ -13,6 +13,7 @@ from cdsp.contraction import lmi_max_eigenvalue
 from cdsp.exceptions import CertificateError, ParameterError
 from cdsp.gmm import GaussianMixture
 from cdsp.io import to_jsonable
+from cdsp.time_law import TimeLaw, lyapunov, timed_step
 
 #: Methods a position primitive can come from; which carry a contraction certificate.
 METHODS = ("cdsp", "seds", "gmr")
@@ -32,6 +33,8 @@ class Rollout:
         goal: shape (m, d): the goal in force at each step (changes with ``goal_changes``).
         converged: whether the final state (every final state) is within ``tol`` of its goal.
         tol: the tolerance used for ``converged``.
+        velocity: the velocity at each state, like ``x`` (with a time law: ``rho f(x)``);
+            None where a rollout does not record it.
     """
 
     t: np.ndarray
@@ -39,6 +42,7 @@ class Rollout:
     goal: np.ndarray
     converged: bool
     tol: float
+    velocity: np.ndarray | None = None
 
     @property
     def final_distance(self) -> float:
@@ -70,6 +74,8 @@ class PositionPrimitive:
         gamma: contraction rate in scaled time (None for gmr).
         method: one of :data:`METHODS`.
         info: what produced the model (solver status, iterations, times, hyper-parameters).
+        time_law: the demonstrations' timing for rollouts (:mod:`cdsp.time_law`; constant-metric
+            methods only), None for the field's own speed.
     """
 
     #: Methods this class accepts, and those that need a constant metric (subclasses override).
@@ -89,6 +95,7 @@ class PositionPrimitive:
         gamma: float | None = None,
         method: str = "cdsp",
         info: Mapping[str, Any] | None = None,
+        time_law: TimeLaw | None = None,
     ) -> None:
         if method not in self._methods:
             raise ParameterError(f"method must be one of {self._methods}, got {method!r}")
@@ -113,6 +120,11 @@ class PositionPrimitive:
         self._mixture = mixture
         self._method = method
         self._info = dict(info or {})
+        if time_law is not None:
+            if not isinstance(time_law, TimeLaw):
+                raise ParameterError(f"time_law must be a cdsp.time_law.TimeLaw, got {type(time_law).__name__}")
+            lyapunov(self, np.zeros((1, d)))  # refuses a field without a constant metric
+        self._time_law = time_law
 
     # --- read-only views -------------------------------------------------------------
     @property
@@ -174,6 +186,11 @@ class PositionPrimitive:
     def certified(self) -> bool:
         return self._method in CERTIFIED_METHODS
 
+    @property
+    def time_law(self) -> TimeLaw | None:
+        """The timing rollouts follow (None: the field's own speed)."""
+        return self._time_law
+
     def lmi_max_eig(self) -> float | None:
         """Largest eigenvalue of ``A_k^T M + M A_k + gamma M`` over k (None for gmr)."""
         if not self.certified:
@@ -185,10 +202,24 @@ class PositionPrimitive:
         goal = np.asarray(goal, dtype=np.float64)
         if goal.shape != self._goal.shape or not np.all(np.isfinite(goal)):
             raise ParameterError(f"expected a finite goal of shape {self._goal.shape}, got {goal.shape}")
-        return PositionPrimitive(
-            goal=goal, length_scale=self._length, time_scale=self._time, mixture=self._mixture,
-            a=self._a, b=self._b, metric=self._metric, gamma=self._gamma, method=self._method, info=self._info,
-        )
+        return self._copy(goal=goal)
+
+    def with_time_law(self, time_law: TimeLaw | None) -> PositionPrimitive:
+        """The same field whose rollouts follow ``time_law`` (None: the field's own speed)."""
+        if time_law is not None:
+            lyapunov(self, np.zeros((1, self.dim)))  # a clear error for fields without a constant metric
+        return self._copy(time_law=time_law)
+
+    def without_time_law(self) -> PositionPrimitive:
+        """The same field whose rollouts move at its own speed."""
+        return self._copy(time_law=None)
+
+    def _copy(self, **changes: Any) -> PositionPrimitive:
+        arguments = dict(goal=self._goal, length_scale=self._length, time_scale=self._time, mixture=self._mixture,
+                         a=self._a, b=self._b, metric=self._metric, gamma=self._gamma, method=self._method,
+                         info=self._info, time_law=self._time_law)  # fmt: skip
+        arguments.update(changes)
+        return PositionPrimitive(**arguments)
 
     # --- evaluation ------------------------------------------------------------------
     def _check_states(self, x: Any, name: str = "x") -> np.ndarray:
@@ -229,8 +260,12 @@ class PositionPrimitive:
         max_steps: int = 200_000,
         goal_changes: Mapping[int, Any] | None = None,
         pushes: Mapping[int, Any] | None = None,
+        duration: float | None = None,
     ) -> Rollout:
         """Reproduce from ``x0`` by explicit Euler, ``x_{i+1} = x_i + dt f(x_i)``.
+
+        With a :attr:`time_law` the step is ``rho f(x)`` (split into ``ceil(rho)`` Euler steps
+        where ``rho > 1``) for the law's duration, then ``f(x)``.
 
         Args:
             x0: shape (d,), or (p, d) to roll out p starts together.
@@ -244,6 +279,8 @@ class PositionPrimitive:
             goal_changes: {step: new goal}: the goal in force from that step on (the field is
                 translated; no re-planning).
             pushes: {step: displacement}: added to the state at that step (a push).
+            duration: the time law's duration for this rollout [s] (default the
+                demonstrations' mean); ignored without a time law.
 
         Returns:
             The :class:`Rollout`.
@@ -263,13 +300,19 @@ class PositionPrimitive:
             for step, value in events.items():
                 if value.shape != (self.dim,) or not np.all(np.isfinite(value)):
                     raise ParameterError(f"{name}[{step}] must be a finite vector of shape ({self.dim},), got {value.shape}")
+        if duration is not None and not (np.isfinite(duration) and duration > 0):
+            raise ParameterError(f"duration must be a positive number of seconds, got {duration}")
         last_event = max((*goal_changes, *pushes), default=-1)
         single = x.ndim == 1
         x = np.atleast_2d(x)
         # Every update below makes a new array (never in place), so the lists can hold references.
         goal = self._goal
+        law = self._time_law
+        law_end = 0.0 if law is None else (law.duration if duration is None else float(duration))
+        v_start = None if law is None else lyapunov(self, x - goal)[0]
         states = [x]
         goals = [goal]
+        velocities = []
         i = 0
         while i < steps:
             if i in goal_changes:
@@ -280,13 +323,18 @@ class PositionPrimitive:
                 states[-1] = x
             if until_converged and i > last_event and np.linalg.norm(x - goal, axis=1).max() <= tol:
                 break
-            x = x + dt * self._velocity(x, goal)
+            v, x = self._step(x, goal, i * dt, dt, v_start, law_end)
+            velocities.append(v)
             if not np.all(np.isfinite(x)):
                 break  # an uncertified (gmr) field can diverge: stop, report not converged
             states.append(x)
             goals.append(goal)
             i += 1
+        if len(velocities) < len(states):  # the last state: its velocity without taking the step
+            with np.errstate(over="ignore", invalid="ignore"):
+                velocities.append(self._step(states[-1], goals[-1], (len(states) - 1) * dt, dt, v_start, law_end)[0])
         xs = np.array(states)
+        vs = np.array(velocities)
         converged = bool(np.all(np.isfinite(xs[-1])) and np.linalg.norm(xs[-1] - goals[-1], axis=1).max() <= tol)
         t = dt * np.arange(len(xs))
         return Rollout(
@@ -295,7 +343,16 @@ class PositionPrimitive:
             goal=_readonly(np.array(goals)),
             converged=converged,
             tol=tol,
+            velocity=_readonly(vs[:, 0] if single else vs),
         )
+
+    def _step(self, x: np.ndarray, goal: np.ndarray, t: float, dt: float, v_start: np.ndarray | None, law_end: float) -> tuple[np.ndarray, np.ndarray]:
+        """The velocity at ``x`` and the next states: ``f`` or, while the time law runs, ``rho f``."""
+        v = self._velocity(x, goal)
+        if t >= law_end or not np.all(np.isfinite(v)):
+            return v, x + dt * v
+        z, v = timed_step(self._time_law, lambda z: self._velocity(z + goal, goal), self._metric, x - goal, v, t, dt, v_start, law_end)
+        return v, z + goal
 
     # --- serialisation ---------------------------------------------------------------
     def to_dict(self) -> dict[str, Any]:
@@ -311,6 +368,7 @@ class PositionPrimitive:
             "metric": None if self._metric is None else self._metric.tolist(),
             "gamma": self._gamma,
             "info": to_jsonable(self._info, "info"),
+            **({} if self._time_law is None else {"time_law": self._time_law.to_dict()}),
         }
 
     @classmethod
@@ -327,6 +385,7 @@ class PositionPrimitive:
             gamma=data.get("gamma"),
             method=str(data["method"]),
             info=data.get("info") or {},
+            time_law=None if data.get("time_law") is None else TimeLaw.from_dict(data["time_law"]),
         )
         worst = primitive.lmi_max_eig()
         if worst is not None and not worst < 0:
@@ -341,5 +400,6 @@ class PositionPrimitive:
     def __repr__(self) -> str:
         worst = self.lmi_max_eig()
         cert = "uncertified" if worst is None else f"lmi_max_eig={worst:.3g}"
-        return f"PositionPrimitive(method={self._method!r}, dim={self.dim}, K={self.n_components}, goal={self._goal.tolist()}, {cert})"
+        timing = "" if self._time_law is None else f", time_law={self._time_law!r}"
+        return f"PositionPrimitive(method={self._method!r}, dim={self.dim}, K={self.n_components}, goal={self._goal.tolist()}, {cert}{timing})"
 

@@ -28,7 +28,7 @@ from cdsp._arrays import readonly_copy
 from cdsp.demonstration import Demonstration
 from cdsp.exceptions import DemonstrationError, ParameterError, QuaternionError
 from cdsp.pose_demonstration import PoseDemonstration
-from cdsp.time_law import TimeLaw, fit_time_law, lyapunov
+from cdsp.time_law import TimeLaw, fit_time_law, lyapunov, timed_step
 
 #: Default convergence tolerance of :meth:`OrientationPrimitive.rollout` [rad].
 DEFAULT_TOL = 1e-4
@@ -226,18 +226,7 @@ class OrientationPrimitive:
 
     def _timed_step(self, e: np.ndarray, edot: np.ndarray, t: float, dt: float, v_start: np.ndarray, duration: float) -> tuple[np.ndarray, np.ndarray]:
         """One step of ``rho f(e)``: the next states and the velocity ``rho f(e)`` at ``e``."""
-        metric = self._field.metric
-        v_now = np.einsum("ni,ij,nj->n", e, metric, e)
-        v_rate = 2.0 * np.einsum("ni,ij,nj->n", e, metric, edot)
-        rho = self._time_law.factor(t, v_now, v_start, v_rate, duration)[:, None]
-        # ceil(rho) Euler sub-steps for each start (its own count: a batch equals single rollouts)
-        n_sub = np.ceil(rho[:, 0]).astype(int)
-        step = (dt / n_sub)[:, None] * rho
-        nxt = e + step * edot
-        for k in range(1, int(n_sub.max())):
-            rows = n_sub > k
-            nxt[rows] = nxt[rows] + step[rows] * self._field.velocity(nxt[rows])
-        return nxt, rho * edot
+        return timed_step(self._time_law, self._field.velocity, self._field.metric, e, edot, t, dt, v_start, duration)
 
     def rollout(
         self,

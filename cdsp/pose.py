@@ -23,6 +23,7 @@ from cdsp.orientation import (
     holds_orientation,
 )
 from cdsp.pose_demonstration import PoseDemonstration
+from cdsp.time_law import fit_time_law
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -162,8 +163,8 @@ class PosePrimitive:
             max_steps: cap for ``until_converged``.
             goal_changes: {step: (position or None, quaternion or None)}.
             pushes: {step: (displacement or None, world rotation vector or None)}.
-            duration: the orientation part's time law duration [s] (default the
-                demonstrations' mean); see :meth:`OrientationPrimitive.rollout`.
+            duration: the time laws' duration [s] (default the demonstrations' mean); see
+                :meth:`OrientationPrimitive.rollout`.
         """
         changes = dict(goal_changes or {})
         kicks = dict(pushes or {})
@@ -174,7 +175,7 @@ class PosePrimitive:
         options = {"until_converged": until_converged, "max_steps": max_steps}
         position_options = dict(options) if tol is None else dict(options, tol=tol)
         moved = self._position.rollout(
-            position0, dt, n_steps, **position_options,
+            position0, dt, n_steps, **position_options, duration=duration,
             goal_changes={k: v[0] for k, v in changes.items() if v[0] is not None},
             pushes={k: v[0] for k, v in kicks.items() if v[0] is not None},
         )
@@ -190,13 +191,10 @@ class PosePrimitive:
 
         x = hold(moved.x)
         position_goal = hold(moved.goal)
-        # The field at each reproduced state, with the goal in force at that step (a goal
-        # change translates the field); the padded tail rests at the goal.
+        # The velocity at each reproduced state (the field's, times the time law's factor while
+        # it runs), with the goal in force at that step; the padded tail rests at the goal.
         v = np.zeros_like(x)
-        n_moved = len(moved.t)
-        starts = [0] + [i for i in range(1, n_moved) if np.any(moved.goal[i] != moved.goal[i - 1])] + [n_moved]
-        for a, b in zip(starts[:-1], starts[1:]):
-            v[a:b] = self._position.with_goal(moved.goal[a]).velocity(moved.x[a:b])
+        v[: len(moved.t)] = moved.velocity
         omega = hold(turned.angular_velocity)
         if len(turned.t) < m:
             omega[len(turned.t):] = 0.0
@@ -253,8 +251,8 @@ def fit_pose(
         angle_tol: accepted spread of the final orientations [rad] without ``align_goals``.
         hold_rate: when the demonstrations keep one orientation, the orientation part is
             :func:`~cdsp.orientation.hold_orientation` with this rate [1/s].
-        timing: the orientation part's time law (see :func:`fit_orientation`; default on
-            for constant-metric methods). The position part moves at its field's speed.
+        timing: learn the demonstrations' time law for both parts (see :mod:`cdsp.time_law`
+            and :func:`fit_orientation`; default: for the constant-metric methods).
         verbose: print the solvers' output.
         **fit_options: passed to both fits (method, n_components — default
             :data:`~cdsp.orientation.POSE_COMPONENTS` —, gamma, seed, ...).
@@ -269,7 +267,13 @@ def fit_pose(
     goal, goals = common_orientation(demos, align_goals, angle_tol)
     positions = check_common_goal([d.position_demonstration() for d in demos], align=align_goals)
     fit_options.setdefault("n_components", POSE_COMPONENTS)
+    method = fit_options.get("method", "cdsp")
+    if timing and method not in ("cdsp", "seds"):
+        raise ParameterError(f"timing needs a constant-metric method ('cdsp' or 'seds'), got method {method!r}")
     position = fit(positions, verbose=verbose, **fit_options)
+    if timing or (timing is None and method in ("cdsp", "seds")):
+        law = fit_time_law(position, [d.x - position.goal for d in positions], [d.t for d in positions])
+        position = position.with_time_law(law)
     if holds_orientation(demos, goals):
         orientation = hold_orientation(goal, hold_rate)
     else:

@@ -120,6 +120,37 @@ class TimeLaw:
                    float(data["rho_min"]), float(data["rho_max"]))  # fmt: skip
 
 
+def timed_step(
+    law: TimeLaw,
+    velocity: Any,
+    metric: np.ndarray,
+    z: np.ndarray,
+    zdot: np.ndarray,
+    t: float,
+    dt: float,
+    v_start: np.ndarray,
+    duration: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """One step of ``rho f`` from goal-centred states ``z`` (p, d) with ``zdot = f(z)``.
+
+    Where ``rho > 1`` the step is split into ``ceil(rho)`` Euler steps, each start with its
+    own count (a batch of starts equals the single rollouts).
+
+    Returns:
+        The next states and the velocity ``rho f(z)`` at ``z``.
+    """
+    v_now = np.einsum("ni,ij,nj->n", z, metric, z)
+    v_rate = 2.0 * np.einsum("ni,ij,nj->n", z, metric, zdot)
+    rho = law.factor(t, v_now, v_start, v_rate, duration)[:, None]
+    n_sub = np.ceil(rho[:, 0]).astype(int)
+    step = (dt / n_sub)[:, None] * rho
+    nxt = z + step * zdot
+    for k in range(1, int(n_sub.max())):
+        rows = n_sub > k
+        nxt[rows] = nxt[rows] + step[rows] * velocity(nxt[rows])
+    return nxt, rho * zdot
+
+
 def lyapunov(field: Any, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """``V = z^T M z`` and ``dV/dt = 2 z^T M zdot`` under ``field`` at goal-centred states ``x`` (n, d).
 

@@ -187,7 +187,7 @@ def test_velocities_are_the_fields_at_each_reproduced_pose(pose_primitive, pose_
     """
     demo = pose_demos[1]
     new_position = pose_primitive.goal_position + [0.0, 0.1, 0.0]
-    pose_primitive = PosePrimitive(pose_primitive.position, pose_primitive.orientation.without_time_law())
+    pose_primitive = PosePrimitive(pose_primitive.position.without_time_law(), pose_primitive.orientation.without_time_law())
     run = pose_primitive.rollout(demo.start_position, demo.start_quaternion, 0.01, 60,
                                  pushes={20: ([0.05, 0.0, 0.0], [0.0, 0.3, 0.0])},
                                  goal_changes={35: (new_position, None)})
@@ -198,6 +198,33 @@ def test_velocities_are_the_fields_at_each_reproduced_pose(pose_primitive, pose_
     np.testing.assert_allclose(run.angular_velocity, expected_omega, atol=1e-12)
     wrong = np.flatnonzero(np.linalg.norm(run.linear_velocity - expected_v, axis=1) > 1e-9)
     assert wrong.size == 0, f"linear_velocity differs from the position field at steps {wrong.tolist()}"
+
+
+def test_both_parts_follow_their_time_laws_on_one_clock(pose_primitive, pose_demos, tmp_path):
+    """fit_pose learns a time law for each part; the rollout's velocities are the fields' times a factor in bounds."""
+    from cdsp.time_law import RHO_MAX, RHO_MIN
+
+    assert pose_primitive.position.time_law is not None and pose_primitive.orientation.time_law is not None
+    demo = pose_demos[0]
+    run = pose_primitive.rollout(demo.start_position, demo.start_quaternion, demo.mean_dt, until_converged=True)
+    field = pose_primitive.position.velocity(run.position)
+    moving = np.linalg.norm(field, axis=1) > 1e-9
+    ratio = np.linalg.norm(run.linear_velocity[moving], axis=1) / np.linalg.norm(field[moving], axis=1)
+    assert ratio.min() >= RHO_MIN * (1 - 1e-9) and ratio.max() <= RHO_MAX * (1 + 1e-9)
+    cosine = np.einsum("ni,ni->n", run.linear_velocity[moving], field[moving]) / (
+        np.linalg.norm(run.linear_velocity[moving], axis=1) * np.linalg.norm(field[moving], axis=1))
+    assert np.all(cosine > 1 - 1e-9)
+    assert run.converged
+    path = tmp_path / "timed_pose.json"
+    cdsp.save(pose_primitive, path)
+    loaded = cdsp.load(path)
+    np.testing.assert_array_equal(loaded.position.time_law.level, pose_primitive.position.time_law.level)
+    again = loaded.rollout(demo.start_position, demo.start_quaternion, demo.mean_dt, 50)
+    np.testing.assert_array_equal(again.position, pose_primitive.rollout(demo.start_position, demo.start_quaternion, demo.mean_dt, 50).position)
+    untimed = fit_pose(pose_demos, n_components=3, timing=False)
+    assert untimed.position.time_law is None and untimed.orientation.time_law is None
+    with pytest.raises(ParameterError, match="constant-metric"):
+        fit_pose(pose_demos, n_components=3, method="gmr", timing=True)
 
 
 @pytest.mark.parametrize(

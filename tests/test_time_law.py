@@ -149,3 +149,30 @@ def test_timing_needs_a_constant_metric(rest_to_rest):
         OrientationPrimitive(gmr.field, gmr.goal, time_law=primitive.time_law)
     with pytest.raises(ParameterError, match="TimeLaw"):
         OrientationPrimitive(primitive.field, primitive.goal, time_law={"level": [1.0, 0.0]})
+
+
+def test_a_position_time_law_brings_rest_to_rest_timing_and_keeps_the_certificate(spiral2d):
+    """Positions: arcs at minimum-jerk timing are reproduced much closer in time with the law."""
+    tau = np.linspace(0.0, 1.0, 200)
+    s = 10 * tau**3 - 15 * tau**4 + 6 * tau**5
+    demos = []
+    for angle in (0.6, 0.9, 1.2):
+        start = 100.0 * np.array([np.cos(angle), np.sin(angle)])
+        bend = np.array([-start[1], start[0]]) * 0.3 * np.sin(np.pi * s)[:, None]
+        x = (1.0 - s)[:, None] * start + bend
+        x[-1] = 0.0
+        demos.append(cdsp.Demonstration.from_positions(2.0 * tau, x, goal=np.zeros(2)))
+    field = cdsp.fit(demos, n_components=3)
+    law = fit_time_law(field, [d.x for d in demos], [d.t for d in demos])
+    timed = field.with_time_law(law)
+    assert field.time_law is None and timed.time_law is law
+    err_timed = np.mean([np.mean(np.linalg.norm(timed.rollout(d.x[0], d.mean_dt, d.n_samples - 1).x - d.x, axis=1)) for d in demos])
+    err_field = np.mean([np.mean(np.linalg.norm(field.rollout(d.x[0], d.mean_dt, d.n_samples - 1).x - d.x, axis=1)) for d in demos])
+    assert err_timed < 0.6 * err_field, (err_timed, err_field)
+    run = timed.rollout(np.array([[300.0, -200.0], [-50.0, 400.0]]), 0.01, until_converged=True)
+    assert run.converged
+    np.testing.assert_array_equal(cdsp.PositionPrimitive.from_dict(timed.to_dict()).time_law.level, law.level)
+    assert "time_law" not in field.to_dict()  # files of untimed models are unchanged
+    gmr = cdsp.fit(spiral2d, n_components=2, method="gmr")
+    with pytest.raises(ParameterError, match="constant metric"):
+        gmr.with_time_law(law)

@@ -95,7 +95,7 @@ def register(commands: Any) -> None:
                      help="largest spread of the final orientations --align-goals accepts "
                      "[rad] (default 0.35)")
     fit.add_argument("--no-timing", action="store_true",
-                     help="orientation and pose: reproduce orientations at the field's own speed "
+                     help="orientation and pose: reproduce at the fields' own speed "
                      "instead of the demonstrations' time law (cdsp.time_law)")
     fit.add_argument("-v", "--verbose", action="store_true", help="show the solver's output")
 
@@ -278,10 +278,12 @@ def _summary(kind: str, primitive: Any, demos: list[Any], output: Path, fit_s: f
         vrmse = velocity_rmse(primitive.position.velocity(x_all), xdot_all)
         rows.append(("train vRMSE", f"{vrmse:.4g} (position, data units / s)"))
     if kind != "position":
-        orientation = primitive if kind == "orientation" else primitive.orientation
-        law = getattr(orientation, "time_law", None)
-        rows.append(("orientation timing", "the field's own speed" if law is None else
-                     f"time law over {law.duration:.3g} s (speed factor in [{law.rho_min:g}, {law.rho_max:g}])"))
+        timed = {"orientation": primitive} if kind == "orientation" else {"position": primitive.position,
+                                                                          "orientation": primitive.orientation}
+        for name, part in timed.items():
+            law = getattr(part, "time_law", None)
+            rows.append((f"{name} timing", "the field's own speed" if law is None else
+                         f"time law over {law.duration:.3g} s (speed factor in [{law.rho_min:g}, {law.rho_max:g}])"))
     if info.get("orientation_goal_spread_rad") is not None:
         rows.append(("goal spread", f"{info['orientation_goal_spread_rad']:.3g} rad (orientation)"))
     for prefix, part in parts.items():

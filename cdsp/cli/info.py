@@ -75,6 +75,7 @@ def _run_info(args: argparse.Namespace) -> int:
         rows += _training_rows("", primitive.info)
         rows += _position_rows("position ", primitive.position, "data units", training=False)
         rows += _orientation_extra(primitive.orientation.info) + _timing_rows(primitive.orientation)
+        rows += _timing_rows(primitive.position, "position timing")
         rows += _position_rows("orientation ", primitive.orientation.field, "rad", training=False)
         rows.append(("certificate", _certificate(_lmi_max_eig(primitive), primitive.method)
                      + " (the worse of the two parts)"))
@@ -131,11 +132,11 @@ def _training_rows(prefix: str, info: dict[str, Any], primitive: Any = None) -> 
     return [(f"{prefix}training data", text)]
 
 
-def _timing_rows(orientation: Any) -> list[tuple[str, Any]]:
-    law = orientation.time_law
+def _timing_rows(part: Any, label: str = "orientation timing") -> list[tuple[str, Any]]:
+    law = part.time_law
     if law is None:
-        return [("orientation timing", "the field's own speed")]
-    return [("orientation timing", f"time law over {law.duration:.3g} s (speed factor in [{law.rho_min:g}, {law.rho_max:g}], "
+        return [(label, "the field's own speed")]
+    return [(label, f"time law over {law.duration:.3g} s (speed factor in [{law.rho_min:g}, {law.rho_max:g}], "
                                    f"certified rate x {law.rho_min:g} while it runs)")]
 
 
