@@ -12,7 +12,7 @@ contracts in the field's metric M, at rate ``rho_min gamma`` instead of ``gamma`
 reproduction still converges to the goal, from any start, and after the law's duration
 ``rho = 1`` (the field itself) from then on.
 
-The factor makes the Lyapunov function ``V = z^T M z`` (``z`` the goal-centred, scaled state)
+The factor makes the Lyapunov function ``V = z^T M z`` (``z`` the goal-centred state)
 follow the demonstrations' mean progress ``V(t) / V(0) = l(t / T)``: feed-forward on the
 rate ``l'`` plus a proportional correction towards the level,
 
