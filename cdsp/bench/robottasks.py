@@ -79,7 +79,7 @@ def run_task(folder: str, task: str, protocol: str, method: str, fit_options: di
         for demo in test:
             moved = primitive.with_goal(demo.goal_position, demo.goal_quaternion)
             n = demo.n_samples
-            # the test demonstration's duration, as the DMP is given it (for the orientation's time law)
+            # the test demonstration's duration, as the DMP is given it (for the time laws)
             run = moved.rollout(demo.start_position, demo.start_quaternion, demo.mean_dt, n_steps=HORIZON * n - 1,
                                 duration=demo.duration)  # fmt: skip
             scores.append(_score(demo, run.position, run.quaternion, run.position, run.quaternion))
