@@ -28,7 +28,7 @@ from cdsp._arrays import readonly_copy
 from cdsp.demonstration import Demonstration
 from cdsp.exceptions import DemonstrationError, ParameterError, QuaternionError
 from cdsp.pose_demonstration import PoseDemonstration
-from cdsp.time_law import TimeLaw, fit_time_law, lyapunov, timed_step
+from cdsp.time_law import TimeLaw, fit_time_law, lyapunov, timed_step, wants_time_law
 
 #: Default convergence tolerance of :meth:`OrientationPrimitive.rollout` [rad].
 DEFAULT_TOL = 1e-4
@@ -441,14 +441,10 @@ def fit_orientation(
             "there is no orientation motion to learn; use cdsp.orientation.hold_orientation(goal) instead"
         )
     fit_options.setdefault("n_components", POSE_COMPONENTS)
-    method = fit_options.get("method", "cdsp")
-    if timing and method not in ("cdsp", "seds"):
-        raise ParameterError(f"timing needs a constant-metric method ('cdsp' or 'seds'), got method {method!r}")
+    timed = wants_time_law(timing, fit_options.get("method", "cdsp"))
     tangent = tangent_demonstrations(demos, goals)
     field = fit(tangent, verbose=verbose, **fit_options)
-    law = None
-    if timing or (timing is None and method in ("cdsp", "seds")):
-        law = fit_time_law(field, [d.x for d in tangent], [d.t for d in tangent])
+    law = fit_time_law(field, [d.x for d in tangent], [d.t for d in tangent]) if timed else None
     spread = float(np.max(quat.distance(goals, goal[None, :])))
     info = {
         "n_demonstrations": len(demos),

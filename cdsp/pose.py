@@ -23,7 +23,7 @@ from cdsp.orientation import (
     holds_orientation,
 )
 from cdsp.pose_demonstration import PoseDemonstration
-from cdsp.time_law import fit_time_law
+from cdsp.time_law import fit_time_law, wants_time_law
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -267,13 +267,10 @@ def fit_pose(
     goal, goals = common_orientation(demos, align_goals, angle_tol)
     positions = check_common_goal([d.position_demonstration() for d in demos], align=align_goals)
     fit_options.setdefault("n_components", POSE_COMPONENTS)
-    method = fit_options.get("method", "cdsp")
-    if timing and method not in ("cdsp", "seds"):
-        raise ParameterError(f"timing needs a constant-metric method ('cdsp' or 'seds'), got method {method!r}")
+    timed = wants_time_law(timing, fit_options.get("method", "cdsp"))
     position = fit(positions, verbose=verbose, **fit_options)
-    if timing or (timing is None and method in ("cdsp", "seds")):
-        law = fit_time_law(position, [d.x - position.goal for d in positions], [d.t for d in positions])
-        position = position.with_time_law(law)
+    if timed:
+        position = position.with_time_law(fit_time_law(position, [d.x - position.goal for d in positions], [d.t for d in positions]))
     if holds_orientation(demos, goals):
         orientation = hold_orientation(goal, hold_rate)
     else:

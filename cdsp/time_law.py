@@ -151,13 +151,28 @@ def timed_step(
     return nxt, rho * zdot
 
 
+#: Fit methods whose field has the constant metric a time law needs.
+TIMED_METHODS = ("cdsp", "seds")
+
+
+def wants_time_law(timing: bool | None, method: str) -> bool:
+    """Whether a fit learns a time law: ``timing`` True/False, or None for the methods that can.
+
+    Raises:
+        ParameterError: ``timing=True`` with a method that has no constant metric.
+    """
+    if timing and method not in TIMED_METHODS:
+        raise ParameterError(f"timing needs a constant-metric method ({' or '.join(map(repr, TIMED_METHODS))}), got method {method!r}")
+    return bool(timing) or (timing is None and method in TIMED_METHODS)
+
+
 def lyapunov(field: Any, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """``V = z^T M z`` and ``dV/dt = 2 z^T M zdot`` under ``field`` at goal-centred states ``x`` (n, d).
 
     ``z`` is the scaled state of the field; the units cancel in the time law's ratios.
     """
     metric = getattr(field, "metric", None)
-    if metric is None or getattr(field, "method", None) not in ("cdsp", "seds"):
+    if metric is None or getattr(field, "method", None) not in TIMED_METHODS:
         raise ParameterError(
             "a time law needs a field certified with a constant metric (method 'cdsp' or 'seds'), "
             f"got method {getattr(field, 'method', None)!r}"
