@@ -206,13 +206,15 @@ class PositionPrimitive:
 
     def with_time_law(self, time_law: TimeLaw | None) -> PositionPrimitive:
         """The same field whose rollouts follow ``time_law`` (None: the field's own speed)."""
+        if time_law is self._time_law:
+            return self
         if time_law is not None:
             lyapunov(self, np.zeros((1, self.dim)))  # a clear error for fields without a constant metric
         return self._copy(time_law=time_law)
 
     def without_time_law(self) -> PositionPrimitive:
         """The same field whose rollouts move at its own speed."""
-        return self._copy(time_law=None)
+        return self.with_time_law(None)
 
     def _copy(self, **changes: Any) -> PositionPrimitive:
         arguments = dict(goal=self._goal, length_scale=self._length, time_scale=self._time, mixture=self._mixture,
@@ -321,6 +323,8 @@ class PositionPrimitive:
             if i in pushes:
                 x = x + pushes[i]
                 states[-1] = x
+            if law is not None and (i in goal_changes or i in pushes):  # go on with the law from here
+                v_start = law.restart(i * dt, lyapunov(self, x - goal)[0], law_end)
             if until_converged and i > last_event and np.linalg.norm(x - goal, axis=1).max() <= tol:
                 break
             v, x = self._step(x, goal, i * dt, dt, v_start, law_end)

@@ -155,7 +155,7 @@ def dtw_distance(a: np.ndarray, b: np.ndarray, step: int = 10) -> float:
     return float(alignment.distance)
 
 
-def orientation_path_error(q_a: Any, q_b: Any) -> float:
+def orientation_path_error(q_a: Any, q_b: Any, step: int = 1) -> float:
     """Mean angle between two quaternion sequences after dynamic time warping [rad].
 
     The time-aligned log quaternion error (``shared/DESIGN.md`` section 3) counts timing:
@@ -169,10 +169,14 @@ def orientation_path_error(q_a: Any, q_b: Any) -> float:
     Args:
         q_a: unit quaternions (w, x, y, z), shape (n, 4).
         q_b: unit quaternions, shape (m, 4); the lengths may differ.
+        step: compare every ``step``-th sample (the cost matrix has n m / step^2 entries).
 
     Raises:
-        MetricInputError: wrong shapes, NaN or inf, or quaternions that are not unit.
+        MetricInputError: wrong shapes, NaN or inf, quaternions that are not unit, or a bad
+            ``step``.
     """
+    if isinstance(step, bool) or not isinstance(step, (int, np.integer)) or step < 1:
+        raise MetricInputError(f"expected step to be an integer >= 1, got {step!r}", argument="step")
     sequences = []
     for name, value in (("q_a", q_a), ("q_b", q_b)):
         q = _as_trajectory(name, value, dims=(4,))
@@ -180,7 +184,7 @@ def orientation_path_error(q_a: Any, q_b: Any) -> float:
             sequences.append(quat.check_unit(q))
         except QuaternionError as error:
             raise MetricInputError(f"{name}: {error}", argument=name) from error
-    a, b = sequences
+    a, b = sequences[0][::step], sequences[1][::step]
     cost = quat.distance(a[:, None, :], b[None, :, :])
     alignment = dtw(cost, step_pattern=symmetric1)
     return float(alignment.distance / len(alignment.index1))

@@ -139,7 +139,7 @@ class OrientationPrimitive:
 
     def without_time_law(self) -> OrientationPrimitive:
         """The same primitive whose rollouts move at the field's own speed."""
-        return OrientationPrimitive(self._field, self._goal, self._info)
+        return self if self._time_law is None else OrientationPrimitive(self._field, self._goal, self._info)
 
     # --- evaluation ------------------------------------------------------------------
     def _quaternions(self, q: Any, name: str) -> np.ndarray:
@@ -299,6 +299,8 @@ class OrientationPrimitive:
                     goals[-1] = goal
                 e = quat.to_rotation_vector(quat.multiply(quat.conjugate(goal), current))
                 es[-1] = e
+                if law is not None:  # go on with the law from here
+                    v_start = law.restart(i * dt, lyapunov(self._field, e)[0], law_end)
             if until_converged and i > last_event and np.linalg.norm(e, axis=1).max() <= tol:
                 break
             edot = self._field.velocity(e)

@@ -19,8 +19,11 @@ rate ``l'`` plus a proportional correction towards the level,
     rho = (-l'(u) V0 + k (V - l(u) V0)) / (T (-dV/dt under f)),   u = t / T,
 
 clipped to ``[rho_min, rho_max]``. ``dV/dt`` under ``f`` is negative away from the goal (the
-certificate), so the factor is always defined. A push or a goal change is followed as the
-field follows it, at the pace the law asks for at that time.
+certificate), so the factor is always defined. The law ends (``rho = 1``) once the
+demonstrations' progress has passed ``LEVEL_END`` (they have arrived; the field only has to
+converge). After a push or a goal change the law goes on from the new state: its reference
+``V0`` is reset so that the state is on the demonstrated level at that time, and from there
+``V`` falls at the demonstrated relative rate.
 """
 
 from __future__ import annotations
@@ -39,6 +42,10 @@ N_KNOTS = 101
 #: Bounds of the speed factor. The certified rate while the law runs is gamma * RHO_MIN.
 RHO_MIN = 0.01
 RHO_MAX = 10.0
+#: Widest bounds a law may have (a stored law is checked against them).
+RHO_LIMITS = (1e-3, 1e3)
+#: The law ends where the demonstrations' V/V0 falls below this.
+LEVEL_END = 1e-3
 #: Gain of the correction towards the demonstrated level (per duration).
 GAIN = 15.0
 #: Samples of each demonstration matched to the field's path, and the path's length in
@@ -75,11 +82,29 @@ class TimeLaw:
             raise ParameterError(f"a time law's duration must be a positive number of seconds, got {self.duration}")
         if not (np.isfinite(self.gain) and self.gain >= 0):
             raise ParameterError(f"a time law's gain must be >= 0, got {self.gain}")
-        if not (0 < self.rho_min <= 1 <= self.rho_max < np.inf):
-            raise ParameterError(f"a time law needs 0 < rho_min <= 1 <= rho_max, got {self.rho_min}, {self.rho_max}")
+        low, high = RHO_LIMITS
+        if not (low <= self.rho_min <= 1 <= self.rho_max <= high):
+            raise ParameterError(f"a time law needs {low:g} <= rho_min <= 1 <= rho_max <= {high:g}, got {self.rho_min}, {self.rho_max}")
         object.__setattr__(self, "level", readonly_copy(level))
         object.__setattr__(self, "_knots", np.linspace(0.0, 1.0, len(level)))
         object.__setattr__(self, "_rate", np.gradient(level, self._knots))
+        below = np.flatnonzero(level <= LEVEL_END)
+        object.__setattr__(self, "_end", float(self._knots[below[0]]) if below.size else 1.0)
+
+    @property
+    def end(self) -> float:
+        """The fraction of the duration after which the law has ended (``rho = 1``)."""
+        return self._end
+
+    def restart(self, t: float, v_now: np.ndarray, duration: float | None = None) -> np.ndarray:
+        """The reference ``V0`` that puts states with ``V = v_now`` on the level at time ``t``.
+
+        For a push or a goal change: the law goes on from there without a jump in its factor's
+        correction term.
+        """
+        duration = self.duration if duration is None else float(duration)
+        level = np.interp(min(t / duration, 1.0), self._knots, self.level)
+        return v_now / max(level, LEVEL_END)
 
     def factor(self, t: float, v_now: np.ndarray, v_start: np.ndarray, v_rate: np.ndarray, duration: float | None = None) -> np.ndarray:
         """The speed factor at time ``t`` [s] for states with ``V = v_now``.
@@ -92,11 +117,11 @@ class TimeLaw:
             duration: the reproduction's duration [s]; default the law's.
 
         Returns:
-            rho, shape (p,): 1 once ``t`` is past the duration.
+            rho, shape (p,): 1 once the law has ended (``t >= end * duration``).
         """
         duration = self.duration if duration is None else float(duration)
         u = t / duration
-        if u >= 1.0:
+        if u >= self._end:
             return np.ones_like(v_now)
         level = np.interp(u, self._knots, self.level)
         rate = np.interp(u, self._knots, self._rate)
@@ -134,7 +159,7 @@ def timed_step(
     """One step of ``rho f`` from goal-centred states ``z`` (p, d) with ``zdot = f(z)``.
 
     Where ``rho > 1`` the step is split into ``ceil(rho)`` Euler steps, each start with its
-    own count (a batch of starts equals the single rollouts).
+    own count (a batch of starts gives the single rollouts, to rounding).
 
     Returns:
         The next states and the velocity ``rho f(z)`` at ``z``.
@@ -228,7 +253,7 @@ def fit_time_law(field: Any, states: Sequence[np.ndarray], times: Sequence[np.nd
         keep = np.unique(np.linspace(0, len(t) - 1, min(len(t), MATCH_SAMPLES)).astype(int))  # enough for the knots
         samples.append((x[keep], (t[keep] - t[0]) / duration))
         durations.append(duration)
-    # the field's paths from all starts at once, at half the matched samples' mean step
+    # the field's paths from all starts at once, at about half the matched samples' step
     step = float(np.mean(durations)) / (2 * (MATCH_SAMPLES - 1))
     starts = np.stack([x[0] for x, _ in samples]) + field.goal
     paths = field.rollout(starts, step, n_steps=2 * PATH_LENGTH * MATCH_SAMPLES).x - field.goal  # (m, p, d)

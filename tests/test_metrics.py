@@ -212,6 +212,9 @@ def test_orientation_path_error_is_symmetric_and_allows_different_lengths():
     a, b = _turn(np.linspace(0.0, 1.0, 50)), _turn(np.linspace(0.0, 0.8, 80) ** 2, axis=(0.6, 0.0, 0.8))
     assert orientation_path_error(a, b) == pytest.approx(orientation_path_error(b, a))
     assert orientation_path_error(a, -a) == 0.0  # q and -q are the same rotation
+    assert orientation_path_error(a, b, step=5) == pytest.approx(orientation_path_error(a[::5], b[::5]))
+    with pytest.raises(MetricInputError, match="step"):
+        orientation_path_error(a, b, step=0)
 
 
 def test_orientation_path_error_refuses_non_unit_quaternions():

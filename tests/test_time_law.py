@@ -128,6 +128,8 @@ def test_save_load_keeps_the_time_law_and_old_files_load_without_it(rest_to_rest
         ({"duration": 0.0}, "duration"),
         ({"rho_min": 0.0}, "rho_min"),
         ({"rho_max": 0.5}, "rho_max"),
+        ({"rho_max": 1e4}, "rho_max"),
+        ({"rho_min": 1e-300}, "rho_min"),
         ({"gain": -1.0}, "gain"),
     ],
 )
@@ -176,3 +178,38 @@ def test_a_position_time_law_brings_rest_to_rest_timing_and_keeps_the_certificat
     gmr = cdsp.fit(spiral2d, n_components=2, method="gmr")
     with pytest.raises(ParameterError, match="constant metric"):
         gmr.with_time_law(law)
+
+
+def test_after_a_goal_change_or_a_push_the_law_goes_on_from_the_new_state(rest_to_rest):
+    """Neither a goal moved closer nor a push makes the law stall: the state keeps converging."""
+    motion, primitive = rest_to_rest
+    start, dt = motion.demos[0].start_quaternion, 0.01
+    halfway = int(0.5 * primitive.time_law.duration / dt)
+    near = quat.multiply(primitive.goal, quat.exp(0.5 * primitive.tangent(start) * 0.3))  # closer than the state
+    moved = primitive.rollout(start, dt, halfway + 60, goal_changes={halfway: near})
+    remaining = quat.distance(moved.q[halfway:], near)
+    assert remaining[-1] < 0.7 * remaining[0], remaining[[0, -1]]
+    pushed = primitive.rollout(start, dt, halfway + 60, pushes={halfway: [0.0, 0.0, -0.4]})
+    after = quat.distance(pushed.q[halfway:], primitive.goal)
+    assert after[-1] < 0.9 * after[0]
+    assert pushed.converged is False or pushed.final_angle < after[0]
+
+
+def test_the_law_ends_when_the_demonstrations_have_arrived(rest_to_rest):
+    from cdsp.time_law import LEVEL_END
+
+    _, primitive = rest_to_rest
+    law = primitive.time_law
+    assert 0.5 < law.end <= 1.0
+    knots = np.linspace(0, 1, len(law.level))
+    assert np.all(law.level[knots < law.end] > LEVEL_END)
+    ones = law.factor(law.end * law.duration, np.array([0.5]), np.array([1.0]), np.array([-1.0]))
+    np.testing.assert_array_equal(ones, [1.0])
+
+
+def test_state_dependent_fields_have_no_time_law_and_say_why(spiral2d):
+    sd = cdsp.fit(spiral2d, method="cdsp-sd", n_components=2)
+    assert sd.without_time_law() is sd and sd.with_time_law(None) is sd
+    law = TimeLaw(np.array([1.0, 0.5, 0.0]), 2.0)
+    with pytest.raises(ParameterError, match="constant metric"):
+        sd.with_time_law(law)

@@ -53,6 +53,8 @@ def _run_info(args: argparse.Namespace) -> int:
     ]
     if kind == "position":
         rows += _position_rows("", primitive, "data units")
+        if primitive.time_law is not None:
+            rows += _timing_rows(primitive, "timing")
     elif kind == "position-sd":
         rows += _position_rows("", primitive, "data units")
         region = primitive.certified_region
