@@ -177,7 +177,7 @@ def _run_fit(args: argparse.Namespace) -> int:
         options["gamma"] = args.gamma
     if args.no_timing:
         if kind == "position":
-            raise UsageError("--no-timing applies to orientation and pose models: position models have no time law")
+            raise UsageError("--no-timing applies to orientation and pose models: cdsp fit learns no time law for positions alone")
         options["timing"] = False
     components = args.components
     if components is None:
