@@ -13,7 +13,7 @@ from cdsp.contraction import lmi_max_eigenvalue
 from cdsp.exceptions import CertificateError, ParameterError
 from cdsp.gmm import GaussianMixture
 from cdsp.io import to_jsonable
-from cdsp.time_law import TimeLaw, lyapunov, timed_step
+from cdsp.time_law import TimeLaw, checked_time_law, lyapunov, timed_step
 
 #: Methods a position primitive can come from; which carry a contraction certificate.
 METHODS = ("cdsp", "seds", "gmr")
@@ -120,11 +120,7 @@ class PositionPrimitive:
         self._mixture = mixture
         self._method = method
         self._info = dict(info or {})
-        if time_law is not None:
-            if not isinstance(time_law, TimeLaw):
-                raise ParameterError(f"time_law must be a cdsp.time_law.TimeLaw, got {type(time_law).__name__}")
-            lyapunov(self, np.zeros((1, d)))  # refuses a field without a constant metric
-        self._time_law = time_law
+        self._time_law = checked_time_law(time_law, self)
 
     # --- read-only views -------------------------------------------------------------
     @property
@@ -208,9 +204,7 @@ class PositionPrimitive:
         """The same field whose rollouts follow ``time_law`` (None: the field's own speed)."""
         if time_law is self._time_law:
             return self
-        if time_law is not None:
-            lyapunov(self, np.zeros((1, self.dim)))  # a clear error for fields without a constant metric
-        return self._copy(time_law=time_law)
+        return self._copy(time_law=checked_time_law(time_law, self))  # a clear error before _copy's
 
     def without_time_law(self) -> PositionPrimitive:
         """The same field whose rollouts move at its own speed."""

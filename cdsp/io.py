@@ -23,6 +23,7 @@ small registry (:func:`register_kind`); ``"position"`` maps to
 
 from __future__ import annotations
 
+import contextlib
 import importlib
 import json
 import math
@@ -187,8 +188,39 @@ def load(path: str | os.PathLike) -> Any:
         raise _error(path, f"refused: {exc}") from exc
 
 
+@contextlib.contextmanager
+def replacing(path: str | os.PathLike, suffix: str = ".tmp") -> Iterator[Path]:
+    """A temporary path beside ``path`` that replaces it when the block succeeds.
+
+    Write the file at the yielded path. When the block ends normally the file is fsync-ed,
+    given the target's permissions (rw-r--r-- for a new file) and moved over ``path`` with
+    :func:`os.replace`; when it raises, the temporary file is removed and an existing
+    ``path`` is left as it was. The one place the project writes files atomically.
+
+    Args:
+        path: The target file; its directory must exist.
+        suffix: End of the temporary name (a writer may infer the format from it).
+    """
+    path = Path(path)
+    directory = path.parent if str(path.parent) else Path(".")
+    mode = _mode_for(path)
+    fd, name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=suffix, dir=directory)
+    os.close(fd)
+    tmp = Path(name)
+    try:
+        yield tmp
+        with open(tmp, "rb+") as handle:
+            os.fsync(handle.fileno())
+        os.chmod(tmp, mode)
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    _fsync_directory(directory)
+
+
 def write_json_atomic(obj: Any, path: str | os.PathLike, *, indent: int | None = 2) -> None:
-    """Write ``obj`` as JSON to ``path`` atomically (temp file, fsync, :func:`os.replace`).
+    """Write ``obj`` as JSON to ``path`` atomically (:func:`replacing`).
 
     Args:
         obj: JSON-able value; numpy arrays and scalars are converted first.
@@ -200,27 +232,11 @@ def write_json_atomic(obj: Any, path: str | os.PathLike, *, indent: int | None =
         OSError: If the file cannot be written. An existing file is then left intact
             and no temporary file is left behind.
     """
-    path = Path(path)
     obj = to_jsonable(obj)
-    directory = path.parent if str(path.parent) else Path(".")
-    mode = _mode_for(path)
-    fd, tmp_name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=directory)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as handle:
-            for chunk in _iter_json(obj, indent, 0):
-                handle.write(chunk)
-            handle.write("\n")
-            handle.flush()
-            os.fsync(handle.fileno())
-        os.chmod(tmp_name, mode)
-        os.replace(tmp_name, path)
-    except BaseException:
-        try:
-            os.unlink(tmp_name)
-        except FileNotFoundError:
-            pass
-        raise
-    _fsync_directory(directory)
+    with replacing(path) as tmp, open(tmp, "w", encoding="utf-8") as handle:
+        for chunk in _iter_json(obj, indent, 0):
+            handle.write(chunk)
+        handle.write("\n")
 
 
 def to_jsonable(value: Any, _where: str = "model") -> Any:

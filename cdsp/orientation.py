@@ -28,7 +28,7 @@ from cdsp._arrays import readonly_copy
 from cdsp.demonstration import Demonstration
 from cdsp.exceptions import DemonstrationError, ParameterError, QuaternionError
 from cdsp.pose_demonstration import PoseDemonstration
-from cdsp.time_law import TimeLaw, fit_time_law, lyapunov, timed_step, wants_time_law
+from cdsp.time_law import TimeLaw, checked_time_law, fit_time_law, lyapunov, timed_step, wants_time_law
 
 #: Default convergence tolerance of :meth:`OrientationPrimitive.rollout` [rad].
 DEFAULT_TOL = 1e-4
@@ -94,11 +94,7 @@ class OrientationPrimitive:
         self._goal_tuple = tuple(float(value) for value in goal)
         self._goal_matrix = quat.to_matrix(goal).tolist()
         self._info = dict(info or {})
-        if time_law is not None:
-            if not isinstance(time_law, TimeLaw):
-                raise ParameterError(f"time_law must be a cdsp.time_law.TimeLaw, got {type(time_law).__name__}")
-            lyapunov(field, np.zeros((1, 3)))  # refuses a field without a constant metric
-        self._time_law = time_law
+        self._time_law = checked_time_law(time_law, field)
 
     # --- read-only views -------------------------------------------------------------
     @property

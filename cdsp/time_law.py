@@ -191,6 +191,20 @@ def wants_time_law(timing: bool | None, method: str) -> bool:
     return bool(timing) or (timing is None and method in TIMED_METHODS)
 
 
+def checked_time_law(time_law: Any, field: Any) -> TimeLaw | None:
+    """``time_law`` if it can run on ``field`` (a TimeLaw, a constant-metric field), or None.
+
+    Raises:
+        ParameterError: not a :class:`TimeLaw`, or a field without a constant metric.
+    """
+    if time_law is None:
+        return None
+    if not isinstance(time_law, TimeLaw):
+        raise ParameterError(f"time_law must be a cdsp.time_law.TimeLaw, got {type(time_law).__name__}")
+    lyapunov(field, np.zeros((1, field.dim)))  # refuses a field without a constant metric
+    return time_law
+
+
 def lyapunov(field: Any, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """``V = z^T M z`` and ``dV/dt = 2 z^T M zdot`` under ``field`` at goal-centred states ``x`` (n, d).
 

@@ -23,7 +23,6 @@ import os
 import select
 import subprocess
 import sys
-import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -38,6 +37,7 @@ from meshcat.animation import Animation
 
 from cdsp import quaternion as quat
 from cdsp.exceptions import ParameterError
+from cdsp.io import replacing
 from robots.baxter import BaxterArm, baxter_urdf_path
 from robots.playback import PlaybackReport
 
@@ -301,15 +301,9 @@ class PlaybackScene:
         """Write :meth:`html` to ``path`` atomically; returns the path."""
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
-        handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-        try:
-            with os.fdopen(handle, "w", encoding="utf-8") as out:
-                out.write(self.html())
-            os.chmod(temporary, 0o644)
-            os.replace(temporary, path)
-        except BaseException:
-            Path(temporary).unlink(missing_ok=True)
-            raise
+        html = self.html()
+        with replacing(path) as tmp:
+            tmp.write_text(html, encoding="utf-8")
         return path
 
     def send(self, visualizer: meshcat.Visualizer) -> None:

@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 import cdsp.io
 from cdsp.datasets.lasa import load_lasa
 from cdsp.exceptions import CdspError, ModelFileError
-from cdsp.io import FORMAT_NAME, FORMAT_VERSION, load, register_kind, save, write_json_atomic
+from cdsp.io import FORMAT_NAME, FORMAT_VERSION, load, register_kind, replacing, save, write_json_atomic
 
 
 class Toy:
@@ -167,6 +167,22 @@ def test_failed_write_creates_no_file(toy_kind, tmp_path, monkeypatch):
     with pytest.raises(OSError):
         save(Toy([1.0]), tmp_path / "model.json")
     assert list(tmp_path.iterdir()) == []
+
+
+def test_replacing_keeps_permissions_and_the_old_file_on_failure(tmp_path):
+    """The shared atomic writer (JSON, CSV, PNG, HTML): old content and mode survive a failure."""
+    path = tmp_path / "out.csv"
+    path.write_text("old\n")
+    os.chmod(path, 0o600)
+    with pytest.raises(RuntimeError, match="half way"):
+        with replacing(path) as tmp:
+            tmp.write_text("new, but not fin")
+            raise RuntimeError("half way")
+    assert path.read_text() == "old\n" and sorted(p.name for p in tmp_path.iterdir()) == ["out.csv"]
+    with replacing(path) as tmp:
+        tmp.write_text("new\n")
+    assert path.read_text() == "new\n" and (path.stat().st_mode & 0o777) == 0o600
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out.csv"]
 
 
 def test_save_replaces_an_existing_file(toy_kind, tmp_path):

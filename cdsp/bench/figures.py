@@ -147,18 +147,16 @@ def plot_motion_grid(
     Returns:
         The path written.
     """
-    title_height = 0.12 + 0.16 * (title.count("\n") + 1) if title else 0.0  # [inch]
-    fig, axes, top = _panel_grid(len(panels), max_columns, 2.3, 2.3, title_height)
+    fig, axes, top = _panel_grid(len(panels), max_columns, 2.3, 2.3, title)
     for ax, panel in zip(axes, panels):
         _draw_panel(ax, panel)
-    if title:
-        fig.suptitle(title, fontsize=8, y=0.995, va="top")
     fig.tight_layout(pad=0.4, h_pad=0.6, w_pad=0.4, rect=(0.0, 0.0, 1.0, top))
     return _save(fig, path)
 
 
-def _panel_grid(n_panels: int, max_columns: int, width: float, height: float, title_height: float):
-    """An Agg figure with a grid of ``n_panels`` axes (spare ones hidden) [inches per panel].
+def _panel_grid(n_panels: int, max_columns: int, width: float, height: float, title: str = "", title_size: float = 8):
+    """An Agg figure with a grid of ``n_panels`` axes (spare ones hidden) [inches per panel],
+    and room above them for ``title`` (one text line per line of the title).
 
     Returns:
         (figure, the used axes in reading order, the top of the panels as a figure fraction).
@@ -169,12 +167,15 @@ def _panel_grid(n_panels: int, max_columns: int, width: float, height: float, ti
     n = max(n_panels, 1)
     columns = min(max_columns, n)
     rows = math.ceil(n / columns)
+    title_height = 0.12 + 0.16 * (title.count("\n") + 1) if title else 0.0  # [inch]
     total_height = height * rows + title_height
     fig = Figure(figsize=(max(width * columns, 4.0), total_height), dpi=DPI)
     FigureCanvasAgg(fig)
     axes = fig.subplots(rows, columns, squeeze=False).ravel()
     for ax in axes[n_panels:]:
         ax.set_axis_off()
+    if title:
+        fig.suptitle(title, fontsize=title_size, y=0.995, va="top")
     return fig, axes[:n_panels], 1.0 - title_height / total_height
 
 
@@ -242,8 +243,7 @@ def plot_distance_grid(
     Returns:
         The path written.
     """
-    title_height = 0.12 + 0.16 * (title.count("\n") + 1) if title else 0.0  # [inch]
-    fig, axes, top = _panel_grid(len(panels), max_columns, 2.4, 2.0, title_height)
+    fig, axes, top = _panel_grid(len(panels), max_columns, 2.4, 2.0, title, title_size=7)
     for ax, panel in zip(axes, panels):
         for t, euclid, general in zip(panel.t, panel.euclidean, panel.generalised):
             ax.plot(t, euclid / max(euclid[0], 1e-300), color="0.55", linewidth=0.7)
@@ -252,8 +252,6 @@ def plot_distance_grid(
         ax.set_title(panel.title, fontsize=7, pad=2)
         ax.tick_params(labelsize=5)
         ax.set_xlabel("t [s]", fontsize=5, labelpad=1)
-    if title:
-        fig.suptitle(title, fontsize=7, y=0.995, va="top")
     fig.tight_layout(pad=0.4, h_pad=0.5, w_pad=0.4, rect=(0.0, 0.0, 1.0, top))
     return _save(fig, path)
 
@@ -311,13 +309,9 @@ def _number(value: Any) -> float:
 
 
 def _save(fig: Any, path: str | os.PathLike) -> Path:
-    """Save to a temporary name in the same directory, then rename (no half-written PNG)."""
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp.png")
-    try:
+    """Save the PNG atomically (no half-written file, :func:`cdsp.io.replacing`)."""
+    from cdsp.io import replacing
+
+    with replacing(path, suffix=".tmp.png") as tmp:
         fig.savefig(tmp, dpi=DPI)
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
-    return path
+    return Path(path)

@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import os
-import tempfile
 from pathlib import Path
 from typing import Any
 
@@ -107,17 +105,8 @@ def _run_rollout(args: argparse.Namespace) -> int:
 
 
 def _write_csv_atomic(path: Path, t: np.ndarray, x: np.ndarray) -> None:
+    from cdsp.io import replacing
+
     header = ",".join(["t"] + [f"x{i + 1}" for i in range(x.shape[1])])
-    directory = path.parent if str(path.parent) else Path(".")
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=directory)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as handle:
-            np.savetxt(handle, np.column_stack([t, x]), delimiter=",", header=header,
-                       comments="", fmt="%.17g")
-            handle.flush()
-            os.fsync(handle.fileno())
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    with replacing(path) as tmp, open(tmp, "w", encoding="utf-8") as handle:
+        np.savetxt(handle, np.column_stack([t, x]), delimiter=",", header=header, comments="", fmt="%.17g")
