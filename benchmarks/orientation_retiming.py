@@ -1,7 +1,8 @@
 """How much of cdsp's time-aligned orientation error is timing: re-time the learned orbits.
 
-For each motion of the synthetic orientation benchmark, cdsp's primitive is fitted with the
-defaults and rolled out (long, fine steps) from each demonstration's start and from the
+For each motion of the synthetic orientation benchmark, cdsp's primitive is fitted without a
+time law (the field at its own speed) and rolled out (long, fine steps) from each
+demonstration's start and from the
 benchmark's 20 perturbed starts. A positive speed factor on the field only re-times its
 orbits, so the best any such factor could do is the monotone re-timing of the rollout that
 minimises the time-aligned error against the reference (dynamic programming over the
@@ -26,6 +27,7 @@ from cdsp.bench.orientation import N_PERTURBED, mean_demonstration, perturbed_st
 from cdsp.datasets.synthetic_orientation import synthetic_orientation_motions
 from cdsp.io import write_json_atomic
 from cdsp.orientation import fit_orientation
+from cdsp.time_law import monotone_alignment
 
 FINE = 4  # rollout steps per reference sample
 LENGTH = 30  # rollout length in multiples of the reference's samples
@@ -34,11 +36,8 @@ LENGTH = 30  # rollout length in multiples of the reference's samples
 def best_retimed_error(path_q: np.ndarray, ref_q: np.ndarray) -> float:
     """min over non-decreasing j(i), j(0) = 0, of mean_i d(path[j(i)], ref[i])."""
     cost = quat.distance(path_q[None, :, :], ref_q[:, None, :])
-    total = np.full(cost.shape[1], np.inf)
-    total[0] = cost[0, 0]
-    for row in cost[1:]:
-        total = row + np.minimum.accumulate(total)
-    return float(total.min() / len(cost))
+    matched = monotone_alignment(cost)
+    return float(np.mean(cost[np.arange(len(cost)), matched]))
 
 
 def motion_record(index: int) -> dict:
@@ -46,7 +45,7 @@ def motion_record(index: int) -> dict:
     demos = list(motion.demos)
     t_mean, q_mean = mean_demonstration(demos, motion.goal)
     starts = perturbed_starts(q_mean[0], N_PERTURBED, np.random.default_rng(1000 + index))
-    primitive = fit_orientation(demos)
+    primitive = fit_orientation(demos, timing=False)  # the field at its own speed: what a speed factor would re-time
 
     def scores(q0: np.ndarray, ref: np.ndarray, dt: float) -> tuple[float, float]:
         plain = primitive.rollout(q0, dt, n_steps=len(ref) - 1).q

@@ -221,10 +221,14 @@ def lyapunov(field: Any, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return v, rate
 
 
-def _monotone_alignment(reference: np.ndarray, path: np.ndarray) -> np.ndarray:
-    """For each reference sample i, the index j(i) into ``path`` (non-decreasing, j(0) = 0) that
-    minimises the summed Euclidean distance (dynamic programming; the end is free)."""
-    cost = np.linalg.norm(reference[:, None, :] - path[None, :, :], axis=2)
+def monotone_alignment(cost: np.ndarray) -> np.ndarray:
+    """For each row i of ``cost`` (n, m), the column j(i), non-decreasing from j(0) = 0, that
+    minimises ``sum_i cost[i, j(i)]`` (dynamic programming; the end is free).
+
+    Not dtw-python: its step patterns bound how far j moves per row, and here a fast field's
+    finely sampled path may move many samples between two demonstration samples.
+    """
+    cost = np.asarray(cost, dtype=np.float64)
     columns = np.arange(cost.shape[1])
     total = np.full(cost.shape[1], np.inf)
     total[0] = cost[0, 0]
@@ -274,7 +278,7 @@ def fit_time_law(field: Any, states: Sequence[np.ndarray], times: Sequence[np.nd
     curves = []
     for j, (x, u) in enumerate(samples):
         v_path, _ = lyapunov(field, paths[:, j])
-        matched = _monotone_alignment(x, paths[:, j])
+        matched = monotone_alignment(np.linalg.norm(x[:, None, :] - paths[None, :, j], axis=2))
         curves.append(np.interp(knots, u, v_path[matched] / v_path[0]))
     level = np.minimum.accumulate(np.clip(np.mean(curves, axis=0), 0.0, 1.0))
     level[0] = 1.0

@@ -96,11 +96,11 @@ def test_the_level_is_the_progress_along_the_fields_path(rest_to_rest):
 
 
 def test_monotone_alignment_recovers_a_re_timing():
-    from cdsp.time_law import _monotone_alignment
+    from cdsp.time_law import monotone_alignment
 
     path = np.stack([np.linspace(1.0, 0.0, 500), np.zeros(500)], axis=1)
     chosen = np.unique((499 * np.linspace(0.0, 1.0, 60) ** 3).astype(int))  # slow first, then fast
-    matched = _monotone_alignment(path[chosen], path)
+    matched = monotone_alignment(np.linalg.norm(path[chosen][:, None, :] - path[None, :, :], axis=2))
     np.testing.assert_array_equal(matched, chosen)
 
 
