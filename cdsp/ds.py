@@ -13,7 +13,7 @@ from cdsp.contraction import lmi_max_eigenvalue
 from cdsp.exceptions import CertificateError, ParameterError
 from cdsp.gmm import GaussianMixture
 from cdsp.io import to_jsonable
-from cdsp.time_law import TimeLaw, checked_time_law, lyapunov, timed_step
+from cdsp.time_law import TimeLaw, TimedRun, checked_time_law
 
 #: Methods a position primitive can come from; which carry a contraction certificate.
 METHODS = ("cdsp", "seds", "gmr")
@@ -303,9 +303,7 @@ class PositionPrimitive:
         x = np.atleast_2d(x)
         # Every update below makes a new array (never in place), so the lists can hold references.
         goal = self._goal
-        law = self._time_law
-        law_end = 0.0 if law is None else (law.duration if duration is None else float(duration))
-        v_start = None if law is None else lyapunov(self, x - goal)[0]
+        timed = None if self._time_law is None else TimedRun(self._time_law, self._centred_velocity(goal), self._metric, x - goal, dt, duration)
         states = [x]
         goals = [goal]
         velocities = []
@@ -317,11 +315,11 @@ class PositionPrimitive:
             if i in pushes:
                 x = x + pushes[i]
                 states[-1] = x
-            if law is not None and (i in goal_changes or i in pushes):  # go on with the law from here
-                v_start = law.restart(i * dt, lyapunov(self, x - goal)[0], law_end)
+            if timed is not None and (i in goal_changes or i in pushes):  # go on with the law from here
+                timed.restart(i, x - goal)
             if until_converged and i > last_event and np.linalg.norm(x - goal, axis=1).max() <= tol:
                 break
-            v, x = self._step(x, goal, i * dt, dt, v_start, law_end)
+            v, x = self._step(x, goal, i, dt, timed)
             velocities.append(v)
             if not np.all(np.isfinite(x)):
                 break  # an uncertified (gmr) field can diverge: stop, report not converged
@@ -330,7 +328,7 @@ class PositionPrimitive:
             i += 1
         if len(velocities) < len(states):  # the last state: its velocity without taking the step
             with np.errstate(over="ignore", invalid="ignore"):
-                velocities.append(self._step(states[-1], goals[-1], (len(states) - 1) * dt, dt, v_start, law_end)[0])
+                velocities.append(self._step(states[-1], goals[-1], len(states) - 1, dt, timed)[0])
         xs = np.array(states)
         vs = np.array(velocities)
         converged = bool(np.all(np.isfinite(xs[-1])) and np.linalg.norm(xs[-1] - goals[-1], axis=1).max() <= tol)
@@ -344,12 +342,16 @@ class PositionPrimitive:
             velocity=_readonly(vs[:, 0] if single else vs),
         )
 
-    def _step(self, x: np.ndarray, goal: np.ndarray, t: float, dt: float, v_start: np.ndarray | None, law_end: float) -> tuple[np.ndarray, np.ndarray]:
-        """The velocity at ``x`` and the next states: ``f`` or, while the time law runs, ``rho f``."""
+    def _centred_velocity(self, goal: np.ndarray) -> Any:
+        """``f`` on goal-centred states, for the time law."""
+        return lambda z: self._velocity(z + goal, goal)
+
+    def _step(self, x: np.ndarray, goal: np.ndarray, i: int, dt: float, timed: TimedRun | None) -> tuple[np.ndarray, np.ndarray]:
+        """The velocity at ``x`` and the next states at step ``i``: ``f`` or, while the time law runs, its step."""
         v = self._velocity(x, goal)
-        if t >= law_end or not np.all(np.isfinite(v)):
+        if timed is None or not timed.running(i) or not np.all(np.isfinite(v)):
             return v, x + dt * v
-        z, v = timed_step(self._time_law, lambda z: self._velocity(z + goal, goal), self._metric, x - goal, v, t, dt, v_start, law_end)
+        z, v = timed.step(self._centred_velocity(goal), x - goal, v, i)
         return v, z + goal
 
     # --- serialisation ---------------------------------------------------------------

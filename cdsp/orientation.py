@@ -28,7 +28,7 @@ from cdsp._arrays import readonly_copy
 from cdsp.demonstration import Demonstration
 from cdsp.exceptions import DemonstrationError, ParameterError, QuaternionError
 from cdsp.pose_demonstration import PoseDemonstration
-from cdsp.time_law import TimeLaw, checked_time_law, fit_time_law, lyapunov, timed_step, wants_time_law
+from cdsp.time_law import TimeLaw, TimedRun, checked_time_law, fit_time_law, wants_time_law
 
 #: Default convergence tolerance of :meth:`OrientationPrimitive.rollout` [rad].
 DEFAULT_TOL = 1e-4
@@ -133,9 +133,15 @@ class OrientationPrimitive:
         """The same field (and time law) around a new goal orientation."""
         return OrientationPrimitive(self._field, goal, self._info, self._time_law)
 
+    def with_time_law(self, time_law: TimeLaw | None) -> OrientationPrimitive:
+        """The same field whose rollouts follow ``time_law`` (None: the field's own speed)."""
+        if time_law is self._time_law:
+            return self
+        return OrientationPrimitive(self._field, self._goal, self._info, time_law)
+
     def without_time_law(self) -> OrientationPrimitive:
         """The same primitive whose rollouts move at the field's own speed."""
-        return self if self._time_law is None else OrientationPrimitive(self._field, self._goal, self._info)
+        return self.with_time_law(None)
 
     # --- evaluation ------------------------------------------------------------------
     def _quaternions(self, q: Any, name: str) -> np.ndarray:
@@ -220,10 +226,6 @@ class OrientationPrimitive:
             r[2][0] * jx + r[2][1] * jy + r[2][2] * jz,
         ])  # fmt: skip
 
-    def _timed_step(self, e: np.ndarray, edot: np.ndarray, t: float, dt: float, v_start: np.ndarray, duration: float) -> tuple[np.ndarray, np.ndarray]:
-        """One step of ``rho f(e)``: the next states and the velocity ``rho f(e)`` at ``e``."""
-        return timed_step(self._time_law, self._field.velocity, self._field.metric, e, edot, t, dt, v_start, duration)
-
     def rollout(
         self,
         q0: Any,
@@ -280,9 +282,7 @@ class OrientationPrimitive:
         single = q.ndim == 1
         goal = self._goal
         e = np.atleast_2d(quat.to_rotation_vector(quat.multiply(quat.conjugate(goal), q)))
-        law = self._time_law
-        law_end = 0.0 if law is None else (law.duration if duration is None else float(duration))
-        v_start = lyapunov(self._field, e)[0] if law is not None else None
+        timed = None if self._time_law is None else TimedRun(self._time_law, self._field.velocity, self._field.metric, e, dt, duration)
         es, goals, edots = [e], [goal], []
         i = 0
         while i < steps:
@@ -295,13 +295,13 @@ class OrientationPrimitive:
                     goals[-1] = goal
                 e = quat.to_rotation_vector(quat.multiply(quat.conjugate(goal), current))
                 es[-1] = e
-                if law is not None:  # go on with the law from here
-                    v_start = law.restart(i * dt, lyapunov(self._field, e)[0], law_end)
+                if timed is not None:  # go on with the law from here
+                    timed.restart(i, e)
             if until_converged and i > last_event and np.linalg.norm(e, axis=1).max() <= tol:
                 break
             edot = self._field.velocity(e)
-            if i * dt < law_end:
-                e, edot = self._timed_step(e, edot, i * dt, dt, v_start, law_end)
+            if timed is not None and timed.running(i):
+                e, edot = timed.step(self._field.velocity, e, edot, i)
             else:
                 e = e + dt * edot
             edots.append(edot)  # kept for the angular velocities: the field is evaluated once per state
@@ -319,8 +319,8 @@ class OrientationPrimitive:
         with np.errstate(over="ignore", invalid="ignore"):  # an uncertified (gmr) field may diverge
             if len(edots) < len(es):
                 last = self._field.velocity(es[-1]) if np.all(np.isfinite(es[-1])) else np.full_like(es[-1], np.nan)
-                if (len(es) - 1) * dt < law_end and np.all(np.isfinite(last)):
-                    last = self._timed_step(es[-1], last, (len(es) - 1) * dt, dt, v_start, law_end)[1]
+                if timed is not None and timed.running(len(es) - 1) and np.all(np.isfinite(last)):
+                    last = timed.step(self._field.velocity, es[-1], last, len(es) - 1)[1]
                 edots.append(last)
             spatial = np.einsum("mpij,mpj->mpi", left_jacobian(e_all), np.array(edots))
             omega = np.einsum("mij,mpj->mpi", quat.to_matrix(goal_all), spatial)

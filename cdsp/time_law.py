@@ -24,6 +24,30 @@ demonstrations' progress has passed ``LEVEL_END`` (they have arrived; the field 
 converge). After a push or a goal change the law goes on from the new state: its reference
 ``V0`` is reset so that the state is on the demonstrated level at that time, and from there
 ``V`` falls at the demonstrated relative rate.
+
+Coupling to the nominal reproduction. A factor changes only the speed along the field's
+paths, and from a start the demonstrations never visited the field's path can stay far from
+theirs for most of the motion (``docs/orientation_timing.md``). While the law runs, a rollout
+is therefore also pulled towards the *nominal* reproduction ``p(t)``: a convex combination of
+the same timed field's reproductions ``p_i(t)`` from the demonstrations' starts ``s_i``,
+weighted by inverse squared distance of the rollout's start ``z0`` (in M) to each,
+
+    zdot = rho f(z) + c(t) (p(t) - z),   c(t) = (C / T) min(1, t / (r T)),
+    p(t) = sum_i w_i p_i(t),   w_i ~ 1 / |z0 - s_i|_M^2,
+
+taken exactly over each step (``z <- z + (1 - exp(-c dt)) (p - z)``, stable for any ``dt``);
+the gain ramps up over the first fraction ``r`` of the motion so that a rollout leaves its
+start at rest, as the demonstrations do. From a demonstration's start the nominal is the
+field's own reproduction (no pull); far from every start it is their mean. Why not the
+mean start alone: demonstrations that start at clearly different places would all be pulled
+onto one motion. This is the coupling of contraction theory: the
+virtual system ``ydot = rho sum_k h_k A_k y + c (p - y)`` contracts in M at rate
+``rho_min gamma + 2 c``, faster than without it, so a rollout from a new start joins the
+nominal motion on the motion's own clock. The guarantee is unchanged: each pull is a convex
+step towards a convex combination of reproductions of the certified field (V, convex, ends at most at the larger of
+its value before the pull and the nominal's), and it acts only while the law runs (not after a
+push or a goal change, where the field and the restarted law take over); after that the
+certified field alone converges to the goal from wherever the state is.
 """
 
 from __future__ import annotations
@@ -52,6 +76,10 @@ GAIN = 15.0
 #: multiples of the demonstration's duration.
 MATCH_SAMPLES = 200
 PATH_LENGTH = 4
+#: Gain of the coupling to the nominal reproduction (per duration; 0: no coupling) and the
+#: fraction of the duration over which it ramps up from 0.
+COUPLING = 40.0
+COUPLING_RAMP = 0.1
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -64,6 +92,10 @@ class TimeLaw:
         duration: T [s] (the demonstrations' mean duration).
         gain: k, the correction towards the level per duration.
         rho_min, rho_max: bounds of the factor.
+        nominal_starts: the demonstrations' starts (goal-centred, shape (m, d)), where the
+            nominal reproductions start; None: no coupling.
+        coupling: C, the coupling gain to the nominal reproduction per duration (0: none).
+        coupling_ramp: r, the fraction of the duration over which the coupling ramps up.
     """
 
     level: np.ndarray
@@ -71,6 +103,9 @@ class TimeLaw:
     gain: float = GAIN
     rho_min: float = RHO_MIN
     rho_max: float = RHO_MAX
+    nominal_starts: np.ndarray | None = None
+    coupling: float = COUPLING
+    coupling_ramp: float = COUPLING_RAMP
 
     def __post_init__(self) -> None:
         level = np.asarray(self.level, dtype=np.float64)
@@ -85,6 +120,15 @@ class TimeLaw:
         low, high = RHO_LIMITS
         if not (low <= self.rho_min <= 1 <= self.rho_max <= high):
             raise ParameterError(f"a time law needs {low:g} <= rho_min <= 1 <= rho_max <= {high:g}, got {self.rho_min}, {self.rho_max}")
+        if self.nominal_starts is not None:
+            starts = np.asarray(self.nominal_starts, dtype=np.float64)
+            if starts.ndim != 2 or len(starts) == 0 or not np.all(np.isfinite(starts)):
+                raise ParameterError(f"a time law's nominal starts must be finite states of shape (m, d), got {starts!r}")
+            object.__setattr__(self, "nominal_starts", readonly_copy(starts))
+        if not (np.isfinite(self.coupling) and self.coupling >= 0):
+            raise ParameterError(f"a time law's coupling must be >= 0, got {self.coupling}")
+        if not (np.isfinite(self.coupling_ramp) and 0 < self.coupling_ramp <= 1):
+            raise ParameterError(f"a time law's coupling ramp must be in (0, 1] (a fraction of the duration), got {self.coupling_ramp}")
         object.__setattr__(self, "level", readonly_copy(level))
         object.__setattr__(self, "_knots", np.linspace(0.0, 1.0, len(level)))
         object.__setattr__(self, "_rate", np.gradient(level, self._knots))
@@ -95,6 +139,15 @@ class TimeLaw:
     def end(self) -> float:
         """The fraction of the duration after which the law has ended (``rho = 1``)."""
         return self._end
+
+    @property
+    def coupled(self) -> bool:
+        """Whether rollouts are coupled to the nominal reproduction."""
+        return self.nominal_starts is not None and self.coupling > 0
+
+    def without_coupling(self) -> TimeLaw:
+        """The same law without the coupling to the nominal reproduction."""
+        return dataclasses.replace(self, coupling=0.0) if self.coupled else self
 
     def restart(self, t: float, v_now: np.ndarray, duration: float | None = None) -> np.ndarray:
         """The reference ``V0`` that puts states with ``V = v_now`` on the level at time ``t``.
@@ -130,19 +183,34 @@ class TimeLaw:
             rho = wanted / np.maximum(-v_rate, 1e-300)
         return np.clip(np.nan_to_num(rho, nan=1.0, posinf=self.rho_max), self.rho_min, self.rho_max)
 
+    def describe(self) -> str:
+        """One line for people (``cdsp fit``, ``cdsp info``)."""
+        coupling = (f"; coupled to the reproductions from the {len(self.nominal_starts)} demonstration starts, "
+                    f"gain {self.coupling:g} per duration" if self.coupled else "; uncoupled")  # fmt: skip
+        return (f"time law over {self.duration:.3g} s (speed factor in [{self.rho_min:g}, {self.rho_max:g}], "
+                f"certified rate x {self.rho_min:g} while it runs{coupling})")
+
     def __repr__(self) -> str:
         half = float(np.interp(0.5, self._knots, self.level))
+        coupling = f", coupling={self.coupling:g} (ramp {self.coupling_ramp:g})" if self.coupled else ", uncoupled"
         return (f"TimeLaw(duration={self.duration:.4g} s, V/V0 at half time {half:.3g}, gain={self.gain:g}, "
-                f"rho in [{self.rho_min:g}, {self.rho_max:g}])")
+                f"rho in [{self.rho_min:g}, {self.rho_max:g}]{coupling})")
 
     def to_dict(self) -> dict[str, Any]:
-        return {"level": self.level.tolist(), "duration": self.duration, "gain": self.gain,
+        data = {"level": self.level.tolist(), "duration": self.duration, "gain": self.gain,
                 "rho_min": self.rho_min, "rho_max": self.rho_max}  # fmt: skip
+        if self.nominal_starts is not None:
+            data.update(nominal_starts=self.nominal_starts.tolist(), coupling=self.coupling, coupling_ramp=self.coupling_ramp)
+        return data
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> TimeLaw:
+        # files from before the coupling have no nominal starts: they load uncoupled
+        start = data.get("nominal_starts")
         return cls(np.asarray(data["level"], dtype=np.float64), float(data["duration"]), float(data["gain"]),
-                   float(data["rho_min"]), float(data["rho_max"]))  # fmt: skip
+                   float(data["rho_min"]), float(data["rho_max"]),
+                   None if start is None else np.asarray(start, dtype=np.float64),
+                   float(data.get("coupling", 0.0)), float(data.get("coupling_ramp", COUPLING_RAMP)))  # fmt: skip
 
 
 def timed_step(
@@ -174,6 +242,66 @@ def timed_step(
         rows = n_sub > k
         nxt[rows] = nxt[rows] + step[rows] * velocity(nxt[rows])
     return nxt, rho * zdot
+
+
+class TimedRun:
+    """One rollout under a time law: each start's reference ``V0`` and the nominal reproduction.
+
+    Args:
+        law: the time law.
+        velocity: ``f`` on goal-centred states (n, d) -> (n, d).
+        metric: the field's constant metric M.
+        z0: the goal-centred starts, shape (p, d).
+        dt: the rollout's step [s].
+        duration: the law's duration for this rollout [s] (default the law's).
+    """
+
+    def __init__(self, law: TimeLaw, velocity: Any, metric: np.ndarray, z0: np.ndarray, dt: float, duration: float | None = None) -> None:
+        self._law = law
+        self._metric = metric
+        self._dt = float(dt)
+        self.duration = law.duration if duration is None else float(duration)
+        self._v_start = self._lyapunov(z0)
+        self._nominal = self._nominal_reproduction(velocity, z0) if law.coupled else None
+
+    def _lyapunov(self, z: np.ndarray) -> np.ndarray:
+        return np.einsum("ni,ij,nj->n", z, self._metric, z)
+
+    def _nominal_reproduction(self, velocity: Any, z0: np.ndarray) -> np.ndarray:
+        """p for each start at every step while the coupling acts, shape (steps + 1, p, d)."""
+        law, dt = self._law, self._dt
+        z = np.array(law.nominal_starts)
+        v_start = self._lyapunov(z)
+        paths = [z]
+        for i in range(int(np.ceil(law.end * self.duration / dt))):
+            z = timed_step(law, velocity, self._metric, z, velocity(z), i * dt, dt, v_start, self.duration)[0]
+            paths.append(z)
+        offset = z0[:, None, :] - law.nominal_starts[None, :, :]
+        distance = np.einsum("pmi,ij,pmj->pm", offset, self._metric, offset)
+        at_start = distance <= 1e-24 * np.max(self._lyapunov(law.nominal_starts))
+        with np.errstate(divide="ignore"):
+            weights = np.where(at_start.any(axis=1, keepdims=True), at_start, 1.0 / distance)
+        weights /= weights.sum(axis=1, keepdims=True)
+        return np.einsum("pm,smd->spd", weights, np.array(paths))
+
+    def running(self, i: int) -> bool:
+        """Whether the law acts at step ``i`` (afterwards the field alone: ``rho = 1``)."""
+        return i * self._dt < self.duration
+
+    def restart(self, i: int, z: np.ndarray) -> None:
+        """A push or a goal change at step ``i``: the law goes on from ``z``, uncoupled."""
+        self._v_start = self._law.restart(i * self._dt, self._lyapunov(z), self.duration)
+        self._nominal = None
+
+    def step(self, velocity: Any, z: np.ndarray, zdot: np.ndarray, i: int) -> tuple[np.ndarray, np.ndarray]:
+        """Step ``i`` from ``z`` with ``zdot = f(z)``: the next states and the velocity at ``z``."""
+        law, dt, t = self._law, self._dt, i * self._dt
+        nxt, v = timed_step(law, velocity, self._metric, z, zdot, t, dt, self._v_start, self.duration)
+        if self._nominal is not None and i + 1 < len(self._nominal):
+            gain = law.coupling / self.duration * min(1.0, t / (law.coupling_ramp * self.duration))
+            pull = -np.expm1(-gain * dt) * (self._nominal[i + 1] - nxt)
+            nxt, v = nxt + pull, v + pull / dt
+        return nxt, v
 
 
 #: Fit methods whose field has the constant metric a time law needs.
@@ -244,7 +372,7 @@ def monotone_alignment(cost: np.ndarray) -> np.ndarray:
     return index
 
 
-def fit_time_law(field: Any, states: Sequence[np.ndarray], times: Sequence[np.ndarray]) -> TimeLaw:
+def fit_time_law(field: Any, states: Sequence[np.ndarray], times: Sequence[np.ndarray], coupling: float = COUPLING) -> TimeLaw:
     """The demonstrations' mean progress, measured on the field's own paths.
 
     Each demonstration is matched, sample by sample and in order, to the field's path from its
@@ -257,6 +385,8 @@ def fit_time_law(field: Any, states: Sequence[np.ndarray], times: Sequence[np.nd
         field: the certified field (constant metric) the law will run on, goal at 0.
         states: each demonstration's goal-centred states, shape (n_i, d).
         times: their time stamps [s], shape (n_i,).
+        coupling: the gain of the coupling to the nominal reproduction from the
+            demonstrations' starts (per duration; 0: none).
 
     Returns:
         The :class:`TimeLaw` with the demonstrations' mean duration.
@@ -282,4 +412,4 @@ def fit_time_law(field: Any, states: Sequence[np.ndarray], times: Sequence[np.nd
         curves.append(np.interp(knots, u, v_path[matched] / v_path[0]))
     level = np.minimum.accumulate(np.clip(np.mean(curves, axis=0), 0.0, 1.0))
     level[0] = 1.0
-    return TimeLaw(level, float(np.mean(durations)))
+    return TimeLaw(level, float(np.mean(durations)), nominal_starts=np.stack([x[0] for x, _ in samples]), coupling=coupling)

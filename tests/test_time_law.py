@@ -36,8 +36,10 @@ def test_the_time_law_brings_the_demonstrations_timing(rest_to_rest):
 
 
 def test_the_factor_stays_within_its_bounds_and_ends_with_the_law(rest_to_rest):
-    """The rollout's velocity is rho times the field's, rho in [rho_min, rho_max]; 1 after the duration."""
-    motion, primitive = rest_to_rest
+    """Uncoupled, the rollout's velocity is rho times the field's, rho in [rho_min, rho_max]; 1 after the duration."""
+    motion, coupled = rest_to_rest
+    primitive = coupled.with_time_law(coupled.time_law.without_coupling())
+    assert coupled.time_law.coupled and not primitive.time_law.coupled
     starts = np.stack([d.start_quaternion for d in motion.demos])
     run = primitive.rollout(starts, 0.01, until_converged=True, tol=1e-4)
     field = primitive.angular_velocity(run.q.reshape(-1, 4)).reshape(run.angular_velocity.shape)
@@ -131,6 +133,13 @@ def test_save_load_keeps_the_time_law_and_old_files_load_without_it(rest_to_rest
         ({"rho_max": 1e4}, "rho_max"),
         ({"rho_min": 1e-300}, "rho_min"),
         ({"gain": -1.0}, "gain"),
+        ({"coupling": -1.0}, "coupling"),
+        ({"coupling": np.inf}, "coupling"),
+        ({"coupling_ramp": 0.0}, "ramp"),
+        ({"coupling_ramp": 1.5}, "ramp"),
+        ({"nominal_starts": [[np.nan, 0.0, 0.0]]}, "nominal starts"),
+        ({"nominal_starts": [1.0, 0.0, 0.0]}, "nominal starts"),
+        ({"nominal_starts": np.zeros((0, 3))}, "nominal starts"),
     ],
 )
 def test_bad_time_laws_are_refused(kwargs, match):
@@ -213,3 +222,111 @@ def test_state_dependent_fields_have_no_time_law_and_say_why(spiral2d):
     law = TimeLaw(np.array([1.0, 0.5, 0.0]), 2.0)
     with pytest.raises(ParameterError, match="constant metric"):
         sd.with_time_law(law)
+
+
+# --- coupling to the nominal reproduction -----------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def perturbed(rest_to_rest):
+    """The mean demonstration and 10 starts turned 0.2-0.5 rad away from its start."""
+    from cdsp.bench.orientation import mean_demonstration, perturbed_starts
+
+    motion, _ = rest_to_rest
+    t, q = mean_demonstration(list(motion.demos), motion.goal)
+    return t, q, perturbed_starts(q[0], 10, np.random.default_rng(5))
+
+
+def test_coupling_joins_the_demonstrated_motion_from_new_starts(rest_to_rest, perturbed):
+    """From perturbed starts the coupled law follows the mean demonstration in time far closer."""
+    _, primitive = rest_to_rest
+    uncoupled = primitive.with_time_law(primitive.time_law.without_coupling())
+    t, q_mean, starts = perturbed
+    dt, n = float(t[1]), len(t) - 1
+
+    def error(model):
+        run = model.rollout(starts, dt, n, duration=float(t[-1]))
+        return np.mean(quat.distance(run.q, q_mean[:, None, :]))
+
+    assert error(primitive) < 0.5 * error(uncoupled), (error(primitive), error(uncoupled))
+
+
+def test_from_a_demonstration_start_the_coupling_does_not_pull(rest_to_rest):
+    """From a demonstration's start the nominal is the field's own reproduction: no pull."""
+    motion, primitive = rest_to_rest
+    law = primitive.time_law
+    start = motion.demos[1].start_quaternion
+    coupled = primitive.rollout(start, 0.01, 300)
+    uncoupled = primitive.with_time_law(law.without_coupling()).rollout(start, 0.01, 300)
+    np.testing.assert_allclose(coupled.q, uncoupled.q, atol=1e-12)
+    np.testing.assert_allclose(coupled.angular_velocity, uncoupled.angular_velocity, atol=1e-10)
+
+
+def test_a_coupled_rollout_leaves_its_start_at_rest_and_ends_on_the_field(rest_to_rest, perturbed):
+    _, primitive = rest_to_rest
+    uncoupled = primitive.with_time_law(primitive.time_law.without_coupling())
+    _, _, starts = perturbed
+    coupled_run, field_run = primitive.rollout(starts, 0.01, 600), uncoupled.rollout(starts, 0.01, 600)
+    np.testing.assert_allclose(coupled_run.angular_velocity[0], field_run.angular_velocity[0], atol=1e-12)  # no pull at t = 0
+    late = coupled_run.t >= primitive.time_law.duration
+    field = primitive.angular_velocity(coupled_run.q[late].reshape(-1, 4)).reshape(coupled_run.angular_velocity[late].shape)
+    np.testing.assert_allclose(coupled_run.angular_velocity[late], field, atol=1e-12)
+
+
+def test_coupling_is_stable_for_coarse_steps(rest_to_rest, perturbed):
+    """The pull is taken exactly over each step: with C dt / T > 2 an Euler pull would overshoot, this does not."""
+    _, primitive = rest_to_rest
+    _, _, starts = perturbed
+    run = primitive.rollout(starts, primitive.time_law.duration / 15, until_converged=True, tol=1e-3)
+    assert run.converged
+    assert np.max(np.abs(np.linalg.norm(run.q, axis=-1) - 1.0)) < 1e-12
+
+
+def test_a_push_ends_the_coupling(rest_to_rest, perturbed):
+    """After a push the field and the restarted law take over: the velocity is parallel to the field's."""
+    _, primitive = rest_to_rest
+    _, _, starts = perturbed
+    at = 50
+    run = primitive.rollout(starts[0], 0.01, 200, pushes={at: [0.0, 0.3, 0.0]})
+    velocity = run.angular_velocity[at:]
+    field = primitive.angular_velocity(run.q[at:])
+    cosine = np.einsum("ni,ni->n", velocity, field) / (np.linalg.norm(velocity, axis=1) * np.linalg.norm(field, axis=1))
+    assert np.all(cosine > 1 - 1e-9)
+    before = run.angular_velocity[10:at]
+    field_before = primitive.angular_velocity(run.q[10:at])
+    cosine_before = np.einsum("ni,ni->n", before, field_before) / (np.linalg.norm(before, axis=1) * np.linalg.norm(field_before, axis=1))
+    assert np.min(cosine_before) < 1 - 1e-6  # the coupling acted before the push
+
+
+def test_coupling_round_trips_and_old_laws_load_uncoupled(rest_to_rest):
+    _, primitive = rest_to_rest
+    law = primitive.time_law
+    again = TimeLaw.from_dict(json.loads(json.dumps(law.to_dict())))
+    np.testing.assert_array_equal(again.nominal_starts, law.nominal_starts)
+    assert (again.coupling, again.coupling_ramp) == (law.coupling, law.coupling_ramp)
+    old = {k: v for k, v in law.to_dict().items() if k not in ("nominal_starts", "coupling", "coupling_ramp")}
+    assert not TimeLaw.from_dict(old).coupled
+    assert "uncoupled" in repr(law.without_coupling()) and "coupling=" in repr(law)
+    uncoupled = law.without_coupling()
+    assert uncoupled.without_coupling() is uncoupled
+
+
+def test_the_nominal_starts_are_the_demonstrations_starts(rest_to_rest):
+    motion, primitive = rest_to_rest
+    starts = [primitive.tangent(d.start_quaternion) for d in motion.demos]
+    np.testing.assert_allclose(primitive.time_law.nominal_starts, starts, atol=1e-12)
+
+
+def test_the_nominal_of_a_new_start_weights_the_nearer_demonstrations(rest_to_rest):
+    """Between two demonstration starts the nominal is a blend, nearer the nearer start."""
+    from cdsp.time_law import TimedRun
+
+    _, primitive = rest_to_rest
+    law = primitive.time_law
+    field = primitive.field
+    a, b = law.nominal_starts[0], law.nominal_starts[1]
+    z0 = np.stack([a, 0.8 * a + 0.2 * b, b])
+    nominal = TimedRun(law, field.velocity, field.metric, z0, 0.01)._nominal
+    np.testing.assert_allclose(nominal[0, 0], a, atol=1e-12)
+    np.testing.assert_allclose(nominal[0, 2], b, atol=1e-12)
+    assert np.linalg.norm(nominal[0, 1] - a) < np.linalg.norm(nominal[0, 1] - b)

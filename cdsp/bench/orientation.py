@@ -3,8 +3,9 @@
 For each of the 50 fixed-seed motions of :mod:`cdsp.datasets.synthetic_orientation`:
 
 - cdsp learns one orientation primitive from the motion's demonstrations, with its time law
-  (the default; :mod:`cdsp.time_law`), and ``cdsp-untimed`` is the same fit without it (the
-  field's own speed);
+  (the default; :mod:`cdsp.time_law`) coupled to the nominal reproduction;
+  ``cdsp-uncoupled`` is the same fit with the time law alone, ``cdsp-untimed`` without a
+  time law (the field's own speed);
 - the DMP (``movement-primitives``) imitates one trajectory, so it is fitted on the mean
   demonstration (the demonstrations averaged sample by sample in the tangent space at the
   goal), the natural way to give a one-trajectory method several demonstrations.
@@ -15,7 +16,9 @@ start turned by 0.2-0.5 rad about a random axis), scored against the mean demons
 mean log quaternion error ``2 |log(q1 conj(q2))|`` over the time-aligned samples, the final
 orientation error (cdsp: run until converged, and how long that took relative to the
 motion's duration; the DMP: after three times the duration), the largest ``| |q| - 1 |``,
-and the fit time. cdsp is also run from 100 random orientations until it converges.
+and the fit time. cdsp is also run from 100 random orientations until it converges. How
+hard a method turns to join the demonstrated motion from a perturbed start is its peak
+angular speed there, relative to the mean demonstration's peak (``perturbed_peak_speed``).
 
 The time-aligned error counts timing as well as the path. To tell the two apart, every
 reproduction is also scored by :func:`cdsp.metrics.orientation_path_error` (the mean angle
@@ -38,7 +41,7 @@ import numpy as np
 from cdsp import quaternion as quat
 from cdsp.metrics import orientation_path_error
 
-METHODS = ("cdsp", "cdsp-untimed", "dmp")
+METHODS = ("cdsp", "cdsp-uncoupled", "cdsp-untimed", "dmp")
 N_PERTURBED = 20
 N_RANDOM = 100
 FINAL_HORIZON = 3  # the DMP's final error after this many times the motion's duration
@@ -64,6 +67,11 @@ def perturbed_starts(start: np.ndarray, n: int, rng: np.random.Generator) -> np.
     return quat.multiply(quat.from_rotation_vector(axes * angles), start)
 
 
+def peak_angular_speed(q: np.ndarray, dt: float) -> float:
+    """The largest angular speed along a sampled orientation path [rad/s]."""
+    return float(np.max(quat.distance(q[1:], q[:-1]))) / dt
+
+
 def run_task(index: int, method: str, fit_options: dict[str, Any]) -> dict[str, Any]:
     """Fit and score one method on one motion; returns the record (with figure data for the first motions)."""
     from cdsp.datasets.synthetic_orientation import synthetic_orientation_motions
@@ -77,13 +85,15 @@ def run_task(index: int, method: str, fit_options: dict[str, Any]) -> dict[str, 
     n_mean = len(t_mean)
     dt_mean = float(t_mean[1])
 
-    if method in ("cdsp", "cdsp-untimed"):
+    if method in ("cdsp", "cdsp-uncoupled", "cdsp-untimed"):
         from cdsp.orientation import fit_orientation
 
         options = dict(fit_options, timing=False) if method == "cdsp-untimed" else fit_options
         tic = time.perf_counter()
         primitive = fit_orientation(demos, **options)
         fit_s = time.perf_counter() - tic
+        if method == "cdsp-uncoupled" and primitive.time_law is not None:
+            primitive = primitive.with_time_law(primitive.time_law.without_coupling())
 
         def reproduce(q0: np.ndarray, dt: float, n: int) -> np.ndarray:
             # the reference's duration, as the DMP is given it (ignored without a time law)
@@ -120,11 +130,13 @@ def run_task(index: int, method: str, fit_options: dict[str, Any]) -> dict[str, 
         norm_err.append(float(np.max(np.abs(np.linalg.norm(q, axis=1) - 1.0))))
         if first is None:
             first = q
-    pert_err, pert_path, pert_final = [], [], []
+    pert_err, pert_path, pert_final, pert_peak = [], [], [], []
+    demo_peak = peak_angular_speed(q_mean, dt_mean)
     for q0 in starts:
         q = reproduce(q0, dt_mean, n_mean)
         pert_err.append(float(np.mean(quat.distance(q, q_mean))))
         pert_path.append(orientation_path_error(q, q_mean))
+        pert_peak.append(peak_angular_speed(q, dt_mean) / demo_peak)
         angle, seconds = final(q0, dt_mean, n_mean)
         pert_final.append(angle)
         settle.append(seconds / float(t_mean[-1]))
@@ -147,6 +159,7 @@ def run_task(index: int, method: str, fit_options: dict[str, Any]) -> dict[str, 
         "demo_path_err": float(np.mean(demo_path)),
         "perturbed_path_err": float(np.mean(pert_path)),
         "perturbed_final_max": float(np.max(pert_final)),
+        "perturbed_peak_speed": float(np.mean(pert_peak)),
         "unit_norm_err_max": float(np.max(norm_err)),
         "settle_max": float(np.max(settle)),
         "random_converged": random_converged,
@@ -173,13 +186,14 @@ def summarize(records: Sequence[dict[str, Any]]) -> dict[str, Any]:
             "perturbed_path_err_mean": float(np.mean([r["perturbed_path_err"] for r in rows])),
             "demo_final_max": float(np.max([r["demo_final_max"] for r in rows])),
             "perturbed_final_max": float(np.max([r["perturbed_final_max"] for r in rows])),
+            "perturbed_peak_speed_median": float(statistics.median(r["perturbed_peak_speed"] for r in rows)),
             "unit_norm_err_max": float(np.max([r["unit_norm_err_max"] for r in rows])),
             "fit_s_median": float(statistics.median(r["fit_s"] for r in rows)),
             "fit_s_max": float(max(r["fit_s"] for r in rows)),
             "settle_max": float(max(r["settle_max"] for r in rows)),
             "converged": int(sum(r["converged"] for r in rows)),
         }
-    for method in ("cdsp", "cdsp-untimed"):
+    for method in ("cdsp", "cdsp-uncoupled", "cdsp-untimed"):
         if method in summary and "dmp" in summary:
             c, d = summary[method], summary["dmp"]
             summary[f"ratios_{method.replace('-', '_')}_over_dmp"] = {
@@ -194,18 +208,20 @@ def summarize(records: Sequence[dict[str, Any]]) -> dict[str, Any]:
 
 def format_table(summary: dict[str, Any]) -> str:
     """A plain-text table of the summary."""
-    lines = ["errors [rad]: time-aligned (path after time warping)",
-             "method        demo err         perturbed err    final max  |q|-1 max  fit s (median)  converged"]
+    lines = ["errors [rad]: time-aligned (path after time warping); peak speed from the perturbed starts "
+             "relative to the mean demonstration's (median)",
+             "method          demo err         perturbed err    peak speed  final max  |q|-1 max  fit s (median)  converged"]
     for method in METHODS:
         if method in summary:
             s = summary[method]
             final = max(s["demo_final_max"], s["perturbed_final_max"])
             lines.append(
-                f"{method:<12}  {s['demo_err_mean']:.4f} ({s['demo_path_err_mean']:.4f})  "
-                f"{s['perturbed_err_mean']:.4f} ({s['perturbed_path_err_mean']:.4f})  {final:9.2e}  "
+                f"{method:<14}  {s['demo_err_mean']:.4f} ({s['demo_path_err_mean']:.4f})  "
+                f"{s['perturbed_err_mean']:.4f} ({s['perturbed_path_err_mean']:.4f})  "
+                f"{s['perturbed_peak_speed_median']:9.2f}x  {final:9.2e}  "
                 f"{s['unit_norm_err_max']:9.1e}  {s['fit_s_median']:14.3f}  {s['converged']}/{s['n_motions']}"
             )
-    for method in ("cdsp", "cdsp-untimed"):
+    for method in ("cdsp", "cdsp-uncoupled", "cdsp-untimed"):
         r = summary.get(f"ratios_{method.replace('-', '_')}_over_dmp")
         if r is not None:
             lines.append(f"{method}/dmp: demo err {r['demo_err']:.2f}x (path {r['demo_path_err']:.2f}x), "

@@ -57,11 +57,12 @@ def plot_quaternion_panels(data: Mapping[tuple[int, str], Mapping[str, Any]], pa
 def plot_error_distributions(records: Sequence[Mapping[str, Any]], keys: Sequence[str], path: str | os.PathLike, unit: str = "rad") -> Path:
     """Box plots of per-motion errors, one panel per metric key, one box per method."""
     methods = list(dict.fromkeys(r["method"] for r in records))
-    fig = _figure(3.4 * len(keys), 3.4)
+    fig = _figure(3.4 * len(keys), 4.0)
     axes = np.atleast_1d(fig.subplots(1, len(keys)))
     for ax, key in zip(axes, keys):
         values = [[r[key] for r in records if r["method"] == m and r.get(key) is not None] for m in methods]
         ax.boxplot(values, tick_labels=methods)
+        ax.tick_params(axis="x", labelrotation=30)  # long method names
         ax.set_title(key.replace("_", " "))
         ax.set_ylabel(unit)
         ax.set_yscale("log")

@@ -282,8 +282,7 @@ def _summary(kind: str, primitive: Any, demos: list[Any], output: Path, fit_s: f
                                                                           "orientation": primitive.orientation}
         for name, part in timed.items():
             law = getattr(part, "time_law", None)
-            rows.append((f"{name} timing", "the field's own speed" if law is None else
-                         f"time law over {law.duration:.3g} s (speed factor in [{law.rho_min:g}, {law.rho_max:g}])"))
+            rows.append((f"{name} timing", "the field's own speed" if law is None else law.describe()))
     if info.get("orientation_goal_spread_rad") is not None:
         rows.append(("goal spread", f"{info['orientation_goal_spread_rad']:.3g} rad (orientation)"))
     for prefix, part in parts.items():

@@ -138,8 +138,7 @@ def _timing_rows(part: Any, label: str = "orientation timing") -> list[tuple[str
     law = part.time_law
     if law is None:
         return [(label, "the field's own speed")]
-    return [(label, f"time law over {law.duration:.3g} s (speed factor in [{law.rho_min:g}, {law.rho_max:g}], "
-                                   f"certified rate x {law.rho_min:g} while it runs)")]
+    return [(label, law.describe())]
 
 
 def _orientation_extra(info: dict[str, Any]) -> list[tuple[str, Any]]:

@@ -47,7 +47,7 @@ def test_benchmark_writes_results_and_figures(tmp_path):
                                          fit_options={"n_components": 3})  # fmt: skip
     saved = json.loads((tmp_path / "results.json").read_text())
     assert saved["summary"] == document["summary"]
-    assert {r["method"] for r in saved["results"]} == {"cdsp", "cdsp-untimed", "dmp"}
+    assert {r["method"] for r in saved["results"]} == {"cdsp", "cdsp-uncoupled", "cdsp-untimed", "dmp"}
     for record in saved["results"]:
         assert record["unit_norm_err_max"] < 1e-12
         assert record["demo_final_max"] < 1e-3
@@ -55,14 +55,18 @@ def test_benchmark_writes_results_and_figures(tmp_path):
         assert 0.0 < record["demo_path_err"] <= record["demo_err"]
         assert 0.0 < record["perturbed_path_err"] <= record["perturbed_err"]
     by_method = {r["method"]: r for r in saved["results"]}
-    assert by_method["cdsp"]["random_converged"] == by_method["cdsp-untimed"]["random_converged"] == 100
+    assert {by_method[m]["random_converged"] for m in ("cdsp", "cdsp-uncoupled", "cdsp-untimed")} == {100}
     # the same field: the time law changes the timing, hardly the path
     assert by_method["cdsp"]["demo_err"] < by_method["cdsp-untimed"]["demo_err"]
     assert by_method["cdsp"]["demo_path_err"] == pytest.approx(by_method["cdsp-untimed"]["demo_path_err"], abs=0.02)
+    # the coupling does not pull from the demonstrations' starts, and brings perturbed starts closer
+    assert by_method["cdsp"]["demo_err"] == pytest.approx(by_method["cdsp-uncoupled"]["demo_err"], abs=1e-9)
+    assert by_method["cdsp"]["perturbed_err"] < 0.5 * by_method["cdsp-uncoupled"]["perturbed_err"]
+    assert all(r["perturbed_peak_speed"] > 0 for r in saved["results"])
     assert (tmp_path / "quaternions.png").stat().st_size > 10_000
     assert (tmp_path / "errors.png").stat().st_size > 5_000
     assert "cdsp/dmp" in format_table(document["summary"])
-    for key in ("ratios_cdsp_over_dmp", "ratios_cdsp_untimed_over_dmp"):
+    for key in ("ratios_cdsp_over_dmp", "ratios_cdsp_uncoupled_over_dmp", "ratios_cdsp_untimed_over_dmp"):
         assert set(document["summary"][key]) >= {"demo_path_err", "perturbed_path_err"}
 
 

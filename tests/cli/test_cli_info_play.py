@@ -75,7 +75,7 @@ def test_fit_pose_csv_files_from_the_command_line(tmp_path, capsys):
     assert "orientation timing" in captured.out and "time law over" in captured.out
     assert main(["info", str(out)]) == 0
     info = capsys.readouterr().out
-    assert "goal quaternion" in info and "time law over" in info
+    assert "goal quaternion" in info and "time law over" in info and "coupled to the reproductions" in info
     untimed = tmp_path / "untimed.json"
     assert main(["fit", *paths, "--kind", "pose", "--components", "2", "--no-timing", "-o", str(untimed)]) == 0
     assert "the field's own speed" in capsys.readouterr().out
