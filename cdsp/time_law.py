@@ -149,6 +149,12 @@ class TimeLaw:
         """The same law without the coupling to the nominal reproduction."""
         return dataclasses.replace(self, coupling=0.0) if self.coupled else self
 
+    def with_coupling(self, coupling: float = COUPLING) -> TimeLaw:
+        """The same law coupled with gain ``coupling`` (per duration) to the nominal reproduction."""
+        if self.nominal_starts is None:
+            raise ParameterError("this time law has no nominal starts (saved before the coupling existed): fit it again to couple it")
+        return self if coupling == self.coupling else dataclasses.replace(self, coupling=float(coupling))
+
     def restart(self, t: float, v_now: np.ndarray, duration: float | None = None) -> np.ndarray:
         """The reference ``V0`` that puts states with ``V = v_now`` on the level at time ``t``.
 

@@ -181,6 +181,27 @@ if DATA.is_file():  # recorded demonstrations start and end at rest
 else:  # the synthetic spirals are the field's own paths at full speed: the law has nothing to add
     assert np.mean(errors) < 0.05  # (it averages their progress, so it costs a little there)
 
+# %% [markdown]
+# From a start no demonstration began at, the field's own path can stay far from the
+# demonstrated one for most of the motion. While the law runs, the orientation part is
+# therefore also **coupled** to its nominal reproduction: the timed field's reproductions from
+# the demonstrations' starts, blended by (inverse squared) distance to each, pulled towards
+# with a gain that ramps up from zero (a rollout still leaves its start at rest) and stops at a
+# push, a goal change or the law's end; the certified field does the rest. From a
+# demonstration's start there is no pull. Compare a start turned 0.3 rad away from the first
+# demonstration's, with and without the coupling:
+
+# %%
+demo = demos[0]
+part = model.orientation.with_goal(demo.goal_quaternion)
+turned = quat.multiply(quat.from_rotation_vector([0.0, 0.3, 0.0]), demo.start_quaternion)
+coupled = part.rollout(turned, demo.mean_dt, demo.n_samples - 1)
+uncoupled = part.with_time_law(part.time_law.without_coupling()).rollout(turned, demo.mean_dt, demo.n_samples - 1)
+coupled_error = np.mean(quat.distance(coupled.q, demo.quaternion))
+uncoupled_error = np.mean(quat.distance(uncoupled.q, demo.quaternion))
+print(f"from 0.3 rad off {demo.label}'s start: {coupled_error:.3f} rad coupled, {uncoupled_error:.3f} rad uncoupled")
+assert coupled_error < uncoupled_error
+
 # %%
 fig, axes = plt.subplots(1, 4, figsize=(15, 3.6), sharex=True)
 for i, (demo, run) in enumerate(zip(demos, runs)):

@@ -205,6 +205,8 @@ def test_both_parts_follow_their_time_laws_on_one_clock(pose_primitive, pose_dem
     from cdsp.time_law import RHO_MAX, RHO_MIN
 
     assert pose_primitive.position.time_law is not None and pose_primitive.orientation.time_law is not None
+    # the orientation part is coupled to its nominal reproduction, the position part is not
+    assert pose_primitive.orientation.time_law.coupled and not pose_primitive.position.time_law.coupled
     demo = pose_demos[0]
     run = pose_primitive.rollout(demo.start_position, demo.start_quaternion, demo.mean_dt, until_converged=True)
     field = pose_primitive.position.velocity(run.position)

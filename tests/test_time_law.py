@@ -330,3 +330,12 @@ def test_the_nominal_of_a_new_start_weights_the_nearer_demonstrations(rest_to_re
     np.testing.assert_allclose(nominal[0, 0], a, atol=1e-12)
     np.testing.assert_allclose(nominal[0, 2], b, atol=1e-12)
     assert np.linalg.norm(nominal[0, 1] - a) < np.linalg.norm(nominal[0, 1] - b)
+
+
+def test_coupling_can_be_turned_on_again_but_not_without_nominal_starts(rest_to_rest):
+    _, primitive = rest_to_rest
+    law = primitive.time_law
+    again = law.without_coupling().with_coupling(law.coupling)
+    assert again.coupled and again.coupling == law.coupling
+    with pytest.raises(ParameterError, match="nominal starts"):
+        TimeLaw(law.level, law.duration).with_coupling()
