@@ -268,27 +268,39 @@ class TimedRun:
         self._dt = float(dt)
         self.duration = law.duration if duration is None else float(duration)
         self._v_start = self._lyapunov(z0)
-        self._nominal = self._nominal_reproduction(velocity, z0) if law.coupled else None
+        self._coupled = law.coupled
+        if self._coupled:
+            # the demonstrations' reproductions, extended as the rollout asks (it may stop early)
+            self._velocity = velocity
+            self._paths = [np.array(law.nominal_starts)]
+            self._paths_v_start = self._lyapunov(self._paths[0])
+            self._steps = int(np.ceil(law.end * self.duration / self._dt))  # the coupling acts before
+            self._weights = self._blend(z0)
 
     def _lyapunov(self, z: np.ndarray) -> np.ndarray:
         return np.einsum("ni,ij,nj->n", z, self._metric, z)
 
-    def _nominal_reproduction(self, velocity: Any, z0: np.ndarray) -> np.ndarray:
-        """p for each start at every step while the coupling acts, shape (steps + 1, p, d)."""
-        law, dt = self._law, self._dt
-        z = np.array(law.nominal_starts)
-        v_start = self._lyapunov(z)
-        paths = [z]
-        for i in range(int(np.ceil(law.end * self.duration / dt))):
-            z = timed_step(law, velocity, self._metric, z, velocity(z), i * dt, dt, v_start, self.duration)[0]
-            paths.append(z)
-        offset = z0[:, None, :] - law.nominal_starts[None, :, :]
+    def _blend(self, z0: np.ndarray) -> np.ndarray:
+        """Each start's weights on the demonstrations' starts, shape (p, m): ~ 1 / |z0 - s_i|_M^2."""
+        starts = self._law.nominal_starts
+        offset = z0[:, None, :] - starts[None, :, :]
         distance = np.einsum("pmi,ij,pmj->pm", offset, self._metric, offset)
-        at_start = distance <= 1e-24 * np.max(self._lyapunov(law.nominal_starts))
+        at_start = distance <= 1e-24 * np.max(self._lyapunov(starts))
         with np.errstate(divide="ignore"):
             weights = np.where(at_start.any(axis=1, keepdims=True), at_start, 1.0 / distance)
-        weights /= weights.sum(axis=1, keepdims=True)
-        return np.einsum("pm,smd->spd", weights, np.array(paths))
+        return weights / weights.sum(axis=1, keepdims=True)
+
+    def nominal(self, i: int) -> np.ndarray | None:
+        """p at step ``i`` for each start, shape (p, d); None where the coupling does not act."""
+        if not self._coupled or i > self._steps:
+            return None
+        law, dt = self._law, self._dt
+        while len(self._paths) <= i:
+            k = len(self._paths) - 1
+            z = self._paths[-1]
+            self._paths.append(timed_step(law, self._velocity, self._metric, z, self._velocity(z), k * dt, dt,
+                                          self._paths_v_start, self.duration)[0])  # fmt: skip
+        return self._weights @ self._paths[i]
 
     def running(self, i: int) -> bool:
         """Whether the law acts at step ``i`` (afterwards the field alone: ``rho = 1``)."""
@@ -297,15 +309,16 @@ class TimedRun:
     def restart(self, i: int, z: np.ndarray) -> None:
         """A push or a goal change at step ``i``: the law goes on from ``z``, uncoupled."""
         self._v_start = self._law.restart(i * self._dt, self._lyapunov(z), self.duration)
-        self._nominal = None
+        self._coupled = False
 
     def step(self, velocity: Any, z: np.ndarray, zdot: np.ndarray, i: int) -> tuple[np.ndarray, np.ndarray]:
         """Step ``i`` from ``z`` with ``zdot = f(z)``: the next states and the velocity at ``z``."""
         law, dt, t = self._law, self._dt, i * self._dt
         nxt, v = timed_step(law, velocity, self._metric, z, zdot, t, dt, self._v_start, self.duration)
-        if self._nominal is not None and i + 1 < len(self._nominal):
+        target = self.nominal(i + 1)
+        if target is not None:
             gain = law.coupling / self.duration * min(1.0, t / (law.coupling_ramp * self.duration))
-            pull = -np.expm1(-gain * dt) * (self._nominal[i + 1] - nxt)
+            pull = -np.expm1(-gain * dt) * (target - nxt)
             nxt, v = nxt + pull, v + pull / dt
         return nxt, v
 

@@ -326,10 +326,14 @@ def test_the_nominal_of_a_new_start_weights_the_nearer_demonstrations(rest_to_re
     field = primitive.field
     a, b = law.nominal_starts[0], law.nominal_starts[1]
     z0 = np.stack([a, 0.8 * a + 0.2 * b, b])
-    nominal = TimedRun(law, field.velocity, field.metric, z0, 0.01)._nominal
-    np.testing.assert_allclose(nominal[0, 0], a, atol=1e-12)
-    np.testing.assert_allclose(nominal[0, 2], b, atol=1e-12)
-    assert np.linalg.norm(nominal[0, 1] - a) < np.linalg.norm(nominal[0, 1] - b)
+    run = TimedRun(law, field.velocity, field.metric, z0, 0.01)
+    nominal = run.nominal(0)
+    np.testing.assert_allclose(nominal[0], a, atol=1e-12)
+    np.testing.assert_allclose(nominal[2], b, atol=1e-12)
+    assert np.linalg.norm(nominal[1] - a) < np.linalg.norm(nominal[1] - b)
+    later = run.nominal(100)  # the blend of the reproductions, not of the starts only
+    assert np.linalg.norm(later[0]) < np.linalg.norm(a) and np.all(np.isfinite(later))
+    assert run.nominal(10**6) is None  # after the law's end: no coupling
 
 
 def test_coupling_can_be_turned_on_again_but_not_without_nominal_starts(rest_to_rest):
