@@ -349,6 +349,9 @@ def checked_time_law(time_law: Any, field: Any) -> TimeLaw | None:
     if not isinstance(time_law, TimeLaw):
         raise ParameterError(f"time_law must be a cdsp.time_law.TimeLaw, got {type(time_law).__name__}")
     lyapunov(field, np.zeros((1, field.dim)))  # refuses a field without a constant metric
+    starts = time_law.nominal_starts
+    if starts is not None and starts.shape[1] != field.dim:
+        raise ParameterError(f"the time law's nominal starts have dimension {starts.shape[1]}, the field {field.dim}")
     return time_law
 
 

@@ -343,3 +343,33 @@ def test_coupling_can_be_turned_on_again_but_not_without_nominal_starts(rest_to_
     assert again.coupled and again.coupling == law.coupling
     with pytest.raises(ParameterError, match="nominal starts"):
         TimeLaw(law.level, law.duration).with_coupling()
+
+
+def test_nominal_starts_of_the_wrong_dimension_are_refused(rest_to_rest):
+    _, primitive = rest_to_rest
+    law = TimeLaw(primitive.time_law.level, primitive.time_law.duration, nominal_starts=np.ones((2, 2)))
+    with pytest.raises(ParameterError, match="dimension 2, the field 3"):
+        primitive.with_time_law(law)
+
+
+def test_a_model_file_with_tampered_nominal_starts_is_refused(rest_to_rest, tmp_path):
+    from cdsp.exceptions import ModelFileError
+
+    _, primitive = rest_to_rest
+    path = tmp_path / "timed.json"
+    cdsp.save(primitive, path)
+    text = path.read_text()
+    document = json.loads(text)
+
+    def tamper(node):
+        if isinstance(node, dict):
+            if "nominal_starts" in node:
+                node["nominal_starts"] = [row[:2] for row in node["nominal_starts"]]
+                return True
+            return any(tamper(v) for v in node.values())
+        return False
+
+    assert tamper(document)
+    path.write_text(json.dumps(document))
+    with pytest.raises(ModelFileError, match="nominal starts"):
+        cdsp.load(path)
