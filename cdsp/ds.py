@@ -261,7 +261,9 @@ class PositionPrimitive:
         """Reproduce from ``x0`` by explicit Euler, ``x_{i+1} = x_i + dt f(x_i)``.
 
         With a :attr:`time_law` the step is ``rho f(x)`` (split into ``ceil(rho)`` Euler steps
-        where ``rho > 1``) for the law's duration, then ``f(x)``.
+        where ``rho > 1``) for the law's duration, then ``f(x)``; a coupled law also pulls
+        towards the nominal reproduction until its end or the first push or goal change
+        (:mod:`cdsp.time_law`; ``velocity`` includes the pull).
 
         Args:
             x0: shape (d,), or (p, d) to roll out p starts together.

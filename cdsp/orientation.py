@@ -242,7 +242,9 @@ class OrientationPrimitive:
         """Reproduce from ``q0``: explicit Euler on ``e``, then ``q = q* exp(e/2)``.
 
         With a :attr:`time_law`, the step is ``rho f(e)`` (split into ``ceil(rho)`` Euler
-        steps where ``rho > 1``) for the law's duration, then ``f(e)``.
+        steps where ``rho > 1``) for the law's duration, then ``f(e)``; a coupled law also
+        pulls towards the nominal reproduction until its end or the first push or goal
+        change (:mod:`cdsp.time_law`; the angular velocities include the pull).
 
         Args:
             q0: shape (4,), or (p, 4) for p starts rolled out together.
@@ -357,7 +359,7 @@ class OrientationPrimitive:
             raise ValueError(str(exc)) from None
 
     def __repr__(self) -> str:
-        timing = "" if self._time_law is None else f", time_law=TimeLaw(duration={self._time_law.duration:.3g} s)"
+        timing = "" if self._time_law is None else f", time_law={self._time_law!r}"
         return f"OrientationPrimitive(goal={np.round(self._goal, 4).tolist()}, field={self._field!r}{timing})"
 
 

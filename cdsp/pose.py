@@ -254,7 +254,8 @@ def fit_pose(
         timing: learn the demonstrations' time law for both parts (see :mod:`cdsp.time_law`
             and :func:`fit_orientation`; default: for the constant-metric methods). The
             orientation part's law is coupled to its nominal reproduction, the position
-            part's is not (``model.position.time_law.with_coupling()`` couples it).
+            part's is not (``model.position.with_time_law(model.position.time_law.with_coupling())``
+            is the coupled position part).
         verbose: print the solvers' output.
         **fit_options: passed to both fits (method, n_components — default
             :data:`~cdsp.orientation.POSE_COMPONENTS` —, gamma, seed, ...).
@@ -272,7 +273,7 @@ def fit_pose(
     timed = wants_time_law(timing, fit_options.get("method", "cdsp"))
     position = fit(positions, verbose=verbose, **fit_options)
     if timed:
-        # Positions uncoupled (law.with_coupling() turns it on): on the recorded tasks' held-out
+        # Positions uncoupled (TimeLaw.with_coupling() gives the coupled law): on the recorded tasks' held-out
         # starts the field generalises better than a blend of the training reproductions
         # (docs/orientation_timing.md); orientations are coupled.
         law = fit_time_law(position, [d.x - position.goal for d in positions], [d.t for d in positions], coupling=0.0)

@@ -32,22 +32,28 @@ is therefore also pulled towards the *nominal* reproduction ``p(t)``: a convex c
 the same timed field's reproductions ``p_i(t)`` from the demonstrations' starts ``s_i``,
 weighted by inverse squared distance of the rollout's start ``z0`` (in M) to each,
 
-    zdot = rho f(z) + c(t) (p(t) - z),   c(t) = (C / T) min(1, t / (r T)),
+    zdot = rho f(z) + c(t) (p~(t) - z),   c(t) = (C / T) min(1, t / (r T)),
     p(t) = sum_i w_i p_i(t),   w_i ~ 1 / |z0 - s_i|_M^2,
 
-taken exactly over each step (``z <- z + (1 - exp(-c dt)) (p - z)``, stable for any ``dt``);
-the gain ramps up over the first fraction ``r`` of the motion so that a rollout leaves its
-start at rest, as the demonstrations do. From a demonstration's start the nominal is the
-field's own reproduction (no pull); far from every start it is their mean. Why not the
-mean start alone: demonstrations that start at clearly different places would all be pulled
-onto one motion. This is the coupling of contraction theory: the
-virtual system ``ydot = rho sum_k h_k A_k y + c (p - y)`` contracts in M at rate
-``rho_min gamma + 2 c``, faster than without it, so a rollout from a new start joins the
-nominal motion on the motion's own clock. The guarantee is unchanged: each pull is a convex
-step towards a convex combination of reproductions of the certified field (V, convex, ends at most at the larger of
-its value before the pull and the nominal's), and it acts only while the law runs (not after a
-push or a goal change, where the field and the restarted law take over); after that the
-certified field alone converges to the goal from wherever the state is.
+a first-order tracking of ``p`` with time constant ``1 / c``, taken exactly over each step
+(``z <- z + (1 - exp(-c dt)) (p~ - z)``, no overshoot for any ``dt``). The gain ramps up from
+zero over the first fraction ``r`` of the motion (no pull at the start, where the
+demonstrations rest). ``p~`` is ``p`` shrunk towards the goal wherever ``V(p)`` exceeds the
+larger of ``V`` after the step's field part and ``COUPLING_BOUND`` times ``V(z0)``, so the pull
+never takes a rollout above ``COUPLING_BOUND V(z0)`` (V is convex: a step towards ``p~`` ends
+at most at the larger of the two). A start at the goal stays there, a start near it is not
+dragged out along the demonstrated motion. From a demonstration's start the nominal is the
+field's own reproduction (no pull); far from every start it is their mean. Why not the mean
+start alone: demonstrations that start at clearly different places would all be pulled onto
+one motion.
+
+What the coupling keeps and what it gives up: every reproduction still converges to the goal
+from any start, since the pull acts only while the law runs (not after a push or a goal
+change, where the field and the restarted law take over) and keeps ``V <= COUPLING_BOUND
+V(z0)``; after that the certified field alone converges from wherever the state is. While it
+acts, ``V`` need not decrease (a rollout from a start nearer the goal than the demonstrated
+motion may be pulled out towards it, up to the bound), so the rate ``rho_min gamma`` holds only
+for uncoupled laws.
 """
 
 from __future__ import annotations
@@ -80,6 +86,8 @@ PATH_LENGTH = 4
 #: fraction of the duration over which it ramps up from 0.
 COUPLING = 40.0
 COUPLING_RAMP = 0.1
+#: The coupling never takes V above this many times its value at the rollout's start.
+COUPLING_BOUND = 4.0
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -123,7 +131,8 @@ class TimeLaw:
         if self.nominal_starts is not None:
             starts = np.asarray(self.nominal_starts, dtype=np.float64)
             if starts.ndim != 2 or len(starts) == 0 or not np.all(np.isfinite(starts)):
-                raise ParameterError(f"a time law's nominal starts must be finite states of shape (m, d), got {starts!r}")
+                raise ParameterError(f"a time law's nominal starts must be finite states of shape (m, d), got shape {starts.shape}"
+                                     + ("" if np.all(np.isfinite(starts)) else " with non-finite values"))
             object.__setattr__(self, "nominal_starts", readonly_copy(starts))
         if not (np.isfinite(self.coupling) and self.coupling >= 0):
             raise ParameterError(f"a time law's coupling must be >= 0, got {self.coupling}")
@@ -191,10 +200,12 @@ class TimeLaw:
 
     def describe(self) -> str:
         """One line for people (``cdsp fit``, ``cdsp info``)."""
-        coupling = (f"; coupled to the reproductions from the {len(self.nominal_starts)} demonstration starts, "
-                    f"gain {self.coupling:g} per duration" if self.coupled else "; uncoupled")  # fmt: skip
-        return (f"time law over {self.duration:.3g} s (speed factor in [{self.rho_min:g}, {self.rho_max:g}], "
-                f"certified rate x {self.rho_min:g} while it runs{coupling})")
+        if self.coupled:
+            guarantee = (f"coupled to the reproductions from the {len(self.nominal_starts)} demonstration starts, "
+                         f"gain {self.coupling:g} per duration, V <= {COUPLING_BOUND:g} V(start) while coupled")
+        else:
+            guarantee = f"uncoupled, certified rate x {self.rho_min:g} while it runs"
+        return f"time law over {self.duration:.3g} s (speed factor in [{self.rho_min:g}, {self.rho_max:g}]; {guarantee})"
 
     def __repr__(self) -> str:
         half = float(np.interp(0.5, self._knots, self.level))
@@ -219,6 +230,11 @@ class TimeLaw:
                    float(data.get("coupling", 0.0)), float(data.get("coupling_ramp", COUPLING_RAMP)))  # fmt: skip
 
 
+def quadratic(a: np.ndarray, metric: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``a_n^T M b_n`` for each row n of ``a`` and ``b`` (n, d)."""
+    return np.einsum("ni,ij,nj->n", a, metric, b)
+
+
 def timed_step(
     law: TimeLaw,
     velocity: Any,
@@ -238,8 +254,8 @@ def timed_step(
     Returns:
         The next states and the velocity ``rho f(z)`` at ``z``.
     """
-    v_now = np.einsum("ni,ij,nj->n", z, metric, z)
-    v_rate = 2.0 * np.einsum("ni,ij,nj->n", z, metric, zdot)
+    v_now = quadratic(z, metric, z)
+    v_rate = 2.0 * quadratic(z, metric, zdot)
     rho = law.factor(t, v_now, v_start, v_rate, duration)[:, None]
     n_sub = np.ceil(rho[:, 0]).astype(int)
     step = (dt / n_sub)[:, None] * rho
@@ -268,17 +284,18 @@ class TimedRun:
         self._dt = float(dt)
         self.duration = law.duration if duration is None else float(duration)
         self._v_start = self._lyapunov(z0)
+        self._v_bound = COUPLING_BOUND * self._v_start
         self._coupled = law.coupled
         if self._coupled:
             # the demonstrations' reproductions, extended as the rollout asks (it may stop early)
             self._velocity = velocity
             self._paths = [np.array(law.nominal_starts)]
             self._paths_v_start = self._lyapunov(self._paths[0])
-            self._steps = int(np.ceil(law.end * self.duration / self._dt))  # the coupling acts before
+            self._steps = int(np.ceil(law.end * self.duration / self._dt))  # the last step the coupling acts at
             self._weights = self._blend(z0)
 
     def _lyapunov(self, z: np.ndarray) -> np.ndarray:
-        return np.einsum("ni,ij,nj->n", z, self._metric, z)
+        return quadratic(z, self._metric, z)
 
     def _blend(self, z0: np.ndarray) -> np.ndarray:
         """Each start's weights on the demonstrations' starts, shape (p, m): ~ 1 / |z0 - s_i|_M^2."""
@@ -317,8 +334,14 @@ class TimedRun:
         nxt, v = timed_step(law, velocity, self._metric, z, zdot, t, dt, self._v_start, self.duration)
         target = self.nominal(i + 1)
         if target is not None:
+            # Shrink the target towards the goal where it lies above max(V(nxt), bound): with V
+            # convex, the pull then ends at most there.
+            v_next, v_target = self._lyapunov(nxt), self._lyapunov(target)
+            allowed = np.maximum(v_next, self._v_bound)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                shrink = np.sqrt(np.where(v_target > allowed, allowed / v_target, 1.0))
             gain = law.coupling / self.duration * min(1.0, t / (law.coupling_ramp * self.duration))
-            pull = -np.expm1(-gain * dt) * (target - nxt)
+            pull = -np.expm1(-gain * dt) * (shrink[:, None] * target - nxt)
             nxt, v = nxt + pull, v + pull / dt
         return nxt, v
 
@@ -366,8 +389,8 @@ def lyapunov(field: Any, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
             "a time law needs a field certified with a constant metric (method 'cdsp' or 'seds'), "
             f"got method {getattr(field, 'method', None)!r}"
         )
-    v = np.einsum("ni,ij,nj->n", x, metric, x)
-    rate = 2.0 * np.einsum("ni,ij,nj->n", x, metric, field.velocity(x + field.goal))
+    v = quadratic(x, metric, x)
+    rate = 2.0 * quadratic(x, metric, field.velocity(x + field.goal))
     return v, rate
 
 

@@ -186,9 +186,9 @@ else:  # the synthetic spirals are the field's own paths at full speed: the law 
 # demonstrated one for most of the motion. While the law runs, the orientation part is
 # therefore also **coupled** to its nominal reproduction: the timed field's reproductions from
 # the demonstrations' starts, blended by (inverse squared) distance to each, pulled towards
-# with a gain that ramps up from zero (a rollout still leaves its start at rest) and stops at a
-# push, a goal change or the law's end; the certified field does the rest. From a
-# demonstration's start there is no pull. Compare a start turned 0.3 rad away from the first
+# with a gain that ramps up from zero and stops at a push, a goal change or the law's end; the
+# certified field does the rest. The pull never takes the Lyapunov function above 4x its value
+# at the start (a start at the goal stays there). From a demonstration's start there is no pull. Compare a start turned 0.3 rad away from the first
 # demonstration's, with and without the coupling:
 
 # %%

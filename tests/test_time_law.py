@@ -273,13 +273,81 @@ def test_a_coupled_rollout_leaves_its_start_at_rest_and_ends_on_the_field(rest_t
     np.testing.assert_allclose(coupled_run.angular_velocity[late], field, atol=1e-12)
 
 
+def _v_ratio(primitive, run):
+    """V along a rollout of each start over V at its start, shape (steps, p)."""
+    e = primitive.tangent(run.q.reshape(-1, 4)).reshape(*run.q.shape[:-1], 3)
+    v = np.einsum("...i,ij,...j->...", e, primitive.field.metric, e)
+    return v / v[:1]
+
+
 def test_coupling_is_stable_for_coarse_steps(rest_to_rest, perturbed):
-    """The pull is taken exactly over each step: with C dt / T > 2 an Euler pull would overshoot, this does not."""
+    """The pull is taken exactly over each step: even a huge gain on coarse steps never overshoots."""
+    import dataclasses
+
+    from cdsp.time_law import COUPLING_BOUND
+
     _, primitive = rest_to_rest
     _, _, starts = perturbed
-    run = primitive.rollout(starts, primitive.time_law.duration / 15, until_converged=True, tol=1e-3)
+    stiff = primitive.with_time_law(dataclasses.replace(primitive.time_law, coupling=1e4))
+    run = stiff.rollout(starts, primitive.time_law.duration / 15, until_converged=True, tol=1e-3)
     assert run.converged
     assert np.max(np.abs(np.linalg.norm(run.q, axis=-1) - 1.0)) < 1e-12
+    assert np.max(_v_ratio(primitive, run)) <= COUPLING_BOUND * (1 + 1e-9)  # an Euler pull would leave that bound
+
+
+def test_the_coupling_does_not_drag_starts_near_the_goal_out(rest_to_rest):
+    """A start at the goal stays there; a start near it stays within the bound on V."""
+    from cdsp.time_law import COUPLING_BOUND
+
+    motion, primitive = rest_to_rest
+    at_goal = primitive.rollout(primitive.goal, 0.01, 300)
+    assert np.max(quat.distance(at_goal.q, primitive.goal[None, :])) < 1e-12
+    near = quat.multiply(primitive.goal, quat.exp(0.5 * 0.05 * primitive.tangent(motion.demos[0].start_quaternion)))
+    run = primitive.rollout(near, 0.01, 400)
+    assert np.max(_v_ratio(primitive, run)) <= COUPLING_BOUND * (1 + 1e-9)
+    speeds = np.linalg.norm(run.angular_velocity, axis=1)
+    demo_speed = np.max(quat.distance(motion.demos[0].quaternion[1:], motion.demos[0].quaternion[:-1])) / motion.demos[0].mean_dt
+    assert np.max(speeds) < demo_speed  # no swing out along the demonstrated motion
+
+
+def test_a_goal_change_ends_the_coupling(rest_to_rest, perturbed):
+    _, primitive = rest_to_rest
+    _, _, starts = perturbed
+    at = 50
+    goal = quat.multiply(quat.from_rotation_vector([0.0, 0.0, 0.2]), primitive.goal)
+    run = primitive.rollout(starts[0], 0.01, 200, goal_changes={at: goal})
+    field = primitive.with_goal(goal).angular_velocity(run.q[at + 1:])
+    velocity = run.angular_velocity[at + 1:]
+    cosine = np.einsum("ni,ni->n", velocity, field) / (np.linalg.norm(velocity, axis=1) * np.linalg.norm(field, axis=1))
+    assert np.all(cosine > 1 - 1e-9)
+
+
+def test_a_coupled_position_law_joins_a_new_start_to_the_demonstrated_arc():
+    """Positions (2-D): a start off a demonstration's start follows it in time closer when coupled."""
+    tau = np.linspace(0.0, 1.0, 200)
+    s = 10 * tau**3 - 15 * tau**4 + 6 * tau**5
+    demos = []
+    for angle in (0.6, 0.9, 1.2):
+        start = 100.0 * np.array([np.cos(angle), np.sin(angle)])
+        bend = np.array([-start[1], start[0]]) * 0.3 * np.sin(np.pi * s)[:, None]
+        x = (1.0 - s)[:, None] * start + bend
+        x[-1] = 0.0
+        demos.append(cdsp.Demonstration.from_positions(2.0 * tau, x, goal=np.zeros(2)))
+    field = cdsp.fit(demos, n_components=3)
+    law = fit_time_law(field, [d.x for d in demos], [d.t for d in demos])
+    coupled, uncoupled = field.with_time_law(law), field.with_time_law(law.without_coupling())
+    demo = demos[1]
+    starts = demo.x[0] + np.array([[12.0, -8.0], [-10.0, 6.0], [5.0, 12.0]])
+
+    def error(model):
+        run = model.rollout(starts, demo.mean_dt, demo.n_samples - 1)
+        return np.mean(np.linalg.norm(run.x - demo.x[:, None, :], axis=-1))
+
+    assert error(coupled) < 0.8 * error(uncoupled), (error(coupled), error(uncoupled))
+    together = coupled.rollout(starts, demo.mean_dt, 120)
+    for i, start in enumerate(starts):
+        np.testing.assert_allclose(together.x[:, i], coupled.rollout(start, demo.mean_dt, 120).x, atol=1e-10)
+    assert coupled.rollout(np.zeros(2), demo.mean_dt, 100).x.max() == 0.0  # the goal stays put
 
 
 def test_a_push_ends_the_coupling(rest_to_rest, perturbed):
