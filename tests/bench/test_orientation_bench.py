@@ -63,6 +63,7 @@ def test_benchmark_writes_results_and_figures(tmp_path):
     assert by_method["cdsp"]["demo_err"] == pytest.approx(by_method["cdsp-uncoupled"]["demo_err"], abs=1e-9)
     assert by_method["cdsp"]["perturbed_err"] < 0.5 * by_method["cdsp-uncoupled"]["perturbed_err"]
     assert all(r["perturbed_peak_speed"] > 0 for r in saved["results"])
+    assert 0.8 < by_method["dmp"]["perturbed_peak_speed"] < 1.2  # a DMP keeps its demonstration's pace
     assert (tmp_path / "quaternions.png").stat().st_size > 10_000
     assert (tmp_path / "errors.png").stat().st_size > 5_000
     assert "cdsp/dmp" in format_table(document["summary"])
