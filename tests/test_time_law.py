@@ -162,8 +162,9 @@ def test_timing_needs_a_constant_metric(rest_to_rest):
         OrientationPrimitive(primitive.field, primitive.goal, time_law={"level": [1.0, 0.0]})
 
 
-def test_a_position_time_law_brings_rest_to_rest_timing_and_keeps_the_certificate(spiral2d):
-    """Positions: arcs at minimum-jerk timing are reproduced much closer in time with the law."""
+@pytest.fixture(scope="module")
+def arcs():
+    """Three 2-D arcs 30 units apart at their starts, minimum-jerk timing, and a field fitted on them."""
     tau = np.linspace(0.0, 1.0, 200)
     s = 10 * tau**3 - 15 * tau**4 + 6 * tau**5
     demos = []
@@ -173,7 +174,12 @@ def test_a_position_time_law_brings_rest_to_rest_timing_and_keeps_the_certificat
         x = (1.0 - s)[:, None] * start + bend
         x[-1] = 0.0
         demos.append(cdsp.Demonstration.from_positions(2.0 * tau, x, goal=np.zeros(2)))
-    field = cdsp.fit(demos, n_components=3)
+    return demos, cdsp.fit(demos, n_components=3)
+
+
+def test_a_position_time_law_brings_rest_to_rest_timing_and_keeps_the_certificate(arcs, spiral2d):
+    """Positions: arcs at minimum-jerk timing are reproduced much closer in time with the law."""
+    demos, field = arcs
     law = fit_time_law(field, [d.x for d in demos], [d.t for d in demos])
     timed = field.with_time_law(law)
     assert field.time_law is None and timed.time_law is law
@@ -322,18 +328,9 @@ def test_a_goal_change_ends_the_coupling(rest_to_rest, perturbed):
     assert np.all(cosine > 1 - 1e-9)
 
 
-def test_a_coupled_position_law_joins_a_new_start_to_the_demonstrated_arc():
+def test_a_coupled_position_law_joins_a_new_start_to_the_demonstrated_arc(arcs):
     """Positions (2-D): a start off a demonstration's start follows it in time closer when coupled."""
-    tau = np.linspace(0.0, 1.0, 200)
-    s = 10 * tau**3 - 15 * tau**4 + 6 * tau**5
-    demos = []
-    for angle in (0.6, 0.9, 1.2):
-        start = 100.0 * np.array([np.cos(angle), np.sin(angle)])
-        bend = np.array([-start[1], start[0]]) * 0.3 * np.sin(np.pi * s)[:, None]
-        x = (1.0 - s)[:, None] * start + bend
-        x[-1] = 0.0
-        demos.append(cdsp.Demonstration.from_positions(2.0 * tau, x, goal=np.zeros(2)))
-    field = cdsp.fit(demos, n_components=3)
+    demos, field = arcs
     law = fit_time_law(field, [d.x for d in demos], [d.t for d in demos])
     coupled, uncoupled = field.with_time_law(law), field.with_time_law(law.without_coupling())
     demo = demos[1]
