@@ -150,6 +150,22 @@ def _vec(x: np.ndarray) -> str:
     return "(" + ", ".join(f"{value:.4g}" for value in np.asarray(x, dtype=float)) + ")"
 
 
+def _timing_row(label: str, part: Any) -> tuple[str, str]:
+    """``cdsp fit`` / ``cdsp info``: a part's time law, or its field's own speed."""
+    law = getattr(part, "time_law", None)
+    return (label, "the field's own speed" if law is None else law.describe())
+
+
+def _region_rows(prefix: str, part: Any) -> list[tuple[str, str]]:
+    """``cdsp fit`` / ``cdsp info``: a cdsp-sd part's pointwise certificate and its region."""
+    region = part.certified_region
+    return [
+        (f"{prefix}certified margin", f"{part.certified_margin:.3e} (largest eigenvalue of the pointwise "
+                                      "condition on the dense check grid; < 0: certified)"),
+        (f"{prefix}certified region", f"box {_vec(region.box.lower)} .. {_vec(region.box.upper)}, V(x) <= {region.level:.4g}"),
+    ]
+
+
 def _print_rows(rows: Sequence[tuple[str, Any]]) -> None:
     width = max(len(name) for name, _ in rows)
     for name, value in rows:

@@ -24,6 +24,8 @@ from cdsp.cli._common import (
     _positive_float,
     _print_rows,
     _progress,
+    _region_rows,
+    _timing_row,
 )
 
 _KINDS = ("position", "orientation", "pose")
@@ -280,25 +282,15 @@ def _summary(kind: str, primitive: Any, demos: list[Any], output: Path, fit_s: f
     if kind != "position":
         timed = {"orientation": primitive} if kind == "orientation" else {"position": primitive.position,
                                                                           "orientation": primitive.orientation}
-        for name, part in timed.items():
-            law = getattr(part, "time_law", None)
-            rows.append((f"{name} timing", "the field's own speed" if law is None else law.describe()))
+        rows += [_timing_row(f"{name} timing", part) for name, part in timed.items()]
     if info.get("orientation_goal_spread_rad") is not None:
         rows.append(("goal spread", f"{info['orientation_goal_spread_rad']:.3g} rad (orientation)"))
     for prefix, part in parts.items():
-        region = getattr(part, "certified_region", None)
-        if region is not None:  # cdsp-sd: a pointwise certificate on a region, not LMIs
-            rows.append((f"{prefix}certified margin", f"{part.certified_margin:.3e} (< 0: the pointwise "
-                         "condition holds on the dense check grid)"))
-            rows.append((f"{prefix}certified region", f"box {_vec_text(region.box.lower)} .. "
-                         f"{_vec_text(region.box.upper)}, V(x) <= {region.level:.4g}"))
+        if hasattr(part, "certified_region"):  # cdsp-sd: a pointwise certificate on a region, not LMIs
+            rows += _region_rows(prefix, part)
         else:
             rows.append((f"{prefix}lmi_max_eig", _certificate(_lmi_max_eig(part), part.method)))
     return rows
-
-
-def _vec_text(x: Any) -> str:
-    return "(" + ", ".join(f"{value:.4g}" for value in np.asarray(x, dtype=float)) + ")"
 
 
 def read_demonstration_file(path: str | os.PathLike) -> Any:

@@ -9,7 +9,7 @@ from typing import Any
 
 import numpy as np
 
-from cdsp.cli._common import EXIT_OK, _certificate, _first, _fmt, _lmi_max_eig, _print_rows, _vec
+from cdsp.cli._common import EXIT_OK, _certificate, _first, _fmt, _lmi_max_eig, _print_rows, _region_rows, _timing_row, _vec
 
 
 def register(commands: Any) -> None:
@@ -54,20 +54,14 @@ def _run_info(args: argparse.Namespace) -> int:
     if kind == "position":
         rows += _position_rows("", primitive, "data units")
         if primitive.time_law is not None:
-            rows += _timing_rows(primitive, "timing")
+            rows.append(_timing_row("timing", primitive))
     elif kind == "position-sd":
         rows += _position_rows("", primitive, "data units")
-        region = primitive.certified_region
-        rows += [
-            ("metric M(x)", f"{len(primitive.metrics)} SPD matrices mixed by smooth weights"),
-            ("certified margin", f"{primitive.certified_margin:.3e} (largest eigenvalue of the pointwise "
-                                 "condition on the dense check grid; < 0: certified)"),
-            ("certified region", f"box {_vec(region.box.lower)} .. {_vec(region.box.upper)}, "
-                                 f"V(x) <= {region.level:.4g}"),
-        ]
+        rows.append(("metric M(x)", f"{len(primitive.metrics)} SPD matrices mixed by smooth weights"))
+        rows += _region_rows("", primitive)
     elif kind == "orientation":
         rows.append(("goal quaternion", f"{_vec(primitive.goal)} (w, x, y, z)"))
-        rows += _orientation_extra(primitive.info) + _timing_rows(primitive)
+        rows += _orientation_extra(primitive.info) + [_timing_row("orientation timing", primitive)]
         rows += _position_rows("", primitive.field, "rad")
     elif kind == "pose":
         rows += [
@@ -76,8 +70,8 @@ def _run_info(args: argparse.Namespace) -> int:
         ]
         rows += _training_rows("", primitive.info)
         rows += _position_rows("position ", primitive.position, "data units", training=False)
-        rows += _orientation_extra(primitive.orientation.info) + _timing_rows(primitive.orientation)
-        rows += _timing_rows(primitive.position, "position timing")
+        rows += _orientation_extra(primitive.orientation.info)
+        rows += [_timing_row("orientation timing", primitive.orientation), _timing_row("position timing", primitive.position)]
         rows += _position_rows("orientation ", primitive.orientation.field, "rad", training=False)
         rows.append(("certificate", _certificate(_lmi_max_eig(primitive), primitive.method)
                      + " (the worse of the two parts)"))
@@ -132,13 +126,6 @@ def _training_rows(prefix: str, info: dict[str, Any], primitive: Any = None) -> 
     if info.get("aligned_goals"):
         text += ", goals aligned"
     return [(f"{prefix}training data", text)]
-
-
-def _timing_rows(part: Any, label: str = "orientation timing") -> list[tuple[str, Any]]:
-    law = part.time_law
-    if law is None:
-        return [(label, "the field's own speed")]
-    return [(label, law.describe())]
 
 
 def _orientation_extra(info: dict[str, Any]) -> list[tuple[str, Any]]:
