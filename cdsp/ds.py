@@ -2,15 +2,17 @@
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
 
+from cdsp import certificate
 from cdsp._arrays import readonly_copy
 from cdsp.contraction import lmi_max_eigenvalue
-from cdsp.exceptions import CertificateError, ParameterError
+from cdsp.exceptions import ParameterError, RolloutError
 from cdsp.gmm import GaussianMixture
 from cdsp.io import to_jsonable
 from cdsp.time_law import TimeLaw, TimedRun, checked_time_law
@@ -18,6 +20,15 @@ from cdsp.time_law import TimeLaw, TimedRun, checked_time_law
 #: Methods a position primitive can come from; which carry a contraction certificate.
 METHODS = ("cdsp", "seds", "gmr")
 CERTIFIED_METHODS = ("cdsp", "seds")
+
+#: A rollout is refused with a step this many times the field's explicit-Euler step limit or more
+#: (it would take that many sub-steps per step).
+MAX_SUBSTEPS = 10_000
+#: A certified rollout whose distance to the goal exceeds this many times its reference (the
+#: start's distance, the length scale L, the distance after a push or goal change) has diverged.
+#: A certified field can take a Euclidean distance up by at most sqrt(cond M) <= 3.2e4 (the
+#: metric floor of :mod:`cdsp.certificate`), and at most 2x more while a coupled time law pulls.
+DIVERGENCE_FACTOR = 1e6
 
 
 _readonly = readonly_copy
@@ -56,9 +67,12 @@ class PositionPrimitive:
     The mixture and the matrices live in the goal-centred frame scaled by a length ``L`` and
     a time ``T`` (the demonstrations' mean duration); ``gamma`` is the contraction rate in
     that scaled time. For ``cdsp`` and ``seds`` ``b_k = 0`` (the equilibrium is the goal) and
-    ``A_k^T M + M A_k + gamma M <= 0`` holds for every k (checked when the model is fitted and
-    when it is loaded), so from any start ``|x(t) - goal|_M <= exp(-gamma t / (2 T)) |x(0) - goal|_M``.
-    ``gmr`` models carry no guarantee.
+    ``A_k^T M + M A_k + gamma M < 0`` holds for every k, so from any start
+    ``|x(t) - goal|_M <= exp(-gamma t / (2 T)) |x(0) - goal|_M``. The constructor runs the whole
+    certificate check of :mod:`cdsp.certificate` (M positive definite, gamma > 0, finite numbers,
+    the LMIs, ...) and raises :class:`~cdsp.exceptions.CertificateError` when a condition fails,
+    so a fitted and a loaded model pass the same check. ``gmr`` models carry no guarantee
+    (their numbers must still be finite) and are never :attr:`certified`.
 
     Changing the goal translates the whole field (``f_new(x) = f(x - new + old)``), which
     keeps the certificate. Instances are immutable; :meth:`with_goal` returns a new one.
@@ -111,8 +125,8 @@ class PositionPrimitive:
             )
         if not (length_scale > 0 and time_scale > 0):
             raise ParameterError(f"scales must be positive, got L={length_scale}, T={time_scale}")
-        if method in self._metric_methods and (metric is None or gamma is None or np.any(self._b != 0)):
-            raise ParameterError(f"a {method} primitive needs a metric, a rate gamma and b = 0")
+        if method in self._metric_methods and (metric is None or gamma is None):
+            raise ParameterError(f"a {method} primitive needs a metric and a rate gamma")
         self._metric = None if metric is None else _readonly(metric)
         self._gamma = None if gamma is None else float(gamma)
         self._length = float(length_scale)
@@ -120,6 +134,18 @@ class PositionPrimitive:
         self._mixture = mixture
         self._method = method
         self._info = dict(info or {})
+        if method in self._metric_methods:
+            self._certificate = certificate.check_constant_metric(self)
+        elif method == "gmr":
+            if gamma is not None and not np.isfinite(self._gamma):
+                raise ParameterError(f"gamma must be finite, got {gamma!r}")
+            if self._metric is not None:
+                certificate.finite_array(self._metric, "metric")
+            self._certificate = certificate.uncertified(self)
+        else:  # a subclass checks its own certificate once its parts are set
+            self._certificate = None
+        self._euler_limit = self._time * certificate.euler_step_limit(
+            self._a, self._metric if method in self._metric_methods else None)  # fmt: skip
         self._time_law = checked_time_law(time_law, self)
 
     # --- read-only views -------------------------------------------------------------
@@ -180,7 +206,38 @@ class PositionPrimitive:
 
     @property
     def certified(self) -> bool:
-        return self._method in CERTIFIED_METHODS
+        """Whether the certificate check of :mod:`cdsp.certificate` passed (False for gmr)."""
+        return bool(self._certificate is not None and self._certificate.certified)
+
+    @property
+    def certificate(self) -> certificate.Certificate | None:
+        """What the certificate check found (:class:`cdsp.certificate.Certificate`)."""
+        return self._certificate
+
+    @property
+    def euler_dt_limit(self) -> float:
+        """The largest explicit-Euler step [s] a rollout takes (:func:`cdsp.certificate.euler_step_limit`).
+
+        A rollout with a larger ``dt`` splits each step into ``ceil(dt / limit)`` sub-steps.
+        """
+        return self._euler_limit
+
+    def substeps(self, dt: float) -> int:
+        """Euler sub-steps per rollout step of ``dt`` [s]: ``ceil(dt / euler_dt_limit)``.
+
+        Raises:
+            ParameterError: ``dt`` is :data:`MAX_SUBSTEPS` times the limit or more.
+        """
+        limit = self._euler_limit
+        if not np.isfinite(limit):
+            return 1
+        n = max(1, int(np.ceil(dt / limit * (1.0 - 1e-12))))
+        if n > MAX_SUBSTEPS:
+            raise ParameterError(
+                f"dt = {dt:g} s is {dt / limit:.3g} times this field's explicit-Euler step limit {limit:.3g} s "
+                f"(more than {MAX_SUBSTEPS} sub-steps per step); use a dt of at most {MAX_SUBSTEPS * limit:.3g} s"
+            )
+        return n
 
     @property
     def time_law(self) -> TimeLaw | None:
@@ -210,12 +267,18 @@ class PositionPrimitive:
         """The same field whose rollouts move at its own speed."""
         return self.with_time_law(None)
 
-    def _copy(self, **changes: Any) -> PositionPrimitive:
-        arguments = dict(goal=self._goal, length_scale=self._length, time_scale=self._time, mixture=self._mixture,
-                         a=self._a, b=self._b, metric=self._metric, gamma=self._gamma, method=self._method,
-                         info=self._info, time_law=self._time_law)  # fmt: skip
-        arguments.update(changes)
-        return PositionPrimitive(**arguments)
+    def _copy(self, *, goal: np.ndarray | None = None, time_law: Any = ...) -> PositionPrimitive:
+        """The same primitive with a new (checked) goal or time law.
+
+        Neither changes the certificate, which lives in goal-centred scaled coordinates, so the
+        checked parts are shared rather than checked again.
+        """
+        out = copy.copy(self)
+        if goal is not None:
+            out._goal = _readonly(goal)
+        if time_law is not ...:
+            out._time_law = time_law
+        return out
 
     # --- evaluation ------------------------------------------------------------------
     def _check_states(self, x: Any, name: str = "x") -> np.ndarray:
@@ -260,6 +323,10 @@ class PositionPrimitive:
     ) -> Rollout:
         """Reproduce from ``x0`` by explicit Euler, ``x_{i+1} = x_i + dt f(x_i)``.
 
+        A ``dt`` above :attr:`euler_dt_limit` is split into :meth:`substeps` equal Euler steps
+        (the result keeps the requested ``dt``); under the limit every step of a certified
+        constant-metric field shrinks the generalised distance ``|x - goal|_M``.
+
         With a :attr:`time_law` the step is ``rho f(x)`` (split into ``ceil(rho)`` Euler steps
         where ``rho > 1``) for the law's duration, then ``f(x)``; a coupled law also pulls
         towards the nominal reproduction until its end or the first push or goal change
@@ -282,10 +349,16 @@ class PositionPrimitive:
 
         Returns:
             The :class:`Rollout`.
+
+        Raises:
+            ParameterError: bad arguments, or a ``dt`` beyond :data:`MAX_SUBSTEPS` times the limit.
+            RolloutError: a certified field's rollout diverged (non-finite, or farther than
+                :data:`DIVERGENCE_FACTOR` times its reference distance from the goal).
         """
         x = self._check_states(x0, "x0").copy()
         if not (np.isfinite(dt) and dt > 0):
             raise ParameterError(f"dt must be a positive number of seconds, got {dt}")
+        n_sub = self.substeps(dt)
         if n_steps is None and not until_converged:
             raise ParameterError("give n_steps, or until_converged=True")
         steps = int(max_steps if n_steps is None else n_steps)
@@ -305,7 +378,9 @@ class PositionPrimitive:
         x = np.atleast_2d(x)
         # Every update below makes a new array (never in place), so the lists can hold references.
         goal = self._goal
-        timed = None if self._time_law is None else TimedRun(self._time_law, self._centred_velocity(goal), self._metric, x - goal, dt, duration)
+        timed = None if self._time_law is None else TimedRun(self._time_law, self._centred_velocity(goal), self._metric, x - goal,
+                                                             dt / n_sub, duration)  # fmt: skip
+        reference = np.maximum(np.linalg.norm(x - goal, axis=1), self._length)
         states = [x]
         goals = [goal]
         velocities = []
@@ -317,20 +392,23 @@ class PositionPrimitive:
             if i in pushes:
                 x = x + pushes[i]
                 states[-1] = x
-            if timed is not None and (i in goal_changes or i in pushes):  # go on with the law from here
-                timed.restart(i, x - goal)
+            if i in goal_changes or i in pushes:
+                reference = np.maximum(reference, np.linalg.norm(x - goal, axis=1))
+                if timed is not None:  # go on with the law from here
+                    timed.restart(i * n_sub, x - goal)
             if until_converged and i > last_event and np.linalg.norm(x - goal, axis=1).max() <= tol:
                 break
-            v, x = self._step(x, goal, i, dt, timed)
+            with np.errstate(over="ignore", invalid="ignore"):
+                v, x = self._step(x, goal, i, dt, timed, n_sub)
             velocities.append(v)
-            if not np.all(np.isfinite(x)):
+            if diverged(x, goal, reference, self.certified, i + 1, "x"):
                 break  # an uncertified (gmr) field can diverge: stop, report not converged
             states.append(x)
             goals.append(goal)
             i += 1
         if len(velocities) < len(states):  # the last state: its velocity without taking the step
             with np.errstate(over="ignore", invalid="ignore"):
-                velocities.append(self._step(states[-1], goals[-1], len(states) - 1, dt, timed)[0])
+                velocities.append(self._step(states[-1], goals[-1], len(states) - 1, dt, timed, n_sub, first_only=True)[0])
         xs = np.array(states)
         vs = np.array(velocities)
         converged = bool(np.all(np.isfinite(xs[-1])) and np.linalg.norm(xs[-1] - goals[-1], axis=1).max() <= tol)
@@ -348,13 +426,23 @@ class PositionPrimitive:
         """``f`` on goal-centred states, for the time law."""
         return lambda z: self._velocity(z + goal, goal)
 
-    def _step(self, x: np.ndarray, goal: np.ndarray, i: int, dt: float, timed: TimedRun | None) -> tuple[np.ndarray, np.ndarray]:
-        """The velocity at ``x`` and the next states at step ``i``: ``f`` or, while the time law runs, its step."""
-        v = self._velocity(x, goal)
-        if timed is None or not timed.running(i) or not np.all(np.isfinite(v)):
-            return v, x + dt * v
-        z, v = timed.step(self._centred_velocity(goal), x - goal, v, i)
-        return v, z + goal
+    def _step(self, x: np.ndarray, goal: np.ndarray, i: int, dt: float, timed: TimedRun | None, n_sub: int = 1,
+              first_only: bool = False) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+        """The velocity at ``x`` and the next states at step ``i``: ``n_sub`` Euler steps of ``f`` or,
+        while the time law runs, of its step (the law counts sub-steps: it was built with ``dt / n_sub``)."""
+        first = None
+        for j in range(i * n_sub, (i + 1) * n_sub):
+            v = self._velocity(x, goal)
+            if timed is None or not timed.running(j) or not np.all(np.isfinite(v)):
+                x = x + (dt / n_sub) * v
+            else:
+                z, v = timed.step(self._centred_velocity(goal), x - goal, v, j)
+                x = z + goal
+            if first is None:
+                first = v
+                if first_only:
+                    break
+        return first, x
 
     # --- serialisation ---------------------------------------------------------------
     def to_dict(self) -> dict[str, Any]:
@@ -375,8 +463,8 @@ class PositionPrimitive:
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> PositionPrimitive:
-        """Inverse of :meth:`to_dict`; re-checks the certificate of certified methods."""
-        primitive = cls(
+        """Inverse of :meth:`to_dict`; the constructor re-checks the whole certificate."""
+        return cls(
             goal=np.asarray(data["goal"], dtype=np.float64),
             length_scale=float(data["length_scale"]),
             time_scale=float(data["time_scale"]),
@@ -389,19 +477,33 @@ class PositionPrimitive:
             info=data.get("info") or {},
             time_law=None if data.get("time_law") is None else TimeLaw.from_dict(data["time_law"]),
         )
-        worst = primitive.lmi_max_eig()
-        if worst is not None and not worst < 0:
-            raise CertificateError(
-                f"stored {primitive.method} model fails its contraction check "
-                f"(largest LMI eigenvalue {worst:.3g} >= 0)",
-                status=str(primitive.info.get("solver_status", "loaded")),
-                worst_eigenvalue=worst,
-            )
-        return primitive
 
     def __repr__(self) -> str:
         worst = self.lmi_max_eig()
         cert = "uncertified" if worst is None else f"lmi_max_eig={worst:.3g}"
         timing = "" if self._time_law is None else f", time_law={self._time_law!r}"
         return f"PositionPrimitive(method={self._method!r}, dim={self.dim}, K={self.n_components}, goal={self._goal.tolist()}, {cert}{timing})"
+
+
+def diverged(x: np.ndarray, goal: np.ndarray, reference: np.ndarray, certified: bool, step: int, name: str) -> bool:
+    """Whether states ``x`` (p, d) have diverged: non-finite, or beyond :data:`DIVERGENCE_FACTOR` x ``reference``.
+
+    Raises:
+        RolloutError: they have, and the field is certified (an uncertified field's rollout stops).
+    """
+    with np.errstate(over="ignore", invalid="ignore"):
+        distance = np.linalg.norm(x - goal, axis=1)
+        bad = ~np.isfinite(distance) | (distance > DIVERGENCE_FACTOR * reference)
+    if not np.any(bad):
+        return False
+    if certified:
+        start = int(np.flatnonzero(bad)[0])
+        raise RolloutError(
+            f"the rollout diverged at step {step}: |{name} - goal| = {distance[start]:.3g}"
+            f"{f' (start {start})' if len(x) > 1 else ''}, more than {DIVERGENCE_FACTOR:g} times its reference "
+            f"{reference[start]:.3g} (the start's distance or the length scale); a certified field cannot do "
+            "this inside its certificate, so the model or the start is outside what was certified",
+            step=step,
+        )
+    return True
 

@@ -78,6 +78,23 @@ class SolverError(CdspError):
         self.iterations = iterations
 
 
+class FitError(CdspError):
+    """A fit ran but its result is unusable, so no model is handed back.
+
+    Raised when the learned field reproduces the training velocities worse than the trivial
+    linear field ``-c (x - x*)`` fitted to the same data.
+
+    Attributes:
+        velocity_error: Mean squared velocity error of the learned field (scaled units).
+        baseline_error: The same error of the linear baseline field.
+    """
+
+    def __init__(self, message: str, *, velocity_error: float, baseline_error: float) -> None:
+        super().__init__(message)
+        self.velocity_error = velocity_error
+        self.baseline_error = baseline_error
+
+
 class CertificateError(CdspError):
     """A fitted model fails its numerical contraction check and is not handed back.
 
@@ -85,12 +102,31 @@ class CertificateError(CdspError):
         status: The solver's return status for the fit that produced the model.
         worst_eigenvalue: Largest eigenvalue of ``A_k^T M + M A_k + gamma M`` over the
             components; positive means the contraction inequality is violated.
+        condition: The condition of :mod:`cdsp.certificate` that failed (for example
+            ``"metric positive definite"``), or ``None``.
     """
 
-    def __init__(self, message: str, *, status: str, worst_eigenvalue: float) -> None:
+    def __init__(self, message: str, *, status: str, worst_eigenvalue: float, condition: str | None = None) -> None:
         super().__init__(message)
         self.status = status
         self.worst_eigenvalue = worst_eigenvalue
+        self.condition = condition
+
+
+class RolloutError(CdspError):
+    """A certified primitive's rollout diverged (non-finite or far beyond its start distance).
+
+    A certified field cannot diverge under a stable step; this means the state left the
+    region its certificate covers (``cdsp-sd``) or the numbers are broken. No trajectory is
+    handed back.
+
+    Attributes:
+        step: The output step at which the divergence was detected.
+    """
+
+    def __init__(self, message: str, *, step: int) -> None:
+        super().__init__(message)
+        self.step = step
 
 
 class ModelFileError(CdspError):

@@ -148,9 +148,12 @@ def load(path: str | os.PathLike) -> Any:
 
     Raises:
         ModelFileError: If the file is missing or unreadable, is not JSON (e.g.
-            truncated), is not a cdsp model file, was written by a newer cdsp, lacks a
-            required field, or holds model data its class rejects. The message names
-            the file and says what was expected and what was found.
+            truncated, nested too deeply, an object with a key twice), is not a cdsp model
+            file, was written by a newer cdsp, lacks a required field, holds model data its
+            class rejects, or fails the certificate check of :mod:`cdsp.certificate` (run by
+            the primitives' constructors: docs/certificate.md). The message names the file
+            and says what was expected and what was found (for a certificate, the condition
+            that failed).
     """
     path = Path(path)
     try:
@@ -166,13 +169,18 @@ def load(path: str | os.PathLike) -> Any:
     if not text.strip():
         raise _error(path, "not a cdsp model file: the file is empty")
     try:
-        document = json.loads(text)
+        document = json.loads(text, object_pairs_hook=_unique_keys)
     except json.JSONDecodeError as exc:
         raise _error(
             path,
             f"not a cdsp model file: invalid JSON at line {exc.lineno} column {exc.colno} "
             f"({exc.msg}); the file may be truncated or corrupt",
         ) from exc
+    except _DuplicateKey as exc:
+        raise _error(path, f"corrupt model file: the key {exc.args[0]!r} appears twice in one object "
+                     "(which value was meant is ambiguous)") from None  # fmt: skip
+    except RecursionError:
+        raise _error(path, "not a cdsp model file: the JSON is nested too deeply to be a model") from None
     if not isinstance(document, dict):
         raise _error(
             path, f"not a cdsp model file: expected a JSON object, got a {type(document).__name__}"
@@ -181,11 +189,13 @@ def load(path: str | os.PathLike) -> Any:
     cls = _kinds()[document["kind"]]
     try:
         return cls.from_dict(document["model"])
-    except (KeyError, ValueError, TypeError, IndexError) as exc:
-        detail = f"missing key {exc}" if isinstance(exc, KeyError) else str(exc)
-        raise _error(path, f"invalid {document['kind']} model data: {detail}") from exc
     except CertificateError as exc:  # edited or corrupted numbers: never hand the model back
         raise _error(path, f"refused: {exc}") from exc
+    except RecursionError:
+        raise _error(path, f"invalid {document['kind']} model data: nested too deeply") from None
+    except Exception as exc:  # noqa: BLE001 - any malformed document (AttributeError, ...); not KeyboardInterrupt
+        detail = f"missing key {exc}" if isinstance(exc, KeyError) else (str(exc) or type(exc).__name__)
+        raise _error(path, f"invalid {document['kind']} model data: {detail}") from exc
 
 
 @contextlib.contextmanager
@@ -349,6 +359,19 @@ def _check_header(document: dict, path: Path) -> None:
             f"corrupt model file: expected 'model' to be an object, "
             f"got {type(document['model']).__name__}",
         )
+
+
+class _DuplicateKey(Exception):
+    """A JSON object with one key twice (json.loads would silently keep the last value)."""
+
+
+def _unique_keys(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for key, value in pairs:
+        if key in out:
+            raise _DuplicateKey(key)
+        out[key] = value
+    return out
 
 
 def _kinds() -> dict[str, type]:

@@ -25,7 +25,8 @@ import numpy as np
 from cdsp import quaternion as quat
 from cdsp.quaternion import left_jacobian
 from cdsp._arrays import readonly_copy
-from cdsp.demonstration import Demonstration
+from cdsp.demonstration import Demonstration, orientation_alignment_problem
+from cdsp.ds import diverged
 from cdsp.exceptions import DemonstrationError, ParameterError, QuaternionError
 from cdsp.pose_demonstration import PoseDemonstration
 from cdsp.time_law import TimeLaw, TimedRun, checked_time_law, fit_time_law, wants_time_law
@@ -265,6 +266,8 @@ class OrientationPrimitive:
         q = self._quaternions(q0, "q0")
         if not (np.isfinite(dt) and dt > 0):
             raise ParameterError(f"dt must be a positive number of seconds, got {dt}")
+        substeps = getattr(self._field, "substeps", None)  # a dt beyond the field's Euler limit is sub-stepped
+        n_sub = substeps(dt) if callable(substeps) else 1
         if n_steps is None and not until_converged:
             raise ParameterError("give n_steps, or until_converged=True")
         steps = int(max_steps if n_steps is None else n_steps)
@@ -284,7 +287,10 @@ class OrientationPrimitive:
         single = q.ndim == 1
         goal = self._goal
         e = np.atleast_2d(quat.to_rotation_vector(quat.multiply(quat.conjugate(goal), q)))
-        timed = None if self._time_law is None else TimedRun(self._time_law, self._field.velocity, self._field.metric, e, dt, duration)
+        timed = None if self._time_law is None else TimedRun(self._time_law, self._field.velocity, self._field.metric, e,
+                                                             dt / n_sub, duration)  # fmt: skip
+        reference = np.maximum(np.linalg.norm(e, axis=1), float(getattr(self._field, "length_scale", 1.0)))
+        certified = self.certified
         es, goals, edots = [e], [goal], []
         i = 0
         while i < steps:
@@ -297,18 +303,16 @@ class OrientationPrimitive:
                     goals[-1] = goal
                 e = quat.to_rotation_vector(quat.multiply(quat.conjugate(goal), current))
                 es[-1] = e
+                reference = np.maximum(reference, np.linalg.norm(e, axis=1))
                 if timed is not None:  # go on with the law from here
-                    timed.restart(i, e)
+                    timed.restart(i * n_sub, e)
             if until_converged and i > last_event and np.linalg.norm(e, axis=1).max() <= tol:
                 break
-            edot = self._field.velocity(e)
-            if timed is not None and timed.running(i):
-                e, edot = timed.step(self._field.velocity, e, edot, i)
-            else:
-                e = e + dt * edot
+            with np.errstate(over="ignore", invalid="ignore"):
+                e, edot = self._step(e, i, dt, timed, n_sub)
             edots.append(edot)  # kept for the angular velocities: the field is evaluated once per state
-            if not np.all(np.isfinite(e)):
-                break
+            if diverged(e, np.zeros(3), reference, certified, i + 1, "e"):
+                break  # an uncertified (gmr) field can diverge: stop, report not converged
             es.append(e)
             goals.append(goal)
             i += 1
@@ -321,8 +325,9 @@ class OrientationPrimitive:
         with np.errstate(over="ignore", invalid="ignore"):  # an uncertified (gmr) field may diverge
             if len(edots) < len(es):
                 last = self._field.velocity(es[-1]) if np.all(np.isfinite(es[-1])) else np.full_like(es[-1], np.nan)
-                if timed is not None and timed.running(len(es) - 1) and np.all(np.isfinite(last)):
-                    last = timed.step(self._field.velocity, es[-1], last, len(es) - 1)[1]
+                j = (len(es) - 1) * n_sub
+                if timed is not None and timed.running(j) and np.all(np.isfinite(last)):
+                    last = timed.step(self._field.velocity, es[-1], last, j)[1]
                 edots.append(last)
             spatial = np.einsum("mpij,mpj->mpi", left_jacobian(e_all), np.array(edots))
             omega = np.einsum("mij,mpj->mpi", quat.to_matrix(goal_all), spatial)
@@ -336,6 +341,24 @@ class OrientationPrimitive:
             converged=converged,
             tol=float(tol),
         )
+
+    def _step(self, e: np.ndarray, i: int, dt: float, timed: TimedRun | None, n_sub: int) -> tuple[np.ndarray, np.ndarray]:
+        """Step ``i``: ``n_sub`` Euler steps of ``f`` (or of the time law's step, which counts sub-steps).
+
+        Returns:
+            The next ``e`` and the velocity at ``e``.
+        """
+        first = None
+        for j in range(i * n_sub, (i + 1) * n_sub):
+            edot = self._field.velocity(e)
+            if timed is not None and timed.running(j) and np.all(np.isfinite(edot)):
+                e, edot = timed.step(self._field.velocity, e, edot, j)
+            else:
+                e = e + (dt / n_sub) * edot
+            first = edot if first is None else first
+            if not np.all(np.isfinite(e)):
+                break
+        return e, first
 
     # --- serialisation ---------------------------------------------------------------
     def to_dict(self) -> dict[str, Any]:
@@ -404,6 +427,7 @@ def fit_orientation(
     *,
     align_goals: bool = False,
     angle_tol: float = 1e-6,
+    max_goal_angle: float | None = None,
     timing: bool | None = None,
     verbose: bool = False,
     **fit_options: Any,
@@ -414,8 +438,13 @@ def fit_orientation(
         demos: pose demonstrations (their positions are ignored here).
         align_goals: accept demonstrations that end at different orientations: each is
             learned relative to its own final orientation (the same as rotating it, in the
-            world frame, onto the mean final orientation, which becomes the model's goal).
+            world frame, onto the mean final orientation, which becomes the model's goal),
+            provided they spread by at most ``max_goal_angle`` from the mean
+            (:func:`cdsp.demonstration.orientation_alignment_problem`, the rule of
+            ``cdsp fit --align-goals`` too); the spread is recorded in the info (``goal_spread_rad``).
         angle_tol: accepted spread of the final orientations [rad] without ``align_goals``.
+        max_goal_angle: largest spread ``align_goals`` accepts [rad]; default 0.35 (20 deg);
+            ``float("inf")`` for any.
         timing: learn the demonstrations' time law for rollouts
             (:mod:`cdsp.time_law`); None (default) does for the constant-metric methods
             (``cdsp``, ``seds``) and not for the others; True with another method is an error.
@@ -434,7 +463,7 @@ def fit_orientation(
     from cdsp.learn import fit
 
     demos = [demos] if isinstance(demos, PoseDemonstration) else list(demos)
-    goal, goals = common_orientation(demos, align_goals, angle_tol)
+    goal, goals = common_orientation(demos, align_goals, angle_tol, max_goal_angle)
     if holds_orientation(demos, goals):
         raise DemonstrationError(
             f"the demonstrations hold one orientation (every sample within {STILL_ANGLE:g} rad of the goal): "
@@ -478,7 +507,7 @@ def hold_orientation(goal: Any, rate: float = 2.0) -> OrientationPrimitive:
 
 
 def common_orientation(
-    demos: list[PoseDemonstration], align: bool, angle_tol: float
+    demos: list[PoseDemonstration], align: bool, angle_tol: float, max_goal_angle: float | None = None
 ) -> tuple[np.ndarray, np.ndarray]:
     """The model's goal orientation and the one each demonstration is learned relative to.
 
@@ -486,7 +515,8 @@ def common_orientation(
         ``(goal (4,), goals (n, 4))``: without ``align`` every demonstration's final
         orientation must be within ``angle_tol`` of the first one's (then ``goals`` repeats
         ``goal``); with ``align`` ``goal`` is the mean final orientation and ``goals`` the
-        demonstrations' own.
+        demonstrations' own, which must be within ``max_goal_angle`` of it
+        (:func:`cdsp.demonstration.orientation_alignment_problem`).
     """
     if not demos:
         raise DemonstrationError("expected at least one pose demonstration, got none")
@@ -495,7 +525,15 @@ def common_orientation(
             raise DemonstrationError(f"demonstration {i}: expected a PoseDemonstration, got {type(demo).__name__}", index=i)
     finals = np.stack([d.goal_quaternion for d in demos])
     if align:
-        return quat.mean_quaternion(finals), finals
+        mean = quat.mean_quaternion(finals)
+        spread = np.asarray(quat.distance(finals, mean[None, :]), dtype=float).reshape(-1)
+        worst = int(np.argmax(spread))
+        problem = orientation_alignment_problem(float(spread[worst]), max_goal_angle)
+        if problem is not None:
+            raise DemonstrationError(f"demonstration {worst}: {problem}", index=worst)
+        return mean, finals
+    if max_goal_angle is not None:
+        raise ParameterError("max_goal_angle applies with align_goals=True only")
     angles = quat.distance(finals, finals[0][None, :])
     worst = int(np.argmax(angles))
     if angles[worst] > angle_tol:

@@ -11,7 +11,7 @@ import numpy as np
 
 from cdsp import quaternion as quat
 from cdsp._arrays import readonly_copy
-from cdsp.demonstration import check_common_goal
+from cdsp.demonstration import check_common_goal, goal_spread
 from cdsp.exceptions import ParameterError
 from cdsp.orientation import (
     DEFAULT_TOL,
@@ -236,6 +236,8 @@ def fit_pose(
     *,
     align_goals: bool = False,
     angle_tol: float = 1e-6,
+    max_goal_spread: float | None = None,
+    max_goal_angle: float | None = None,
     hold_rate: float = 2.0,
     timing: bool | None = None,
     verbose: bool = False,
@@ -247,8 +249,16 @@ def fit_pose(
         demos: pose demonstrations on their own clocks, ending at one goal pose.
         align_goals: accept demonstrations whose final poses differ: positions are translated
             onto the mean goal, orientations learned relative to their own final orientation
-            (the model's goal orientation is the mean).
+            (the model's goal orientation is the mean), provided the goals spread by at most
+            ``max_goal_spread`` and ``max_goal_angle`` (the rule of :func:`cdsp.fit` and
+            ``cdsp fit --align-goals``); the spreads before alignment are recorded in the
+            info (``position_goal_spread``, ``position_goal_spread_relative``,
+            ``orientation_goal_spread_rad``).
         angle_tol: accepted spread of the final orientations [rad] without ``align_goals``.
+        max_goal_spread: largest position goal spread ``align_goals`` accepts [data units];
+            default 10 % of the motion's size; ``float("inf")`` for any.
+        max_goal_angle: largest orientation goal spread ``align_goals`` accepts [rad];
+            default 0.35; ``float("inf")`` for any.
         hold_rate: when the demonstrations keep one orientation, the orientation part is
             :func:`~cdsp.orientation.hold_orientation` with this rate [1/s].
         timing: learn the demonstrations' time law for both parts (see :mod:`cdsp.time_law`
@@ -267,8 +277,12 @@ def fit_pose(
 
     demos = [demos] if isinstance(demos, PoseDemonstration) else list(demos)
     tic = time.perf_counter()
-    goal, goals = common_orientation(demos, align_goals, angle_tol)
-    positions = check_common_goal([d.position_demonstration() for d in demos], align=align_goals)
+    goal, goals = common_orientation(demos, align_goals, angle_tol, max_goal_angle)
+    if max_goal_spread is not None and not align_goals:
+        raise ParameterError("max_goal_spread applies with align_goals=True only")
+    recorded = [d.position_demonstration() for d in demos]
+    positions = check_common_goal(recorded, align=align_goals, max_goal_spread=max_goal_spread)
+    position_spread, position_scale, _ = goal_spread(recorded)
     fit_options.setdefault("n_components", POSE_COMPONENTS)
     timed = wants_time_law(timing, fit_options.get("method", "cdsp"))
     position = fit(positions, verbose=verbose, **fit_options)
@@ -283,14 +297,16 @@ def fit_pose(
     else:
         # a region (cdsp-sd) is a box of positions: the orientation field lives in radians
         orientation_options = {k: v for k, v in fit_options.items() if k != "region"}
-        orientation = fit_orientation(demos, align_goals=align_goals, angle_tol=angle_tol, timing=timing,
-                                      verbose=verbose, **orientation_options)  # fmt: skip
+        orientation = fit_orientation(demos, align_goals=align_goals, angle_tol=angle_tol, max_goal_angle=max_goal_angle,
+                                      timing=timing, verbose=verbose, **orientation_options)  # fmt: skip
     info = {
         "n_demonstrations": len(demos),
         "n_samples": int(sum(d.n_samples for d in demos)),
         "mean_dt": float(np.mean([d.mean_dt for d in demos])),
         "fit_s": time.perf_counter() - tic,
         "aligned_goals": bool(align_goals),
+        "position_goal_spread": position_spread,
+        "position_goal_spread_relative": position_spread / position_scale,
         "orientation_goal_spread_rad": float(np.max(quat.distance(goals, goal[None, :]))),
     }
     return PosePrimitive(position, orientation, info)

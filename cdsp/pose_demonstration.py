@@ -9,7 +9,14 @@ from typing import Any
 import numpy as np
 
 from cdsp import quaternion as quat
-from cdsp.demonstration import Demonstration, _checked_t_x, check_common_goal
+from cdsp.demonstration import (
+    Demonstration,
+    _checked_t_x,
+    check_common_goal,
+    goal_spread,
+    orientation_alignment_problem,
+    position_alignment_problem,
+)
 from cdsp.exceptions import DemonstrationError, QuaternionError
 from cdsp.quaternion import mean_quaternion
 
@@ -144,6 +151,8 @@ def check_common_goal_pose(
     tol: float | None = None,
     angle_tol: float = 1e-6,
     align: bool = False,
+    max_goal_spread: float | None = None,
+    max_goal_angle: float | None = None,
 ) -> list[PoseDemonstration]:
     """Check that pose demonstrations end at one goal pose, optionally aligning them onto the mean.
 
@@ -154,7 +163,12 @@ def check_common_goal_pose(
             demonstration's final orientation and the mean final orientation.
         align: translate and rotate each demonstration so that it ends at the mean goal pose,
             instead of refusing a spread above the tolerances. The rotation is applied on the
-            left (world frame) and about the goal position.
+            left (world frame) and about the goal position. The spreads must be within the
+            alignment rule (:func:`cdsp.demonstration.position_alignment_problem`,
+            :func:`~cdsp.demonstration.orientation_alignment_problem`).
+        max_goal_spread: largest position spread ``align`` accepts [data units]; default 10 %
+            of the motion's size; ``inf`` for any.
+        max_goal_angle: largest orientation spread ``align`` accepts [rad]; default 0.35.
 
     Returns:
         The demonstrations (new aligned objects when ``align`` is true).
@@ -174,6 +188,12 @@ def check_common_goal_pose(
     mean_q = mean_quaternion(np.stack([d.goal_quaternion for d in demos]))
     angles = np.array([quat.distance(d.goal_quaternion, mean_q) for d in demos])
     if align:
+        spread, scale, worst_p = goal_spread([d.position_demonstration() for d in demos])
+        worst_a = int(np.argmax(angles))
+        for problem, index in ((position_alignment_problem(spread, scale, max_goal_spread), worst_p),
+                               (orientation_alignment_problem(float(angles[worst_a]), max_goal_angle), worst_a)):
+            if problem is not None:
+                raise DemonstrationError(f"demonstration {index}: {problem}", index=index)
         mean_p = np.mean([d.goal_position for d in demos], axis=0)
         aligned = []
         for demo in demos:

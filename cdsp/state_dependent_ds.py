@@ -18,10 +18,11 @@ from typing import Any
 
 import numpy as np
 
+from cdsp import certificate
 from cdsp._arrays import readonly_copy
 from cdsp.contraction import generalised_squared_distance, state_dependent_metric, verify_pointwise_condition
 from cdsp.ds import PositionPrimitive, Rollout
-from cdsp.exceptions import CertificateError, ParameterError, RegionWarning
+from cdsp.exceptions import ParameterError, RegionWarning
 from cdsp.gmm import GaussianMixture
 from cdsp.io import register_kind, to_jsonable
 from cdsp.region import CertifiedRegion
@@ -81,17 +82,13 @@ class StateDependentPrimitive(PositionPrimitive):
                 f"expected a metric mixture of dimension {d} and metrics of shape ({k}, {d}, {d}), "
                 f"got dimension {metric_mixture.dim} and {metrics.shape}"
             )
-        if not np.all(np.isfinite(metrics)) or not np.allclose(metrics, np.swapaxes(metrics, 1, 2)):
-            raise ParameterError("the metrics M_j must be finite and symmetric")
-        if np.linalg.eigvalsh(metrics).min() <= 0:
-            raise ParameterError("the metrics M_j must be positive definite")
-        if not (gamma is not None and np.isfinite(gamma) and gamma > 0):
-            raise ParameterError(f"a cdsp-sd primitive needs a positive rate gamma, got {gamma!r}")
         if not isinstance(region, CertifiedRegion) or region.box.dim != d:
             raise ParameterError(f"expected a CertifiedRegion of dimension {d}, got {region!r}")
         self._metrics = metrics
         self._metric_mixture = metric_mixture
         self._region = region.with_goal(self.goal)
+        # The whole certificate (M_j, gamma, the dense re-verification on the stored region).
+        self._certificate = certificate.check_state_dependent(self)
 
     # --- the certificate ---------------------------------------------------------------
     @property
@@ -108,10 +105,6 @@ class StateDependentPrimitive(PositionPrimitive):
     def metric(self) -> None:
         """None: the metric depends on the state (see :meth:`metric_at`)."""
         return None
-
-    @property
-    def certified(self) -> bool:
-        return True
 
     @property
     def certified_region(self) -> CertifiedRegion:
@@ -221,15 +214,14 @@ class StateDependentPrimitive(PositionPrimitive):
         return inside
 
     def with_goal(self, goal: np.ndarray) -> StateDependentPrimitive:
-        """The same primitive, translated to a new goal (the certified region moves with it)."""
-        goal = np.asarray(goal, dtype=np.float64)
-        if goal.shape != self.goal.shape or not np.all(np.isfinite(goal)):
-            raise ParameterError(f"expected a finite goal of shape {self.goal.shape}, got {goal.shape}")
-        return StateDependentPrimitive(
-            goal=goal, length_scale=self.length_scale, time_scale=self.time_scale, mixture=self.mixture, a=self.a,
-            metric_mixture=self._metric_mixture, metrics=self._metrics, gamma=self.gamma, region=self._region.with_goal(goal), method=self.method,
-            info=self._info,
-        )  # fmt: skip
+        """The same primitive, translated to a new goal (the certified region moves with it).
+
+        The certificate is kept: it lives in goal-centred scaled coordinates, where a translation
+        changes nothing.
+        """
+        moved = super().with_goal(goal)
+        moved._region = self._region.with_goal(moved.goal)
+        return moved
 
     # --- serialisation -----------------------------------------------------------------
     def to_dict(self) -> dict[str, Any]:
@@ -250,9 +242,8 @@ class StateDependentPrimitive(PositionPrimitive):
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> StateDependentPrimitive:
-        """Inverse of :meth:`to_dict`; repeats the dense check and refuses a model that fails it."""
-        region = CertifiedRegion.from_dict(data["region"])
-        primitive = cls(
+        """Inverse of :meth:`to_dict`; the constructor repeats the dense check and refuses a model that fails it."""
+        return cls(
             goal=np.asarray(data["goal"], dtype=np.float64),
             length_scale=float(data["length_scale"]),
             time_scale=float(data["time_scale"]),
@@ -260,29 +251,11 @@ class StateDependentPrimitive(PositionPrimitive):
             a=np.asarray(data["a"], dtype=np.float64),
             metric_mixture=GaussianMixture.from_dict(data["metric_mixture"]),
             metrics=np.asarray(data["metrics"], dtype=np.float64),
-            gamma=float(data["gamma"]),
-            region=region,
+            gamma=data["gamma"],
+            region=CertifiedRegion.from_dict(data["region"]),
             method=str(data["method"]),
             info=data.get("info") or {},
         )
-        check = primitive.verify()
-        if not check["margin"] < 0 or check["margin"] > region.margin + 1e-9 * max(1.0, abs(region.margin)):
-            raise CertificateError(
-                f"stored cdsp-sd model fails its pointwise contraction check: largest eigenvalue "
-                f"{check['margin']:.3g} on the check grid (stored margin {region.margin:.3g})",
-                status=str(primitive.info.get("solver_status", "loaded")),
-                worst_eigenvalue=float(check["margin"]),
-            )
-        # The stored region is what rollouts trust: its level must not exceed the re-checked one.
-        level = float(check["level"]) * primitive.length_scale**2
-        if region.level > level * (1.0 + 1e-9) + 1e-300:
-            raise CertificateError(
-                f"stored cdsp-sd model claims a certified level {region.level:.6g} above the "
-                f"re-checked {level:.6g}: its certified region was edited or is stale",
-                status=str(primitive.info.get("solver_status", "loaded")),
-                worst_eigenvalue=float(check["margin"]),
-            )
-        return primitive
 
     def __repr__(self) -> str:
         return (

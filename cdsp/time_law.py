@@ -365,16 +365,17 @@ def checked_time_law(time_law: Any, field: Any) -> TimeLaw | None:
     """``time_law`` if it can run on ``field`` (a TimeLaw, a constant-metric field), or None.
 
     Raises:
-        ParameterError: not a :class:`TimeLaw`, or a field without a constant metric.
+        ParameterError: not a :class:`TimeLaw`, a field without a constant metric, or a law
+            whose duration or nominal starts do not fit the field (:func:`cdsp.certificate.check_time_law`).
     """
     if time_law is None:
         return None
     if not isinstance(time_law, TimeLaw):
         raise ParameterError(f"time_law must be a cdsp.time_law.TimeLaw, got {type(time_law).__name__}")
+    from cdsp.certificate import check_time_law
+
     lyapunov(field, np.zeros((1, field.dim)))  # refuses a field without a constant metric
-    starts = time_law.nominal_starts
-    if starts is not None and starts.shape[1] != field.dim:
-        raise ParameterError(f"the time law's nominal starts have dimension {starts.shape[1]}, the field {field.dim}")
+    check_time_law(time_law, field)  # its duration and nominal starts against the field (the bounds: TimeLaw)
     return time_law
 
 

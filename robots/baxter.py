@@ -27,6 +27,7 @@ import pinocchio as pin
 
 from cdsp import quaternion as quat
 from cdsp.exceptions import ParameterError
+from robots._values import float_array
 
 #: The arms of Baxter.
 ARMS = ("left", "right")
@@ -297,7 +298,7 @@ class BaxterArm:
         Raises:
             ParameterError: with the offending joints named.
         """
-        out = np.array(q, dtype=np.float64)
+        out = float_array(q, name)
         if out.shape != (7,) or not np.all(np.isfinite(out)):
             raise ParameterError(f"{name} must be a finite vector of 7 joint angles [rad], got shape {out.shape}")
         broken = self._limits.violations(out)

@@ -34,12 +34,12 @@ def register(subparsers: Any) -> None:
     """Add ``demo`` with one sub-command per demo; each sets ``handler`` (args -> exit code)."""
     parser = subparsers.add_parser(
         "demo", help="run a Baxter demo: playback, a push, a goal change; writes a standalone HTML file",
-        description="Run a Baxter demo. Each writes <out>/<demo>.html (open it in a browser) and prints a summary; "
-        "exit code 0 when every run converged within the joint limits, 1 when one did not, 2 on a usage error.",
+        description="Run a Baxter demo. Each writes <out>/<demo>.html (open it in a browser) and prints a summary.",
+        epilog=options.EXIT_CODES,
     )  # fmt: skip
     demos = parser.add_subparsers(dest="demo", metavar="DEMO", required=True)
     for name in DEMOS:
-        sub = demos.add_parser(name, help=_HELP[name], description=_HELP[name])
+        sub = demos.add_parser(name, help=_HELP[name], description=_HELP[name], epilog=options.EXIT_CODES)
         (options.add_draw_arguments if name == "draw" else options.add_pose_arguments)(sub)
         sub.set_defaults(handler=_run)
 
@@ -49,7 +49,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="robots")
     register(parser.add_subparsers(dest="command", required=True))
     args = parser.parse_args(argv)
-    return args.handler(args)
+    return options.exit_code(args.handler, args)
 
 
 if __name__ == "__main__":

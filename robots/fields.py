@@ -23,6 +23,7 @@ import numpy as np
 
 from cdsp import quaternion as quat
 from cdsp.exceptions import ParameterError
+from robots._values import float_array
 
 
 @runtime_checkable
@@ -57,7 +58,7 @@ class PositionField(Protocol):
 
 
 def _vector(value: Any, size: int, name: str) -> np.ndarray:
-    out = np.array(value, dtype=np.float64)
+    out = float_array(value, name)
     if out.shape != (size,) or not np.all(np.isfinite(out)):
         raise ParameterError(f"{name} must be a finite vector of shape ({size},), got shape {out.shape}")
     return out
@@ -265,3 +266,43 @@ class PointAttractor:
             self._quaternion if quaternion is None else quaternion,
             gain=self._gain, max_speed=self._max_speed, max_angular_speed=self._max_angular,
         )  # fmt: skip
+
+
+def certified_region_mask(field: Any, positions: Any) -> np.ndarray | None:
+    """Which gripper positions (n, 3) [m] lie in the certified region of ``field``'s learned position part.
+
+    A ``cdsp-sd`` primitive is certified on a region only (``in_certified_region``); outside
+    it the field has no guarantee. The adapters here map the gripper position into the
+    primitive's coordinates (a :class:`PlanarField`'s plane). Returns None when the position
+    part has no region: a constant-metric certificate holds everywhere, and the proportional
+    terms are stable everywhere.
+    """
+    positions = np.atleast_2d(np.asarray(positions, dtype=np.float64))
+    if isinstance(field, HeldOrientation):
+        return certified_region_mask(field.position_field, positions)
+    if isinstance(field, PlanarField):
+        inner = field.primitive
+        if not hasattr(inner, "in_certified_region"):
+            return None
+        return np.asarray(inner.in_certified_region(field.to_plane(positions)), dtype=bool)
+    part = getattr(field, "position", None)  # cdsp's PosePrimitive: its position primitive
+    if hasattr(part, "in_certified_region"):
+        return np.asarray(part.in_certified_region(positions), dtype=bool)
+    if hasattr(field, "in_certified_region"):
+        return np.asarray(field.in_certified_region(positions), dtype=bool)
+    return None
+
+
+def not_a_task_space_field(field: Any) -> str:
+    """Why ``field`` cannot be played on the arm, and what to do instead (for a ParameterError)."""
+    goal = getattr(field, "goal", None)
+    if goal is not None and callable(getattr(field, "velocity", None)):
+        what = f"a {np.size(goal)}-D position field ({type(field).__name__})"
+    else:
+        what = f"a {type(field).__name__}"
+    return (
+        f"the robot plays a task-space field with a goal pose (a 3-D position model in metres with an "
+        f"orientation, or a pose model), got {what}. Fit a pose model (cdsp.fit_pose), wrap a 3-D position "
+        "model in metres in robots.fields.HeldOrientation(model, quaternion), or put a 2-D model on a plane "
+        "with HeldOrientation(PlanarField(model, origin, axes, scale=...), quaternion)"
+    )

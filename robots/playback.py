@@ -16,21 +16,27 @@ it stalls away from the goal (``"unreachable"``, or ``"singular"`` when the Jaco
 near-singular; the message names the joints at their limits), or at ``duration``
 (``"timeout"``). It never raises for an unreachable goal: the :class:`PlaybackReport` says
 what happened, with every tick recorded.
+
+A ``cdsp-sd`` primitive is certified on a region only: when the gripper is outside it at some
+tick (a start or a push out of it), :func:`play` warns (:class:`cdsp.exceptions.RegionWarning`)
+and the report records the ticks outside (``outside_certified_region``).
 """
 
 from __future__ import annotations
 
 import dataclasses
 import time
+import warnings
 from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 
 from cdsp import quaternion as quat
-from cdsp.exceptions import ParameterError
+from cdsp.exceptions import ParameterError, RegionWarning
 from robots.baxter import BaxterArm, JointLimits
-from robots.fields import PointAttractor, TaskSpaceField
+from robots.fields import PointAttractor, TaskSpaceField, certified_region_mask, not_a_task_space_field
+from robots._values import finite_float, float_array
 from robots.ik import DifferentialIK
 
 STATUSES = ("converged", "unreachable", "singular", "timeout")
@@ -55,12 +61,13 @@ class Push:
     gripper_displacement: Any | None = None
 
     def __post_init__(self) -> None:
+        object.__setattr__(self, "time", finite_float(self.time, "Push.time"))
         if (self.joint_displacement is None) == (self.gripper_displacement is None):
             raise ParameterError("a Push needs exactly one of joint_displacement (7,) or gripper_displacement (3,)")
         for name, size in (("joint_displacement", 7), ("gripper_displacement", 3)):
             value = getattr(self, name)
             if value is not None:
-                value = np.array(value, dtype=np.float64)
+                value = float_array(value, f"Push.{name}")
                 if value.shape != (size,) or not np.all(np.isfinite(value)):
                     raise ParameterError(f"Push.{name} must be a finite vector of shape ({size},), got {value.shape}")
                 object.__setattr__(self, name, value)
@@ -75,10 +82,11 @@ class GoalChange:
     quaternion: Any | None = None
 
     def __post_init__(self) -> None:
+        object.__setattr__(self, "time", finite_float(self.time, "GoalChange.time"))
         if self.position is None and self.quaternion is None:
             raise ParameterError("a GoalChange needs a position (3,) and/or a quaternion (4,)")
         if self.position is not None:
-            position = np.array(self.position, dtype=np.float64)
+            position = float_array(self.position, "GoalChange.position")
             if position.shape != (3,) or not np.all(np.isfinite(position)):
                 raise ParameterError(f"GoalChange.position must be a finite vector of shape (3,), got {position.shape}")
             object.__setattr__(self, "position", position)
@@ -113,6 +121,9 @@ class PlaybackReport:
         final_position_error: [m] at the last tick.
         final_orientation_error: [rad] at the last tick.
         limits: the joint limits that were enforced.
+        outside_certified_region: shape (n,) bool, the ticks at which the gripper was outside
+            the certified region of a ``cdsp-sd`` position part (all False for a field
+            certified everywhere).
     """
 
     arm: str
@@ -135,6 +146,7 @@ class PlaybackReport:
     final_position_error: float
     final_orientation_error: float
     limits: JointLimits
+    outside_certified_region: np.ndarray
 
     @property
     def converged(self) -> bool:
@@ -145,6 +157,11 @@ class PlaybackReport:
     def duration(self) -> float:
         """Simulated time covered [s]."""
         return float(self.t[-1] + self.dt) if len(self.t) else 0.0
+
+    @property
+    def left_certified_region(self) -> bool:
+        """Whether the gripper was outside a ``cdsp-sd`` field's certified region at some tick."""
+        return bool(np.any(self.outside_certified_region))
 
     def limit_violations(self, atol: float = 1e-9) -> list[str]:
         """Joint position or velocity limits broken at any tick (empty when none)."""
@@ -243,9 +260,20 @@ def play(
         The :class:`PlaybackReport`.
 
     Raises:
-        ParameterError: bad ``q0``, ``dt``, ``duration``, events, or an ``ik`` with another dt.
+        ParameterError: ``arm`` is not a :class:`BaxterArm`, ``field`` is not a task-space
+            field (a 2-D or 3-D position primitive alone: the message says how to wrap it),
+            bad ``q0``, ``dt``, ``duration``, events, or an ``ik`` with another dt.
+
+    Warns:
+        RegionWarning: the gripper was outside the certified region of a ``cdsp-sd``
+            position part at some tick: the certificate does not cover that part of the run.
     """
-    if not (np.isfinite(dt) and dt > 0) or not (np.isfinite(duration) and duration > 0):
+    if not isinstance(arm, BaxterArm):
+        raise ParameterError(f"arm must be a robots.baxter.BaxterArm, got a {type(arm).__name__}")
+    if not isinstance(field, TaskSpaceField):
+        raise ParameterError(not_a_task_space_field(field))
+    dt, duration = finite_float(dt, "dt"), finite_float(duration, "duration")
+    if not (dt > 0 and duration > 0):
         raise ParameterError(f"dt and duration must be positive numbers of seconds, got {dt}, {duration}")
     ik = DifferentialIK(arm, dt=dt) if ik is None else ik
     if abs(ik.dt - dt) > 1e-12:
@@ -264,12 +292,15 @@ def play(
     sigmas, ticks, log = [], [], []
     goal_p, goal_q = field.goal_position, field.goal_quaternion
     status, stalled_since = "timeout", None
+    segments = [(0, field)]  # (first tick, field in force): a goal change moves a cdsp-sd region
+    event_ticks: list[int] = []  # the tick of each entry of log
     step = None
     pos_err = ori_err = np.inf
     for i in range(n_max):
         t = i * dt
         while pending and pending[0].time <= t + 1e-12:
             event = pending.pop(0)
+            event_ticks.append(i)
             if isinstance(event, Push):
                 before, _ = arm.forward_kinematics(q)
                 if event.joint_displacement is not None:
@@ -281,6 +312,7 @@ def play(
             else:
                 field = field.with_goal(position=event.position, quaternion=event.quaternion)
                 goal_p, goal_q = field.goal_position, field.goal_quaternion
+                segments.append((i, field))
                 log.append(f"t={t:.2f} s: goal moved to {np.round(goal_p, 3).tolist()} m")
         start = time.perf_counter()
         position, orientation, jacobian = arm.pose_and_jacobian(q)
@@ -328,15 +360,41 @@ def play(
 
     q_last = rows["q"][-1]
     message = _outcome_message(arm, status, pos_err, ori_err, step.at_bound, q_last, step.sigma_min)
+    positions = stack("p", 3)
+    outside = _outside_certified_region(segments, positions)
+    if np.any(outside):
+        first = int(np.flatnonzero(outside)[0])
+        happened = [entry for entry, tick in zip(log, event_ticks) if tick <= first]
+        when = "starts" if first == 0 else f"left it at t={first * dt:.2f} s" + (f" ({happened[-1]})" if happened else "")
+        warnings.warn(
+            f"the gripper is outside the certified region of the cdsp-sd position primitive: it {when}, at "
+            f"{np.round(positions[first], 3).tolist()} m; the contraction certificate does not hold there "
+            f"({int(outside.sum())} of {len(outside)} ticks outside)",
+            RegionWarning,
+            stacklevel=2,
+        )
+    outside.setflags(write=False)
     return PlaybackReport(
         arm=arm.arm, frame=arm.frame_name, dt=float(dt),
         t=vector([k * dt for k in range(len(ticks))]),
-        q=stack("q", 7), qdot=stack("qdot", 7), position=stack("p", 3), quaternion=stack("quat", 4),
+        q=stack("q", 7), qdot=stack("qdot", 7), position=positions, quaternion=stack("quat", 4),
         goal_position=stack("gp", 3), goal_quaternion=stack("gq", 4), twist=stack("twist", 6),
         achieved_twist=stack("achieved", 6), sigma_min=vector(sigmas), tick_seconds=vector(ticks),
         events=tuple(log), status=status, message=message,
         final_position_error=pos_err, final_orientation_error=ori_err, limits=arm.limits,
+        outside_certified_region=outside,
     )  # fmt: skip
+
+
+def _outside_certified_region(segments: list[tuple[int, Any]], positions: np.ndarray) -> np.ndarray:
+    """Per tick, whether the gripper was outside the certified region of the field in force then."""
+    outside = np.zeros(len(positions), dtype=bool)
+    bounds = [first for first, _ in segments[1:]] + [len(positions)]
+    for (first, field), end in zip(segments, bounds):
+        inside = certified_region_mask(field, positions[first:end]) if end > first else None
+        if inside is not None:
+            outside[first:end] = ~inside
+    return outside
 
 
 def reach(

@@ -11,13 +11,14 @@ frame), and :func:`summary` prints what happened.
 from __future__ import annotations
 
 import dataclasses
+import warnings
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from cdsp.exceptions import ParameterError
+from cdsp.exceptions import ParameterError, RegionWarning
 from robots.baxter import BaxterArm
 from robots.fields import TaskSpaceField
 from robots.playback import GoalChange, PlaybackReport, Push, play, reach
@@ -50,15 +51,20 @@ class DemoResult:
 
     @property
     def ok(self) -> bool:
-        """Every run converged and no limit was broken at any tick."""
-        return all(r.converged and not r.limit_violations() for r in self.reports.values())
+        """Every run converged, no limit was broken at any tick, and no run left a cdsp-sd field's certified region.
+
+        The demos' and ``cdsp play``'s exit code 0 (else 1): a run outside the certified
+        region may reach the goal, but nothing guaranteed that it would.
+        """
+        return all(r.converged and not r.limit_violations() and not r.left_certified_region for r in self.reports.values())
 
 
 def start_configuration(arm: BaxterArm, position: Any, quaternion: Any, *, dt: float = 0.01) -> PlaybackReport:
     """Move from the untucked posture to a start pose; raises if the pose cannot be reached."""
     report = reach(arm, position, quaternion, dt=dt)
     if not report.converged:
-        raise ParameterError(f"the reproduction's start pose cannot be reached: {report.message}")
+        raise ParameterError(f"the reproduction's start pose at {np.round(np.asarray(position, dtype=float), 3).tolist()} m "
+                             f"cannot be reached: {report.message}")  # fmt: skip
     return report
 
 
@@ -80,7 +86,15 @@ def run_three(
         "push": [Push(event_time, gripper_displacement=push)],
         "goal_change": [GoalChange(event_time, position=new_goal_position, quaternion=new_goal_quaternion)],
     }
-    return {name: play(arm, field, q_start, dt=dt, duration=duration, events=events[name]) for name in RUNS}
+    reports = {}
+    for name in RUNS:
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always", RegionWarning)
+            reports[name] = play(arm, field, q_start, dt=dt, duration=duration, events=events[name])
+        for warning in caught:  # say which run it was
+            message = f"{name} run: {warning.message}" if issubclass(warning.category, RegionWarning) else warning.message
+            warnings.warn(message, warning.category, stacklevel=2)
+    return reports
 
 
 def write_scene(
@@ -133,6 +147,10 @@ def summary(result: DemoResult) -> str:
         )
         if not report.converged:
             lines.append(f"    {report.message}")
+        if report.left_certified_region:
+            outside = report.outside_certified_region
+            lines.append(f"    outside the cdsp-sd model's certified region at {int(outside.sum())} of {outside.size} "
+                         "ticks: the contraction certificate does not cover this run")  # fmt: skip
     ticks = np.concatenate([r.tick_seconds for r in result.reports.values()])
     lines.append(f"  control tick (FK + field + IK): median {1e6 * np.median(ticks):.0f} us over {ticks.size} ticks")
     lines.append(

@@ -28,7 +28,7 @@ def test_valid_demonstration_is_float64_read_only_copy():
     """Arrays are copied to float64 and made read-only; the caller's arrays stay writable."""
     t, x, xdot = line()
     x_int = np.round(x * 10).astype(int)
-    demo = Demonstration(t=t, x=x_int, xdot=xdot)
+    demo = Demonstration(t=t, x=x_int, xdot=10 * xdot)
     for array in (demo.t, demo.x, demo.xdot, demo.goal):
         assert array.dtype == np.float64
         assert not array.flags.writeable
@@ -264,7 +264,7 @@ def test_align_translates_onto_the_mean_goal():
     """With align=True every demonstration is translated so its goal is the mean goal."""
     base = Demonstration(*line(n=10, start=(10.0, 5.0, 0.0)), label="a")
     other = shifted(base, np.array([2.0, -4.0]))
-    aligned = check_common_goal([base, other], align=True)
+    aligned = check_common_goal([base, other], align=True, max_goal_spread=float("inf"))
     mean_goal = np.array([1.0, -2.0])
     for before, after in zip([base, other], aligned):
         np.testing.assert_allclose(after.goal, mean_goal)
@@ -296,3 +296,100 @@ def test_common_goal_refuses_bad_tolerance(tol):
     """tol must be finite and non-negative."""
     with raises("expected a finite tol >= 0"):
         check_common_goal([Demonstration(*line())], tol=tol)
+
+
+# --- alignment: one rule, shared with the readers and cdsp fit --align-goals -------------------
+
+
+def test_align_refuses_a_spread_above_ten_percent_of_the_motion_naming_the_option():
+    """Goals 20 % of the motion's size apart are not aligned by default (the old check_common_goal
+    aligned any spread silently); max_goal_spread raises the limit, inf accepts any."""
+    base = Demonstration(*line(n=10, start=(10.0, 5.0, 0.0)), label="a")
+    other = shifted(base, np.array([2.0, -4.0]))  # spread 2.24 of size 11.2: 20 %
+    with pytest.raises(DemonstrationError) as info:
+        check_common_goal([base, other], align=True)
+    message = str(info.value)
+    assert "goal spread 2.24 (20 % of the motion's size 11.2) is above the alignment limit 1.12" in message
+    assert "Raise max_goal_spread (cdsp fit --max-goal-spread; inf for any)" in message
+    assert info.value.index == 0
+    assert len(check_common_goal([base, other], align=True, max_goal_spread=2.5)) == 2
+    with raises("goal spread 2.24 (20 % of the motion's size 11.2) is above the alignment limit 2 (max_goal_spread)"):
+        check_common_goal([base, other], align=True, max_goal_spread=2.0)
+    near = shifted(base, np.array([0.5, 0.0]))  # 2 %: aligned by default
+    assert np.allclose(check_common_goal([base, near], align=True)[1].goal, [0.25, 0.0])
+
+
+@pytest.mark.parametrize("bad", [-1.0, np.nan, "far"])
+def test_max_goal_spread_must_be_a_non_negative_number(bad):
+    from cdsp.exceptions import ParameterError
+
+    base = Demonstration(*line())
+    with pytest.raises(ParameterError, match="max_goal_spread must be a number >= 0"):
+        check_common_goal([base, shifted(base, np.array([0.1, 0.0]))], align=True, max_goal_spread=bad)
+
+
+def test_goal_spread_measures_before_alignment():
+    """goal_spread gives the spread, the motion's size and the worst demonstration."""
+    from cdsp.demonstration import goal_spread
+
+    base = Demonstration(*line(n=10, start=(10.0, 5.0, 0.0)))
+    spread, scale, worst = goal_spread([base, base, shifted(base, np.array([3.0, 0.0]))])
+    assert spread == pytest.approx(2.0) and scale == pytest.approx(np.hypot(10.0, 5.0)) and worst == 2
+
+
+# --- velocities must be the positions' -------------------------------------------------------
+
+
+def test_zero_velocities_of_a_moving_demonstration_are_refused_unless_opted_in():
+    """Velocities that are all zero while the positions move (the old constructor accepted them, and a
+    'certified' model of nothing was learned) are a DemonstrationError naming the opt-in."""
+    t, x, _ = line(n=50)
+    with pytest.raises(DemonstrationError) as info:
+        Demonstration(t=t, x=x, xdot=np.zeros_like(x), label="still")
+    message = str(info.value)
+    assert message.startswith("still: the velocities do not match the positions: integrated in time they miss")
+    assert "(at most 25 % accepted)" in message and "check_velocities=False" in message
+    demo = Demonstration(t=t, x=x, xdot=np.zeros_like(x), check_velocities=False)
+    assert not demo.xdot.any()
+
+
+@pytest.mark.parametrize(("factor", "accepted"), [(1.0, True), (1.15, True), (0.0, False), (-1.0, False),
+                                                  (1e3, False), (1e-3, False), (2.0, False)])  # fmt: skip
+def test_velocities_in_another_unit_or_sign_are_refused(factor, accepted):
+    """Scaled velocities (another unit: mm/s against m; a sign flip) miss the path by far more than
+    25 %; a gain error of 15 % is within it."""
+    t = np.linspace(0.0, 2.0, 200)
+    x = np.column_stack([np.cos(t), np.sin(2 * t)])
+    xdot = factor * np.column_stack([-np.sin(t), 2 * np.cos(2 * t)])
+    if accepted:
+        Demonstration(t=t, x=x, xdot=xdot)
+    else:
+        with raises("the velocities do not match the positions"):
+            Demonstration(t=t, x=x, xdot=xdot)
+
+
+def test_noisy_but_consistent_velocities_are_accepted():
+    """Velocity noise of the size of the motion's speed, per sample, integrates out: accepted."""
+    from cdsp.demonstration import VELOCITY_RTOL, velocity_mismatch
+
+    rng = np.random.default_rng(0)
+    t = np.linspace(0.0, 4.0, 1000)
+    x = np.column_stack([np.sin(t), 1 - np.cos(t)]) + 1e-3 * rng.standard_normal((1000, 2))
+    xdot = np.column_stack([np.cos(t), np.sin(t)]) + rng.standard_normal((1000, 2))
+    mismatch, _ = velocity_mismatch(t, x, xdot)
+    assert mismatch < 0.5 * VELOCITY_RTOL
+    Demonstration(t=t, x=x, xdot=xdot)
+
+
+def test_the_arrival_at_rest_is_not_a_mismatch():
+    """The last velocity is the arrival (zero by convention): a short demonstration whose last step
+    is fast still passes."""
+    t, x, xdot = line(n=3)
+    xdot[-1] = 0.0
+    Demonstration(t=t, x=x, xdot=xdot)
+
+
+def test_check_velocities_must_be_a_bool():
+    t, x, xdot = line()
+    with raises("expected check_velocities to be a bool, got str"):
+        Demonstration(t=t, x=x, xdot=xdot, check_velocities="no")

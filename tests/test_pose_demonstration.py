@@ -72,3 +72,27 @@ def test_mean_quaternion_ignores_sign():
     q = quat.from_rotation_vector(np.array([[0.1, 0, 0], [-0.1, 0, 0]]))
     mean = mean_quaternion(np.stack([q[0], -q[1]]))
     np.testing.assert_allclose(mean, quat.IDENTITY, atol=1e-12)
+
+
+def test_alignment_follows_the_one_rule_of_goal_alignment():
+    """Aligning final orientations 0.6 rad apart (0.3 from the mean) is within the default 0.35 rad;
+    1.0 rad apart is refused naming max_goal_angle (the old check aligned any spread), and allowed when
+    raised; a position spread above 10 % of the motion is refused naming max_goal_spread."""
+    demos = [pose_demo(quat.from_rotation_vector([0.0, 0.0, a]), seed=s) for a, s in ((-0.3, 1), (0.3, 2))]
+    assert len(check_common_goal_pose(demos, align=True)) == 2
+    far = [pose_demo(quat.from_rotation_vector([0.0, 0.0, a]), seed=s) for a, s in ((-0.5, 1), (0.5, 2))]
+    with pytest.raises(DemonstrationError, match=r"orientation goal spread 0.5 rad is above the alignment limit 0.35 rad .*max_goal_angle \(cdsp fit --max-goal-angle"):
+        check_common_goal_pose(far, align=True)
+    assert len(check_common_goal_pose(far, align=True, max_goal_angle=0.6)) == 2
+    moved = PoseDemonstration(demos[1].t, demos[1].position + [0.5, 0.0, 0.0], demos[1].quaternion)
+    with pytest.raises(DemonstrationError, match=r"goal spread 0.25 .* Raise max_goal_spread"):
+        check_common_goal_pose([demos[0], moved], align=True)
+
+
+def test_pose_velocities_are_the_positions_own():
+    """A pose demonstration stores no velocities: its position part differentiates the positions, so
+    it always passes the velocity check (nothing the user gives can contradict them)."""
+    from cdsp.demonstration import velocity_mismatch
+
+    position = pose_demo(n=200).position_demonstration()
+    assert velocity_mismatch(position.t, position.x, position.xdot)[0] < 1e-3

@@ -9,13 +9,14 @@ Protocols (``shared/DESIGN.md`` section 5):
 Scores follow :mod:`cdsp.bench.evaluation`. Tasks run in parallel worker processes
 (``jobs``, default 2: the two cores of the reference machine), each pinned to one BLAS /
 OpenMP thread so that parallel tasks do not compete for cores. With ``out_dir`` the run
-writes ``results.json`` (atomically), ``grid_<method>.png`` and ``metrics.png``.
+keeps each finished task in ``out_dir/tasks/`` as it finishes (:mod:`cdsp.bench.journal`:
+a stopped run resumes with ``resume=True``) and writes ``results.json`` (atomically),
+``grid_<method>.png`` and ``metrics.png``.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import datetime
 import os
 import platform
 import statistics
@@ -50,6 +51,9 @@ HOLDOUT_TRAIN = 4
 
 DEFAULT_JOBS = 2
 """Worker processes used by default."""
+
+#: Figures the benchmark writes in its output folder (glob patterns).
+FIGURES: tuple[str, ...] = ("grid_*.png", "distance_*.png", "metrics.png")
 
 # Entries of primitive.info longer than this are left out of the records.
 _MAX_INFO_LIST = 64
@@ -260,6 +264,7 @@ def run_lasa_benchmark(
     fit_options: Mapping[str, Any] | None = None,
     figures: bool = True,
     progress: bool = True,
+    resume: bool = False,
 ) -> dict[str, Any]:
     """Run the LASA benchmark and (optionally) write its results and figures.
 
@@ -267,22 +272,27 @@ def run_lasa_benchmark(
         shapes: LASA motions (case-insensitive); None runs all 30.
         methods: Methods to compare, from :data:`METHODS`.
         protocol: ``"all"`` or ``"holdout"``.
-        out_dir: Folder for ``results.json``, ``grid_<method>.png`` and ``metrics.png``
-            (created if missing); None writes nothing.
+        out_dir: Folder for ``tasks/``, ``results.json``, ``grid_<method>.png`` and
+            ``metrics.png`` (created if missing); None writes nothing.
         jobs: Worker processes; 1 runs every task in this process.
         fit_options: Extra keyword arguments for :func:`cdsp.fit`, the same for every task.
-        figures: Draw the figures (only with ``out_dir``).
+        figures: Draw the figures (only with ``out_dir``, once every task is finished).
         progress: Show a progress bar and one line per finished task on stderr.
+        resume: Reuse the finished tasks in ``out_dir/tasks/`` of a stopped run of the same
+            configuration (:class:`~cdsp.bench.journal.Journal`).
 
     Returns:
-        The results document: ``{"protocol", "config", "results", "summary",
-        "wall_s"}``, as written to ``results.json`` (with NaN / inf as None).
+        The results document: ``{"protocol", "config", "results", "summary", "complete",
+        "missing", "wall_s"}``, as written to ``results.json`` (with NaN / inf as None).
 
     Raises:
         DemonstrationError: Unknown shape.
         ValueError: Unknown method or protocol, or ``jobs < 1``.
+        ParameterError: ``resume`` and ``out_dir`` holds a run of another configuration.
+        BenchmarkInterrupted: SIGINT / SIGTERM; ``results.json`` then holds what finished.
     """
-    from cdsp.io import strict_jsonable, write_json_atomic
+    from cdsp.bench.journal import Journal, run_identity, run_journaled
+    from cdsp.bench.runner import stop_on_signals
 
     shapes = resolve_shapes(shapes)
     methods = _check_methods(methods)
@@ -291,30 +301,33 @@ def run_lasa_benchmark(
     if jobs < 1:
         raise ValueError(f"expected jobs >= 1, got {jobs}")
     fit_options = dict(fit_options or {})
-    out = Path(out_dir) if out_dir is not None else None
-    if out is not None:
-        out.mkdir(parents=True, exist_ok=True)
-
-    started = datetime.datetime.now(datetime.timezone.utc)
-    tic = time.perf_counter()
     tasks = [(shape, method) for shape in shapes for method in methods]
-    finished = _run_tasks(tasks, protocol, fit_options, jobs, progress)
-    wall_s = time.perf_counter() - tic
+    settings = {"shapes": shapes, "methods": methods, "protocol": protocol, "fit_options": fit_options}
+    journal = Journal(out_dir, run_identity("lasa", settings), [task_id(*task) for task in tasks],
+                      resume=resume, outputs=FIGURES, progress=progress)  # fmt: skip
 
-    records = [finished[task].record for task in tasks]
-    document = {
-        "protocol": protocol,
-        "config": _config(shapes, methods, protocol, jobs, fit_options, started),
-        "results": records,
-        "summary": summarize(records, methods),
-        "wall_s": wall_s,
-    }
-    document = strict_jsonable(document)
-    if out is not None:
-        write_json_atomic(document, out / "results.json")
-        if figures:
-            _write_figures(out, finished, shapes, methods, document["summary"], protocol)
+    def build(records: list[dict[str, Any]]) -> dict[str, Any]:
+        return {
+            "protocol": protocol,
+            "config": _config(shapes, methods, protocol, jobs, fit_options, journal.started),
+            "results": records,
+            "summary": summarize(records, methods),
+        }
+
+    with stop_on_signals():
+        document = run_journaled(
+            journal, _guarded_task, [(shape, method, protocol, fit_options) for shape, method in tasks], build,
+            store=_stored, jobs=jobs, progress=progress, desc=f"lasa/{protocol}",
+            describe=lambda result: format_task_line(result.record),
+        )  # fmt: skip
+        if journal.out is not None and figures:
+            _write_figures(journal.out, _finished(journal, tasks), shapes, methods, document["summary"], protocol)
     return document
+
+
+def task_id(shape: str, method: str) -> str:
+    """The name of a (motion, method) task in the run's journal, e.g. ``"Angle.cdsp"``."""
+    return f"{shape}.{method}"
 
 
 def summarize(records: Sequence[Mapping[str, Any]], methods: Sequence[str]) -> dict[str, Any]:
@@ -410,23 +423,60 @@ def format_task_line(record: Mapping[str, Any]) -> str:
 # --------------------------------------------------------------------------- running
 
 
-def _run_tasks(
-    tasks: Sequence[tuple[str, str]],
-    protocol: str,
-    fit_options: Mapping[str, Any],
-    jobs: int,
-    progress: bool,
-) -> dict[tuple[str, str], TaskResult]:
-    from cdsp.bench.runner import run_tasks
+def _stored(task: str, result: Any) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
+    """A finished task as the journal keeps it: its record and its figure panels as arrays."""
+    if isinstance(result, BaseException):  # _guarded_task records its own failures: a bug
+        raise result
+    arrays: dict[str, np.ndarray] = {
+        "goal": np.asarray(result.panel.goal, dtype=float),
+        "note": np.asarray(result.panel.note),
+        "failed": np.asarray(bool(result.panel.failed)),
+    }
+    for i, path in enumerate(result.panel.reproductions):
+        arrays[f"reproduction_{i}"] = np.asarray(path, dtype=float)
+    field = result.panel.field
+    if field is not None:
+        arrays.update(field_xs=field.xs, field_ys=field.ys, field_u=field.u, field_v=field.v)
+    if result.distance is not None:
+        for i, (t, euclidean, generalised) in enumerate(
+            zip(result.distance.t, result.distance.euclidean, result.distance.generalised)
+        ):
+            arrays.update({f"distance_t_{i}": t, f"distance_euclidean_{i}": euclidean,
+                           f"distance_generalised_{i}": generalised})  # fmt: skip
+    return result.record, arrays
 
-    results = run_tasks(
-        _guarded_task, [(shape, method, protocol, fit_options) for shape, method in tasks], jobs=jobs,
-        progress=progress, desc=f"lasa/{protocol}", describe=lambda result: format_task_line(result.record),
-    )  # fmt: skip
-    for result in results:  # _guarded_task records its own failures; anything else is a bug
-        if isinstance(result, BaseException):
-            raise result
-    return dict(zip(tasks, results))
+
+def _finished(journal: Any, tasks: Sequence[tuple[str, str]]) -> dict[tuple[str, str], TaskResult]:
+    """The finished tasks of a journal with their panels, read back from what it stored."""
+    from cdsp.bench.figures import FieldSamples
+
+    out: dict[tuple[str, str], TaskResult] = {}
+    for shape, method in tasks:
+        name = task_id(shape, method)
+        if not journal.has(name):
+            continue
+        arrays = journal.arrays(name) or {}
+        demos = tuple(np.asarray(d.x) for d in load_lasa(shape))
+        count = sum(key.startswith("reproduction_") for key in arrays)
+        field = None
+        if "field_u" in arrays:
+            field = FieldSamples(arrays["field_xs"], arrays["field_ys"], arrays["field_u"], arrays["field_v"])
+        panel = MotionPanel(
+            title=shape, demos=demos, reproductions=tuple(arrays[f"reproduction_{i}"] for i in range(count)),
+            goal=arrays.get("goal", np.asarray(load_lasa(shape)[0].goal)), field=field,
+            note=str(arrays.get("note", "")), failed=bool(arrays.get("failed", True)),
+        )  # fmt: skip
+        n_distance = sum(key.startswith("distance_t_") for key in arrays)
+        distance = None
+        if n_distance:
+            distance = DistancePanel(
+                title=shape,
+                t=tuple(arrays[f"distance_t_{i}"] for i in range(n_distance)),
+                euclidean=tuple(arrays[f"distance_euclidean_{i}"] for i in range(n_distance)),
+                generalised=tuple(arrays[f"distance_generalised_{i}"] for i in range(n_distance)),
+            )
+        out[(shape, method)] = TaskResult(journal.record(name), panel, distance)
+    return out
 
 
 def _guarded_task(
@@ -499,7 +549,7 @@ def _config(
     protocol: str,
     jobs: int,
     fit_options: Mapping[str, Any],
-    started: datetime.datetime,
+    started: str,
 ) -> dict[str, Any]:
     import casadi
 
@@ -520,7 +570,7 @@ def _config(
         "convergence": f"within {CONVERGENCE_TOL} mm of the goal after {CONVERGENCE_HORIZON}x "
         "the demonstration's length",
         "dtw_step": 10,
-        "started_utc": started.isoformat(timespec="seconds"),
+        "started_utc": started,
         "cdsp_version": str(getattr(cdsp, "__version__", "unknown")),
         "python": platform.python_version(),
         "numpy": np.__version__,

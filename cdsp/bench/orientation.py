@@ -27,10 +27,8 @@ after dynamic time warping): the "path" errors.
 
 from __future__ import annotations
 
-import datetime
 import os
 import platform
-import statistics
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -48,6 +46,8 @@ FINAL_HORIZON = 3  # the DMP's final error after this many times the motion's du
 FINAL_CAP = 200  # cdsp runs until converged, for at most this many times the motion's length
 CONVERGENCE_TOL = 1e-3  # [rad]
 FIGURE_MOTIONS = 4
+#: Figures the benchmark writes in its output folder.
+FIGURES = ("quaternions.png", "errors.png")
 
 
 def mean_demonstration(demos: Sequence[Any], goal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -172,25 +172,29 @@ def run_task(index: int, method: str, fit_options: dict[str, Any]) -> dict[str, 
 
 
 def summarize(records: Sequence[dict[str, Any]]) -> dict[str, Any]:
-    """Per-method means/medians and the cdsp / dmp ratios."""
+    """Per-method means/medians and the cdsp / dmp ratios (a None score, a stored NaN, counts as NaN)."""
     summary: dict[str, Any] = {}
     for method in METHODS:
         rows = [r for r in records if r["method"] == method and "error" not in r]
         if not rows:
             continue
+
+        def values(key: str) -> np.ndarray:
+            return np.array([np.nan if r[key] is None else r[key] for r in rows], dtype=float)
+
         summary[method] = {
             "n_motions": len(rows),
-            "demo_err_mean": float(np.mean([r["demo_err"] for r in rows])),
-            "perturbed_err_mean": float(np.mean([r["perturbed_err"] for r in rows])),
-            "demo_path_err_mean": float(np.mean([r["demo_path_err"] for r in rows])),
-            "perturbed_path_err_mean": float(np.mean([r["perturbed_path_err"] for r in rows])),
-            "demo_final_max": float(np.max([r["demo_final_max"] for r in rows])),
-            "perturbed_final_max": float(np.max([r["perturbed_final_max"] for r in rows])),
-            "perturbed_peak_speed_median": float(statistics.median(r["perturbed_peak_speed"] for r in rows)),
-            "unit_norm_err_max": float(np.max([r["unit_norm_err_max"] for r in rows])),
-            "fit_s_median": float(statistics.median(r["fit_s"] for r in rows)),
-            "fit_s_max": float(max(r["fit_s"] for r in rows)),
-            "settle_max": float(max(r["settle_max"] for r in rows)),
+            "demo_err_mean": float(np.mean(values("demo_err"))),
+            "perturbed_err_mean": float(np.mean(values("perturbed_err"))),
+            "demo_path_err_mean": float(np.mean(values("demo_path_err"))),
+            "perturbed_path_err_mean": float(np.mean(values("perturbed_path_err"))),
+            "demo_final_max": float(np.max(values("demo_final_max"))),
+            "perturbed_final_max": float(np.max(values("perturbed_final_max"))),
+            "perturbed_peak_speed_median": float(np.median(values("perturbed_peak_speed"))),
+            "unit_norm_err_max": float(np.max(values("unit_norm_err_max"))),
+            "fit_s_median": float(np.median(values("fit_s"))),
+            "fit_s_max": float(np.max(values("fit_s"))),
+            "settle_max": float(np.max(values("settle_max"))),
             "converged": int(sum(r["converged"] for r in rows)),
         }
     for method in ("cdsp", "cdsp-uncoupled", "cdsp-untimed"):
@@ -239,8 +243,9 @@ def run_orientation_benchmark(
     fit_options: dict[str, Any] | None = None,
     figures: bool = True,
     progress: bool = True,
+    resume: bool = False,
 ) -> dict[str, Any]:
-    """Run the benchmark; with ``out_dir`` write results.json, quaternions.png and errors.png.
+    """Run the benchmark; with ``out_dir`` keep each finished task in ``tasks/`` and write results.json, quaternions.png and errors.png.
 
     Args:
         motions: indices of the motions to run (default all 50).
@@ -248,12 +253,18 @@ def run_orientation_benchmark(
         out_dir: output folder (created); None writes nothing.
         jobs: worker processes.
         fit_options: keyword arguments for :func:`cdsp.orientation.fit_orientation`.
-        figures: draw the figures (with ``out_dir``).
+        figures: draw the figures (with ``out_dir``, once every task is finished).
         progress: progress bar on stderr.
+        resume: reuse the finished tasks of a stopped run of the same configuration in
+            ``out_dir`` (:class:`~cdsp.bench.journal.Journal`).
+
+    Raises:
+        ParameterError: ``resume`` and ``out_dir`` holds a run of another configuration.
+        BenchmarkInterrupted: SIGINT / SIGTERM; ``results.json`` then holds what finished.
     """
-    from cdsp.bench.runner import run_tasks
+    from cdsp.bench.journal import Journal, run_identity, run_journaled
+    from cdsp.bench.runner import stop_on_signals
     from cdsp.datasets.synthetic_orientation import N_MOTIONS
-    from cdsp.io import strict_jsonable, write_json_atomic
 
     unknown = [m for m in methods if m not in METHODS]
     if unknown:
@@ -262,43 +273,68 @@ def run_orientation_benchmark(
     bad = [i for i in indices if not 0 <= i < N_MOTIONS]
     if bad:
         raise ValueError(f"motion indices must be in 0..{N_MOTIONS - 1}, got {bad}")
-    out = Path(out_dir) if out_dir is not None else None
-    if out is not None:
-        out.mkdir(parents=True, exist_ok=True)
-    started = datetime.datetime.now(datetime.timezone.utc)
-    tic = time.perf_counter()
-    tasks = [(i, m, dict(fit_options or {})) for i in indices for m in methods]
-    results = run_tasks(run_task, tasks, jobs=jobs, progress=progress, desc="orientation",
-                        describe=lambda r: f"{r['motion']} {r['method']}: demo err {r['demo_err']:.4f}, perturbed {r['perturbed_err']:.4f}, fit {r['fit_s']:.2f} s")  # fmt: skip
-    records, figure_data = [], {}
-    for (index, method, _), result in zip(tasks, results):
+    methods = list(dict.fromkeys(methods))
+    options = dict(fit_options or {})
+    pairs = [(i, m) for i in indices for m in methods]
+    settings = {"motions": indices, "methods": methods, "fit_options": options}
+    journal = Journal(out_dir, run_identity("orientation", settings), [task_id(i, m) for i, m in pairs],
+                      resume=resume, outputs=FIGURES, progress=progress)  # fmt: skip
+
+    def build(records: list[dict[str, Any]]) -> dict[str, Any]:
+        return {
+            "benchmark": "orientation",
+            "config": {
+                "motions": indices, "methods": methods, "jobs": jobs, "fit_options": options,
+                "n_perturbed": N_PERTURBED, "n_random": N_RANDOM, "final_horizon_dmp": FINAL_HORIZON,
+                "final_cap_cdsp": FINAL_CAP, "started": journal.started, "python": platform.python_version(),
+                "machine": platform.machine(), "cpus": os.cpu_count(),
+            },
+            "results": records,
+            "summary": summarize(records),
+        }  # fmt: skip
+
+    def stored(name: str, result: Any) -> tuple[dict[str, Any], dict[str, np.ndarray] | None]:
+        index, method = pairs[journal.task_ids.index(name)]
         if isinstance(result, BaseException):
-            records.append({"motion": f"motion_{index:02d}", "method": method, "error": f"{type(result).__name__}: {result}", "converged": False})
-            continue
-        figure = result.pop("_figure", None)
-        if figure is not None:
-            figure_data[(index, method)] = figure
-        records.append(result)
-    document = strict_jsonable({
-        "benchmark": "orientation",
-        "config": {
-            "motions": indices, "methods": list(methods), "jobs": jobs, "fit_options": dict(fit_options or {}),
-            "n_perturbed": N_PERTURBED, "n_random": N_RANDOM, "final_horizon_dmp": FINAL_HORIZON, "final_cap_cdsp": FINAL_CAP,
-            "started": started.isoformat(timespec="seconds"), "python": platform.python_version(),
-            "machine": platform.machine(), "cpus": os.cpu_count(),
-        },
-        "results": records,
-        "summary": summarize(records),
-        "wall_s": time.perf_counter() - tic,
-    })  # fmt: skip
-    if out is not None:
-        write_json_atomic(document, out / "results.json")
-        if figures:
+            return {"motion": f"motion_{index:02d}", "method": method, "error": f"{type(result).__name__}: {result}",
+                    "converged": False}, None  # fmt: skip
+        record = dict(result)
+        figure = record.pop("_figure", None)
+        if figure is None:
+            return record, None
+        arrays = {"t": figure["t"], "q": figure["q"]}
+        for k, (t, q) in enumerate(figure["demos"]):
+            arrays.update({f"demo_t_{k}": t, f"demo_q_{k}": q})
+        return record, arrays
+
+    with stop_on_signals():
+        document = run_journaled(
+            journal, run_task, [(i, m, options) for i, m in pairs], build, store=stored, jobs=jobs,
+            progress=progress, desc="orientation",
+            describe=lambda r: f"{r['motion']} {r['method']}: demo err {r['demo_err']:.4f}, "
+            f"perturbed {r['perturbed_err']:.4f}, fit {r['fit_s']:.2f} s",
+        )  # fmt: skip
+        if journal.out is not None and figures:
             from cdsp.bench.pose_figures import plot_error_distributions, plot_quaternion_panels
 
-            plot_quaternion_panels(figure_data, out / "quaternions.png")
-            plot_error_distributions(records, ("demo_err", "demo_path_err", "perturbed_err", "perturbed_path_err"), out / "errors.png")
+            figure_data = {}
+            for index, method in pairs:
+                arrays = journal.arrays(task_id(index, method))
+                if arrays is not None:
+                    n_demos = sum(key.startswith("demo_t_") for key in arrays)
+                    figure_data[(index, method)] = {
+                        "t": arrays["t"], "q": arrays["q"],
+                        "demos": [(arrays[f"demo_t_{k}"], arrays[f"demo_q_{k}"]) for k in range(n_demos)],
+                    }  # fmt: skip
+            plot_quaternion_panels(figure_data, journal.out / "quaternions.png")
+            plot_error_distributions(document["results"], ("demo_err", "demo_path_err", "perturbed_err", "perturbed_path_err"),
+                                     journal.out / "errors.png")  # fmt: skip
     return document
+
+
+def task_id(index: int, method: str) -> str:
+    """The name of a (motion, method) task in the run's journal, e.g. ``"motion_03.dmp"``."""
+    return f"motion_{index:02d}.{method}"
 
 
 def register(suites: Any) -> None:
@@ -314,6 +350,9 @@ def register(suites: Any) -> None:
     parser.add_argument("--jobs", type=int, default=2, metavar="N", help="worker processes (default 2)")
     parser.add_argument("--no-figures", action="store_true", help="write results.json only")
     parser.add_argument("-q", "--quiet", action="store_true", help="no progress output")
+    from cdsp.cli.bench import add_resume_option
+
+    add_resume_option(parser)
     parser.set_defaults(handler=_run_cli)
 
 
@@ -323,8 +362,8 @@ def _run_cli(args: Any) -> int:
     if args.jobs < 1 or (args.motions is not None and args.motions < 1):
         raise UsageError("--jobs and --motions must be positive")
     motions = None if args.motions is None else range(min(args.motions, 50))
-    document = run_orientation_benchmark(motions=motions, out_dir=args.out, jobs=args.jobs,
-                                         figures=not args.no_figures, progress=not args.quiet)  # fmt: skip
+    document = run_orientation_benchmark(motions=motions, out_dir=args.out, jobs=args.jobs, figures=not args.no_figures,
+                                         progress=not args.quiet, resume=args.resume)  # fmt: skip
     print(f"orientation benchmark, {len(document['config']['motions'])} motion(s), {document['wall_s']:.1f} s")
     print(format_table(document["summary"]))
     print(f"wrote {args.out / 'results.json'}")

@@ -17,10 +17,8 @@ position [cm] and angle to the goal orientation [rad]; fit time [s].
 
 from __future__ import annotations
 
-import datetime
 import os
 import platform
-import statistics
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -36,6 +34,8 @@ HOLDOUT_TRAIN = 6
 HORIZON = 5  # final errors after this many times the duration
 POSITION_TOL = 0.1  # [cm]
 ANGLE_TOL = 1e-3  # [rad]
+#: Figures the benchmark writes in its output folder.
+FIGURES = ("errors.png",)
 
 #: Peers' scores measured on this kind of machine (shared/ANCHORS.md), not re-run here:
 #: (task, protocol) -> (pos SEA, pos DTWD, ori err, ori final, fit s) of SE(3) LPV-DS.
@@ -129,18 +129,22 @@ def format_table(records: Sequence[dict[str, Any]]) -> str:
 
 
 def summarize(records: Sequence[dict[str, Any]]) -> dict[str, Any]:
-    """Per method and protocol: means over tasks, median fit time, convergence count."""
+    """Per method and protocol: means over tasks, median fit time, convergence count (None counts as NaN)."""
     summary: dict[str, Any] = {}
     for method in METHODS:
         for protocol in PROTOCOLS:
             rows = [r for r in records if r["method"] == method and r["protocol"] == protocol and "error" not in r]
+
+            def values(key: str) -> np.ndarray:
+                return np.array([np.nan if r[key] is None else r[key] for r in rows], dtype=float)
+
             if rows:
                 summary[f"{method}/{protocol}"] = {
-                    "sea_mean": float(np.mean([r["sea"] for r in rows])),
-                    "dtwd_mean": float(np.mean([r["dtwd"] for r in rows])),
-                    "ori_err_mean": float(np.mean([r["ori_err"] for r in rows])),
-                    "ori_path_err_mean": float(np.mean([r["ori_path_err"] for r in rows])),
-                    "fit_s_median": float(statistics.median(r["fit_s"] for r in rows)),
+                    "sea_mean": float(np.mean(values("sea"))),
+                    "dtwd_mean": float(np.mean(values("dtwd"))),
+                    "ori_err_mean": float(np.mean(values("ori_err"))),
+                    "ori_path_err_mean": float(np.mean(values("ori_path_err"))),
+                    "fit_s_median": float(np.median(values("fit_s"))),
                     "converged": int(sum(r["converged"] for r in rows)),
                     "n_tasks": len(rows),
                 }
@@ -157,48 +161,67 @@ def run_robottasks_benchmark(
     jobs: int = 2,
     fit_options: dict[str, Any] | None = None,
     progress: bool = True,
+    resume: bool = False,
 ) -> dict[str, Any]:
-    """Run the benchmark; with ``out_dir`` write ``results.json`` and ``errors.png``."""
-    from cdsp.bench.runner import run_tasks
-    from cdsp.datasets.robottasks import ROBOTTASKS, load_robottasks
-    from cdsp.io import strict_jsonable, write_json_atomic
+    """Run the benchmark; with ``out_dir`` keep each finished task in ``tasks/`` and write ``results.json`` and ``errors.png``.
 
-    tasks = list(ROBOTTASKS if tasks is None else tasks)
+    ``resume`` reuses the finished tasks of a stopped run of the same configuration (the same
+    data files by content, wherever they are) in ``out_dir`` (:class:`~cdsp.bench.journal.Journal`).
+
+    Raises:
+        DemonstrationError: a missing or malformed data file (before any work).
+        ParameterError: ``resume`` and ``out_dir`` holds a run of another configuration.
+        BenchmarkInterrupted: SIGINT / SIGTERM; ``results.json`` then holds what finished.
+    """
+    from cdsp.bench.journal import Journal, file_digest, run_identity, run_journaled
+    from cdsp.bench.runner import stop_on_signals
+    from cdsp.datasets.robottasks import ROBOTTASKS, load_robottasks
+
+    tasks = list(dict.fromkeys(ROBOTTASKS if tasks is None else tasks))
     for task in tasks:
         load_robottasks(folder, task)  # a missing or malformed file fails before any work
     for name, given, known in (("method", methods, METHODS), ("protocol", protocols, PROTOCOLS)):
         unknown = [g for g in given if g not in known]
         if unknown:
             raise ValueError(f"expected {name}s from {known}, got {unknown}")
-    out = Path(out_dir) if out_dir is not None else None
-    if out is not None:
-        out.mkdir(parents=True, exist_ok=True)
-    started = datetime.datetime.now(datetime.timezone.utc)
-    tic = time.perf_counter()
-    jobs_list = [(str(folder), t, p, m, dict(fit_options or {})) for t in tasks for p in protocols for m in methods]
-    results = run_tasks(run_task, jobs_list, jobs=jobs, progress=progress, desc="robottasks",
-                        describe=lambda r: f"{r['task']} {r['protocol']} {r['method']}: SEA {r['sea']:.1f}, ori {r['ori_err']:.3f}, fit {r['fit_s']:.2f} s")  # fmt: skip
-    records = []
-    for (_, task, protocol, method, _), result in zip(jobs_list, results):
-        if isinstance(result, BaseException):
-            result = {"task": task, "protocol": protocol, "method": method, "error": f"{type(result).__name__}: {result}", "converged": False}
-        records.append(result)
-    document = strict_jsonable({
-        "benchmark": "robottasks",
-        "config": {"folder": str(folder), "tasks": tasks, "methods": list(methods), "protocols": list(protocols),
-                   "jobs": jobs, "fit_options": dict(fit_options or {}), "clock_s": 10.0,
-                   "started": started.isoformat(timespec="seconds"), "python": platform.python_version(),
-                   "cpus": os.cpu_count()},
-        "results": records,
-        "summary": summarize(records),
-        "anchors_lpvds": {f"{t}/{p}": v for (t, p), v in LPVDS_ANCHORS.items()},
-        "wall_s": time.perf_counter() - tic,
-    })  # fmt: skip
-    if out is not None:
-        write_json_atomic(document, out / "results.json")
-        from cdsp.bench.pose_figures import plot_error_distributions
+    methods, protocols = list(dict.fromkeys(methods)), list(dict.fromkeys(protocols))
+    options = dict(fit_options or {})
+    triples = [(t, p, m) for t in tasks for p in protocols for m in methods]
+    settings = {"tasks": tasks, "methods": methods, "protocols": protocols, "fit_options": options,
+                "data": {t: file_digest(Path(folder) / f"{t}.npy") for t in tasks}}  # fmt: skip
+    journal = Journal(out_dir, run_identity("robottasks", settings), [".".join(triple) for triple in triples],
+                      resume=resume, outputs=FIGURES, progress=progress)  # fmt: skip
 
-        plot_error_distributions([r for r in records if "error" not in r], ("sea", "ori_err"), out / "errors.png", unit="cm^2 | rad")
+    def build(records: list[dict[str, Any]]) -> dict[str, Any]:
+        return {
+            "benchmark": "robottasks",
+            "config": {"folder": str(folder), "tasks": tasks, "methods": methods, "protocols": protocols,
+                       "jobs": jobs, "fit_options": options, "clock_s": 10.0, "started": journal.started,
+                       "python": platform.python_version(), "cpus": os.cpu_count()},
+            "results": records,
+            "summary": summarize(records),
+            "anchors_lpvds": {f"{t}/{p}": v for (t, p), v in LPVDS_ANCHORS.items()},
+        }  # fmt: skip
+
+    def stored(name: str, result: Any) -> tuple[dict[str, Any], None]:
+        if isinstance(result, BaseException):
+            task, protocol, method = triples[journal.task_ids.index(name)]
+            result = {"task": task, "protocol": protocol, "method": method, "error": f"{type(result).__name__}: {result}",
+                      "converged": False}  # fmt: skip
+        return result, None
+
+    with stop_on_signals():
+        document = run_journaled(
+            journal, run_task, [(str(folder), t, p, m, options) for t, p, m in triples], build, store=stored,
+            jobs=jobs, progress=progress, desc="robottasks",
+            describe=lambda r: f"{r['task']} {r['protocol']} {r['method']}: SEA {r['sea']:.1f}, ori {r['ori_err']:.3f}, "
+            f"fit {r['fit_s']:.2f} s",
+        )  # fmt: skip
+        if journal.out is not None:
+            from cdsp.bench.pose_figures import plot_error_distributions
+
+            plot_error_distributions([r for r in document["results"] if "error" not in r], ("sea", "ori_err"),
+                                     journal.out / "errors.png", unit="cm^2 | rad")  # fmt: skip
     return document
 
 
@@ -215,6 +238,9 @@ def register(suites: Any) -> None:
     parser.add_argument("--tasks", default=None, metavar="T1,T2", help="comma-separated tasks (default: all three)")
     parser.add_argument("--jobs", type=int, default=2, metavar="N", help="worker processes (default 2)")
     parser.add_argument("-q", "--quiet", action="store_true", help="no progress output")
+    from cdsp.cli.bench import add_resume_option
+
+    add_resume_option(parser)
     parser.set_defaults(handler=_run_cli)
 
 
@@ -224,7 +250,8 @@ def _run_cli(args: Any) -> int:
     if args.jobs < 1:
         raise UsageError("--jobs must be positive")
     tasks = None if args.tasks is None else [t.strip() for t in args.tasks.split(",") if t.strip()]
-    document = run_robottasks_benchmark(args.data, tasks=tasks, out_dir=args.out, jobs=args.jobs, progress=not args.quiet)
+    document = run_robottasks_benchmark(args.data, tasks=tasks, out_dir=args.out, jobs=args.jobs, progress=not args.quiet,
+                                        resume=args.resume)  # fmt: skip
     print(f"robottasks benchmark, {document['wall_s']:.1f} s")
     print(format_table(document["results"]))
     print(f"wrote {args.out / 'results.json'}")

@@ -1,9 +1,16 @@
-"""Run benchmark tasks in single-threaded worker processes, with a progress bar.
+"""Run benchmark tasks in single-threaded worker processes, with a progress bar, and stop them on a signal.
 
 Each worker is a spawned process pinned to one BLAS / OpenMP thread, so two workers on the
 two cores of the reference machine do not fight over threads (OpenBLAS threads made small
-solves 100x slower on a busy machine). A task that raises is returned as its exception,
-so one broken task does not lose a long run.
+solves 100x slower on a busy machine); with ``jobs=1`` the tasks run in the calling process,
+also on one BLAS thread, so a result never depends on the thread count. A task that raises is
+returned as its exception, so one broken task does not lose a long run.
+
+SIGINT and SIGTERM (:func:`stop_on_signals`) stop a run at once: the workers are terminated
+(a solve in C code does not wait to finish) and :class:`BenchmarkInterrupted` is raised in
+the calling process, after the handler of the last finished task (``on_result``) has
+completed: a task is either handed over whole or not at all. Workers ignore SIGINT, so a
+Ctrl-C in the terminal reaches them only through the calling process.
 """
 
 from __future__ import annotations
@@ -12,7 +19,9 @@ import concurrent.futures
 import contextlib
 import multiprocessing
 import os
+import signal
 import sys
+import threading
 from collections.abc import Callable, Iterator, Sequence
 from typing import Any
 
@@ -25,6 +34,126 @@ THREAD_VARIABLES = (
     "NUMEXPR_NUM_THREADS",
 )
 
+#: The signals that stop a benchmark run.
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+#: While a task runs in the calling process, a stop request is repeated this often [s]
+#: (by SIGALRM): CasADi turns an interrupt during a solve into a stopped solve and carries on.
+_REPEAT_S = 0.1
+
+
+class BenchmarkInterrupted(KeyboardInterrupt):
+    """A benchmark run stopped by SIGINT or SIGTERM.
+
+    A :class:`KeyboardInterrupt`, so that no ``except Exception`` of a task swallows it.
+
+    Attributes:
+        signum: The signal's number.
+        exit_code: ``128 + signum`` (130 for SIGINT, 143 for SIGTERM), the shell's convention.
+        done, total: Tasks finished (with the reused ones) and tasks of the run, once known.
+        folder: Where the finished tasks are kept (None for a run that writes nothing).
+    """
+
+    def __init__(self, signum: int) -> None:
+        self.signum = int(signum)
+        self.exit_code = 128 + self.signum
+        self.done: int | None = None
+        self.total: int | None = None
+        self.folder: Any = None
+        super().__init__(f"interrupted by {signal.Signals(self.signum).name}")
+
+
+class _Stop:
+    """The state of :func:`stop_on_signals`: the signal received, and where it may be raised."""
+
+    def __init__(self) -> None:
+        self.signum: int | None = None
+        self.acknowledged = False  # the interruption is being handled: raise nothing more
+        self.deferring = 0  # inside a section that must not be cut (handing over a finished task)
+        self.in_process = False  # a task runs in this process (the request is repeated)
+        self._previous_alarm: Any = None
+
+    def handle(self, signum: int, frame: Any) -> None:
+        if self.signum is None:
+            self.signum = signum
+        if self.acknowledged or self.deferring:
+            return
+        if self.in_process and self._previous_alarm is None:
+            self._previous_alarm = signal.signal(signal.SIGALRM, self._repeat)
+            signal.setitimer(signal.ITIMER_REAL, _REPEAT_S, _REPEAT_S)
+        raise BenchmarkInterrupted(self.signum)
+
+    def _repeat(self, signum: int, frame: Any) -> None:
+        if self.in_process and not self.acknowledged and not self.deferring and self.signum is not None:
+            raise BenchmarkInterrupted(self.signum)
+
+    def stop_repeating(self) -> None:
+        if self._previous_alarm is not None:
+            signal.setitimer(signal.ITIMER_REAL, 0.0, 0.0)
+            signal.signal(signal.SIGALRM, self._previous_alarm)
+            self._previous_alarm = None
+
+    def check(self) -> None:
+        """Raise the pending interruption, if any (outside a deferred section)."""
+        if self.signum is not None and not self.acknowledged and not self.deferring:
+            raise BenchmarkInterrupted(self.signum)
+
+    def acknowledge(self) -> None:
+        """The interruption is being handled: later signals raise nothing."""
+        self.acknowledged = True
+        self.stop_repeating()
+
+    @contextlib.contextmanager
+    def running_here(self) -> Iterator[None]:
+        """A task runs in this process: a stop request is repeated until it leaves the task."""
+        self.in_process = True
+        try:
+            yield
+        finally:
+            self.in_process = False
+            self.stop_repeating()
+
+    @contextlib.contextmanager
+    def deferred(self) -> Iterator[None]:
+        """A section a signal must not cut: the interruption is raised when it ends."""
+        self.deferring += 1
+        try:
+            yield
+        finally:
+            self.deferring -= 1
+        self.check()
+
+
+_active: _Stop | None = None
+
+
+@contextlib.contextmanager
+def stop_on_signals() -> Iterator[_Stop | None]:
+    """Turn SIGINT and SIGTERM into :class:`BenchmarkInterrupted` for the duration.
+
+    Re-entrant (an inner use joins the outer one). Outside the main thread signals cannot be
+    handled and this does nothing (yields None).
+    """
+    global _active
+    if _active is not None:
+        yield _active
+        return
+    if threading.current_thread() is not threading.main_thread():
+        yield None
+        return
+    stop = _Stop()
+    previous = {signum: signal.getsignal(signum) for signum in STOP_SIGNALS}
+    for signum in STOP_SIGNALS:
+        signal.signal(signum, stop.handle)
+    _active = stop
+    try:
+        yield stop
+    finally:
+        stop.acknowledge()  # no repeat may arrive once the old handlers are back
+        _active = None
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
+
 
 def run_tasks(
     function: Callable[..., Any],
@@ -34,6 +163,8 @@ def run_tasks(
     progress: bool = True,
     desc: str = "bench",
     describe: Callable[[Any], str] | None = None,
+    on_result: Callable[[int, Any], None] | None = None,
+    reused: int = 0,
 ) -> list[Any]:
     """``[function(*task) for task in tasks]``, in ``jobs`` worker processes.
 
@@ -44,41 +175,81 @@ def run_tasks(
         progress: show a tqdm bar on stderr and, with ``describe``, a line per result.
         desc: the bar's label.
         describe: result -> one line printed when the task finishes.
+        on_result: ``(index, result)`` -> None, called in this process as each task finishes
+            (in completion order), before the next signal can stop the run.
+        reused: tasks of the run finished earlier (the bar starts there).
 
     Returns:
         Results in the order of ``tasks``; a task that raised gives its exception object.
+
+    Raises:
+        BenchmarkInterrupted: SIGINT or SIGTERM arrived; the workers are terminated, the
+            results handed to ``on_result`` so far are the finished tasks.
+        concurrent.futures.process.BrokenProcessPool: a worker died (killed, out of memory).
     """
     from tqdm import tqdm
 
     if jobs < 1:
         raise ValueError(f"expected jobs >= 1, got {jobs}")
     results: list[Any] = [None] * len(tasks)
-    bar = tqdm(total=len(tasks), desc=desc, unit="task", file=sys.stderr, disable=not progress, dynamic_ncols=True)
+    bar = tqdm(total=len(tasks) + reused, initial=reused, desc=desc, unit="task", file=sys.stderr,
+               disable=not progress, dynamic_ncols=True)  # fmt: skip
 
-    def done(index: int, result: Any) -> None:
-        results[index] = result
-        if progress and describe is not None and not isinstance(result, BaseException):
-            bar.write(describe(result), file=sys.stderr)
-        bar.update(1)
+    with stop_on_signals() as stop, bar:
+        deferred = stop.deferred if stop is not None else contextlib.nullcontext
 
-    with bar:
+        def done(index: int, result: Any) -> None:
+            with deferred():
+                results[index] = result
+                if on_result is not None:
+                    on_result(index, result)
+            if progress and describe is not None and not isinstance(result, BaseException):
+                bar.write(describe(result), file=sys.stderr)
+            bar.update(1)
+
         if jobs == 1:
             with single_blas_thread():
                 for index, task in enumerate(tasks):
-                    done(index, _guarded(function, task))
+                    with stop.running_here() if stop is not None else contextlib.nullcontext():
+                        result = _guarded(function, task)
+                    if stop is not None:
+                        stop.check()  # interrupted while it ran: its result may be cut short
+                    done(index, result)
         else:
-            with single_threaded_children(), concurrent.futures.ProcessPoolExecutor(
-                max_workers=jobs, mp_context=multiprocessing.get_context("spawn"), initializer=init_worker
-            ) as pool:
-                futures = {pool.submit(_guarded, function, task): index for index, task in enumerate(tasks)}
-                try:
-                    for future in concurrent.futures.as_completed(futures):
-                        done(futures[future], future.result())
-                except BaseException:
-                    for future in futures:
-                        future.cancel()
-                    raise
+            _run_in_workers(function, tasks, jobs, done)
     return results
+
+
+def _run_in_workers(function: Callable[..., Any], tasks: Sequence[tuple[Any, ...]], jobs: int,
+                    done: Callable[[int, Any], None]) -> None:
+    pool = concurrent.futures.ProcessPoolExecutor(
+        max_workers=jobs, mp_context=multiprocessing.get_context("spawn"), initializer=init_worker
+    )
+    try:
+        with single_threaded_children():  # the workers start on the first submissions
+            futures = {pool.submit(_guarded, function, task): index for index, task in enumerate(tasks)}
+        for future in concurrent.futures.as_completed(futures):
+            done(futures[future], future.result())
+    except BaseException:
+        _terminate_workers(pool)
+        raise
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
+
+
+def _terminate_workers(pool: concurrent.futures.ProcessPoolExecutor) -> None:
+    """Stop the pool's worker processes now, whatever they are computing."""
+    terminate = getattr(pool, "terminate_workers", None)  # Python >= 3.14
+    if terminate is not None:
+        terminate()
+        return
+    processes = list((getattr(pool, "_processes", None) or {}).values())
+    for process in processes:
+        process.terminate()
+    for process in processes:
+        process.join(timeout=2.0)
+        if process.is_alive():
+            process.kill()
 
 
 def _guarded(function: Callable[..., Any], task: tuple[Any, ...]) -> Any:
@@ -89,7 +260,8 @@ def _guarded(function: Callable[..., Any], task: tuple[Any, ...]) -> Any:
 
 
 def init_worker() -> None:
-    """Pin a worker process to one BLAS / OpenMP thread."""
+    """Pin a worker process to one BLAS / OpenMP thread; leave SIGINT to the calling process."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     for name in THREAD_VARIABLES:
         os.environ[name] = "1"
     from threadpoolctl import threadpool_limits

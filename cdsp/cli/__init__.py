@@ -7,9 +7,12 @@ Examples::
     cdsp rollout angle.json --start=-180,10 -o path.csv
     cdsp bench lasa --shapes Angle,Sine --out results/lasa
 
-Exit codes: 0 on success, 2 on a usage error or a cdsp error (bad demonstrations, a
-failed fit, an unreadable model file, ...), which is reported on stderr as one line,
-without a traceback; 130 when interrupted.
+Exit codes: 0 on success; 1 when ``cdsp play`` or ``cdsp demo`` ran but a run did not
+converge within the joint limits; 2 on a usage error or a cdsp error (bad demonstrations,
+a failed fit, an unreadable model file, an output path that cannot be written, ...), which
+is reported on stderr as one line, without a traceback; 130 when interrupted. Warnings
+(a cdsp-sd state leaving its certified region) are printed on stderr as one line each.
+Anything else is a bug in cdsp: it is shown with its traceback and exits 70.
 """
 
 
@@ -18,18 +21,24 @@ from __future__ import annotations
 import argparse
 import importlib
 import sys
+import traceback
+import warnings
 from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
 
 from cdsp.cli._common import (
+    EXIT_BUG,
     EXIT_ERROR,
     EXIT_INTERRUPTED,
     UsageError,
     _join_vector_values,
     _one_line,
     _version,
+    check_destination,
 )
 from cdsp.cli.fit import read_demonstration_file
-from cdsp.exceptions import CdspError
+from cdsp.exceptions import CdspError, RegionWarning
 
 __all__ = ["build_parser", "main", "read_demonstration_file"]
 
@@ -52,8 +61,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         argv: Arguments without the program name; defaults to ``sys.argv[1:]``.
 
     Returns:
-        The process exit code: 0 on success, 2 on a usage or cdsp error, 130 when
-        interrupted.
+        The process exit code: 0 on success, 1 when a ``play`` or ``demo`` run failed, 2 on
+        a usage or cdsp error, 130 when interrupted, 70 on an internal error (a bug).
     """
     parser = build_parser()
     arguments = _join_vector_values(list(sys.argv[1:] if argv is None else argv))
@@ -62,7 +71,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     except SystemExit as exc:  # argparse has printed usage and message (or --help)
         return exc.code if isinstance(exc.code, int) else EXIT_ERROR
     try:
-        return args.handler(args)
+        if args.command == "bench" and isinstance(getattr(args, "out", None), Path):
+            check_destination(args.out, "--out", folder=True)  # every suite writes into a folder: refuse it before the work
+        with warnings.catch_warnings():
+            warnings.simplefilter("always", RegionWarning)  # every run that leaves its region says so
+            warnings.showwarning = _one_line_warning(args.command)
+            return args.handler(args)
     except UsageError as exc:
         print(f"cdsp {args.command}: error: {exc}", file=sys.stderr)
         return EXIT_ERROR
@@ -70,13 +84,28 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"cdsp {args.command}: error: {_one_line(exc)}", file=sys.stderr)
         return EXIT_ERROR
     except OSError as exc:
-        where = f"{exc.filename}: " if exc.filename else ""
+        # a two-path call (os.replace of a temporary file) names the user's destination second
+        name = exc.filename2 or exc.filename
+        where = f"{name}: " if name else ""
         print(f"cdsp {args.command}: error: {where}{exc.strerror or exc}", file=sys.stderr)
         return EXIT_ERROR
     except KeyboardInterrupt:
         print(f"cdsp {args.command}: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
+    except Exception:  # not the toolkit's own error: a bug, shown as one
+        traceback.print_exc()
+        print(f"cdsp {args.command}: internal error (a bug in cdsp, not in your input): please report it "
+              "with the traceback above", file=sys.stderr)  # fmt: skip
+        return EXIT_BUG
 
+
+def _one_line_warning(command: str) -> Any:
+    """A ``warnings.showwarning`` that prints ``cdsp COMMAND: warning: ...`` on one line."""
+
+    def show(message: Warning | str, category: type[Warning], *_: Any, **__: Any) -> None:
+        print(f"cdsp {command}: warning: {_one_line(message)}", file=sys.stderr)
+
+    return show
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -4,14 +4,26 @@ from __future__ import annotations
 
 import argparse
 import sys
+import tempfile
 from collections.abc import Sequence
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 EXIT_OK = 0
+EXIT_FAILED = 1  # ``cdsp play`` / ``cdsp demo``: the input was fine, a run did not converge within the limits
 EXIT_ERROR = 2
+EXIT_BUG = 70  # an unexpected exception: a bug in cdsp, shown with its traceback (sysexits' EX_SOFTWARE)
 EXIT_INTERRUPTED = 130
+
+#: The exit codes of ``cdsp play`` and every ``cdsp demo``, as their --help states them.
+PLAYBACK_EXIT_CODES = (
+    "Exit codes: 0 every run (playback, push, goal change) converged within the joint limits "
+    "(and, for a cdsp-sd model, inside its certified region); 1 a run did not (the summary says "
+    "FAILED and why); 2 bad input (an unreadable or unplayable model or data file, a bad option, "
+    "an output path that cannot be written, a start pose the arm cannot reach)."
+)
 
 _METHODS = ("cdsp", "cdsp-sd", "seds", "gmr")
 
@@ -21,6 +33,56 @@ _VECTOR_OPTIONS = ("--start",)
 
 class UsageError(Exception):
     """A command-line value that is well-formed but does not fit (reported, exit 2)."""
+
+
+def check_destination(path: Path, option: str, *, folder: bool = False, example: str = "model.json") -> None:
+    """Refuse an output path that cannot be written, before any work is done.
+
+    A file destination (``folder=False``) must not be a folder, and its folder must exist and
+    accept new files (the file is written beside it, then moved over it). A folder destination
+    may be missing (it is created, with its parents), but must not be a file, and the nearest
+    existing folder above it must accept new entries. Messages name the user's path and the
+    option, never a temporary file.
+
+    Args:
+        path: The destination as the user gave it.
+        option: The option that gave it, e.g. ``"-o"`` or ``"--out"``.
+        folder: Whether the destination is a folder (else a file).
+        example: A file name the message suggests when a file destination is a folder.
+
+    Raises:
+        UsageError: The destination cannot be written; the message says why.
+    """
+    where = f"{option} {path}"
+    if folder:
+        if path.exists() and not path.is_dir():
+            raise UsageError(f"{where}: expected a folder, but this is a file; give a folder name")
+        existing = path
+        while not existing.exists() and existing != existing.parent:
+            existing = existing.parent
+        if not existing.is_dir():
+            raise UsageError(f"{where}: cannot create the folder, {existing} is a file")
+        _check_writable(existing, where)
+        return
+    if path.is_dir():
+        raise UsageError(f"{where}: this is a folder; give a file name, e.g. {path / example}")
+    parent = path.parent if str(path.parent) else Path(".")
+    if not parent.exists():
+        raise UsageError(f"{where}: the folder {parent} does not exist; create it first (mkdir -p {parent})")
+    if not parent.is_dir():
+        raise UsageError(f"{where}: {parent} is not a folder")
+    _check_writable(parent, where)
+
+
+def _check_writable(directory: Path, where: str) -> None:
+    # Try what the atomic writers do (a new file in the folder): permission bits alone do not
+    # say it (root ignores them, a read-only file system has none).
+    try:
+        with tempfile.TemporaryFile(dir=directory):
+            pass
+    except OSError as exc:
+        reason = exc.strerror or type(exc).__name__
+        raise UsageError(f"{where}: cannot write in the folder {directory} ({reason.lower()})") from None
 
 
 def _components(text: str) -> int | str | tuple[int, ...]:
@@ -148,6 +210,18 @@ def _fmt(value: Any, spec: str) -> str:
 
 def _vec(x: np.ndarray) -> str:
     return "(" + ", ".join(f"{value:.4g}" for value in np.asarray(x, dtype=float)) + ")"
+
+
+def _goal_spread_rows(info: dict[str, Any]) -> list[tuple[str, str]]:
+    """``cdsp fit`` / ``cdsp info``: how far the demonstrations' goals spread before any alignment."""
+    position = _first(info, "position_goal_spread", "goal_spread")
+    relative = _first(info, "position_goal_spread_relative", "goal_spread_relative")
+    angle = _first(info, "orientation_goal_spread_rad", "goal_spread_rad")
+    parts = [] if position is None else [f"position {position:.3g}" + ("" if relative is None else f" ({100 * relative:.3g} % of the motion's size)")]
+    parts += [] if angle is None else [f"orientation {angle:.3g} rad"]
+    if not parts:
+        return []
+    return [("goal spread", ", ".join(parts) + ("; aligned onto the mean goal" if info.get("aligned_goals") else ""))]
 
 
 def _timing_row(label: str, part: Any) -> tuple[str, str]:

@@ -1,9 +1,17 @@
-"""``cdsp bench SUITE``: the benchmarks. Suites other than LASA live beside their benchmark code."""
+"""``cdsp bench SUITE``: the benchmarks. Suites other than LASA live beside their benchmark code.
+
+Every suite keeps each finished task in ``DIR/tasks/`` as it finishes and continues a stopped
+run with ``--resume`` (:mod:`cdsp.bench.journal`). SIGINT (Ctrl-C) or SIGTERM stops a run
+at once, keeping what finished: exit code 130 or 143 (128 + the signal's number).
+"""
 
 from __future__ import annotations
 
 import argparse
+import functools
 import importlib
+import sys
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -55,9 +63,55 @@ def register(commands: Any) -> None:
     lasa.add_argument("--no-figures", action="store_true", help="write results.json only")
     lasa.add_argument("-q", "--quiet", action="store_true",
                       help="no progress bar or per-task lines")
+    add_resume_option(lasa)
     lasa.set_defaults(handler=_run_lasa)
     for name in SUITE_MODULES:
         importlib.import_module(name).register(suites)
+    for suite in suites.choices.values():
+        suite.set_defaults(handler=interruptible(suite.get_default("handler")))
+    bench.epilog = EPILOG
+
+
+#: What ``--help`` says about task files, --resume and interruption.
+EPILOG = (
+    "Each finished task is written to DIR/tasks/ as it finishes; --resume continues a stopped run "
+    "of the same configuration (and refuses another one), and a new run first moves an earlier "
+    "run's results to DIR/previous/. SIGINT (Ctrl-C) or SIGTERM stops a run within about a second, "
+    "keeping the finished tasks and writing DIR/results.json with \"complete\": false. Exit codes: "
+    "0 done, 2 bad input, 130 stopped by SIGINT, 143 stopped by SIGTERM."
+)
+
+
+def add_resume_option(parser: argparse.ArgumentParser) -> None:
+    """Add ``--resume`` to a suite's parser (every suite has it)."""
+    parser.add_argument("--resume", action="store_true",
+                        help="continue the stopped run in DIR: reuse its finished tasks (DIR/tasks/) if its "
+                        "configuration is this one, refuse otherwise")  # fmt: skip
+    parser.epilog = EPILOG
+
+
+def interruptible(handler: Callable[[argparse.Namespace], int]) -> Callable[[argparse.Namespace], int]:
+    """A suite's handler that reports a stop by SIGINT / SIGTERM and exits 128 + the signal's number."""
+    if getattr(handler, "interruptible", False):
+        return handler
+
+    @functools.wraps(handler)
+    def run(args: argparse.Namespace) -> int:
+        from cdsp.bench.runner import BenchmarkInterrupted
+
+        try:
+            return handler(args)
+        except BenchmarkInterrupted as exc:
+            kept = ""
+            if exc.done is not None:
+                kept = f": {exc.done} of {exc.total} task(s) finished"
+                if exc.folder is not None:
+                    kept += f", kept in {exc.folder}; run the same command with --resume to continue"
+            print(f"cdsp bench {args.suite}: {exc}{kept}", file=sys.stderr, flush=True)
+            return exc.exit_code
+
+    run.interruptible = True  # type: ignore[attr-defined]
+    return run
 
 
 def _run_lasa(args: argparse.Namespace) -> int:
@@ -77,6 +131,7 @@ def _run_lasa(args: argparse.Namespace) -> int:
         fit_options=options,
         figures=not args.no_figures,
         progress=not args.quiet,
+        resume=args.resume,
     )
     n_shapes = len(document["config"]["shapes"])
     print(

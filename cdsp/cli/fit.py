@@ -16,10 +16,12 @@ from cdsp.cli._common import (
     UsageError,
     _METHODS,
     _certificate,
+    check_destination,
     _components,
     _components_text,
     _first,
     _fmt,
+    _goal_spread_rows,
     _lmi_max_eig,
     _positive_float,
     _print_rows,
@@ -158,15 +160,15 @@ def _run_fit(args: argparse.Namespace) -> int:
         raise UsageError("give demonstration files or --lasa SHAPE, not both")
     if not args.lasa and not args.demo_files:
         raise UsageError("expected demonstration files or --lasa SHAPE, got neither")
+    check_destination(args.output, "-o")  # before reading and fitting: a refused path wastes no work
     if args.lasa:
         from cdsp.bench.lasa import resolve_shapes
         from cdsp.datasets.lasa import load_lasa
-        from cdsp.demonstration import check_common_goal
 
         if args.kind not in (None, "position"):
             raise UsageError(f"LASA motions are 2-D positions: --kind {args.kind} does not apply")
         shape = resolve_shapes([args.lasa])[0]
-        demos = check_common_goal(load_lasa(shape), align=args.align_goals)
+        demos = load_lasa(shape)  # goals checked (and aligned on request) by the fit
         kind, source = "position", f"LASA {shape}"
     else:
         demos, report = _read(args)
@@ -177,6 +179,12 @@ def _run_fit(args: argparse.Namespace) -> int:
         options["n_components"] = args.components
     if args.gamma is not None:
         options["gamma"] = args.gamma
+    if args.align_goals:  # the fit aligns (the rule the reader checked) and records the spread in the model
+        options["align_goals"] = True
+        if args.max_goal_spread is not None and kind != "orientation":
+            options["max_goal_spread"] = args.max_goal_spread
+        if args.max_goal_angle is not None and kind != "position":
+            options["max_goal_angle"] = args.max_goal_angle
     if args.no_timing:
         if kind == "position":
             raise UsageError("--no-timing applies to orientation and pose models: cdsp fit learns no time law for positions alone")
@@ -219,7 +227,7 @@ def _read(args: argparse.Namespace) -> tuple[list[Any], Any]:
     )
     return read_recordings(
         args.demo_files, kind=args.kind, preprocessing=preprocessing,
-        align_goals=args.align_goals, max_goal_spread=args.max_goal_spread,
+        align_goals=args.align_goals, max_goal_spread=args.max_goal_spread, move_goals=False,
         max_goal_angle=args.max_goal_angle, columns=args.columns,
         quaternion_order=args.quaternion_order, time_unit=args.time_unit, clock=clock,
         topic=args.topic, bag_clock=args.bag_clock,
@@ -227,7 +235,8 @@ def _read(args: argparse.Namespace) -> tuple[list[Any], Any]:
 
 
 def _fit(kind: str, demos: list[Any], verbose: bool, options: dict[str, Any]) -> Any:
-    # Goals were checked (and aligned) by the readers: the fits see one common goal.
+    # Goals were checked by the readers; the fits align them (options["align_goals"]) and record the spread.
+    options = {**options, "progress": _progress}  # one stderr line per stage: a long fit shows progress
     if kind == "position":
         from cdsp.learn import fit
 
@@ -283,8 +292,7 @@ def _summary(kind: str, primitive: Any, demos: list[Any], output: Path, fit_s: f
         timed = {"orientation": primitive} if kind == "orientation" else {"position": primitive.position,
                                                                           "orientation": primitive.orientation}
         rows += [_timing_row(f"{name} timing", part) for name, part in timed.items()]
-    if info.get("orientation_goal_spread_rad") is not None:
-        rows.append(("goal spread", f"{info['orientation_goal_spread_rad']:.3g} rad (orientation)"))
+    rows += _goal_spread_rows(info)
     for prefix, part in parts.items():
         if hasattr(part, "certified_region"):  # cdsp-sd: a pointwise certificate on a region, not LMIs
             rows += _region_rows(prefix, part)

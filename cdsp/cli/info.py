@@ -9,7 +9,7 @@ from typing import Any
 
 import numpy as np
 
-from cdsp.cli._common import EXIT_OK, _certificate, _first, _fmt, _lmi_max_eig, _print_rows, _region_rows, _timing_row, _vec
+from cdsp.cli._common import EXIT_OK, _first, _fmt, _goal_spread_rows, _lmi_max_eig, _print_rows, _region_rows, _timing_row, _vec
 
 
 def register(commands: Any) -> None:
@@ -52,16 +52,16 @@ def _run_info(args: argparse.Namespace) -> int:
         ("kind", kind),
     ]
     if kind == "position":
-        rows += _position_rows("", primitive, "data units")
+        rows += _position_rows("", primitive, "data units") + _goal_spread_rows(primitive.info)
         if primitive.time_law is not None:
             rows.append(_timing_row("timing", primitive))
     elif kind == "position-sd":
-        rows += _position_rows("", primitive, "data units")
+        rows += _position_rows("", primitive, "data units") + _goal_spread_rows(primitive.info)
         rows.append(("metric M(x)", f"{len(primitive.metrics)} SPD matrices mixed by smooth weights"))
         rows += _region_rows("", primitive)
     elif kind == "orientation":
         rows.append(("goal quaternion", f"{_vec(primitive.goal)} (w, x, y, z)"))
-        rows += _orientation_extra(primitive.info) + [_timing_row("orientation timing", primitive)]
+        rows += _goal_spread_rows(primitive.info) + [_timing_row("orientation timing", primitive)]
         rows += _position_rows("", primitive.field, "rad")
     elif kind == "pose":
         rows += [
@@ -70,11 +70,10 @@ def _run_info(args: argparse.Namespace) -> int:
         ]
         rows += _training_rows("", primitive.info)
         rows += _position_rows("position ", primitive.position, "data units", training=False)
-        rows += _orientation_extra(primitive.orientation.info)
+        rows += _goal_spread_rows(primitive.info)
         rows += [_timing_row("orientation timing", primitive.orientation), _timing_row("position timing", primitive.position)]
         rows += _position_rows("orientation ", primitive.orientation.field, "rad", training=False)
-        rows.append(("certificate", _certificate(_lmi_max_eig(primitive), primitive.method)
-                     + " (the worse of the two parts)"))
+        rows.append(("certificate", _certificate_text(primitive) + " (the worse of the two parts)"))
     else:
         rows.append(("model", repr(primitive)))
     _print_rows(rows)
@@ -97,7 +96,7 @@ def _position_rows(prefix: str, primitive: Any, unit: str, *, training: bool = T
     if metric is not None:
         eig = np.linalg.eigvalsh(np.asarray(metric))
         rows.append((f"{prefix}metric M", f"eigenvalues {_vec(eig)}, cond {eig[-1] / eig[0]:.4g}"))
-    rows.append((f"{prefix}lmi_max_eig", _certificate(_lmi_max_eig(primitive), primitive.method)))
+    rows.append((f"{prefix}lmi_max_eig", _certificate_text(primitive)))
     status = _first(info, "solver_status", "status")
     iterations = info.get("iterations")
     rows.append((f"{prefix}solver", (status or "-") + ("" if iterations is None else f", {iterations} iterations")
@@ -111,6 +110,17 @@ def _position_rows(prefix: str, primitive: Any, unit: str, *, training: bool = T
         rows += _training_rows(prefix, info, primitive)
     rows.append((f"{prefix}scales", f"L {primitive.length_scale:.4g} ({unit}), T {primitive.time_scale:.4g} s"))
     return rows
+
+
+def _certificate_text(primitive: Any) -> str:
+    """The certificate's verdict: "holds" only when the whole check of cdsp.certificate passed on load."""
+    eig = _lmi_max_eig(primitive)
+    value = "n/a" if eig is None else f"{eig:.3e}"
+    if getattr(primitive, "certified", False) is True and eig is not None and eig < 0:
+        return f"{value} (< 0: contraction certificate holds; every condition re-checked on load, docs/certificate.md)"
+    if primitive.method == "gmr":
+        return f"{value} ({primitive.method} carries no contraction certificate)"
+    return f"{value} (NOT certified)"
 
 
 def _training_rows(prefix: str, info: dict[str, Any], primitive: Any = None) -> list[tuple[str, Any]]:
@@ -127,7 +137,3 @@ def _training_rows(prefix: str, info: dict[str, Any], primitive: Any = None) -> 
         text += ", goals aligned"
     return [(f"{prefix}training data", text)]
 
-
-def _orientation_extra(info: dict[str, Any]) -> list[tuple[str, Any]]:
-    spread = _first(info, "goal_spread_rad", "orientation_goal_spread_rad")
-    return [] if spread is None else [("orientation goal spread", f"{spread:.3g} rad (final orientations as fitted)")]

@@ -12,7 +12,16 @@ from typing import Any
 
 import numpy as np
 
-from cdsp.cli._common import EXIT_OK, UsageError, _positive_float, _progress, _vec
+from cdsp.cli._common import (
+    EXIT_FAILED,
+    EXIT_OK,
+    PLAYBACK_EXIT_CODES,
+    UsageError,
+    _positive_float,
+    _progress,
+    _vec,
+    check_destination,
+)
 
 _ROBOTS = ("baxter",)
 
@@ -25,8 +34,9 @@ def register(commands: Any) -> None:
         description="Play a saved model in closed loop on a simulated Baxter arm three times "
         "(plain, pushed, with a goal change at --event-time) and write a standalone meshcat "
         "HTML animation. Pose models play as learned; a 3-D position model (in metres) holds "
-        "the start orientation.",
-        epilog="Negative vector values work with '=': --start=-0.1,0.5,0.3.",
+        "the start orientation. A cdsp-sd model is certified on a region only: a start or a push "
+        "that takes the gripper out of it prints a warning, and that run counts as failed.",
+        epilog=f"{PLAYBACK_EXIT_CODES} Negative vector values work with '=': --start=-0.1,0.5,0.3.",
     )
     play.add_argument("model", type=Path, help="model file written by 'cdsp fit' (metres)")
     play.add_argument("--robot", choices=_ROBOTS, default="baxter", help="robot (default baxter)")
@@ -71,6 +81,8 @@ def _numbers(text: str, size: int) -> np.ndarray:
 def _run_play(args: argparse.Namespace) -> int:
     from cdsp.io import load
 
+    if args.html is not None:
+        check_destination(args.html, "--html", example="play.html")
     primitive = load(args.model)
     try:
         from robots.baxter import BaxterArm
@@ -107,4 +119,4 @@ def _run_play(args: argparse.Namespace) -> int:
         new_goal_position=goal_p + args.goal_shift, html=args.html, duration=args.duration,
     )
     print(summary(result))
-    return EXIT_OK
+    return EXIT_OK if result.ok else EXIT_FAILED

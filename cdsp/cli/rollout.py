@@ -18,6 +18,7 @@ from cdsp.cli._common import (
     _training_dt,
     _vec,
     _vector,
+    check_destination,
 )
 
 _DEFAULT_DT = 0.01  # [s] rollout step when neither --dt nor the model says otherwise
@@ -28,7 +29,10 @@ def register(commands: Any) -> None:
     rollout = commands.add_parser(
         "rollout",
         help="run a saved primitive from a start position",
-        description="Integrate a saved primitive with explicit Euler from a start position.",
+        description="Integrate a saved primitive with explicit Euler from a start position. A --dt "
+        "beyond the field's explicit-Euler step limit is split into equal sub-steps (the CSV keeps "
+        "--dt); one more than 10000 times the limit is refused. A certified model whose rollout "
+        "diverges is an error (exit 2), never a trajectory.",
         epilog="A negative first coordinate works either way: --start -3,4 or --start=-3,4.",
     )
     rollout.add_argument("model", type=Path, help="model file written by 'cdsp fit'")
@@ -55,6 +59,8 @@ def _run_rollout(args: argparse.Namespace) -> int:
     from cdsp.io import load
     from cdsp.metrics import final_distance
 
+    if args.output is not None:
+        check_destination(args.output, "-o", example="path.csv")
     primitive = load(args.model)
     if not hasattr(primitive, "dim"):
         kind = type(primitive).__name__
@@ -73,6 +79,12 @@ def _run_rollout(args: argparse.Namespace) -> int:
     if dt is None:
         dt, dt_source = _DEFAULT_DT, " (default)"
     dt = float(dt)
+    from cdsp.exceptions import ParameterError
+
+    try:
+        n_sub = primitive.substeps(dt)
+    except ParameterError as exc:
+        raise UsageError(f"--dt {dt:g}{dt_source}: {exc}") from None
     extra: dict[str, Any] = {}
     if args.tol is not None:
         extra["tol"] = args.tol
@@ -90,7 +102,9 @@ def _run_rollout(args: argparse.Namespace) -> int:
     if args.output is not None:
         _write_csv_atomic(args.output, t, x)
     rows = [
-        ("steps", f"{x.shape[0] - 1} of dt {dt:g} s{dt_source}"),
+        ("steps", f"{x.shape[0] - 1} of dt {dt:g} s{dt_source}"
+                  + ("" if n_sub == 1 else f", each {n_sub} Euler sub-steps (the field's step limit is "
+                                           f"{primitive.euler_dt_limit:.3g} s)")),
         ("duration", f"{t[-1] - t[0]:.4g} s"),
         ("start", _vec(x[0])),
         ("end", _vec(x[-1])),

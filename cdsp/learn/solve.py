@@ -12,17 +12,25 @@ import numpy as np
 from cdsp.exceptions import SolverError
 from cdsp.learn.problem import BuiltProblem
 
-#: IPOPT statuses after which the point it returns is a usable local solution.
-_ACCEPTED_STATUSES = frozenset(
-    {
-        "Solve_Succeeded",
-        "Solved_To_Acceptable_Level",
-        "Maximum_Iterations_Exceeded",
-        "Maximum_WallTime_Exceeded",
-        "Search_Direction_Becomes_Too_Small",
-        "Feasible_Point_Found",
-    }
-)
+#: IPOPT statuses after which the point it returns is a local solution: a fit's final solve
+#: must end with one of these (:attr:`SolveResult.converged`).
+CONVERGED_STATUSES = frozenset({"Solve_Succeeded", "Solved_To_Acceptable_Level"})
+
+#: IPOPT statuses after which the point it returns is usable as a warm start, though not a
+#: solution (an intermediate solve capped in iterations on purpose).
+_USABLE_STATUSES = CONVERGED_STATUSES | {
+    "Maximum_Iterations_Exceeded",
+    "Search_Direction_Becomes_Too_Small",
+    "Feasible_Point_Found",
+}
+
+#: IPOPT's status when the wall-clock safety stop ends a solve.
+WALL_TIME_STATUS = "Maximum_WallTime_Exceeded"
+
+#: Wall-clock safety stop of one solve [s]. Solves are limited by iterations, so results do not
+#: depend on the machine's speed or load; this only ends a solve that would run for far longer
+#: than any fit needs, and the solve is then an error (never a silently different result).
+SAFETY_SECONDS = 600.0
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -36,7 +44,8 @@ class SolveResult:
         status: IPOPT's return status.
         iterations: IPOPT iterations.
         seconds: wall time of the solve.
-        success: whether the status is one after which ``x`` is a usable point.
+        success: whether the status is one after which ``x`` is a usable point (a solution,
+            or the last iterate of a solve that reached its iteration cap).
     """
 
     x: np.ndarray
@@ -46,6 +55,11 @@ class SolveResult:
     iterations: int
     seconds: float
     success: bool
+
+    @property
+    def converged(self) -> bool:
+        """Whether IPOPT solved the problem (to its tolerance or its acceptable level)."""
+        return self.status in CONVERGED_STATUSES
 
 
 @functools.lru_cache(maxsize=32)
@@ -74,13 +88,16 @@ def solve_problem(
     ubx: np.ndarray | None = None,
     max_iter: int = 300,
     tol: float = 1e-8,
-    max_seconds: float = 60.0,
+    max_seconds: float = SAFETY_SECONDS,
 ) -> SolveResult:
     """Run IPOPT on ``problem`` from ``x0`` (constraints ``g = 0``, or within the problem's ``lbg``/``ubg``).
 
+    The solve is limited by ``max_iter``; ``max_seconds`` is a safety stop only.
+
     Raises:
         SolverError: IPOPT stopped on an error (NaN in the evaluation, restoration failure,
-            ...), keeping its status and iteration count.
+            ...), keeping its status and iteration count; or the solve hit the ``max_seconds``
+            safety stop (status :data:`WALL_TIME_STATUS`).
     """
     solver = _solver(problem, int(max_iter), float(tol), float(max_seconds))
     n = problem.variables.size
@@ -105,7 +122,15 @@ def solve_problem(
     else:
         violation = float(max(np.max(problem.lbg - g, initial=0.0), np.max(g - problem.ubg, initial=0.0)))
     finite = bool(np.all(np.isfinite(x)) and np.isfinite(objective))
-    success = status in _ACCEPTED_STATUSES and finite
+    if status == WALL_TIME_STATUS:
+        raise SolverError(
+            f"IPOPT stopped the {problem.name} problem at its safety time limit of {max_seconds:g} s after "
+            f"{iterations} iterations: the machine is far slower or busier than this fit needs; the fit is "
+            "refused rather than returning a different, time-limited result",
+            status=status,
+            iterations=iterations,
+        )
+    success = status in _USABLE_STATUSES and finite
     if not finite:
         raise SolverError(
             f"IPOPT returned non-finite values on the {problem.name} problem (status {status})",

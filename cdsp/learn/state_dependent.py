@@ -56,7 +56,7 @@ A finite sample certifies only approximately, hence three steps after each fit:
 
 1. cutting planes: after each solve the condition is evaluated on a pool of further Sobol
    states; the worst of them replace the spare slots and the problem is solved again
-   (``rounds`` times at most, within ``max_seconds``);
+   (``rounds`` times at most);
 2. verification of the exact condition on a regular grid of cell centres over the box
    (``check_per_axis``^d states), which the solver never saw: a candidate whose largest
    eigenvalue there is not negative is refused;
@@ -94,6 +94,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import numbers
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -103,7 +104,7 @@ from cdsp.contraction import pointwise_max_eigenvalues, responsibilities_and_gra
 from cdsp.exceptions import CertificateError, ParameterError, SolverError
 from cdsp.gmm import GaussianMixture
 from cdsp.learn import problem as problems
-from cdsp.learn.solve import solve_problem
+from cdsp.learn.solve import SAFETY_SECONDS, WALL_TIME_STATUS, solve_problem
 from cdsp.region import DEFAULT_REGION_MARGIN, Box
 
 #: The certified sublevel is the minimum of V on the box's faces times this (sampling safety).
@@ -125,9 +126,10 @@ class StateDependentOptions:
             160 in 2-D, 36 in 3-D).
         margin: the condition is enforced as ``<= -margin I`` at training states.
         smoothing: weight of ``sum_j |M_j - mean M|_F^2`` in the objective.
-        max_iter: IPOPT iterations per solve.
-        max_seconds: wall-time budget of IPOPT per candidate, split evenly between its
-            rounds (IPOPT's sparse KKT solves cost ~0.3 ms per constraint row here).
+        max_iter: IPOPT iterations per solve: the budget of a solve (never its wall time, so
+            that a slower or busier machine gets the same model).
+        max_seconds: wall-clock safety stop of one IPOPT solve [s]: a solve still running
+            then is an error (SolverError), never a shorter solve's result.
         n_bases: constant-metric candidates (best reproduction first) the stage starts from
             (0: only the constant-metric candidates, each verified as a state-dependent model).
         region_margin: the default region is the demonstrations' bounding box (goal
@@ -151,10 +153,10 @@ class StateDependentOptions:
             constant-metric candidate (0: no convex steps).
         field_margin: the condition is enforced as ``<= -field_margin I`` in the field step (a
             cushion so that it holds between the sample states too).
-        convex_seconds: wall-time cap of the convex scheme per fit (a safety net: below it the
-            scheme is deterministic, bounded by ``max_solves``).
-        max_solves: convex solves of the sequential scheme per fit (~0.1-0.2 s each with
-            its checks on LASA).
+        convex_seconds: wall-clock safety stop of the convex scheme per fit [s]: reaching it is
+            an error (SolverError); the scheme's budget is ``max_solves``.
+        max_solves: convex solves of the sequential scheme per fit (~0.1-0.2 s each, 1.4-3 s
+            with their checks on LASA): its budget, so the result does not depend on the machine.
         step_weight: initial weight of the sequential scheme's step penalty (raised x4 when
             a step fails the exact condition, lowered /2 when it passes).
         background_prior: the convex schemes add one broad mixture component (this prior, the
@@ -179,7 +181,7 @@ class StateDependentOptions:
     margin: float = 1e-3
     smoothing: float = 1e-3
     max_iter: int = 60
-    max_seconds: float = 1.5
+    max_seconds: float = SAFETY_SECONDS
     n_bases: int = 0
     region_margin: float = DEFAULT_REGION_MARGIN
     metric_bandwidth: float = 0.25
@@ -193,7 +195,7 @@ class StateDependentOptions:
     blends: tuple[float, ...] = ()
     alternations: int = 30
     field_margin: float = 0.01
-    convex_seconds: float = 3.0
+    convex_seconds: float = SAFETY_SECONDS
     max_solves: int = 10
     background_prior: float = 1e-2
     background_scale: float = 0.5
@@ -217,7 +219,11 @@ class StateDependentOptions:
         raise ParameterError(f"expected state-dependent options as a dict or StateDependentOptions, got {value!r}")
 
     def resolved(self, dim: int) -> StateDependentOptions:
-        """Defaults that depend on the dimension filled in, and every value checked."""
+        """Defaults that depend on the dimension filled in, and every value checked.
+
+        Raises:
+            ParameterError: naming the option and the values it accepts.
+        """
         out = dataclasses.replace(
             self,
             region_points=self.region_points if self.region_points is not None else (96 if dim == 2 else 192),
@@ -225,25 +231,32 @@ class StateDependentOptions:
         )
         for name in ("demo_points", "region_points", "pool_points", "rounds", "check_per_axis", "max_iter",
                      "group_size", "max_solves"):  # fmt: skip
-            value = getattr(out, name)
-            if int(value) != value or value < 1:
-                raise ParameterError(f"state-dependent option {name} must be a positive integer, got {value!r}")
+            _check_option(name, getattr(out, name), "a positive integer", integer=True, ok=lambda x: x >= 1)
         for name in ("spare_points", "n_bases", "correction_copies", "alternations"):
-            value = getattr(out, name)
-            if int(value) != value or value < 0:
-                raise ParameterError(f"state-dependent option {name} must be an integer >= 0, got {value!r}")
-        if not (np.isfinite(out.metric_bandwidth) and out.metric_bandwidth > 0):
-            raise ParameterError(f"state-dependent option metric_bandwidth must be positive, got {out.metric_bandwidth!r}")
-        if not out.background_rate > 0.5:
-            raise ParameterError(f"state-dependent option background_rate must exceed 0.5, got {out.background_rate!r}")
-        if not all(np.isfinite(t) and 0 < t < 1 for t in out.blends):
-            raise ParameterError(f"state-dependent option blends must lie strictly between 0 and 1, got {out.blends!r}")
-        for name in ("margin", "smoothing", "region_margin", "max_seconds", "sharpness", "active_threshold",
-                     "correction_gain", "correction_spread", "min_metric_eigenvalue", "field_ridge", "field_margin", "convex_seconds", "step_weight", "background_prior", "background_scale", "background_rate"):  # fmt: skip
-            value = getattr(out, name)
-            if not (np.isfinite(value) and value >= 0):
-                raise ParameterError(f"state-dependent option {name} must be a non-negative number, got {value!r}")
-        return out
+            _check_option(name, getattr(out, name), "an integer >= 0", integer=True, ok=lambda x: x >= 0)
+        for name in ("metric_bandwidth", "max_seconds", "convex_seconds", "sharpness"):
+            _check_option(name, getattr(out, name), "a finite number > 0", ok=lambda x: x > 0)
+        _check_option("background_rate", out.background_rate, "a finite number > 0.5", ok=lambda x: x > 0.5)
+        for name in ("margin", "smoothing", "region_margin", "active_threshold", "correction_gain",
+                     "correction_spread", "min_metric_eigenvalue", "field_ridge", "field_margin", "step_weight",
+                     "background_prior", "background_scale"):  # fmt: skip
+            _check_option(name, getattr(out, name), "a finite number >= 0", ok=lambda x: x >= 0)
+        if not isinstance(out.per_component, (bool, np.bool_)):
+            raise ParameterError(f"state-dependent option per_component must be True or False, got {out.per_component!r}")
+        accepted = "a sequence of numbers strictly between 0 and 1"
+        if isinstance(out.blends, (str, bytes)) or not isinstance(out.blends, (Sequence, np.ndarray)):
+            raise ParameterError(f"state-dependent option blends must be {accepted}, got {out.blends!r}")
+        for t in out.blends:
+            _check_option("blends", t, accepted, ok=lambda x: 0 < x < 1, shown=out.blends)
+        return dataclasses.replace(out, blends=tuple(float(t) for t in out.blends))
+
+
+def _check_option(name: str, value: Any, accepted: str, *, integer: bool = False, ok=lambda x: True, shown=None):
+    """ParameterError naming the state-dependent option unless ``value`` is a real (or integer) number passing ``ok``."""
+    kind = (int, np.integer) if integer else numbers.Real
+    valid = isinstance(value, kind) and not isinstance(value, (bool, np.bool_)) and bool(np.isfinite(value))
+    if not (valid and ok(value)):
+        raise ParameterError(f"state-dependent option {name} must be {accepted}, got {value if shown is None else shown!r}")
 
 
 @dataclasses.dataclass
@@ -362,9 +375,6 @@ def solve_candidate(base, z, v, box: Box, gamma: float, ridge: float, options: S
     x0 = built.variables.pack({"a": a, "metric_factors": problems.factors_from_metrics(metrics)})
     record: dict[str, Any] = {"problem": "state-dependent", "base": base.label, "n_components": k,
                               "n_points": int(len(fixed) + len(spare)), "rounds": [], "seconds": 0.0, "iterations": 0}
-    # One wall-time cap per solve, the same every round: solvers (and their exact Hessians, 1-3 s
-    # to build) are cached per problem and options, so a changing cap would rebuild them.
-    per_solve = options.max_seconds / options.rounds
     zc, vc = corrective_samples(z, v, options, seed)
     for _ in range(options.rounds):
         states = np.vstack([fixed, spare])
@@ -372,7 +382,7 @@ def solve_candidate(base, z, v, box: Box, gamma: float, ridge: float, options: S
         # The start (certified) exceeds the aggregated bounds by their conservativeness: allow that much.
         excess = np.asarray(_constraints(built)(x0, params)).ravel()[:-1]
         params = _parameters(built, mixture, weights, states, zc, vc, gamma, options, ridge, np.maximum(excess, 0.0))
-        result = solve_problem(built, x0, params, max_iter=options.max_iter, tol=1e-6, max_seconds=per_solve)
+        result = solve_problem(built, x0, params, max_iter=options.max_iter, tol=1e-6, max_seconds=options.max_seconds)
         record["seconds"] += result.seconds
         record["iterations"] += result.iterations
         record["status"] = result.status
@@ -421,6 +431,8 @@ def state_dependent_candidates(
         try:
             a, weights, metrics, record = solve_candidate(base, z, v, box, gamma, ridge, options, seed)
         except SolverError as exc:
+            if exc.status == WALL_TIME_STATUS:  # a safety stop ends the fit: skipping would change the result
+                raise
             stages.append({"problem": "state-dependent", "base": base.label, "status": exc.status,
                            "iterations": exc.iterations, "seconds": 0.0})  # fmt: skip
             log(f"state-dependent from {base.label}: {exc.status}, skipped")
@@ -488,11 +500,13 @@ def sequential_candidates(base, z, v, box: Box, gamma: float, options: StateDepe
     meets it (``<= -margin / 2`` on the pool) is accepted and the penalty halved; otherwise it
     is rejected and the penalty raised x4 (a trust region). Violating pool states join the
     sample. Every accepted pair is verified on the dense grid, which no step saw; all that
-    pass are returned (at most ``alternations`` accepted steps and ``max_solves`` solves, within
-    ``convex_seconds``).
+    pass are returned (at most ``alternations`` accepted steps and ``max_solves`` solves).
 
     Returns:
         (candidates that passed the dense check, stage record).
+
+    Raises:
+        SolverError: the scheme ran past its ``convex_seconds`` safety stop.
     """
     from cdsp.learn.metric_sdp import ConditionEvaluator, joint_step, least_squares_terms
 
@@ -512,8 +526,15 @@ def sequential_candidates(base, z, v, box: Box, gamma: float, options: StateDepe
     pool_condition = ConditionEvaluator(pool, mixture, weights)
     gram, cross = least_squares
     objective = lambda a_: float(a_.ravel() @ gram @ a_.ravel() - 2 * cross @ a_.ravel())  # noqa: E731 (+ const)
-    while (accepted < options.alternations and record["iterations"] < options.max_solves
-           and _now() - started < options.convex_seconds):
+    while accepted < options.alternations and record["iterations"] < options.max_solves:
+        if _now() - started > options.convex_seconds:
+            raise SolverError(
+                f"the cdsp-sd convex scheme stopped at its safety time limit of {options.convex_seconds:g} s after "
+                f"{record['iterations']} of at most {options.max_solves} solves: the machine is far slower or busier "
+                "than this fit needs; the fit is refused rather than returning a different, time-limited result "
+                "(sd_options convex_seconds= raises the limit)",
+                status=WALL_TIME_STATUS, iterations=record["iterations"],
+            )  # fmt: skip
         a_new, m_new, status, seconds = joint_step(least_squares, sample, mixture, weights, a, metrics, gamma,
                                                    margin=options.field_margin, step_weight=weight,
                                                    min_eigenvalue=options.min_metric_eigenvalue,

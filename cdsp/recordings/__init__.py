@@ -130,6 +130,7 @@ def read_recordings(
     align_goals: bool = False,
     max_goal_spread: float | None = None,
     max_goal_angle: float | None = None,
+    move_goals: bool = True,
     **reader_options: object,
 ) -> tuple[list[Demonstration | PoseDemonstration], ReadReport]:
     """Read, clean and goal-check the demonstrations of several files.
@@ -142,6 +143,10 @@ def read_recordings(
         align_goals: move the demonstrations onto their mean goal (within the thresholds).
         max_goal_spread: threshold of the alignment [data units, after unit conversion].
         max_goal_angle: threshold of the alignment [rad].
+        move_goals: with ``align_goals``, return the demonstrations moved onto the mean goal
+            (default); False only checks the spread against the thresholds and reports it,
+            leaving the alignment to a fit given ``align_goals=True``, which then records
+            the spread in the model (as ``cdsp fit --align-goals`` does).
         **reader_options: passed to :func:`load_recordings` (columns, clock, topic, ...).
 
     Returns:
@@ -164,7 +169,7 @@ def read_recordings(
         report.recordings.append(entry)
     demos, lines = check_goals(
         demos, kind, align=align_goals, max_spread=max_goal_spread, max_angle=max_goal_angle,
-        paths=[r.path for r in recordings],
+        paths=[r.path for r in recordings], move=move_goals,
     )
     report.goals.extend(lines)
     return demos, report

@@ -6,14 +6,17 @@ matched case-insensitively after dropping a unit in brackets (``"t [s]"``) and t
 ``. / - space`` as ``_``, so ``field.pose.orientation.w`` (``rostopic echo -p``) reads as a
 quaternion's w. Quaternions named by component (``qw``, ``orientation_x``, ...) carry their
 order in the names; numbered ones (``q0..q3``, ``q1..q4``) need ``quaternion_order``.
-Columns named ``_`` (or unknown names) are ignored, and listed in :meth:`ColumnLayout.describe`.
+Columns named ``_`` (or without a name) are skipped, and listed in :meth:`ColumnLayout.describe`.
+A column with another name that no role matches is *unused*: the readers refuse it when it
+holds numbers (declared data that would silently not be learned, e.g. ``x4..x7`` of a 7-D
+table), see :func:`check_unused`, and only skip it when it holds text (e.g. a ``frame_id``).
 """
 
 from __future__ import annotations
 
 import dataclasses
 import re
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 #: Accepted quaternion orders: cdsp's scalar-first and ROS / scipy's scalar-last.
 QUATERNION_ORDERS = ("wxyz", "xyzw")
@@ -45,6 +48,8 @@ class ColumnLayout:
             ``"named"`` when the names say which column is which component.
         time_unit: unit of the time column, a key of :data:`TIME_UNITS`.
         ignored: names of the columns that are not used.
+        unused: indices of the ignored columns that have a name other than ``_`` (see
+            :func:`check_unused`).
     """
 
     n_columns: int
@@ -55,6 +60,7 @@ class ColumnLayout:
     quaternion_order: str | None
     time_unit: str
     ignored: tuple[str, ...] = ()
+    unused: tuple[int, ...] = ()
 
     def describe(self) -> str:
         """One line for reports, e.g. ``columns t,px,py,pz,qw,qx,qy,qz (time in s)``."""
@@ -103,6 +109,7 @@ def layout_from_names(
     roles: dict[str, int] = {}
     numbered: dict[int, int] = {}
     ignored: list[str] = []
+    unused: list[int] = []
     header_unit: str | None = None
     for index, raw in enumerate(names):
         unit_match = _UNIT.search(raw)
@@ -110,6 +117,8 @@ def layout_from_names(
         role = _role(raw[: unit_match.start()] if unit_match else raw)
         if role is None:
             ignored.append(raw.strip() or f"<column {index + 1}>")
+            if raw.strip() not in ("", "_"):
+                unused.append(index)
             continue
         if role.startswith("q#"):
             numbered[int(role[2:])] = index
@@ -171,6 +180,34 @@ def layout_from_names(
         quaternion_order=order,
         time_unit=time_unit,
         ignored=tuple(ignored),
+        unused=tuple(unused),
+    )
+
+
+def check_unused(layout: ColumnLayout, holds_numbers: Callable[[int], bool]) -> None:
+    """Refuse named columns that hold numbers but have no role: data that would not be learned.
+
+    A table ``t,x1,...,x7`` has 7 coordinates, of which a layout can read 3; dropping the other
+    4 silently would learn another motion than the one recorded. Learning from a subset is
+    asked for explicitly, by naming the skipped columns ``_`` in a declared column list.
+
+    Args:
+        layout: the table's layout.
+        holds_numbers: whether the column of this index holds numbers (every cell a number).
+
+    Raises:
+        LayoutError: naming the unused columns and the column list that skips them.
+    """
+    numeric = [i for i in layout.unused if holds_numbers(i)]
+    if not numeric:
+        return
+    names = ",".join(layout.names[i] for i in numeric)
+    subset = ",".join("_" if i in numeric else name for i, name in enumerate(layout.names))
+    raise LayoutError(
+        f"column(s) {names} hold numbers but are not read (only time, 2 or 3 position "
+        f"coordinates and a quaternion are): the model would not learn them. To learn from "
+        f"a subset, declare the columns with '_' for those to skip: columns={subset!r} "
+        f"(cdsp fit --columns {subset})"
     )
 
 

@@ -2,7 +2,9 @@
 
 The file is comma-separated text, one sample per line. Lines starting with ``#`` and blank
 lines are skipped. The first line is a header when any of its cells is not a number. Cells
-of ignored columns may hold anything (e.g. a ``frame_id``); the used ones must be numbers.
+of skipped columns (named ``_``, or text such as a ``frame_id``) may hold anything; the used
+ones must be numbers. A named column of numbers that no role reads is refused (see
+:func:`~cdsp.recordings.columns.check_unused`).
 An empty time cell is a missing timestamp (preprocessing drops the sample and resamples); an
 empty or NaN position or quaternion cell is an error naming the line and the column.
 
@@ -21,7 +23,10 @@ import numpy as np
 
 from cdsp.exceptions import RecordingError
 from cdsp.recordings.clock import UniformClock
-from cdsp.recordings.columns import TIME_UNITS, ColumnLayout, LayoutError, default_layout, layout_from_names, parse_layout
+from cdsp.recordings.columns import (
+    TIME_UNITS, ColumnLayout, LayoutError, check_unused, default_layout, layout_from_names, parse_layout,
+)
+from cdsp.recordings.file_checks import require_regular_file
 from cdsp.recordings.recording import Recording
 
 
@@ -57,6 +62,7 @@ def read_csv(
     def fail(problem: str) -> RecordingError:
         return RecordingError(f"{label}: {problem}", path=path)
 
+    require_regular_file(path, label)  # a FIFO named x.csv would block the read forever
     try:
         raw = path.read_bytes()
     except OSError as exc:
@@ -104,6 +110,10 @@ def read_csv(
             raise fail(f"line {line_no}: expected {layout.n_columns} values ({','.join(layout.names)}), got {len(cells)}{hint}")
         for c, index in enumerate(used):
             table[r, c] = _value(cells[index], index == layout.time, line_no, layout.names[index], fail)
+    try:
+        check_unused(layout, lambda index: _holds_numbers(rows, index))
+    except LayoutError as exc:
+        raise fail(str(exc)) from None
     offset = 0
     if layout.time is not None:
         t = table[:, 0] * TIME_UNITS[layout.time_unit]
@@ -137,6 +147,12 @@ def _layout(header, rows, columns, quaternion_order, time_unit) -> ColumnLayout:
             "default to t,x1,x2[,x3]"
         )
     return layout
+
+
+def _holds_numbers(rows: list[tuple[int, list[str]]], index: int) -> bool:
+    """Whether column ``index`` holds data: a number in every non-empty cell, and at least one."""
+    cells = [cells[index] for _, cells in rows if cells[index] != ""]
+    return bool(cells) and all(_is_number(cell) for cell in cells)
 
 
 def _is_number(cell: str) -> bool:

@@ -2,10 +2,13 @@
 
 Without alignment the demonstrations must share their goal (to ``1e-6`` of the motion's
 scale, as :func:`cdsp.check_common_goal`). With alignment each is moved onto the mean goal
-(translated; orientations turned in the world frame onto the mean final orientation) provided the spread stays within
-a threshold: by default 10 % of the largest start-to-goal distance and 0.35 rad (20 deg).
-A larger spread usually means the recordings are of different tasks or frames, so it is
-refused unless the threshold is raised explicitly.
+(translated; orientations turned in the world frame onto the mean final orientation) provided
+the spread stays within the rule the fits apply too
+(:func:`cdsp.demonstration.position_alignment_problem`,
+:func:`~cdsp.demonstration.orientation_alignment_problem`): by default 10 % of the motion's
+size (the largest distance of a sample from its goal) and 0.35 rad (20 deg). A larger spread
+usually means the recordings are of different tasks or frames, so it is refused unless the
+threshold is raised explicitly.
 """
 
 from __future__ import annotations
@@ -16,16 +19,15 @@ from collections.abc import Sequence
 import numpy as np
 
 from cdsp import quaternion as quat
-from cdsp.demonstration import Demonstration, check_common_goal
+from cdsp.demonstration import (
+    Demonstration,
+    check_common_goal,
+    orientation_alignment_problem,
+    position_alignment_problem,
+)
 from cdsp.exceptions import RecordingError
 from cdsp.pose_demonstration import PoseDemonstration
 from cdsp.quaternion import mean_quaternion
-
-#: Default largest position spread accepted by alignment, as a fraction of the motion scale.
-ALIGN_MAX_FRACTION = 0.1
-
-#: Default largest orientation spread accepted by alignment [rad].
-ALIGN_MAX_ANGLE = 0.35
 
 _SAME_GOAL_RTOL = 1e-6
 _SAME_GOAL_ANGLE = 1e-6
@@ -39,6 +41,7 @@ def check_goals(
     max_spread: float | None = None,
     max_angle: float | None = None,
     paths: Sequence[object] | None = None,
+    move: bool = True,
 ) -> tuple[list[Demonstration | PoseDemonstration], list[str]]:
     """Check (and optionally align) the goals of demonstrations of one kind.
 
@@ -47,10 +50,13 @@ def check_goals(
         kind: ``"position"``, ``"orientation"`` (positions ignored) or ``"pose"``.
         align: move every demonstration onto the mean goal instead of refusing any spread.
         max_spread: largest position spread accepted by alignment [data units]; default
-            :data:`ALIGN_MAX_FRACTION` of the largest start-to-goal distance.
+            :data:`~cdsp.demonstration.ALIGN_MAX_FRACTION` of the motion's size.
         max_angle: largest orientation spread accepted by alignment [rad]; default
-            :data:`ALIGN_MAX_ANGLE`.
+            :data:`~cdsp.demonstration.ALIGN_MAX_ANGLE`.
         paths: the demonstrations' files, for the error's ``path``.
+        move: with ``align``, move the demonstrations onto the mean goal; False checks the
+            spread only and returns them as recorded, for a fit given ``align_goals=True`` to
+            align them and record the spread in the model (``cdsp fit --align-goals``).
 
     Returns:
         ``(demonstrations, report lines)``.
@@ -106,22 +112,17 @@ def check_goals(
         lines.append("common goal")
         return demos, lines
 
-    limit = ALIGN_MAX_FRACTION * scale if max_spread is None else float(max_spread)
-    limit_angle = ALIGN_MAX_ANGLE if max_angle is None else float(max_angle)
-    if uses_position and spread > limit:
-        raise refuse(
-            f"goal spread {spread:.3g} is above the alignment threshold {limit:.3g} "
-            "(recordings of different tasks or frames?); raise the maximum goal spread to align anyway",
-            worst_p,
-        )
-    if uses_angle and angle > limit_angle:
-        raise refuse(
-            f"goal orientation spread {angle:.3g} rad is above the alignment threshold "
-            f"{limit_angle:.3g} rad; raise the maximum goal angle to align anyway",
-            worst_a,
-        )
+    problem = position_alignment_problem(spread, scale, max_spread) if uses_position else None
+    if problem is not None:
+        raise refuse(problem, worst_p)
+    problem = orientation_alignment_problem(angle, max_angle) if uses_angle else None
+    if problem is not None:
+        raise refuse(problem, worst_a)
+    if not move:
+        lines.append("within the alignment limits: the fit aligns them onto the mean goal")
+        return demos, lines
     if kind == "position":
-        aligned = check_common_goal(demos, align=True)
+        aligned = check_common_goal(demos, align=True, max_goal_spread=float("inf"))  # checked above
         lines.append("aligned onto the mean goal (translated)")
     else:
         aligned = _align_poses(demos)

@@ -18,7 +18,8 @@ import numpy as np
 from cdsp import quaternion as quat
 from cdsp.exceptions import RecordingError
 from cdsp.recordings.clock import UniformClock
-from cdsp.recordings.columns import TIME_UNITS, LayoutError, default_layout, parse_layout
+from cdsp.recordings.columns import TIME_UNITS, LayoutError, check_unused, default_layout, parse_layout
+from cdsp.recordings.file_checks import require_regular_file
 from cdsp.recordings.recording import Recording
 
 _QUATERNION_KEYS = {"quaternion_wxyz": "wxyz", "quaternion_xyzw": "xyzw", "quaternion": None}
@@ -54,6 +55,7 @@ def read_numpy(
     def fail(problem: str) -> RecordingError:
         return RecordingError(f"{path.name}: {problem}", path=path)
 
+    require_regular_file(path)  # a FIFO would block np.load forever
     try:
         if path.suffix.lower() == ".npz":
             with np.load(path, allow_pickle=False) as archive:
@@ -95,6 +97,10 @@ def _tables(path, table, columns, quaternion_order, time_unit, clock, fail) -> l
         )
     if layout.n_columns != n_columns:
         raise fail(f"the declared columns {','.join(layout.names)} are {layout.n_columns}, the array has {n_columns} ({table.shape})")
+    try:
+        check_unused(layout, lambda index: True)  # every column of a numeric array is data
+    except LayoutError as exc:
+        raise fail(str(exc)) from None
     if layout.time is None and clock is None:
         raise fail(f"no time column in {layout.describe()}: declare a clock (a rate in Hz or a duration in s)")
     if layout.time is not None and clock is not None:

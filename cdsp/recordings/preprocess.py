@@ -6,10 +6,15 @@ checks something):
 1. **Units**: positions multiplied by ``position_scale`` (e.g. 0.01 for cm -> m).
 2. **Timestamps**: samples without a timestamp are dropped; time that runs backwards is an
    error (a recorder bug, or shuffled rows: nothing sensible to resample); samples that share
-   a timestamp are merged (mean position, mean orientation); an uneven clock (steps further
+   a timestamp are merged (mean position, mean orientation); a step longer than
+   ``max_gap_steps`` (100) median steps is an error naming the samples (a wrong timestamp, or
+   a recording paused far longer than it ran: resampling across it would fill the gap with
+   up to millions of interpolated samples); an uneven clock (steps further
    than 1 % from the median, e.g. a gap where samples were lost) is resampled onto a uniform
    one (``resample="auto"``; ``"always"`` / ``"never"``): positions linearly, orientations
-   by spherical linear interpolation (scipy's ``Slerp``).
+   by spherical linear interpolation (scipy's ``Slerp``). A uniform clock of more than
+   :data:`MAX_RESAMPLE_GROWTH` times the samples read (a tiny ``dt``) is refused: no step
+   allocates more than a bounded multiple of its input.
 3. **Quaternions**: non-unit quaternions are an error unless ``normalize_quaternions``
    (an explicit opt-in: a norm far from 1 usually means a wrong column order); they are made
    sign-continuous (``q`` and ``-q`` are one rotation), and the flips are counted.
@@ -40,6 +45,13 @@ RESAMPLE_MODES = ("auto", "always", "never")
 #: Relative deviation of a step from the median step above which a clock counts as uneven.
 UNEVEN_RTOL = 0.01
 
+#: Default largest step between two samples, in median steps (``Preprocessing.max_gap_steps``).
+MAX_GAP_STEPS = 100.0
+
+#: Largest ratio of resampled to read samples: with steps of at most ``MAX_GAP_STEPS`` median
+#: steps a recording on its median step grows by at most about half of that.
+MAX_RESAMPLE_GROWTH = 100
+
 #: Largest angle from the final orientation for smoothing in its tangent space [rad].
 _MAX_SMOOTHING_ANGLE = 0.9 * np.pi
 
@@ -52,6 +64,8 @@ class Preprocessing:
         position_scale: factor applied to positions (unit conversion), > 0.
         resample: ``"auto"`` (only uneven, gapped or duplicated clocks), ``"always"`` or ``"never"``.
         dt: step of the uniform clock [s]; default the median step of the recording.
+        max_gap_steps: largest accepted step between two samples, in median steps; a longer
+            one is an error (a wrong timestamp?) naming the samples.
         normalize_quaternions: divide quaternions by their norm instead of refusing non-unit ones.
         unit_tolerance: accepted ``| |q| - 1 |`` without normalisation.
         trim: cut the still parts at the start and the end.
@@ -64,6 +78,7 @@ class Preprocessing:
     position_scale: float = 1.0
     resample: str = "auto"
     dt: float | None = None
+    max_gap_steps: float = MAX_GAP_STEPS
     normalize_quaternions: bool = False
     unit_tolerance: float = 1e-3
     trim: bool = False
@@ -74,6 +89,8 @@ class Preprocessing:
     def __post_init__(self) -> None:
         if self.resample not in RESAMPLE_MODES:
             raise ValueError(f"resample must be one of {', '.join(RESAMPLE_MODES)}, got {self.resample!r}")
+        if not (self.max_gap_steps >= 1):  # NaN fails too; inf accepts any gap
+            raise ValueError(f"max_gap_steps must be a number >= 1 (median steps), got {self.max_gap_steps}")
         for name in ("position_scale", "dt", "smooth_hz", "still_fraction", "still_angle", "unit_tolerance"):
             value = getattr(self, name)
             if value is not None and not (np.isfinite(value) and value > 0):
@@ -121,7 +138,8 @@ def preprocess(
     if options.position_scale != 1.0:
         p = p * options.position_scale
         report.note(f"positions scaled by {options.position_scale:g}")
-    t, p, q = _clean_clock(recording, t, p, q, options, report)
+    t, p, q, rows = _clean_clock(recording, t, p, q, options, report)
+    _check_gaps(recording, t, rows, options.max_gap_steps)
     if q is not None:
         q = _clean_quaternions(recording, q, options, report)
     t, p, q = _resample(recording, t, p, q, options, report)
@@ -153,7 +171,12 @@ def preprocess(
 
 
 def _clean_clock(recording, t, p, q, options, report):
-    """Drop samples without time, refuse time running backwards, merge duplicates."""
+    """Drop samples without time, refuse time running backwards, merge duplicates.
+
+    Returns ``(t, p, q, rows)``, ``rows`` the index of each kept sample in the recording as read
+    (the first of a merged group), for messages.
+    """
+    rows = np.arange(len(t))
     missing = np.isnan(t)
     if missing.any():
         if options.resample == "never":
@@ -162,7 +185,7 @@ def _clean_clock(recording, t, p, q, options, report):
                 "allow resampling to drop them and fill the gap"
             )
         keep = ~missing
-        t, p = t[keep], p[keep]
+        t, p, rows = t[keep], p[keep], rows[keep]
         q = None if q is None else q[keep]
         report.note(f"dropped {int(missing.sum())} sample(s) without a timestamp")
     if len(t) < 2:
@@ -172,7 +195,7 @@ def _clean_clock(recording, t, p, q, options, report):
     if backwards.size:
         i = int(backwards[0])
         raise recording.error(
-            f"time runs backwards: t = {t[i + 1]:.9g} s at sample {i + 1} after {t[i]:.9g} s at sample {i} "
+            f"time runs backwards: t = {t[i + 1]:.9g} s at sample {rows[i + 1]} after {t[i]:.9g} s at sample {rows[i]} "
             f"({backwards.size} decreasing step(s)); sort or fix the recording"
         )
     duplicate = steps == 0
@@ -185,7 +208,8 @@ def _clean_clock(recording, t, p, q, options, report):
         group = np.concatenate([[0], np.cumsum(~duplicate)])
         n_groups = int(group[-1]) + 1
         counts = np.bincount(group, minlength=n_groups)[:, None]
-        t = t[np.concatenate([[True], ~duplicate])]
+        first_of_group = np.concatenate([[True], ~duplicate])
+        t, rows = t[first_of_group], rows[first_of_group]
         p = np.stack([np.bincount(group, weights=p[:, k]) for k in range(p.shape[1])], axis=1) / counts
         if q is not None:
             q = quat.make_continuous(q)
@@ -194,7 +218,22 @@ def _clean_clock(recording, t, p, q, options, report):
         report.note(f"merged {int(duplicate.sum())} sample(s) with a repeated timestamp (mean of each group)")
         if len(t) < 2:
             raise recording.error("all samples share one timestamp: a demonstration needs at least 2 times")
-    return t, p, q
+    return t, p, q, rows
+
+
+def _check_gaps(recording, t, rows, max_gap_steps):
+    """Refuse a step far beyond the median step: a wrong timestamp, not a clock to resample."""
+    steps = np.diff(t)
+    median = float(np.median(steps))
+    ratios = steps / median
+    i = int(np.argmax(ratios))
+    if ratios[i] > max_gap_steps:
+        raise recording.error(
+            f"a gap of {steps[i]:.4g} s between sample {rows[i]} (t = {t[i]:.9g} s) and sample "
+            f"{rows[i + 1]} (t = {t[i + 1]:.9g} s) is {ratios[i]:.3g} times the median step "
+            f"{median:.4g} s (at most {max_gap_steps:g} accepted): a wrong timestamp? Fix or cut "
+            "the recording, or raise Preprocessing(max_gap_steps=...) to keep the gap"
+        )
 
 
 def _clean_quaternions(recording, q, options, report):
@@ -233,7 +272,14 @@ def _resample(recording, t, p, q, options, report):
             report.note(f"uneven clock kept (steps {steps.min():.4g} to {steps.max():.4g} s)")
         return t, p, q
     dt = options.dt if options.dt is not None else median
-    n = int(round((t[-1] - t[0]) / dt)) + 1
+    n = (t[-1] - t[0]) / dt + 1
+    if n > MAX_RESAMPLE_GROWTH * len(t):  # checked before allocating anything
+        raise recording.error(
+            f"a uniform clock of step {dt:.4g} s over {t[-1] - t[0]:.4g} s would make {n:.3g} samples "
+            f"from {len(t)}, more than {MAX_RESAMPLE_GROWTH} times as many: choose a larger dt"
+            + ("" if options.dt is not None else " (or fix the gaps in the clock)")
+        )
+    n = int(round(n))
     if n < 2:
         raise recording.error(f"a uniform clock of step {dt:g} s leaves {n} sample(s) over {t[-1] - t[0]:.4g} s")
     grid = np.linspace(t[0], t[-1], n)  # both ends kept exactly: the goal does not move

@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 
 from cdsp.exceptions import RecordingError
+from cdsp.recordings.file_checks import require_bag_folder, require_regular_file
 from cdsp.recordings.recording import Recording
 
 #: Message types read, with how to reach the position and orientation in each.
@@ -69,6 +70,10 @@ def read_bag(path: str | Path, *, topic: str | None = None, clock: str = "auto")
     bag_path = path.parent if path.is_file() and path.suffix.lower() in (".db3", ".mcap") else path
     if not bag_path.exists():
         raise fail("no such bag")
+    if bag_path.is_dir():  # FIFOs and devices would block the reader forever: refused unopened
+        require_bag_folder(bag_path, label)
+    else:
+        require_regular_file(bag_path, label)
     stamps: list[int] = []
     receive: list[int] = []
     values: list[list[float]] = []

@@ -9,7 +9,8 @@ proportional term (:class:`robots.fields.HeldOrientation`), since handwriting ha
 Three runs from the shape's start: the playback, a 10 cm push at 35 % of the demonstration's
 duration, and a goal change (the end point moves 5.7 cm on the table) at the same moment.
 Writes ``draw_<shape>.html`` (open it in a browser: the animation plays without a server)
-and prints a summary. Exit code 0 when every run converged with every limit kept.
+and prints a summary. Exit code 0 when every run converged with every limit kept, 1 when
+one did not, 2 on bad input.
 
     python demos/draw.py --shape Sshape --out demo_out
 """
@@ -59,6 +60,7 @@ def run(args: argparse.Namespace) -> int:
     if not 0.02 <= args.size <= 0.4:
         print(f"error: --size must be within [0.02, 0.4] m, got {args.size}", file=sys.stderr)
         return 2
+    options.check_out(args)
     tic = time.perf_counter()
     demos = load_lasa(args.shape)
     fit_options = {"n_components": (8,), "refine": False} if args.fast else {}
@@ -93,9 +95,9 @@ def run(args: argparse.Namespace) -> int:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Command-line entry point: ``python demos/draw.py [options]``."""
-    parser = argparse.ArgumentParser(prog="draw", description=__doc__.split("\n\n")[0])
+    parser = argparse.ArgumentParser(prog="draw", description=__doc__.split("\n\n")[0], epilog=options.EXIT_CODES)
     add_arguments(parser)
-    return run(parser.parse_args(argv))
+    return options.exit_code(run, parser.parse_args(argv))
 
 
 if __name__ == "__main__":

@@ -4,8 +4,14 @@ loading Pinocchio or meshcat (the demo modules import them)."""
 from __future__ import annotations
 
 import argparse
+import sys
+from collections.abc import Callable
+from pathlib import Path
 
+from cdsp.cli._common import PLAYBACK_EXIT_CODES as EXIT_CODES  # the demos' --help states them
+from cdsp.cli._common import UsageError, _one_line, check_destination
 from cdsp.datasets.lasa import LASA_SHAPES
+from cdsp.exceptions import CdspError
 
 
 def add_common_arguments(parser: argparse.ArgumentParser) -> None:
@@ -13,6 +19,21 @@ def add_common_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", default="demo_out", help="folder for the HTML file (default demo_out)")
     parser.add_argument("--no-html", action="store_true", help="do not write the HTML file")
     parser.add_argument("--fast", action="store_true", help="quick fit (one K, no refinement) and coarse meshes: for tests")
+
+
+def check_out(args: argparse.Namespace) -> None:
+    """Refuse an --out folder that cannot be written before any work (unless --no-html)."""
+    if not args.no_html:
+        check_destination(Path(args.out), "--out", folder=True)
+
+
+def exit_code(run: Callable[[argparse.Namespace], int], args: argparse.Namespace) -> int:
+    """Run a demo as a script: a usage or cdsp error is one line on stderr and exit code 2."""
+    try:
+        return run(args)
+    except (UsageError, CdspError) as error:
+        print(f"error: {_one_line(error)}", file=sys.stderr)
+        return 2
 
 
 def add_draw_arguments(parser: argparse.ArgumentParser) -> None:

@@ -133,6 +133,7 @@ def run_task(task_name: str, args: argparse.Namespace) -> int:
     if not (args.extent > 0 and args.duration > 0):
         print(f"error: --extent and --duration must be positive, got {args.extent}, {args.duration}", file=sys.stderr)
         return 2
+    options.check_out(args)
     try:
         demos = read_demonstrations(path, args.columns, args.duration, align_goals=args.data is not None)
     except CdspError as error:
@@ -174,6 +175,6 @@ def run_task(task_name: str, args: argparse.Namespace) -> int:
 
 def main_for(task_name: str, argv: list[str] | None, doc: str) -> int:
     """``main(argv)`` of one pose demo."""
-    parser = argparse.ArgumentParser(prog=task_name, description=doc.split("\n\n")[0])
+    parser = argparse.ArgumentParser(prog=task_name, description=doc.split("\n\n")[0], epilog=options.EXIT_CODES)
     add_arguments(parser)
-    return run_task(task_name, parser.parse_args(argv))
+    return options.exit_code(lambda args: run_task(task_name, args), parser.parse_args(argv))

@@ -3,7 +3,8 @@
 By default the primitive is learned from the shipped *synthetic* recordings
 (robots/demos/data/pour.npy, made by demos/record_tasks.py on the simulated arm); give your
 own with --data FILE. See robots/demos/pose_task.py for the steps. Writes pour.html and
-prints a summary; exit code 0 when every run converged with every limit kept.
+prints a summary; exit code 0 when every run converged with every limit kept, 1 when one did
+not, 2 on bad input.
 
     python demos/pour.py --out demo_out
 """

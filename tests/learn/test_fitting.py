@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import cdsp
-from cdsp import CertificateError, DemonstrationError, SolverError
+from cdsp import CertificateError, DemonstrationError, FitError, ParameterError, SolverError
 from cdsp.contraction import lmi_max_eigenvalue
 from cdsp.learn import fitting as fit_module
 from tests.conftest import spiral_demonstrations
@@ -149,3 +149,234 @@ def test_refinement_never_returns_an_uncertified_model(spiral2d):
     assert p.lmi_max_eig() < 0
     problems = [s["problem"] for s in p.info["stages"]]
     assert problems.count("regression") == 2 and "joint" in problems
+
+
+# --------------------------------------------------------------------- runaway solves, the baseline
+
+
+def test_a_solve_stopped_at_its_iteration_cap_is_refused(spiral2d):
+    """A regression problem that ends Maximum_Iterations_Exceeded is no model: SolverError naming the options."""
+    with pytest.raises(SolverError) as info:
+        cdsp.fit(spiral2d, n_components=3, refine=False, max_iter=3)
+    assert info.value.status == "Maximum_Iterations_Exceeded" and info.value.iterations == 3
+    assert "K=3" in str(info.value) and "gamma" in str(info.value) and "max_iter" in str(info.value)
+
+
+def test_a_huge_rate_is_refused_as_an_unsolved_fit(spiral2d):
+    """gamma = 1e6 (the command line's --gamma 1e6): IPOPT runs away, the fit says so and names gamma."""
+    with pytest.raises(SolverError, match="smaller gamma") as info:
+        cdsp.fit(spiral2d, gamma=1e6, **FAST)
+    assert info.value.status == "Maximum_Iterations_Exceeded"
+
+
+def test_an_unconverged_candidate_is_skipped_and_recorded(spiral2d, monkeypatch):
+    """One K whose solve stops at the iteration cap is skipped (recorded in info); the others compete."""
+    import dataclasses
+
+    real = fit_module.solve_problem
+    calls = []
+
+    def first_capped(problem, x0, parameters, **kwargs):
+        result = real(problem, x0, parameters, **kwargs)
+        calls.append(1)
+        return dataclasses.replace(result, status="Maximum_Iterations_Exceeded") if len(calls) == 1 else result
+
+    monkeypatch.setattr(fit_module, "solve_problem", first_capped)
+    primitive = cdsp.fit(spiral2d, n_components=(3, 4), refine=False)
+    assert primitive.n_components == 4
+    (failed,) = [s for s in primitive.info["stages"] if s.get("error")]
+    assert failed["n_components"] == 3 and failed["status"] == "Maximum_Iterations_Exceeded"
+
+
+def test_an_unconverged_polish_skips_the_joint_candidate(spiral2d, monkeypatch):
+    """The joint problem's final solve (the polish) must converge too, else its candidate is skipped."""
+    import dataclasses
+
+    real = fit_module.solve_problem
+
+    def polish_capped(problem, x0, parameters, **kwargs):
+        result = real(problem, x0, parameters, **kwargs)
+        polishing = problem.name.startswith("regression") and any(s == "joint" for s in seen)
+        seen.append(problem.name.split()[0])
+        return dataclasses.replace(result, status="Maximum_Iterations_Exceeded") if polishing else result
+
+    seen: list[str] = []
+    monkeypatch.setattr(fit_module, "solve_problem", polish_capped)
+    primitive = cdsp.fit(spiral2d, n_components=3, refine_samples=100, refine_iterations=5)
+    (joint,) = [s for s in primitive.info["stages"] if s["problem"] == "joint"]
+    assert joint["polish_status"] == "Maximum_Iterations_Exceeded" and "polish" in joint["error"]
+    assert primitive.info["selected"] == "regression K=3"
+
+
+def test_baseline_is_the_best_linear_field():
+    """The baseline's error is that of -c z with c by least squares (0 when the data is exactly linear)."""
+    rng = np.random.default_rng(0)
+    z = rng.normal(size=(50, 2))
+    assert fit_module.baseline_velocity_mse(z, -2.5 * z) == pytest.approx(0.0, abs=1e-12)
+    v = -1.5 * z + rng.normal(size=(50, 2))
+    errors = [np.mean(np.sum((v + c * z) ** 2, axis=1)) for c in np.linspace(0.0, 3.0, 301)]
+    assert fit_module.baseline_velocity_mse(z, v) <= min(errors)
+    assert fit_module.baseline_velocity_mse(z, z) == pytest.approx(np.mean(np.sum(z**2, axis=1)))  # c >= 0: the zero field
+
+
+def test_a_certified_fit_worse_than_the_linear_baseline_is_refused(spiral2d):
+    """gamma = 30 on the spiral: the LMIs hold, but the field fits the velocities worse than -c (x - x*)."""
+    with pytest.raises(FitError, match="gamma") as info:
+        cdsp.fit(spiral2d, n_components=3, refine=False, gamma=30.0)
+    assert info.value.velocity_error > info.value.baseline_error > 0
+
+
+def test_a_good_fit_records_the_baseline(spiral2d):
+    """The default fit beats the baseline by far and records both errors."""
+    p = cdsp.fit(spiral2d, **FAST)
+    assert p.info["velocity_mse_scaled"] < 0.1 * p.info["baseline_velocity_mse_scaled"]
+
+
+# --------------------------------------------------------------------- long recordings
+
+
+def _resampled(demos, factor):
+    """The same motions sampled ``factor`` times as densely."""
+    out = []
+    for demo in demos:
+        t = np.linspace(demo.t[0], demo.t[-1], (demo.n_samples - 1) * factor + 1)
+        x = np.column_stack([np.interp(t, demo.t, demo.x[:, i]) for i in range(demo.dim)])
+        out.append(cdsp.Demonstration.from_positions(t, x, goal=demo.goal))
+    return out
+
+
+class _CountingField:
+    """A field that counts its evaluations (calls and states)."""
+
+    def __init__(self, field):
+        self.field, self.calls, self.states = field, 0, 0
+
+    def velocity(self, z):
+        self.calls += 1
+        self.states += len(z)
+        return self.field.velocity(z)
+
+
+def test_scoring_takes_a_fixed_number_of_steps_at_any_sample_rate(spiral2d):
+    """Scoring a candidate evaluates the field as often for a 100x denser recording (SCORING_POINTS - 1 steps)."""
+    p = cdsp.fit(spiral2d, **FAST)
+    counts, scores = [], []
+    for factor in (10, 100):  # 1991 and 19901 samples per demonstration, both above SCORING_POINTS
+        demos = _resampled(spiral2d, factor)
+        paths, dts = fit_module._scoring_paths(demos, p.goal, p.length_scale, p.time_scale)
+        assert [len(path) for path in paths] == [fit_module.SCORING_POINTS] * len(demos)
+        field = _CountingField(fit_module._scaled_field(p.mixture, p.a, metric=p.metric, gamma=p.gamma))
+        scores.append(fit_module._reproduction_sea(field, paths, dts))
+        counts.append((field.calls, field.states))
+    assert counts[0] == counts[1] == (fit_module.SCORING_POINTS - 1, (fit_module.SCORING_POINTS - 1) * len(spiral2d))
+    assert scores[0] == pytest.approx(scores[1], rel=1e-3)
+
+
+def test_a_long_recording_is_subsampled_and_scored_on_bounded_points(spiral2d, monkeypatch):
+    """A fit of 10x denser demonstrations uses at most MAX_FIT_SAMPLES each and scores on SCORING_POINTS."""
+    monkeypatch.setattr(fit_module, "MAX_FIT_SAMPLES", 500)
+    scored = []
+    real = fit_module._reproduction_sea
+
+    def spy(field, z_demos, dts):
+        scored.append([len(z) for z in z_demos])
+        return real(field, z_demos, dts)
+
+    monkeypatch.setattr(fit_module, "_reproduction_sea", spy)
+    p = cdsp.fit(_resampled(spiral2d, 10), **FAST)
+    assert p.info["n_samples"] == 3 * 1991 and p.info["n_fit_samples"] == 3 * 500
+    assert scored and all(lengths == [fit_module.SCORING_POINTS] * 3 for lengths in scored)
+
+
+def test_progress_lines_go_to_the_callback(spiral2d, capsys):
+    """progress= gets one line per stage (nothing printed); without it and verbose the fit is silent."""
+    lines: list[str] = []
+    cdsp.fit(spiral2d, progress=lines.append, **FAST)
+    assert any("K=3 (1/1)" in line for line in lines) and any("selected" in line for line in lines)
+    cdsp.fit(spiral2d, **FAST)
+    assert capsys.readouterr().err == ""
+
+
+# --------------------------------------------------------------------- determinism
+
+
+TIMING_FIELDS = frozenset({"seconds", "fit_s", "solve_s"})
+
+
+def _saved_without_timings(model, path) -> str:
+    """The saved model file's JSON with every timing field (TIMING_FIELDS, at any depth) removed."""
+    import json
+
+    def strip(value):
+        if isinstance(value, dict):
+            return {k: strip(v) for k, v in value.items() if k not in TIMING_FIELDS}
+        if isinstance(value, list):
+            return [strip(v) for v in value]
+        return value
+
+    cdsp.save(model, path)
+    return json.dumps(strip(json.loads(path.read_text())), sort_keys=True)
+
+
+def _busy(stop):
+    """Keep a core busy with numpy (BLAS) work until ``stop`` is set."""
+    rng = np.random.default_rng(0)
+    m = rng.normal(size=(300, 300))
+    while not stop.is_set():
+        m = np.tanh(m @ m.T / 300.0)
+
+
+def test_a_fit_is_identical_on_a_busy_machine_and_with_other_blas_threads(spiral2d, tmp_path):
+    """Same seed: the same model file (apart from timing fields) with a busy numpy thread and 2 BLAS threads."""
+    import threading
+
+    from threadpoolctl import threadpool_limits
+
+    quiet = _saved_without_timings(cdsp.fit(spiral2d, seed=1, **FAST), tmp_path / "quiet.json")
+    stop = threading.Event()
+    worker = threading.Thread(target=_busy, args=(stop,), daemon=True)
+    worker.start()
+    try:
+        with threadpool_limits(limits=2):
+            busy = _saved_without_timings(cdsp.fit(spiral2d, seed=1, **FAST), tmp_path / "busy.json")
+    finally:
+        stop.set()
+        worker.join()
+    assert busy == quiet
+
+
+# --------------------------------------------------------------------- argument checks
+
+
+@pytest.mark.parametrize(
+    "kwargs, name",
+    [
+        ({"n_components": 2.5}, "n_components"),
+        ({"n_components": "auto"}, "n_components"),
+        ({"n_components": []}, "n_components"),
+        ({"n_components": (3, 0)}, "n_components"),
+        ({"n_components": True}, "n_components"),
+        ({"n_components": None}, "n_components"),
+        ({"method": ["cdsp"]}, "method"),
+        ({"gamma": "1"}, "gamma"),
+        ({"gamma": True}, "gamma"),
+        ({"gamma": -1.0}, "gamma"),
+        ({"gamma": float("inf")}, "gamma"),
+        ({"seed": -1}, "seed"),
+        ({"seed": 1.5}, "seed"),
+        ({"refine": "yes"}, "refine"),
+        ({"refine_samples": 0}, "refine_samples"),
+        ({"refine_iterations": 2.5}, "refine_iterations"),
+        ({"em_samples": None}, "em_samples"),
+        ({"margin": -1e-3}, "margin"),
+        ({"ridge": float("nan")}, "ridge"),
+        ({"max_iter": 0}, "max_iter"),
+        ({"align_goals": 1}, "align_goals"),
+        ({"verbose": "no"}, "verbose"),
+        ({"progress": "stderr"}, "progress"),
+    ],
+)
+def test_every_argument_is_checked(spiral2d, kwargs, name):
+    """A bad argument of cdsp.fit is a ParameterError that names it and what it accepts, never a TypeError."""
+    with pytest.raises(ParameterError, match=f"^{name} must be"):
+        cdsp.fit(spiral2d, **kwargs)

@@ -13,7 +13,7 @@ from cdsp.learn import state_dependent
 
 FAST = dict(n_components=3, refine_samples=100, refine_iterations=10)
 SD_CONVEX = dict(demo_points=40, region_points=32, spare_points=16, check_per_axis=40,
-                 n_bases=0, alternations=3, convex_seconds=5.0, pool_points=1024)  # fmt: skip
+                 n_bases=0, alternations=3, pool_points=1024)  # fmt: skip
 
 
 def _mixture(rng, k=3, d=2):

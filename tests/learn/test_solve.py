@@ -35,3 +35,23 @@ def test_evaluation_failure_is_not_reported_as_success():
         assert exc.status
     else:
         assert not result.success
+
+
+def test_the_wall_clock_safety_stop_is_an_error_not_a_result():
+    """A solve stopped by its time limit raises SolverError: a slow machine never gets a shorter solve's point."""
+    x, p = ca.SX.sym("x", 2), ca.SX.sym("p", 1)
+    nlp = {"x": x, "p": p, "f": p * (x[1] - x[0] ** 2) ** 2 + (1 - x[0]) ** 2, "g": x[0] + x[1] - 10.0}
+    problem = BuiltProblem("rosenbrock", nlp, Layout((("x", (2,)),)), Layout((("p", (1,)),)), 1)
+    assert solve_problem(problem, np.array([-1.2, 1.0]), np.array([100.0])).converged
+    with pytest.raises(SolverError, match="safety time limit") as info:
+        solve_problem(problem, np.array([-1.2, 1.0]), np.array([100.0]), max_seconds=1e-9)
+    assert info.value.status == "Maximum_WallTime_Exceeded"
+
+
+def test_a_capped_solve_is_usable_but_not_converged():
+    """Maximum_Iterations_Exceeded: a usable warm start (success) but not a solution (converged is False)."""
+    x, p = ca.SX.sym("x", 2), ca.SX.sym("p", 1)
+    nlp = {"x": x, "p": p, "f": p * (x[1] - x[0] ** 2) ** 2 + (1 - x[0]) ** 2, "g": x[0] + x[1] - 10.0}
+    problem = BuiltProblem("rosenbrock", nlp, Layout((("x", (2,)),)), Layout((("p", (1,)),)), 1)
+    result = solve_problem(problem, np.array([-1.2, 1.0]), np.array([100.0]), max_iter=2)
+    assert result.status == "Maximum_Iterations_Exceeded" and result.success and not result.converged

@@ -20,7 +20,7 @@ from cdsp.state_dependent_ds import StateDependentPrimitive
 
 FAST = dict(n_components=3, refine_samples=100, refine_iterations=10)
 SD_FAST = dict(demo_points=40, region_points=32, spare_points=16, pool_points=256, check_per_axis=40,
-               max_iter=30, max_seconds=1.5, n_bases=1, alternations=0)  # fmt: skip
+               max_iter=30, n_bases=1, alternations=0)  # fmt: skip
 
 
 @pytest.fixture(scope="module")
@@ -283,3 +283,66 @@ def test_bad_blends_are_refused(spiral2d):
     """Blend fractions outside (0, 1) get a ParameterError."""
     with pytest.raises(ParameterError, match="blends"):
         cdsp.fit(spiral2d, method="cdsp-sd", sd_options={"blends": (0.5, 1.0)}, **FAST)
+
+
+SD_CONVEX = dict(demo_points=40, region_points=32, spare_points=16, check_per_axis=40, n_bases=0, alternations=30,
+                 max_solves=6, pool_points=1024)  # fmt: skip
+
+
+def _without_timings(model, path) -> str:
+    """The saved model's JSON without its timing fields ("seconds", "fit_s", "solve_s" at any depth)."""
+    import json
+
+    def strip(value):
+        if isinstance(value, dict):
+            return {k: strip(v) for k, v in value.items() if k not in ("seconds", "fit_s", "solve_s")}
+        return [strip(v) for v in value] if isinstance(value, list) else value
+
+    cdsp.save(model, path)
+    return json.dumps(strip(json.loads(path.read_text())), sort_keys=True)
+
+
+def test_the_convex_scheme_is_limited_by_solves_not_by_time(spiral2d, monkeypatch, tmp_path):
+    """A machine 10x slower (a clock that runs 1 s per look) gets the same cdsp-sd model, byte for byte."""
+    import itertools
+
+    idle = cdsp.fit(spiral2d, method="cdsp-sd", sd_options=SD_CONVEX, **FAST)
+    clock = itertools.count(0.0, 1.0)
+    monkeypatch.setattr(state_dependent, "_now", lambda: next(clock))
+    slow = cdsp.fit(spiral2d, method="cdsp-sd", sd_options=SD_CONVEX, **FAST)
+    (stage,) = [s for s in slow.info["stages"] if s["problem"] == "convex sequential"]
+    assert stage["iterations"] == SD_CONVEX["max_solves"]
+    assert _without_timings(slow, tmp_path / "slow.json") == _without_timings(idle, tmp_path / "idle.json")
+
+
+def test_the_convex_schemes_safety_stop_is_an_error(spiral2d, monkeypatch):
+    """Past convex_seconds the fit is refused with a SolverError naming the option, not cut short silently."""
+    import itertools
+
+    clock = itertools.count(0.0, 1000.0)
+    monkeypatch.setattr(state_dependent, "_now", lambda: next(clock))
+    with pytest.raises(cdsp.SolverError, match="convex_seconds") as info:
+        cdsp.fit(spiral2d, method="cdsp-sd", sd_options=SD_CONVEX, **FAST)
+    assert info.value.status == "Maximum_WallTime_Exceeded"
+
+
+@pytest.mark.parametrize(
+    "options, name",
+    [
+        ({"demo_points": 2.5}, "demo_points"),
+        ({"demo_points": "40"}, "demo_points"),
+        ({"rounds": True}, "rounds"),
+        ({"spare_points": -1}, "spare_points"),
+        ({"max_seconds": 0.0}, "max_seconds"),
+        ({"convex_seconds": float("nan")}, "convex_seconds"),
+        ({"metric_bandwidth": "wide"}, "metric_bandwidth"),
+        ({"per_component": "yes"}, "per_component"),
+        ({"blends": "0.5"}, "blends"),
+        ({"blends": (0.5, None)}, "blends"),
+        ({"background_rate": 0.25}, "background_rate"),
+    ],
+)
+def test_every_state_dependent_option_is_checked(spiral2d, options, name):
+    """A badly typed or out-of-range option is a ParameterError naming it, before any solving."""
+    with pytest.raises(ParameterError, match=f"option {name} must be"):
+        cdsp.fit(spiral2d, method="cdsp-sd", sd_options=options, **FAST)

@@ -140,3 +140,31 @@ def test_missing_duplicated_and_uneven_timestamps_are_resampled(tmp_path, motion
     assert np.allclose(demo.position[-1], p[-1]) and demo.duration == pytest.approx(t[-1])
     with pytest.raises(RecordingError, match="no timestamp"):
         read_recording(path, preprocessing=Preprocessing(resample="never"))
+
+
+def test_numeric_columns_without_a_role_are_an_error_naming_them_and_the_subset_option(tmp_path):
+    """A header t,x1,...,x7 is 7 coordinates: learning 3 of them silently is refused, naming x4..x7 and
+    the column list that asks for the subset; with that list the subset reads (the old reader learned
+    x1..x3 and only listed x4..x7 as ignored)."""
+    t = np.linspace(0.0, 2.0, 50)
+    table = np.column_stack([t] + [(k + 1) * np.cos(t + k) for k in range(7)])
+    path = write_csv(tmp_path / "seven.csv", "t," + ",".join(f"x{k + 1}" for k in range(7)), table)
+    with pytest.raises(RecordingError) as caught:
+        read_recording(path)
+    message = str(caught.value)
+    assert message.startswith("seven.csv: column(s) x4,x5,x6,x7 hold numbers but are not read")
+    assert "columns='t,x1,x2,x3,_,_,_,_' (cdsp fit --columns t,x1,x2,x3,_,_,_,_)" in message
+    (demo,), report = read_recording(path, columns="t,x1,x2,x3,_,_,_,_")
+    assert demo.dim == 3 and np.allclose(demo.x, table[:, 1:4])
+    assert "ignored _,_,_,_" in report.recordings[0].source
+
+
+def test_velocity_columns_are_declared_data_too(tmp_path):
+    """vx,vy next to x,y are numbers the reader does not use (velocities come from the positions): an
+    error, until they are skipped explicitly."""
+    t = np.linspace(0.0, 1.0, 30)
+    table = np.column_stack([t, np.cos(t), np.sin(t), -np.sin(t), np.cos(t)])
+    path = write_csv(tmp_path / "v.csv", "t,x,y,vx,vy", table)
+    with pytest.raises(RecordingError, match=r"column\(s\) vx,vy hold numbers"):
+        read_recording(path)
+    assert read_recording(path, columns="t,x,y,_,_")[0][0].dim == 2

@@ -60,3 +60,14 @@ def test_truncated_npy(tmp_path, motion):
     (tmp_path / "cut.npy").write_bytes(data[:-100])
     with pytest.raises(RecordingError, match="cut.npy: cannot read the NumPy file"):
         read_numpy(tmp_path / "cut.npy")
+
+
+def test_declared_columns_without_a_role_are_an_error(tmp_path, motion):
+    """A declared column list with a name no role reads (here ``speed``) is refused: every column of an
+    array is data; ``_`` skips it explicitly."""
+    t, p, _ = motion
+    np.save(tmp_path / "extra.npy", np.column_stack([t, p, np.linalg.norm(p, axis=1)]))
+    with pytest.raises(RecordingError, match=r"extra.npy: column\(s\) speed hold numbers but are not read.*columns='t,px,py,pz,_'"):
+        read_recording(tmp_path / "extra.npy", columns="t,px,py,pz,speed")
+    (demo,), _ = read_recording(tmp_path / "extra.npy", columns="t,px,py,pz,_")
+    assert demo.dim == 3

@@ -81,7 +81,7 @@ def test_goal_alignment_reports_and_refuses_large_spreads(tmp_path, make_motion)
     demos, report = read_recordings(paths[:2], align_goals=True)
     assert np.allclose(demos[0].goal_position, demos[1].goal_position)
     assert "position spread 0.005" in report.goals[0] and "aligned" in report.goals[1]
-    with pytest.raises(RecordingError, match="above the alignment threshold") as caught:
+    with pytest.raises(RecordingError, match=r"above the alignment limit .*Raise max_goal_spread \(cdsp fit --max-goal-spread") as caught:
         read_recordings(paths, align_goals=True)
     assert caught.value.index == 2
     demos, _ = read_recordings(paths, align_goals=True, max_goal_spread=float("inf"))
@@ -152,3 +152,64 @@ def test_infinite_timestamps_are_refused(tmp_path):
     np.savez(path, t=t, x=np.stack([t, t], axis=1))
     with pytest.raises(RecordingError, match="infinite"):
         read_recording(path)
+
+
+# --- gaps in the clock: an error naming the samples, never a resampling without bound ------------
+
+
+def _gapped_csv(tmp_path, last_time, n=200, name="gap.csv"):
+    """A 200-sample position CSV on a 0.01 s clock whose last timestamp is ``last_time``."""
+    t = 0.01 * np.arange(n)
+    t[-1] = last_time
+    s = np.linspace(0.0, 1.0, n)
+    rows = [f"{ti:.17g},{1.0 - si:.17g},{0.5 * (1.0 - si) ** 2:.17g}" for ti, si in zip(t, s)]
+    path = tmp_path / name
+    path.write_text("t,x,y\n" + "\n".join(rows) + "\n")
+    return path
+
+
+def test_a_gap_far_beyond_the_median_step_is_an_error_naming_the_samples(tmp_path):
+    """The last of 200 samples stamped 1000 s (1e5 median steps) is refused, naming the file, samples
+    and times; the old reader resampled it to 100 000 samples (and a stamp of 1e7 s to 398 million:
+    MemoryError)."""
+    path = _gapped_csv(tmp_path, 1000.0)
+    with pytest.raises(RecordingError) as caught:
+        read_recordings([path])
+    message = str(caught.value)
+    assert message.startswith("gap.csv: a gap of 998 s between sample 198 (t = 1.98 s) and sample 199 (t = 1000 s)")
+    assert "median step 0.01 s (at most 100 accepted)" in message and "max_gap_steps" in message
+    assert caught.value.path == path
+
+
+def test_gaps_within_the_limit_are_resampled_and_the_limit_is_an_option(tmp_path):
+    """A gap of 50 median steps is resampled as before; a larger one is kept when the limit is raised
+    and the clock is not resampled."""
+    (demo,), report = read_recordings([_gapped_csv(tmp_path, 2.48)])
+    assert demo.n_samples == 249 and "resampled 200 -> 249 samples" in report.recordings[0].steps[-1]
+    options = Preprocessing(max_gap_steps=float("inf"), resample="never")
+    (demo,), _ = read_recordings([_gapped_csv(tmp_path, 1000.0)], preprocessing=options)
+    assert demo.n_samples == 200 and demo.t[-1] == 1000.0
+    with pytest.raises(ValueError, match="max_gap_steps must be a number >= 1"):
+        Preprocessing(max_gap_steps=0.5)
+
+
+def test_resampling_never_grows_a_recording_beyond_a_bounded_multiple(tmp_path, motion):
+    """Neither a tiny dt nor an accepted gap makes more than 100 times the samples read: both are
+    refused before anything is allocated (the old code made 2 million samples from 60)."""
+    t, p, q = motion
+    with pytest.raises(RecordingError, match=r"r: a uniform clock of step 1e-06 s over 2 s would make 2e\+06 samples from 60, more than 100 times as many: choose a larger dt"):
+        preprocess(recording(t, p, q), Preprocessing(dt=1e-6))
+    with pytest.raises(RecordingError, match="more than 100 times as many: choose a larger dt .or fix the gaps"):
+        read_recordings([_gapped_csv(tmp_path, 1000.0)], preprocessing=Preprocessing(max_gap_steps=float("inf")))
+
+
+def test_gap_check_names_samples_as_read_after_dropped_and_merged_ones(motion):
+    """Samples dropped (no timestamp) or merged (repeated timestamp) before the check do not shift
+    the sample numbers the message names."""
+    t, p, q = motion
+    t = t.copy()
+    t[3] = np.nan  # dropped
+    t[6] = t[5]  # merged
+    t[-1] = 1e4
+    with pytest.raises(RecordingError, match=f"between sample {len(t) - 2} .* and sample {len(t) - 1} "):
+        preprocess(recording(t, p, q))

@@ -33,6 +33,20 @@ def test_robottasks_load_as_declared_npy(task):
     assert "orientation spread" in report.goals[0]
 
 
+@pytest.mark.parametrize("task", TASKS)
+def test_robottasks_smoothed_velocities_pass_the_velocity_check(task):
+    """The real recordings, smoothed (velocities from the Kalman/RTS smoother, not differentiated),
+    pass the check that velocities follow the positions, with a wide margin."""
+    from cdsp.demonstration import VELOCITY_RTOL, velocity_mismatch
+
+    demos, _ = read_recording(
+        DATA / f"{task}.npy", columns="px,py,pz,qw,qx,qy,qz", clock=UniformClock(duration_s=10.0),
+        preprocessing=Preprocessing(position_scale=0.01, smooth_hz=2.0), kind="position",
+    )
+    assert len(demos) == 9
+    assert max(velocity_mismatch(d.t, d.x, d.xdot)[0] for d in demos) < 0.1 * VELOCITY_RTOL
+
+
 def test_robottasks_fit_pose_from_the_command_line(tmp_path, capsys):
     """``cdsp fit pouring.npy --kind pose`` (few components) writes a certified pose model; info describes it."""
     out = tmp_path / "pouring.json"

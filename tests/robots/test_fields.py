@@ -75,3 +75,12 @@ def test_package_exports_resolve():
         assert getattr(robots, name) is not None
     with pytest.raises(AttributeError):
         robots.not_a_name  # noqa: B018
+
+
+def test_certified_region_mask_is_none_for_fields_certified_everywhere(draw_field):
+    """A constant-metric primitive (and a proportional attractor) has no region to leave."""
+    from robots.fields import certified_region_mask
+
+    points = np.array([draw_field.goal_position, draw_field.goal_position + 5.0])
+    assert certified_region_mask(draw_field, points) is None
+    assert certified_region_mask(PointAttractor(draw_field.goal_position, quat.IDENTITY), points) is None

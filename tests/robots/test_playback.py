@@ -124,3 +124,52 @@ def test_bad_start_or_dt_is_refused(arm, draw_field):
         play(arm, draw_field, np.full(7, 3.0))
     with pytest.raises(ParameterError, match="positive"):
         play(arm, draw_field, dt=0.0)
+
+
+def test_a_position_primitive_alone_is_refused_with_what_to_do(arm, sshape_demos, draw_field):
+    """play with a bare 2-D (or 3-D) position model: a ParameterError saying what the robot needs (was an AttributeError)."""
+    planar = draw_field.position_field
+    for field, dim in ((planar.primitive, "2-D"), (planar, "3-D")):
+        with pytest.raises(ParameterError, match=f"got a {dim} position field") as error:
+            play(arm, field, duration=0.1)
+        assert "3-D position model in metres" in str(error.value) and "HeldOrientation" in str(error.value)
+    with pytest.raises(ParameterError, match="BaxterArm"):
+        play("right", draw_field, duration=0.1)
+
+
+@pytest.fixture(scope="module")
+def planar_sd_field(arm, spiral2d):
+    """A cdsp-sd spiral (certified on about +-0.13 m around its goal) drawn on the draw demo's table."""
+    import cdsp
+    from robots.demos.draw import TABLE_AXES, TABLE_CENTER, pen_quaternion
+    from robots.fields import HeldOrientation, PlanarField
+
+    model = cdsp.fit(spiral2d, method="cdsp-sd", n_components=3, refine_samples=100, refine_iterations=15,
+                     sd_options={"check_per_axis": 60, "pool_points": 2048})  # fmt: skip
+    plane = PlanarField(model, np.array(TABLE_CENTER), np.array(TABLE_AXES), scale=3e-4)
+    field = HeldOrientation(plane, pen_quaternion(arm))
+    start = reach(arm, plane.to_world(spiral2d[0].start), field.goal_quaternion)
+    assert start.converged, start.message
+    return field, start.q[-1]
+
+
+def test_a_push_out_of_the_certified_region_warns(arm, planar_sd_field):
+    """A cdsp-sd field: a run inside its region is silent; a push out of it warns and is recorded."""
+    import warnings
+
+    from cdsp.exceptions import RegionWarning
+
+    field, q0 = planar_sd_field
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RegionWarning)
+        inside = play(arm, field, q0)
+    assert inside.converged and not inside.left_certified_region
+    with pytest.warns(RegionWarning, match=r"left it at t=0.50 s \(t=0.50 s: push"):
+        pushed = play(arm, field, q0, events=[Push(0.5, gripper_displacement=[0.0, 0.2, 0.0])])
+    assert pushed.left_certified_region
+    outside = np.flatnonzero(pushed.outside_certified_region)
+    assert outside[0] == 50  # the push's tick
+    # the record agrees with the primitive's own test of the plane coordinates
+    plane = field.position_field
+    np.testing.assert_array_equal(~plane.primitive.in_certified_region(plane.to_plane(pushed.position)),
+                                  pushed.outside_certified_region)  # fmt: skip
