@@ -5,8 +5,8 @@ through this module in its constructor, so "certified" means "this check passed"
 the method name says. What is checked (docs/certificate.md says why):
 
 - every stored number is finite: goal, scales, mixture priors/means/covariances, ``A_k``,
-  ``b_k``, metric(s), rate; the priors are positive and sum to 1, the covariances symmetric
-  positive definite;
+  ``b_k``, metric(s), rate; the goal and the scales L, T within :data:`SCALE_LIMITS`; the
+  priors are positive and sum to 1, the covariances symmetric positive definite;
 - constant metric (``cdsp``, ``seds``): ``b_k = 0``; ``M`` symmetric to rounding
   (:data:`SYMMETRY_TOL`), positive definite with ``lambda_min(M) >= MIN_EIGENVALUE_RATIO
   lambda_max(M) > 0``; ``gamma`` finite and > 0; ``A_k^T M + M A_k + gamma M`` negative definite
@@ -16,8 +16,9 @@ the method name says. What is checked (docs/certificate.md says why):
   combination, is uniformly positive definite), the metric mixture as the field's, ``gamma > 0``;
   the region's box contains the goal and its check grid is at least :data:`MIN_CHECK_PER_AXIS`
   per axis (at most :data:`MAX_CHECK_STATES` states); the pointwise condition is re-verified on
-  that grid and the stored margin, Lipschitz estimate and level must be what the re-verification
-  gives (:data:`REVERIFY_TOL`): a file whose region was enlarged or edited is refused;
+  that grid: the stored margin and Lipschitz estimate must be what the re-verification gives
+  (:data:`REVERIFY_TOL`), the stored level no more than it gives: a file whose region was
+  enlarged or edited is refused;
 - a time law: its bounds (:data:`cdsp.time_law.RHO_LIMITS`, level, gain, coupling, checked by
   :class:`~cdsp.time_law.TimeLaw`), its duration within :data:`DURATION_LIMITS` of the field's
   time scale, its nominal starts within the field's length scale of the goal;
@@ -50,6 +51,9 @@ SYMMETRY_TOL = 1e-9
 #: The LMIs' largest eigenvalue must be below -LMI_TOL * lambda_max(M) (max_k |A_k| + gamma):
 #: a negative value within rounding of zero is not a certificate.
 LMI_TOL = 1e-12
+#: The goal's coordinates and the scales L and T lie within these sizes, so that squared distances
+#: and velocities (products of a few of them) stay representable in float64.
+SCALE_LIMITS = (1e-100, 1e100)
 #: Relative tolerance between a stored value of the certificate and its re-computation.
 REVERIFY_TOL = 1e-6
 #: The state-dependent check grid: at least this many cells per axis, at most this many states.
@@ -161,38 +165,59 @@ def lmi_tolerance(a: np.ndarray, metric: np.ndarray, gamma: float) -> float:
 
 def check_field_numbers(field: Any) -> None:
     """The numbers every position field needs, certified or not (ParameterError)."""
-    finite_array(field.goal, "goal")
-    length = finite_positive(field.length_scale, "length_scale L")
-    time = finite_positive(field.time_scale, "time_scale T")
-    if not np.isfinite(length / time) or not np.isfinite(time / length):
-        raise ParameterError(f"the scales L = {length:g} and T = {time:g} are too far apart to evaluate the field")
+    low, high = SCALE_LIMITS
+    goal = finite_array(field.goal, "goal")
+    if goal.size and np.abs(goal).max() > high:
+        raise ParameterError(f"the goal's coordinates must be at most {high:g} in size, got {np.abs(goal).max():.3g}")
+    for name, value in (("length_scale L", field.length_scale), ("time_scale T", field.time_scale)):
+        value = finite_positive(value, name)
+        if not low <= value <= high:
+            raise ParameterError(f"{name} must lie in [{low:g}, {high:g}] (squared distances must stay representable), got {value:g}")
     check_mixture(field.mixture, "mixture")
     finite_array(field.a, "a")
     finite_array(field.b, "b")
 
 
-def check_constant_metric(field: Any) -> Certificate:
-    """The whole certificate of a ``cdsp``/``seds`` field (see the module docstring)."""
+def check_lmis(a: np.ndarray, metric: Any, gamma: Any, info: Any = None) -> float:
+    """M, gamma and ``A_k^T M + M A_k + gamma M < 0`` (the constant-metric conditions on A, M, gamma).
+
+    For a fit to sort out candidates before building a primitive from one.
+
+    Returns:
+        The LMIs' largest eigenvalue (negative).
+
+    Raises:
+        CertificateError: naming the condition that fails.
+    """
     from cdsp.contraction import lmi_max_eigenvalue
 
+    a = np.asarray(a, dtype=np.float64)
+    if not np.all(np.isfinite(a)):
+        raise _fail("A finite", "the matrices A_k contain NaN or inf", info)
+    metric = check_metric(metric, "M", info)
+    gamma = check_rate(gamma, info)
+    worst = lmi_max_eigenvalue(a, metric, gamma)
+    tol = lmi_tolerance(a, metric, gamma)
+    if not worst < -tol:
+        raise _fail("A_k^T M + M A_k + gamma M < 0",
+                    f"largest eigenvalue {worst:.3g} (must be below -{tol:.2g})", info, worst)  # fmt: skip
+    return float(worst)
+
+
+def check_constant_metric(field: Any) -> Certificate:
+    """The whole certificate of a ``cdsp``/``seds`` field (see the module docstring)."""
     info = field.info
     check_field_numbers(field)
     if np.any(field.b != 0):
         raise _fail("b = 0", "a certified field has its equilibrium at the goal: every b_k must be 0", info)
-    metric = check_metric(field.metric, "M", info)
-    gamma = check_rate(field.gamma, info)
-    worst = lmi_max_eigenvalue(field.a, metric, gamma)
-    tol = lmi_tolerance(field.a, metric, gamma)
-    if not worst < -tol:
-        raise _fail("A_k^T M + M A_k + gamma M < 0",
-                    f"largest eigenvalue {worst:.3g} (must be below -{tol:.2g})", info, worst)  # fmt: skip
+    worst = check_lmis(field.a, field.metric, field.gamma, info)
     stated = info.get("lmi_max_eig")
     if isinstance(stated, (int, float)) and not isinstance(stated, bool) and np.isfinite(stated):
         if worst > stated + REVERIFY_TOL * abs(stated):
             raise _fail("stated margin",
                         f"the LMIs' largest eigenvalue is {worst:.6g}, above the {stated:.6g} the model states it "
                         "was certified with", info, worst)  # fmt: skip
-    return Certificate(True, "constant metric", float(worst), (
+    return Certificate(True, "constant metric", worst, (
         "finite numbers", "mixture", "b = 0", "M symmetric positive definite", "gamma > 0",
         "A_k^T M + M A_k + gamma M < 0")
     )  # fmt: skip
@@ -232,14 +257,17 @@ def check_state_dependent(field: Any) -> Certificate:
     if not margin < 0:
         raise _fail("pointwise condition < 0",
                     f"largest eigenvalue of J^T M + M J + Mdot + gamma M on the check grid is {margin:.3g}", info, margin)
-    level = float(check["level"]) * field.length_scale**2
     for name, stored, found in (("margin", region.margin, margin),
-                                ("lipschitz_margin", region.lipschitz_margin, float(check["lipschitz_margin"])),
-                                ("level", region.level, level)):  # fmt: skip
-        if abs(stored - found) > REVERIFY_TOL * max(abs(stored), abs(found)) + 1e-300:
+                                ("lipschitz_margin", region.lipschitz_margin, float(check["lipschitz_margin"]))):
+        if abs(stored - found) > REVERIFY_TOL * max(abs(stored), abs(found)):
             raise _fail("stored region re-verified",
                         f"the stored {name} {stored:.6g} is not what the check on its box gives ({found:.6g}): "
                         "the certified region was edited or is stale", info, margin)  # fmt: skip
+    level = float(check["level"]) * field.length_scale**2  # a smaller stored level is a smaller, still certified set
+    if region.level > level * (1.0 + REVERIFY_TOL):
+        raise _fail("stored region re-verified",
+                    f"the stored level {region.level:.6g} is above what the check on its box gives ({level:.6g}): "
+                    "the certified region was edited or is stale", info, margin)  # fmt: skip
     return Certificate(True, "state-dependent metric", margin, (
         "finite numbers", "mixtures", "b = 0", "every M_j symmetric positive definite", "gamma > 0",
         "pointwise condition < 0 on the stored region's grid", "stored margin and level re-verified")

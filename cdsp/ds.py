@@ -398,8 +398,7 @@ class PositionPrimitive:
                     timed.restart(i * n_sub, x - goal)
             if until_converged and i > last_event and np.linalg.norm(x - goal, axis=1).max() <= tol:
                 break
-            with np.errstate(over="ignore", invalid="ignore"):
-                v, x = self._step(x, goal, i, dt, timed, n_sub)
+            v, x = self._step(x, goal, i, dt, timed, n_sub)
             velocities.append(v)
             if diverged(x, goal, reference, self.certified, i + 1, "x"):
                 break  # an uncertified (gmr) field can diverge: stop, report not converged
@@ -491,13 +490,13 @@ def diverged(x: np.ndarray, goal: np.ndarray, reference: np.ndarray, certified: 
     Raises:
         RolloutError: they have, and the field is certified (an uncertified field's rollout stops).
     """
-    with np.errstate(over="ignore", invalid="ignore"):
-        distance = np.linalg.norm(x - goal, axis=1)
-        bad = ~np.isfinite(distance) | (distance > DIVERGENCE_FACTOR * reference)
-    if not np.any(bad):
+    # largest coordinate against the reference distance: cheap at every step, no overflow, NaN fails
+    if np.all(np.abs(x - goal).max(axis=1) <= DIVERGENCE_FACTOR * reference):
         return False
     if certified:
-        start = int(np.flatnonzero(bad)[0])
+        with np.errstate(over="ignore", invalid="ignore"):
+            distance = np.linalg.norm(x - goal, axis=1)
+        start = int(np.argmax(np.where(np.isfinite(distance), distance / reference, np.inf)))
         raise RolloutError(
             f"the rollout diverged at step {step}: |{name} - goal| = {distance[start]:.3g}"
             f"{f' (start {start})' if len(x) > 1 else ''}, more than {DIVERGENCE_FACTOR:g} times its reference "
@@ -506,4 +505,3 @@ def diverged(x: np.ndarray, goal: np.ndarray, reference: np.ndarray, certified: 
             step=step,
         )
     return True
-

@@ -35,7 +35,7 @@ from typing import Any
 
 import numpy as np
 
-from cdsp.exceptions import CertificateError, ModelFileError
+from cdsp.exceptions import CertificateError, ModelFileError, ParameterError
 
 FORMAT_NAME = "cdsp-primitive"
 """Value of the ``format`` field of every model file."""
@@ -64,15 +64,15 @@ def register_kind(kind: str, cls: type, *, replace: bool = False) -> None:
         replace: Allow replacing a class already registered under ``kind``.
 
     Raises:
-        ValueError: If ``kind`` is taken by another class and ``replace`` is false.
-        TypeError: If ``cls`` lacks ``to_dict`` or ``from_dict``.
+        ParameterError: If ``kind`` is taken by another class and ``replace`` is false, or
+            ``cls`` lacks ``to_dict`` or ``from_dict``.
     """
     for method in ("to_dict", "from_dict"):
         if not callable(getattr(cls, method, None)):
-            raise TypeError(f"a primitive class needs a {method}() method; {cls!r} has none")
+            raise ParameterError(f"a primitive class needs a {method}() method; {cls!r} has none")
     known = _kinds()
     if kind in known and known[kind] is not cls and not replace:
-        raise ValueError(
+        raise ParameterError(
             f"kind {kind!r} is already registered to {known[kind].__qualname__}; "
             "pass replace=True to override it"
         )

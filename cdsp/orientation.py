@@ -245,7 +245,9 @@ class OrientationPrimitive:
         With a :attr:`time_law`, the step is ``rho f(e)`` (split into ``ceil(rho)`` Euler
         steps where ``rho > 1``) for the law's duration, then ``f(e)``; a coupled law also
         pulls towards the nominal reproduction until its end or the first push or goal
-        change (:mod:`cdsp.time_law`; the angular velocities include the pull).
+        change (:mod:`cdsp.time_law`; the angular velocities include the pull). A ``dt`` above
+        the field's :attr:`~cdsp.ds.PositionPrimitive.euler_dt_limit` is split into equal
+        sub-steps (the result keeps ``dt``), as for a position primitive.
 
         Args:
             q0: shape (4,), or (p, 4) for p starts rolled out together.
@@ -262,6 +264,10 @@ class OrientationPrimitive:
 
         Returns:
             The :class:`OrientationRollout`; every ``q`` is unit to machine precision.
+
+        Raises:
+            ParameterError: bad arguments, or a ``dt`` too far beyond the field's step limit.
+            RolloutError: a certified field's rollout diverged (see :func:`cdsp.ds.diverged`).
         """
         q = self._quaternions(q0, "q0")
         if not (np.isfinite(dt) and dt > 0):
@@ -308,8 +314,7 @@ class OrientationPrimitive:
                     timed.restart(i * n_sub, e)
             if until_converged and i > last_event and np.linalg.norm(e, axis=1).max() <= tol:
                 break
-            with np.errstate(over="ignore", invalid="ignore"):
-                e, edot = self._step(e, i, dt, timed, n_sub)
+            e, edot = self._step(e, i, dt, timed, n_sub)
             edots.append(edot)  # kept for the angular velocities: the field is evaluated once per state
             if diverged(e, np.zeros(3), reference, certified, i + 1, "e"):
                 break  # an uncertified (gmr) field can diverge: stop, report not converged

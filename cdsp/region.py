@@ -70,6 +70,8 @@ class Box:
         if isinstance(value, Box):
             return value
         if isinstance(value, Mapping):
+            if set(value) != {"lower", "upper"}:
+                raise ParameterError(f"expected a region box mapping with keys 'lower' and 'upper', got keys {sorted(map(str, value))}")
             return cls(value["lower"], value["upper"])
         try:
             array = np.asarray(value, dtype=np.float64)

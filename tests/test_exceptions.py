@@ -1,8 +1,16 @@
-"""Errors derive from CdspError, keep their data, and survive pickling."""
+"""Errors derive from CdspError, keep their data, and survive pickling; the public API raises them."""
 
+import functools
 import pickle
 
+import numpy as np
 import pytest
+
+import cdsp
+from cdsp import metrics, quaternion
+from cdsp.bench.lasa import run_lasa_benchmark
+from cdsp.io import register_kind
+from cdsp.recordings import Preprocessing, UniformClock, read_recordings
 
 from cdsp.exceptions import (
     CdspError,
@@ -49,3 +57,70 @@ def test_error_survives_pickling(error, data):
 def test_input_errors_are_value_errors(error_type):
     """Errors about bad input can also be caught as ValueError."""
     assert issubclass(error_type, ValueError)
+
+
+
+# ----------------------------------------------------- the public API with bad arguments
+
+
+@functools.cache
+def _demos():
+    from cdsp.datasets.lasa import load_lasa
+
+    return tuple(load_lasa("Angle")[:2])
+
+
+@functools.cache
+def _model():
+    """A small fitted 2-D model."""
+    return cdsp.fit(list(_demos()), n_components=2, refine=False)
+
+
+class _NotAPrimitive:
+    pass
+
+
+def _play_a_2d_model():
+    from robots.baxter import BaxterArm
+    from robots.playback import play
+
+    play(BaxterArm("right"), _model(), duration=0.1)
+
+
+_ANGLE = ["Angle"]
+
+#: (id, call): each call gets a bad argument and must raise a CdspError saying what is wrong.
+BAD_CALLS = [
+    ("fit: unknown method", lambda: cdsp.fit(list(_demos()), method="nope")),
+    ("fit: no demonstrations", lambda: cdsp.fit([])),
+    ("fit: non-integer n_components", lambda: cdsp.fit(list(_demos()), n_components=2.5)),
+    ("fit: negative gamma", lambda: cdsp.fit(list(_demos()), gamma=-1.0)),
+    ("Demonstration: time runs backwards", lambda: cdsp.Demonstration.from_positions([1.0, 0.0, 2.0], [[0, 0], [1, 1], [2, 2]])),
+    ("load: missing file", lambda: cdsp.load("/nonexistent/model.json")),
+    ("save: not a primitive", lambda: cdsp.save(_NotAPrimitive(), "/nonexistent/never.json")),
+    ("register_kind: no to_dict", lambda: register_kind("mine", _NotAPrimitive)),
+    ("register_kind: a taken kind", lambda: register_kind("position", cdsp.OrientationPrimitive)),
+    ("velocity: wrong dimension", lambda: _model().velocity(np.zeros(3))),
+    ("rollout: negative dt", lambda: _model().rollout([1.0, 2.0], -0.1, n_steps=3)),
+    ("with_goal: wrong shape", lambda: _model().with_goal([1.0, 2.0, 3.0])),
+    ("quaternion: not unit", lambda: quaternion.check_unit([1.0, 1.0, 0.0, 0.0])),
+    ("metric: mismatched shapes", lambda: metrics.velocity_rmse(np.zeros((3, 2)), np.zeros((4, 2)))),
+    ("UniformClock: neither rate nor duration", lambda: UniformClock()),
+    ("UniformClock: negative rate", lambda: UniformClock(rate_hz=-1.0)),
+    ("Preprocessing: unknown resample", lambda: Preprocessing(resample="sometimes")),
+    ("Preprocessing: negative dt", lambda: Preprocessing(dt=-1.0)),
+    ("read_recordings: missing file", lambda: read_recordings(["/nonexistent.csv"])),
+    ("read_recordings: unknown kind", lambda: read_recordings(["/nonexistent.csv"], kind="velocity")),
+    ("bench: unknown protocol", lambda: run_lasa_benchmark(_ANGLE, ["cdsp"], protocol="most")),
+    ("bench: zero jobs", lambda: run_lasa_benchmark(_ANGLE, ["cdsp"], jobs=0)),
+    ("bench: unknown method", lambda: run_lasa_benchmark(_ANGLE, ["nope"])),
+    ("robots.playback.play: a 2-D model", _play_a_2d_model),
+]  # fmt: skip
+
+
+@pytest.mark.parametrize("call", [call for _, call in BAD_CALLS], ids=[name for name, _ in BAD_CALLS])
+def test_public_entry_points_raise_cdsp_errors(call):
+    """Bad input to a public function raises a CdspError with a message (was ValueError, TypeError, AttributeError)."""
+    with pytest.raises(CdspError) as error:
+        call()
+    assert str(error.value).strip()

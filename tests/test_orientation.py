@@ -242,7 +242,7 @@ def test_align_goals_learns_each_demonstration_relative_to_its_own_goal(primitiv
     demos = rotated(pose_demos, turns)
     finals = np.stack([d.goal_quaternion for d in demos])
     assert np.max(quat.distance(finals, finals[0][None, :])) > 0.3
-    aligned = fit_orientation(demos, n_components=3, align_goals=True)
+    aligned = fit_orientation(demos, n_components=3, align_goals=True, max_goal_angle=float("inf"))  # turns beyond the default 0.35 rad
     assert quat.distance(aligned.goal, mean_quaternion(finals)) < 1e-12
     assert aligned.info["aligned_goals"] and aligned.info["goal_spread_rad"] > 0.1
     e = np.random.default_rng(8).normal(size=(20, 3))

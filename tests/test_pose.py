@@ -348,7 +348,7 @@ def test_fit_pose_with_align_goals(pose_demos):
     demos = [dataclasses.replace(d, quaternion=quat.multiply(u, d.quaternion)) for d, u in zip(pose_demos, turns)]
     with pytest.raises(DemonstrationError, match="align_goals=True"):
         fit_pose(demos, n_components=3)
-    model = fit_pose(demos, n_components=3, align_goals=True)
+    model = fit_pose(demos, n_components=3, align_goals=True, max_goal_angle=float("inf"))  # turns beyond the default 0.35 rad
     finals = np.stack([d.goal_quaternion for d in demos])
     assert quat.distance(model.goal_quaternion, mean_quaternion(finals)) < 1e-12
     assert model.info["aligned_goals"] and model.info["orientation_goal_spread_rad"] > 0.05

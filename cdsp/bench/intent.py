@@ -27,13 +27,19 @@ Protocol (all data from :mod:`cdsp.intent.simulator`, synthetic, fixed seeds):
   percentage of the reach observed (figure, as the seed's Fig. 2.6.9), median per-frame
   compute time.
 
-Writes ``DIR/results.json`` (atomically) and ``DIR/accuracy_vs_observed.png``.
+Tasks: the shared setup (simulation, training, calibration: deterministic for a seed, redone
+in each worker process and kept there), one task per experiment and method (its estimator's
+state, e.g. online adaptation, runs over that experiment's reaches in order) and GradEM. With
+an output folder each finished task is kept in ``DIR/tasks/`` (:mod:`cdsp.bench.journal`; a
+stopped run resumes with ``resume=True``), and the run writes ``DIR/results.json`` (atomically)
+and ``DIR/accuracy_vs_observed.png``.
 """
 
 from __future__ import annotations
 
 import argparse
-import datetime
+import dataclasses
+import functools
 import platform
 import statistics
 import sys
@@ -64,6 +70,13 @@ WEIGHT_DECAY = 3e-2
 NETWORK_INPUTS = "goal_relative"
 #: Discount of old frames in ANIE's accumulated Q (chosen on validation reaches, other seeds).
 FORGETTING = 0.97
+#: Figures the benchmark writes in its output folder.
+FIGURES = ("accuracy_vs_observed.png",)
+#: Methods whose SC1 is also broken down by gaze informativeness, clutter and change of mind.
+BREAKDOWN_METHODS = ("gmmie_uniform", "gmmie_gaze", "anie_full", "euclidean")
+#: What the identification error is.
+IDENTIFICATION_ERROR = ("RMS one-step velocity error [m/s] of the model in use before each reach, on its true states "
+                        "and goal (out of sample for the adapted models)")  # fmt: skip
 
 
 def _methods(experiment: str) -> list[str]:
@@ -84,13 +97,39 @@ def _summary(scores: list, seconds: list[float]) -> dict[str, Any]:
     }
 
 
-def run_intent_benchmark(out_dir=None, *, quick: bool = False, seed: int = 0, figures: bool = True,
-                         progress: bool = True) -> dict[str, Any]:
-    """Run the benchmark; returns the results document (and writes it with ``out_dir``)."""
-    from cdsp.io import strict_jsonable, write_json_atomic
+def tasks() -> list[tuple[str, str]]:
+    """The benchmark's tasks, in results order: ``(experiment, method)``, with the setup first and GradEM last."""
+    return ([("setup", "setup")] + [(name, m) for name in ("exp1", "exp2") for m in _methods(name)]
+            + [("gradem", "gradem")])  # fmt: skip
 
+
+def task_id(experiment: str, method: str) -> str:
+    """The name of a task in the run's journal, e.g. ``"exp2.anie_full_online"``."""
+    return f"{experiment}.{method}"
+
+
+@dataclasses.dataclass(frozen=True)
+class Setup:
+    """What every task shares: the simulated reaches, the trained network and reaching model, the noise calibration."""
+
+    counts: dict[str, Any]
+    h: np.ndarray
+    ts: float
+    subjects: list
+    network: Any
+    gmmie: Gmmie
+    q_cal: np.ndarray
+    sigma_z: np.ndarray
+    experiments: dict[str, list]
+
+    def noise(self) -> dict[str, np.ndarray]:
+        return {"process_noise": self.q_cal, "measurement_noise": self.sigma_z, "p0": self.sigma_z}
+
+
+@functools.lru_cache(maxsize=1)
+def setup(quick: bool, seed: int) -> Setup:
+    """Simulate, train and calibrate (deterministic for a seed; computed once per process)."""
     counts = QUICK_COUNTS if quick else FULL_COUNTS
-    tic = time.perf_counter()
     camera = sim.default_camera()
     h = camera.state_measurement_matrix()
     ts = sim.FRAME_PERIOD
@@ -102,117 +141,184 @@ def run_intent_benchmark(out_dir=None, *, quick: bool = False, seed: int = 0, fi
     reaching = ReachingModel.fit(palm_paths, [tr.goal for tr in train], ts, seed=seed)
     noise = float(np.sqrt(np.mean(np.array([sim.NOISE_LATERAL, sim.NOISE_LATERAL, sim.NOISE_DEPTH]) ** 2)))
     gmmie = Gmmie(reaching, camera.rotation, prefilter_steady_covariance(ts, noise)[0, 0], ts=ts)
-    sigma_z = calibration.measurement_noise(ts, noise)
-    q_cal = calibration.process_noise(network, *train_arrays, ts)
-    noise_kw = {"process_noise": q_cal, "measurement_noise": sigma_z, "p0": sigma_z}
     experiments = {
         "exp1": sim.simulate_session(subjects[0], counts["exp1"], seed=seed + 2),
         "exp2": [tr for i, (subject, n) in enumerate(zip(subjects[1:], counts["exp2"]))
                  for tr in sim.simulate_session(subject, n, seed=seed + 10 + i)],
-    }
-    estimators = {
-        "anie_full": Anie(network, h, forgetting=FORGETTING, **noise_kw),
-        "anie_point": Anie(network, h, q_terms="point", forgetting=FORGETTING, **noise_kw),
-        "anie_full_shared": Anie(network, h, e_step="shared", forgetting=FORGETTING, **noise_kw),
-        "anie_full_online": Anie(network, h, forgetting=FORGETTING, adaptation=SubjectAdaptation(network, ts), **noise_kw),
-        "anie_full_rise": Anie(network, h, forgetting=FORGETTING, online=RiseGains(), **noise_kw),
-    }
-    ident: dict[str, list[float]] = {"offline": [], "anie_full_online": [], "anie_full_rise": []}
-    results: dict[str, Any] = {}
-    switch_log: dict[str, Any] = {}
-    for name, trials in experiments.items():
-        methods = _methods(name)
-        scores = {m: [] for m in methods}
-        seconds = {m: [] for m in methods}
-        library = GmmLibraryEstimator(seed=seed)
-        current = None
-        detected = {"switch_trials": 0, "detected": 0, "false_alarms": 0}
-        for i, trial in enumerate(trials):
-            if trial.subject != current:
-                current = trial.subject
-                for estimator in estimators.values():
-                    estimator.reset_adaptation()
-            xbar = trial.z @ h
-            palm = xbar[:, 9:12]
-            for method in methods:
-                if method == "euclidean":
-                    indices = nearest_goal(palm, trial.goals)
-                elif method == "gmm":
-                    started = time.perf_counter()
-                    indices = library.infer(palm, trial.goals)
-                    seconds[method].append((time.perf_counter() - started) / trial.n_frames)
-                elif method.startswith("anie"):
-                    if method in ident:
-                        truth = trial.state[trial.onset : trial.arrival + 1]
-                        ident[method].append(one_step_error(estimators[method].network, truth, trial.goal, ts))
-                        if method == "anie_full_online":
-                            ident["offline"].append(one_step_error(network, truth, trial.goal, ts))
-                    result = estimators[method].infer(trial.z, trial.goals)
-                    indices = result.indices
-                    seconds[method].extend(result.frame_seconds[1:].tolist())
-                else:
-                    prior = prior_from_heatmap(trial.gaze_map, trial.boxes) if method == "gmmie_gaze" else None
-                    result = gmmie.infer(trial.z[:, 9:12], trial.z[:, 21:24], trial.goals, prior)
-                    indices = result.indices
-                    seconds[method].extend(result.frame_seconds[1:].tolist())
-                    if method == "gmmie_gaze":
-                        switched = trial.switch_frame is not None
-                        detected["switch_trials"] += switched
-                        detected["detected"] += switched and len(result.switches) > 0
-                        detected["false_alarms"] += (not switched) and len(result.switches) > 0
-                scores[method].append(score_trial(indices, trial, ts))
-            library.learn(palm[trial.onset:])
-            if progress and (i + 1) % 20 == 0:
-                print(f"[bench intent] {name}: {i + 1}/{len(trials)} reaches", file=sys.stderr, flush=True)
-        results[name] = {m: _summary(scores[m], seconds[m]) for m in methods}
-        # Breakdowns that explain the numbers: by gaze informativeness, clutter, change of mind.
-        for m in ("gmmie_uniform", "gmmie_gaze", "anie_full", "euclidean"):
-            for label, mask in (("informative_gaze", [t.gaze_informative for t in trials]),
-                                ("cluttered", [t.cluttered for t in trials]),
-                                ("change_of_mind", [t.switch_frame is not None for t in trials])):
-                subset = [s for s, keep in zip(scores[m], mask) if keep]
-                results[name][m][f"sc1_{label}"] = f"{sum(s.sc1 for s in subset)}/{len(subset)}"
-        switch_log[name] = detected
+    }  # fmt: skip
+    return Setup(counts=counts, h=h, ts=ts, subjects=subjects, network=network, gmmie=gmmie,
+                 q_cal=calibration.process_noise(network, *train_arrays, ts),
+                 sigma_z=calibration.measurement_noise(ts, noise), experiments=experiments)  # fmt: skip
 
-    # GradEM (Newton over R^3) on the first reaches of experiment 1, point Q, random candidate start.
+
+def run_task(experiment: str, method: str, quick: bool, seed: int) -> dict[str, Any]:
+    """One task's record: the setup's description, one method over one experiment's reaches, or GradEM."""
+    shared = setup(quick, seed)
+    record: dict[str, Any] = {"experiment": experiment, "method": method}
+    if experiment == "setup":
+        record.update(
+            hidden_units=shared.network.n_hidden, subjects=[s.name for s in shared.subjects],
+            anie_noise={"q_sqrt_diag": np.sqrt(np.diag(shared.q_cal)).tolist(),
+                        "sigma_z_sqrt_diag": np.sqrt(np.diag(shared.sigma_z)).tolist(),
+                        "forgetting": FORGETTING, "inputs": NETWORK_INPUTS},
+        )  # fmt: skip
+        return record
+    if experiment == "gradem":
+        record["summary"] = _gradem(shared, seed)
+        return record
+    h, ts, network, noise_kw = shared.h, shared.ts, shared.network, shared.noise()
+    trials = shared.experiments[experiment]
+    estimator = None
+    if method.startswith("anie"):
+        estimator = {
+            "anie_full": lambda: Anie(network, h, forgetting=FORGETTING, **noise_kw),
+            "anie_point": lambda: Anie(network, h, q_terms="point", forgetting=FORGETTING, **noise_kw),
+            "anie_full_shared": lambda: Anie(network, h, e_step="shared", forgetting=FORGETTING, **noise_kw),
+            "anie_full_online": lambda: Anie(network, h, forgetting=FORGETTING,
+                                             adaptation=SubjectAdaptation(network, ts), **noise_kw),
+            "anie_full_rise": lambda: Anie(network, h, forgetting=FORGETTING, online=RiseGains(), **noise_kw),
+        }[method]()  # fmt: skip
+    ident: dict[str, list[float]] = {"offline": [], method: []} if method == "anie_full_online" else {method: []}
+    library = GmmLibraryEstimator(seed=seed) if method == "gmm" else None
+    scores, seconds = [], []
+    detected = {"switch_trials": 0, "detected": 0, "false_alarms": 0}
+    current = None
+    for trial in trials:
+        if trial.subject != current:
+            current = trial.subject
+            if estimator is not None:
+                estimator.reset_adaptation()  # adaptation is kept across a subject's reaches only
+        palm = (trial.z @ h)[:, 9:12]
+        if method == "euclidean":
+            indices = nearest_goal(palm, trial.goals)
+        elif method == "gmm":
+            started = time.perf_counter()
+            indices = library.infer(palm, trial.goals)
+            seconds.append((time.perf_counter() - started) / trial.n_frames)
+            library.learn(palm[trial.onset:])
+        elif estimator is not None:
+            if method in ("anie_full_online", "anie_full_rise"):
+                truth = trial.state[trial.onset : trial.arrival + 1]
+                ident[method].append(one_step_error(estimator.network, truth, trial.goal, ts))
+                if method == "anie_full_online":
+                    ident["offline"].append(one_step_error(network, truth, trial.goal, ts))
+            result = estimator.infer(trial.z, trial.goals)
+            indices = result.indices
+            seconds.extend(result.frame_seconds[1:].tolist())
+        else:
+            prior = prior_from_heatmap(trial.gaze_map, trial.boxes) if method == "gmmie_gaze" else None
+            result = shared.gmmie.infer(trial.z[:, 9:12], trial.z[:, 21:24], trial.goals, prior)
+            indices = result.indices
+            seconds.extend(result.frame_seconds[1:].tolist())
+            switched = trial.switch_frame is not None
+            detected["switch_trials"] += switched
+            detected["detected"] += switched and len(result.switches) > 0
+            detected["false_alarms"] += (not switched) and len(result.switches) > 0
+        scores.append(score_trial(indices, trial, ts))
+    summary = _summary(scores, seconds)
+    if method in BREAKDOWN_METHODS:  # what explains the numbers
+        for label, mask in (("informative_gaze", [t.gaze_informative for t in trials]),
+                            ("cluttered", [t.cluttered for t in trials]),
+                            ("change_of_mind", [t.switch_frame is not None for t in trials])):  # fmt: skip
+            subset = [sc for sc, keep in zip(scores, mask) if keep]
+            summary[f"sc1_{label}"] = f"{sum(sc.sc1 for sc in subset)}/{len(subset)}"
+    record["summary"] = summary
+    if method == "gmmie_gaze":
+        record["switch_detection"] = detected
+    if method in ("anie_full_online", "anie_full_rise"):
+        record["identification_error"] = ident
+    return record
+
+
+def _gradem(shared: Setup, seed: int) -> dict[str, Any]:
+    """GradEM (Newton over R^3) on the first reaches of experiment 1, point Q, random candidate start."""
     rng = np.random.default_rng(seed)
-    gradem = Anie(network, h, q_terms="point", m_step="gradem", **noise_kw)
+    gradem = Anie(shared.network, shared.h, q_terms="point", m_step="gradem", **shared.noise())
     g_scores, g_seconds, g_errors = [], [], []
-    for trial in experiments["exp1"][: counts["gradem"]]:
+    for trial in shared.experiments["exp1"][: shared.counts["gradem"]]:
         result = gradem.infer(trial.z, trial.goals, initial_goal=trial.goals[int(rng.integers(len(trial.goals)))])
-        g_scores.append(score_trial(result.indices, trial, ts))
+        g_scores.append(score_trial(result.indices, trial, shared.ts))
         g_seconds.extend(result.frame_seconds[1:].tolist())
         g_errors.append(float(np.linalg.norm(result.goals[trial.arrival] - trial.goal)))
-    results["gradem_exp1_subset"] = {**_summary(g_scores, g_seconds), "median_goal_error_at_arrival_m": float(np.median(g_errors))}
+    return {**_summary(g_scores, g_seconds), "median_goal_error_at_arrival_m": float(np.median(g_errors))}
 
-    document = strict_jsonable({
-        "benchmark": "intent",
-        "synthetic": True,
-        "config": {
-            "quick": quick, "seed": seed, "counts": {k: list(v) if isinstance(v, tuple) else v for k, v in counts.items()},
-            "frame_period_s": ts, "n_goals": 4, "hidden_units": network.n_hidden, "weight_decay": WEIGHT_DECAY,
-            "network_inputs": NETWORK_INPUTS, "forgetting": FORGETTING,
-            "percent_observed": PERCENT_OBSERVED.tolist(),
-            "subjects": [s.name for s in subjects], "python": platform.python_version(),
-            "started": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
-        },
-        "results": results,
-        "switch_detection_gmmie_gaze": switch_log,
-        "identification_error_exp2": {
-            "what": "RMS one-step velocity error [m/s] of the model in use before each reach, on its true states "
-                    "and goal (out of sample for the adapted models)",
-            **{k: float(np.mean(v)) if v else None for k, v in ident.items()},
-        },
-        "anie_noise": {"q_sqrt_diag": np.sqrt(np.diag(q_cal)).tolist(), "sigma_z_sqrt_diag": np.sqrt(np.diag(sigma_z)).tolist(),
-                       "forgetting": FORGETTING, "inputs": NETWORK_INPUTS},
-        "wall_s": time.perf_counter() - tic,
-    })
-    if out_dir is not None:
-        out = Path(out_dir)
-        out.mkdir(parents=True, exist_ok=True)
-        if figures:
-            plot_accuracy(document, out / "accuracy_vs_observed.png")
-        write_json_atomic(document, out / "results.json")
+
+def run_intent_benchmark(out_dir=None, *, quick: bool = False, seed: int = 0, figures: bool = True,
+                         progress: bool = True, jobs: int = 2, resume: bool = False) -> dict[str, Any]:
+    """Run the benchmark; returns the results document (and writes it with ``out_dir``).
+
+    Args:
+        out_dir: output folder (created); None writes nothing.
+        quick: a few reaches only.
+        seed: seed of the simulation, the network and the estimators; a run is deterministic for it.
+        figures: draw ``accuracy_vs_observed.png`` (with ``out_dir``, once every task is finished).
+        progress: progress bar and one line per finished task on stderr.
+        jobs: worker processes (1: in this process).
+        resume: reuse the finished tasks of a stopped run of the same configuration in
+            ``out_dir`` (:class:`~cdsp.bench.journal.Journal`).
+
+    Raises:
+        ParameterError: ``resume`` and ``out_dir`` holds a run of another configuration.
+        BenchmarkInterrupted: SIGINT / SIGTERM; ``results.json`` then holds what finished.
+    """
+    from cdsp.bench.journal import Journal, run_identity, run_journaled
+    from cdsp.bench.runner import stop_on_signals
+
+    counts = QUICK_COUNTS if quick else FULL_COUNTS
+    pairs = tasks()
+    journal = Journal(out_dir, run_identity("intent", {"quick": bool(quick), "seed": int(seed)}),
+                      [task_id(*pair) for pair in pairs], resume=resume, outputs=FIGURES, progress=progress)  # fmt: skip
+
+    def build(records: list[dict[str, Any]]) -> dict[str, Any]:
+        by_task = {(r["experiment"], r["method"]): r for r in records}
+        described = by_task.get(("setup", "setup"), {})
+        results: dict[str, Any] = {}
+        for name in ("exp1", "exp2"):
+            results[name] = {m: by_task[(name, m)]["summary"] for m in _methods(name) if (name, m) in by_task}
+        if ("gradem", "gradem") in by_task:
+            results["gradem_exp1_subset"] = by_task[("gradem", "gradem")]["summary"]
+        ident: dict[str, list[float]] = {}
+        for method in ("anie_full_online", "anie_full_rise"):
+            ident.update(by_task.get(("exp2", method), {}).get("identification_error", {}))
+        return {
+            "benchmark": "intent",
+            "synthetic": True,
+            "config": {
+                "quick": quick, "seed": seed, "counts": {k: list(v) if isinstance(v, tuple) else v for k, v in counts.items()},
+                "frame_period_s": sim.FRAME_PERIOD, "n_goals": 4, "hidden_units": described.get("hidden_units"),
+                "weight_decay": WEIGHT_DECAY, "network_inputs": NETWORK_INPUTS, "forgetting": FORGETTING,
+                "percent_observed": PERCENT_OBSERVED.tolist(), "subjects": described.get("subjects"),
+                "jobs": jobs, "python": platform.python_version(), "started": journal.started,
+            },
+            "results": results,
+            "switch_detection_gmmie_gaze": {name: by_task[(name, "gmmie_gaze")]["switch_detection"]
+                                            for name in ("exp1", "exp2") if (name, "gmmie_gaze") in by_task},
+            "identification_error_exp2": {
+                "what": IDENTIFICATION_ERROR,
+                **{k: float(np.mean(ident[k])) if ident.get(k) else None
+                   for k in ("offline", "anie_full_online", "anie_full_rise")},
+            },
+            "anie_noise": described.get("anie_noise"),
+        }  # fmt: skip
+
+    def stored(name: str, result: Any) -> tuple[dict[str, Any], None]:
+        if isinstance(result, BaseException):  # a bug: the document cannot be built without the task
+            raise result
+        return result, None
+
+    with stop_on_signals():
+        try:
+            document = run_journaled(
+                journal, run_task, [(e, m, bool(quick), int(seed)) for e, m in pairs], build, store=stored,
+                jobs=jobs, progress=progress, desc="intent",
+                describe=lambda r: f"{r['experiment']} {r['method']}" + (
+                    f": SC1 {r['summary']['sc1']}/{r['summary']['n']}, SC2 {r['summary']['sc2']}/{r['summary']['n']}"
+                    if "summary" in r else ""),
+            )  # fmt: skip
+        finally:
+            setup.cache_clear()  # kept for the tasks of one run (jobs=1), not beyond
+        if journal.out is not None and figures:
+            plot_accuracy(document, journal.out / "accuracy_vs_observed.png")
     return document
 
 
@@ -267,21 +373,25 @@ def register(suites: Any) -> None:
                         help="output folder (default: ./bench_intent)")
     parser.add_argument("--quick", action="store_true", help="a few reaches only (smoke test)")
     parser.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    parser.add_argument("--jobs", type=int, default=2, metavar="N", help="worker processes (default 2)")
     parser.add_argument("--no-figures", action="store_true", help="write results.json only")
     parser.add_argument("-q", "--quiet", action="store_true", help="no progress lines")
+    from cdsp.cli.bench import add_resume_option
+
+    add_resume_option(parser)
     parser.set_defaults(handler=run_from_args)
 
 
 def run_from_args(args: argparse.Namespace) -> int:
     """Handler of ``cdsp bench intent``: 0 on success, 2 on a cdsp error (one line on stderr)."""
-    from threadpoolctl import threadpool_limits
-
     from cdsp.exceptions import CdspError
 
-    try:
-        with threadpool_limits(limits=1):  # tiny matrices: more BLAS threads only spin
-            document = run_intent_benchmark(args.out, quick=args.quick, seed=args.seed,
-                                            figures=not args.no_figures, progress=not args.quiet)
+    if args.jobs < 1:
+        print(f"cdsp bench intent: --jobs must be positive, got {args.jobs}", file=sys.stderr)
+        return 2
+    try:  # the tasks run on one BLAS thread each (tiny matrices: more threads only spin)
+        document = run_intent_benchmark(args.out, quick=args.quick, seed=args.seed, figures=not args.no_figures,
+                                        progress=not args.quiet, jobs=args.jobs, resume=args.resume)  # fmt: skip
     except (CdspError, OSError) as exc:
         print(f"cdsp bench intent: {exc}", file=sys.stderr)
         return 2

@@ -271,7 +271,7 @@ def init_worker() -> None:
 
 @contextlib.contextmanager
 def single_threaded_children() -> Iterator[None]:
-    """Set the thread variables while workers are spawned (they read them on loading numpy)."""
+    """Set the thread variables to 1 for the duration: workers spawned and libraries loaded meanwhile read them."""
     saved = {name: os.environ.get(name) for name in THREAD_VARIABLES}
     os.environ.update({name: "1" for name in THREAD_VARIABLES})
     try:
@@ -286,8 +286,13 @@ def single_threaded_children() -> Iterator[None]:
 
 @contextlib.contextmanager
 def single_blas_thread() -> Iterator[None]:
-    """One BLAS thread in this process for the duration."""
+    """One BLAS thread in this process for the duration.
+
+    threadpoolctl limits the thread pools already loaded; the thread variables are set too,
+    for the libraries loaded meanwhile (CasADi loads its own OpenBLAS with IPOPT, which
+    threadpoolctl does not know, and which keeps the count it read when loaded).
+    """
     from threadpoolctl import threadpool_limits
 
-    with threadpool_limits(1):
+    with single_threaded_children(), threadpool_limits(1):
         yield

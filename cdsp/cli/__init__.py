@@ -72,7 +72,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return exc.code if isinstance(exc.code, int) else EXIT_ERROR
     try:
         if args.command == "bench" and isinstance(getattr(args, "out", None), Path):
-            check_destination(args.out, "--out", folder=True)  # every suite writes into a folder: refuse it before the work
+            # every suite writes into a folder: refuse one that cannot be written before the work
+            check_destination(args.out, "--out", folder=True)
         with warnings.catch_warnings():
             warnings.simplefilter("always", RegionWarning)  # every run that leaves its region says so
             warnings.showwarning = _one_line_warning(args.command)

@@ -66,6 +66,8 @@ def check_destination(path: Path, option: str, *, folder: bool = False, example:
         return
     if path.is_dir():
         raise UsageError(f"{where}: this is a folder; give a file name, e.g. {path / example}")
+    if path.exists() and not path.is_file():  # a device or a pipe would be replaced by a file
+        raise UsageError(f"{where}: not a regular file; give a file name")
     parent = path.parent if str(path.parent) else Path(".")
     if not parent.exists():
         raise UsageError(f"{where}: the folder {parent} does not exist; create it first (mkdir -p {parent})")

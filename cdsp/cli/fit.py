@@ -160,6 +160,8 @@ def _run_fit(args: argparse.Namespace) -> int:
         raise UsageError("give demonstration files or --lasa SHAPE, not both")
     if not args.lasa and not args.demo_files:
         raise UsageError("expected demonstration files or --lasa SHAPE, got neither")
+    if not args.align_goals and (args.max_goal_spread is not None or args.max_goal_angle is not None):
+        raise UsageError("--max-goal-spread and --max-goal-angle apply with --align-goals only")
     check_destination(args.output, "-o")  # before reading and fitting: a refused path wastes no work
     if args.lasa:
         from cdsp.bench.lasa import resolve_shapes

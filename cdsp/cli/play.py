@@ -25,6 +25,10 @@ from cdsp.cli._common import (
 
 _ROBOTS = ("baxter",)
 
+#: Longest run --duration accepts [s]: 100 Hz ticks are recorded, and a run that cannot converge
+#: runs to the end (about 20 s of computing per 600 s simulated, times three runs).
+MAX_DURATION = 600.0
+
 
 def register(commands: Any) -> None:
     """Add this subcommand to the ``cdsp`` sub-parsers."""
@@ -52,9 +56,16 @@ def register(commands: Any) -> None:
                       help="gripper push of the second run [m] (default 0,0,0.05)")
     play.add_argument("--goal-shift", type=_vector3, default=np.array([0.0, 0.05, 0.0]), metavar="DX,DY,DZ",
                       help="goal change of the third run, relative to the goal [m] (default 0,0.05,0)")
-    play.add_argument("--duration", type=_positive_float, default=20.0, metavar="S",
-                      help="longest run [s] (default 20)")
+    play.add_argument("--duration", type=_run_duration, default=20.0, metavar="S",
+                      help=f"longest run [s] (default 20, at most {MAX_DURATION:g})")
     play.set_defaults(handler=_run_play)  # fmt: skip
+
+
+def _run_duration(text: str) -> float:
+    value = _positive_float(text)
+    if value > MAX_DURATION:
+        raise argparse.ArgumentTypeError(f"expected at most {MAX_DURATION:g} s, got {text}")
+    return value
 
 
 def _vector3(text: str) -> np.ndarray:
@@ -81,6 +92,9 @@ def _numbers(text: str, size: int) -> np.ndarray:
 def _run_play(args: argparse.Namespace) -> int:
     from cdsp.io import load
 
+    if args.event_time >= args.duration:
+        raise UsageError(f"--event-time {args.event_time:g} s is not before --duration {args.duration:g} s: "
+                         "the push and the goal change would never happen")  # fmt: skip
     if args.html is not None:
         check_destination(args.html, "--html", example="play.html")
     primitive = load(args.model)

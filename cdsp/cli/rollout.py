@@ -79,12 +79,16 @@ def _run_rollout(args: argparse.Namespace) -> int:
     if dt is None:
         dt, dt_source = _DEFAULT_DT, " (default)"
     dt = float(dt)
+    from cdsp.ds import MAX_SUBSTEPS
     from cdsp.exceptions import ParameterError
 
     try:
         n_sub = primitive.substeps(dt)
-    except ParameterError as exc:
-        raise UsageError(f"--dt {dt:g}{dt_source}: {exc}") from None
+    except ParameterError:
+        limit = primitive.euler_dt_limit
+        raise UsageError(f"--dt: a step of {dt:g} s{dt_source} is {dt / limit:.3g} times this model's explicit-Euler "
+                         f"step limit {limit:.3g} s (more than {MAX_SUBSTEPS} sub-steps per step); pass --dt "
+                         f"{MAX_SUBSTEPS * limit:.3g} or smaller") from None  # fmt: skip
     extra: dict[str, Any] = {}
     if args.tol is not None:
         extra["tol"] = args.tol

@@ -65,7 +65,8 @@ class ReachingModel:
             path = np.asarray(path, dtype=np.float64)
             t = dt * np.arange(len(path))
             demos.append(Demonstration.from_positions(t, path, goal=np.asarray(goal, dtype=np.float64), label=f"reach[{i}]"))
-        options = {"n_components": (4, 6), "seed": 0, **fit_options}
+        # The reaches go to different goals by design: align them whatever their spread.
+        options = {"n_components": (4, 6), "seed": 0, "max_goal_spread": np.inf, **fit_options}
         primitive = fit(demos, method="cdsp", align_goals=True, **options)
         residuals = []
         for path, goal in zip(palm_paths, goals):

@@ -14,6 +14,14 @@ a sample to the goal and T = the mean duration):
    demonstrations' starts sweep the least error area is returned; if none passes,
    :class:`~cdsp.exceptions.CertificateError` is raised and no model returned.
 
+A candidate competes only if its final solve converged (a K's regression problem, the joint
+refinement's polish) and it fits the training velocities better than the linear field
+``-c z`` (:func:`baseline_velocity_mse`); else it is skipped, and when none is left the fit
+raises :class:`~cdsp.exceptions.SolverError` or :class:`~cdsp.exceptions.FitError`. Long
+demonstrations are subsampled (:data:`MAX_FIT_SAMPLES`) and scored on at most
+:data:`SCORING_POINTS` points; solves are limited by iterations, wall time is a safety stop
+only (docs/fitting.md).
+
 ``gmr`` stops after step 1: plain Gaussian mixture regression, no guarantee (the baseline
 that shows what the constraints cost and buy).
 
@@ -639,19 +647,33 @@ def _solve_regression(mixture, a0, metric0, z, v, learn_metric, gamma, margin, r
     """Solve the regression problem (mixture fixed) from (a0, metric0); return (result, A, M, factor).
 
     It is always a final solve (of a candidate, or the polish of the joint problem's), so it
-    must converge: Maximum_Iterations_Exceeded and the like are a SolverError.
+    must converge: Maximum_Iterations_Exceeded and the like are a SolverError. A solve that
+    reaches its iteration cap is restarted once from its last (A, M) with the slacks recomputed
+    from the LMIs: where an LMI is active its slack factor is rank deficient and IPOPT can stall
+    a little infeasible (3e-5) at a stationary point; the consistent restart then converges in
+    a few iterations. The iterations of both solves are reported.
     """
     k, d = mixture.n_components, z.shape[1]
     h = mixture.responsibilities(z)
     phi = (h[:, :, None] * z[:, None, :]).reshape(len(z), k * d)
     built = problems.regression_problem(k, d, learn_metric)
-    start = {"a": a0, "slack": problems.slack_from_lmis(a0, metric0, gamma, margin)}
-    if learn_metric:
-        start["metric_factor"] = problems.factor_from_metric(metric0)
     params = built.parameters.pack(
         {"gram": phi.T @ phi / len(z), "cross": phi.T @ v / len(z), "gamma": gamma, "margin": margin, "ridge": ridge}
     )
-    result = solve_problem(built, built.variables.pack(start), params, max_iter=max_iter)
+    iterations = 0
+    for attempt in range(2):
+        start = {"a": a0, "slack": problems.slack_from_lmis(a0, metric0, gamma, margin)}
+        if learn_metric:
+            start["metric_factor"] = problems.factor_from_metric(metric0)
+        result = solve_problem(built, built.variables.pack(start), params, max_iter=max_iter)
+        iterations += result.iterations
+        if result.converged or result.status != "Maximum_Iterations_Exceeded":
+            break
+        values = built.variables.unpack(result.x)
+        a0 = values["a"]
+        if learn_metric:
+            metric0 = problems.metric_from_factor(values["metric_factor"], d)
+    result = dataclasses.replace(result, iterations=iterations)
     if not result.converged:
         raise SolverError(
             f"IPOPT did not solve the {built.name} problem: {result.status} after {result.iterations} iterations",

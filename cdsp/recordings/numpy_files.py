@@ -5,7 +5,8 @@ demonstration; its columns are declared (a column list such as ``"px,py,pz,qw,qx
 except for the documented default ``t,x1,x2[,x3]`` of 3 or 4 columns. A table without a time
 column needs a declared clock. ``.npz`` holds either one such array, or named arrays:
 ``t`` (n,) [s] and ``x`` or ``position`` (n, d), optionally ``quaternion_wxyz`` or
-``quaternion_xyzw`` (n, 4) (a plain ``quaternion`` needs a declared order).
+``quaternion_xyzw`` (n, 4) (a plain ``quaternion`` needs a declared order); any other array
+in such an archive is refused, not ignored (data the user saved would not be learned).
 """
 
 from __future__ import annotations
@@ -23,6 +24,13 @@ from cdsp.recordings.file_checks import require_regular_file
 from cdsp.recordings.recording import Recording
 
 _QUATERNION_KEYS = {"quaternion_wxyz": "wxyz", "quaternion_xyzw": "xyzw", "quaternion": None}
+
+#: Largest ratio of the arrays' size in memory to the file's size (plus :data:`_SLACK_BYTES`).
+#: Compressed archives of recordings expand a few times; far more is a zip bomb, and a
+#: ``.npy`` header that declares more bytes than the file holds is a corrupt file. Either would
+#: make ``np.load`` allocate without bound before failing.
+MAX_EXPANSION = 100
+_SLACK_BYTES = 1 << 20
 
 
 def read_numpy(
@@ -57,6 +65,12 @@ def read_numpy(
 
     require_regular_file(path)  # a FIFO would block np.load forever
     try:
+        _check_declared_sizes(path, fail)
+    except RecordingError:
+        raise
+    except (ValueError, OSError, EOFError, zipfile.BadZipFile, KeyError) as exc:
+        raise fail(f"cannot read the NumPy file: {exc}") from None
+    try:
         if path.suffix.lower() == ".npz":
             with np.load(path, allow_pickle=False) as archive:
                 arrays = {name: archive[name] for name in archive.files}
@@ -74,6 +88,39 @@ def read_numpy(
             )
     (table,) = arrays.values()
     return _tables(path, np.asarray(table), columns, quaternion_order, time_unit, clock, fail)
+
+
+def _declared_bytes(stream) -> tuple[int, tuple[int, ...]]:
+    """Bytes and shape a ``.npy`` header declares, read without loading the array."""
+    version = np.lib.format.read_magic(stream)
+    read_header = np.lib.format.read_array_header_1_0 if version == (1, 0) else np.lib.format.read_array_header_2_0
+    shape, _, dtype = read_header(stream)
+    return int(np.prod(shape, dtype=object)) * dtype.itemsize, shape
+
+
+def _check_declared_sizes(path: Path, fail) -> None:
+    """Refuse arrays larger than the file can hold (corrupt header) or than a bounded multiple of it
+    (zip bomb), before anything is allocated."""
+    file_size = path.stat().st_size
+    if path.suffix.lower() == ".npz":
+        with zipfile.ZipFile(path) as archive:
+            members = [(info, archive.open(info)) for info in archive.infolist()]
+            declared = []
+            for info, stream in members:
+                with stream:
+                    size, shape = _declared_bytes(stream)
+                    if size > info.file_size:
+                        raise fail(f"array {info.filename!r} declares shape {shape} ({size} bytes) but holds {info.file_size}: a corrupt archive")
+                declared.append(size)
+        total = sum(declared)
+    else:
+        with open(path, "rb") as stream:
+            total, shape = _declared_bytes(stream)
+            if total > file_size - stream.tell():
+                raise fail(f"the header declares shape {shape} ({total} bytes) but the file holds {file_size - stream.tell()}: truncated or corrupt")
+    if total > MAX_EXPANSION * file_size + _SLACK_BYTES:
+        raise fail(f"the arrays would take {total / 2**20:.4g} MiB from a file of {file_size / 2**20:.4g} MiB, more than "
+                   f"{MAX_EXPANSION} times its size: a zip bomb or a corrupt archive")
 
 
 def _tables(path, table, columns, quaternion_order, time_unit, clock, fail) -> list[Recording]:
@@ -130,6 +177,13 @@ def _named_arrays(path, arrays, quaternion_order, time_unit, clock, fail) -> Rec
         raise fail("the archive has a 't' array; do not declare a clock as well")
     if time_unit not in TIME_UNITS:
         raise fail(f"time unit must be one of {', '.join(TIME_UNITS)}, got {time_unit!r}")
+    unread = sorted(set(arrays) - {"t", "x", "position", *_QUATERNION_KEYS})
+    if unread:  # data the user saved would silently not be learned (e.g. an 'xdot' array)
+        raise fail(
+            f"array(s) {', '.join(repr(name) for name in unread)} are not read (only 't', 'x' or "
+            "'position', and one quaternion array are): velocities are computed from the positions; "
+            "save the archive without them to learn from the others"
+        )
     keys = [key for key in _QUATERNION_KEYS if key in arrays]
     if len(keys) > 1:
         raise fail(f"expected one quaternion array, got {keys}")

@@ -8,8 +8,8 @@ checks something):
    error (a recorder bug, or shuffled rows: nothing sensible to resample); samples that share
    a timestamp are merged (mean position, mean orientation); a step longer than
    ``max_gap_steps`` (100) median steps is an error naming the samples (a wrong timestamp, or
-   a recording paused far longer than it ran: resampling across it would fill the gap with
-   up to millions of interpolated samples); an uneven clock (steps further
+   a pause that is no part of the motion: resampling across it would fill the gap with up to
+   billions of interpolated samples); an uneven clock (steps further
    than 1 % from the median, e.g. a gap where samples were lost) is resampled onto a uniform
    one (``resample="auto"``; ``"always"`` / ``"never"``): positions linearly, orientations
    by spherical linear interpolation (scipy's ``Slerp``). A uniform clock of more than

@@ -2,12 +2,17 @@
 
 import dataclasses
 import json
+import signal
+import subprocess
+import sys
+import time
 
 import numpy as np
 import pytest
 
 import cdsp.learn
 from cdsp.bench import lasa
+from cdsp.bench.journal import without_timing
 from cdsp.bench.evaluation import evaluate_primitive
 from cdsp.bench.figures import (
     MotionPanel,
@@ -26,6 +31,7 @@ from cdsp.bench.lasa import (
 )
 from cdsp.datasets.lasa import LASA_SHAPES, load_lasa
 from cdsp.demonstration import Demonstration
+from cdsp.cli import main
 from cdsp.exceptions import CertificateError, DemonstrationError
 
 
@@ -254,7 +260,7 @@ def test_bounding_box_adds_ten_percent_per_side():
 
 _SD_FAST = {"n_components": 2, "refine_iterations": 5,
             "sd_options": {"demo_points": 40, "region_points": 32, "spare_points": 16, "pool_points": 256,
-                           "check_per_axis": 40, "max_iter": 20, "max_seconds": 1.0}}  # fmt: skip
+                           "check_per_axis": 40, "max_iter": 20}}  # fmt: skip
 
 
 def test_cdsp_sd_records_its_certificate_and_region_starts(tmp_path):
@@ -283,3 +289,100 @@ def test_distance_figure_is_written(tmp_path):
     panel = DistancePanel("m", (t,), (np.exp(-t) + t * (1 - t),), (np.exp(-2 * t),))
     path = plot_distance_grid([panel, panel], tmp_path / "d.png", title="test")
     assert path.read_bytes()[:4] == b"\x89PNG"
+
+
+# --------------------------------------------------------------------- interruption, resume, load
+
+
+_SHAPES = "Angle,Sshape,CShape,GShape"
+_FAST_CLI = ["--methods", "cdsp", "--components", "2", "--protocol", "holdout", "--no-figures"]
+
+
+def _bench_lasa(out, *extra):
+    return ["bench", "lasa", "--shapes", _SHAPES, *_FAST_CLI, "--out", str(out), *extra]
+
+
+def _wait_for(predicate, process, timeout=600.0):
+    started = time.perf_counter()
+    while not predicate():
+        assert process.poll() is None, f"the run ended first: {process.communicate()[1][-2000:]}"
+        assert time.perf_counter() - started < timeout, "nothing appeared"
+        time.sleep(0.05)
+
+
+def _results(folder):
+    return json.loads((folder / "results.json").read_text())
+
+
+def test_an_interrupted_run_resumes_to_the_results_of_an_uninterrupted_one(tmp_path, capsys):
+    """SIGINT after the first finished task: exit 130 at once, the task kept; --resume completes the same results."""
+    reference, run = tmp_path / "reference", tmp_path / "run"
+    assert main(_bench_lasa(reference, "--jobs", "1", "-q")) == 0
+
+    process = subprocess.Popen([sys.executable, "-m", "cdsp.cli", *_bench_lasa(run, "--jobs", "2")],
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip
+    finished = lambda: [p for p in (run / "tasks").glob("*.json") if p.name != "run.json"]  # noqa: E731
+    _wait_for(lambda: run.is_dir() and finished(), process)
+    process.send_signal(signal.SIGINT)
+    sent = time.perf_counter()
+    _, stderr = process.communicate(timeout=120)
+    stopped_after = time.perf_counter() - sent
+    assert process.returncode == 130, stderr[-2000:]
+    assert stopped_after < 15.0, f"stopped {stopped_after:.1f} s after SIGINT"  # about 1 s; a loose bound
+    assert "--resume" in stderr and "Traceback" not in stderr
+    kept = sorted(p.stem for p in finished())
+    partial = _results(run)
+    assert partial["complete"] is False and len(kept) < 4
+    assert sorted(f"{r['shape']}.{r['method']}" for r in partial["results"]) == kept
+    assert sorted(partial["missing"] + kept) == sorted(f"{s}.cdsp" for s in _SHAPES.split(","))
+
+    capsys.readouterr()
+    assert main(_bench_lasa(run, "--jobs", "1", "--resume")) == 0
+    assert f"{len(kept)} of 4 task(s) reused" in capsys.readouterr().err
+    resumed, whole = _results(run), _results(reference)
+    assert resumed["complete"] is True
+    assert without_timing(resumed) == without_timing(whole)
+    for record in resumed["results"]:  # a reused task keeps the timing it was measured with
+        if f"{record['shape']}.cdsp" in kept:
+            assert record["fit_s"] == next(r for r in partial["results"] if r["shape"] == record["shape"])["fit_s"]
+
+
+def test_resume_with_another_configuration_is_refused_and_a_new_run_sets_the_old_aside(tmp_path, capsys):
+    """--resume of another configuration exits 2 naming it; a new run moves the old results out at once."""
+    out = tmp_path / "run"
+    assert main(["bench", "lasa", "--shapes", "Line", "--methods", "gmr", "--components", "2", "--no-figures",
+                 "-q", "--jobs", "1", "--out", str(out)]) == 0  # fmt: skip
+    old = _results(out)
+    capsys.readouterr()
+    assert main(["bench", "lasa", "--shapes", "Line", "--methods", "seds", "--components", "2", "--no-figures",
+                 "-q", "--jobs", "1", "--out", str(out), "--resume"]) == 2  # fmt: skip
+    err = capsys.readouterr().err
+    assert "methods: ['gmr'] there, ['seds'] now" in err and "Traceback" not in err
+    assert _results(out) == old  # refused before touching anything
+
+    # a new run of another configuration, stopped by SIGTERM as soon as it has started
+    process = subprocess.Popen([sys.executable, "-m", "cdsp.cli", "bench", "lasa", "--shapes", "Sine", "--methods", "seds",
+                                "--no-figures", "--jobs", "1", "--out", str(out)],
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip
+    _wait_for(lambda: (out / "results.json").is_file() and _results(out)["config"]["shapes"] == ["Sine"], process)
+    process.send_signal(signal.SIGTERM)
+    _, stderr = process.communicate(timeout=120)
+    assert process.returncode == 143, stderr[-2000:]
+    current = _results(out)
+    assert current["complete"] is False and current["missing"] == ["Sine.seds"]
+    assert _results(out / "previous") == old
+    assert sorted(p.name for p in (out / "tasks").iterdir()) == ["run.json"]
+
+
+def test_results_do_not_depend_on_the_machines_load(busy_cores):
+    """The same run on an idle and on a busy machine gives the same results.json, timing fields aside.
+
+    cdsp-sd with its default options: its convex scheme once stopped at a wall-clock budget,
+    so a busy machine got another model (49 iterations instead of 44 on this motion).
+    """
+    options = {"seed": 0, "n_components": 2}
+    idle = run_lasa_benchmark(["Line"], ["cdsp-sd"], jobs=1, fit_options=options, progress=False)
+    with busy_cores():
+        busy = run_lasa_benchmark(["Line"], ["cdsp-sd"], jobs=1, fit_options=options, progress=False)
+    assert idle["results"][0]["error"] is None
+    assert without_timing(busy) == without_timing(idle)

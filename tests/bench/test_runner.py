@@ -1,10 +1,14 @@
-"""The benchmark task runner: order, errors handed back, worker processes."""
+"""The benchmark task runner: order, errors handed back, worker processes, stopping on a signal."""
 
+import multiprocessing
 import os
+import signal
+import threading
+import time
 
 import pytest
 
-from cdsp.bench.runner import run_tasks
+from cdsp.bench.runner import BenchmarkInterrupted, run_tasks
 
 
 def square_or_fail(x):
@@ -31,3 +35,62 @@ def test_workers_are_single_threaded():
 def test_jobs_must_be_positive():
     with pytest.raises(ValueError, match="jobs"):
         run_tasks(square_or_fail, [(1,)], jobs=0)
+
+
+# --------------------------------------------------------------------- stopping on a signal
+
+
+def sleep_for(seconds):
+    time.sleep(seconds)
+    return seconds
+
+
+def solve_for(seconds):
+    """IPOPT solves in a loop: CasADi turns an interrupt during a solve into a stopped solve and goes on."""
+    import casadi as ca
+
+    x = ca.MX.sym("x", 300)
+    solver = ca.nlpsol("s", "ipopt", {"x": x, "f": ca.sum1((x - ca.sin(ca.cumsum(x))) ** 4)},
+                       {"print_time": False, "ipopt.print_level": 0, "ipopt.max_iter": 200})  # fmt: skip
+    started = time.perf_counter()
+    while time.perf_counter() - started < seconds:
+        solver(x0=0)
+    return seconds
+
+
+@pytest.mark.parametrize(("jobs", "signum", "function"), [
+    (1, signal.SIGINT, sleep_for), (2, signal.SIGINT, sleep_for), (2, signal.SIGTERM, sleep_for),
+    (1, signal.SIGINT, solve_for),
+])  # fmt: skip
+def test_a_signal_stops_the_run_at_once_and_keeps_the_finished_tasks(jobs, signum, function):
+    """The running tasks are cut (they would take 60 s), the finished one was handed over."""
+    handed, sent = [], []
+
+    def on_result(index, result):
+        handed.append(index)
+        sent.append(time.perf_counter())
+        threading.Timer(0.5, os.kill, (os.getpid(), signum)).start()  # while the long tasks run
+
+    previous = signal.getsignal(signum)
+    with pytest.raises(BenchmarkInterrupted) as caught:
+        run_tasks(function, [(0.0,), (60.0,), (60.0,)], jobs=jobs, progress=False, on_result=on_result)
+    stopped_after = time.perf_counter() - sent[0] - 0.5
+    assert handed == [0]
+    assert caught.value.signum == signum and caught.value.exit_code == 128 + signum
+    assert stopped_after < 15.0, f"stopped {stopped_after:.1f} s after the signal"  # about 1 s; a loose bound
+    assert multiprocessing.active_children() == []  # the workers are gone
+    assert signal.getsignal(signum) is previous
+
+
+def test_a_signal_while_a_result_is_handed_over_waits_for_it():
+    """The task being written is kept whole; the run stops right after."""
+    saved = []
+
+    def on_result(index, result):
+        os.kill(os.getpid(), signal.SIGINT)
+        time.sleep(0.2)  # the signal arrives in here
+        saved.append(index)
+
+    with pytest.raises(BenchmarkInterrupted):
+        run_tasks(sleep_for, [(0.0,), (0.0,)], jobs=1, progress=False, on_result=on_result)
+    assert saved == [0]

@@ -81,6 +81,10 @@ def test_a_file_destination_must_be_a_file_in_a_writable_folder(tmp_path):
     missing = tmp_path / "no" / "model.json"
     with pytest.raises(UsageError, match=f"-o {missing}: the folder {missing.parent} does not exist"):
         check_destination(missing, "-o")
+    fifo = tmp_path / "pipe.json"
+    os.mkfifo(fifo)
+    with pytest.raises(UsageError, match=f"-o {fifo}: not a regular file"):
+        check_destination(fifo, "-o")
     below_a_file = tmp_path / "model.json" / "x.json"
     with pytest.raises(UsageError, match="is not a folder"):
         check_destination(below_a_file, "-o")

@@ -115,3 +115,16 @@ def test_help_states_the_exit_codes(capsys):
         assert main(command) == 0
         text = " ".join(capsys.readouterr().out.split())
         assert "Exit codes: 0 every run" in text and "1 a run did not" in text and "2 bad input" in text
+
+
+def test_an_event_after_the_end_is_refused(models, capsys):
+    """--event-time at or after --duration: the push and goal change would never happen (exit 2)."""
+    code, out, err = play(capsys, models["plain"], "--event-time", "5", "--duration", "5")
+    assert code == 2 and out == ""
+    assert "--event-time 5 s is not before --duration 5 s" in err
+
+
+def test_a_duration_beyond_the_cap_is_refused(models, capsys):
+    """--duration 1e9 would record ticks for days: a usage error (exit 2) instead."""
+    code, out, err = play(capsys, models["plain"], "--duration", "1e9")
+    assert code == 2 and "--duration: expected at most 600 s" in err

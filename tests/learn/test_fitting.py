@@ -158,7 +158,8 @@ def test_a_solve_stopped_at_its_iteration_cap_is_refused(spiral2d):
     """A regression problem that ends Maximum_Iterations_Exceeded is no model: SolverError naming the options."""
     with pytest.raises(SolverError) as info:
         cdsp.fit(spiral2d, n_components=3, refine=False, max_iter=3)
-    assert info.value.status == "Maximum_Iterations_Exceeded" and info.value.iterations == 3
+    # the solve and its one consistent restart, 3 iterations each
+    assert info.value.status == "Maximum_Iterations_Exceeded" and info.value.iterations == 6
     assert "K=3" in str(info.value) and "gamma" in str(info.value) and "max_iter" in str(info.value)
 
 
@@ -179,9 +180,9 @@ def test_an_unconverged_candidate_is_skipped_and_recorded(spiral2d, monkeypatch)
     def first_capped(problem, x0, parameters, **kwargs):
         result = real(problem, x0, parameters, **kwargs)
         calls.append(1)
-        return dataclasses.replace(result, status="Maximum_Iterations_Exceeded") if len(calls) == 1 else result
+        return dataclasses.replace(result, status="Maximum_Iterations_Exceeded") if len(calls) <= 2 else result
 
-    monkeypatch.setattr(fit_module, "solve_problem", first_capped)
+    monkeypatch.setattr(fit_module, "solve_problem", first_capped)  # the solve and its restart
     primitive = cdsp.fit(spiral2d, n_components=(3, 4), refine=False)
     assert primitive.n_components == 4
     (failed,) = [s for s in primitive.info["stages"] if s.get("error")]
@@ -206,6 +207,35 @@ def test_an_unconverged_polish_skips_the_joint_candidate(spiral2d, monkeypatch):
     (joint,) = [s for s in primitive.info["stages"] if s["problem"] == "joint"]
     assert joint["polish_status"] == "Maximum_Iterations_Exceeded" and "polish" in joint["error"]
     assert primitive.info["selected"] == "regression K=3"
+
+
+def test_a_stalled_solve_is_restarted_from_consistent_slacks(spiral2d, monkeypatch):
+    """A regression solve that reaches its cap is restarted once from its (A, M) with fresh slacks; the restart's result counts."""
+    import dataclasses
+
+    real = fit_module.solve_problem
+    statuses = []
+
+    def first_capped(problem, x0, parameters, **kwargs):
+        result = real(problem, x0, parameters, **kwargs)
+        if not statuses:
+            result = dataclasses.replace(result, status="Maximum_Iterations_Exceeded")
+        statuses.append(result.status)
+        return result
+
+    monkeypatch.setattr(fit_module, "solve_problem", first_capped)
+    primitive = cdsp.fit(spiral2d, n_components=3, refine=False)
+    assert statuses[:2] == ["Maximum_Iterations_Exceeded", "Solve_Succeeded"]
+    assert primitive.info["selected"] == "regression K=3" and primitive.certified
+
+
+def test_a_degenerate_tangent_problem_converges_after_the_restart():
+    """Straight rotations onto the goal (the CLI's pose test): IPOPT stalls 3e-5 infeasible, the restart converges."""
+    t = np.linspace(0, 2, 80)
+    s = 0.5 - 0.5 * np.cos(np.pi * t / 2.0)
+    demos = [cdsp.Demonstration.from_positions(t, (1.0 - s)[:, None] * np.array([0.3 + 0.1 * i, -0.2, 0.4])) for i in range(3)]
+    primitive = cdsp.fit(demos, n_components=2, refine=False)
+    assert primitive.certified
 
 
 def test_baseline_is_the_best_linear_field():

@@ -120,3 +120,19 @@ def test_the_reader_can_leave_the_alignment_to_the_fit(tmp_path):
     paths = [position_csv(tmp_path / "a.csv", (0.0, 0.0)), position_csv(tmp_path / "b.csv", (0.1, 0.0))]
     demos, report = read_recordings(paths, align_goals=True, move_goals=False)
     assert np.allclose(demos[1].goal, [0.1, 0.0]) and "the fit aligns them" in report.goals[-1]
+
+
+def test_command_line_limits_need_align_goals(tmp_path, capsys):
+    """``--max-goal-spread`` without ``--align-goals`` would do nothing: a usage error (exit 2)."""
+    path = position_csv(tmp_path / "a.csv", (0.0, 0.0))
+    code, _, err = run(capsys, "fit", path, "--max-goal-spread", "1", "-o", tmp_path / "m.json")
+    assert code == 2 and "--max-goal-spread and --max-goal-angle apply with --align-goals only" in err
+
+
+def test_lasa_from_the_command_line_aligns_in_the_fit(tmp_path, capsys):
+    """``cdsp fit --lasa Angle --align-goals``: the LASA goals coincide, the model records spread 0."""
+    model = tmp_path / "angle.json"
+    code, _, err = run(capsys, "fit", "--lasa", "Angle", "--align-goals", "--method", "gmr", "--components", "2", "-o", model)
+    assert code == 0, err
+    info = cdsp.load(model).info
+    assert info["aligned_goals"] and info["goal_spread"] == 0.0

@@ -58,7 +58,7 @@ def test_truncated_npy(tmp_path, motion):
     np.save(tmp_path / "cut.npy", np.column_stack([t, p]))
     data = (tmp_path / "cut.npy").read_bytes()
     (tmp_path / "cut.npy").write_bytes(data[:-100])
-    with pytest.raises(RecordingError, match="cut.npy: cannot read the NumPy file"):
+    with pytest.raises(RecordingError, match=r"cut.npy: the header declares shape \(60, 4\) \(1920 bytes\) but the file holds 1820: truncated or corrupt"):
         read_numpy(tmp_path / "cut.npy")
 
 
@@ -71,3 +71,27 @@ def test_declared_columns_without_a_role_are_an_error(tmp_path, motion):
         read_recording(tmp_path / "extra.npy", columns="t,px,py,pz,speed")
     (demo,), _ = read_recording(tmp_path / "extra.npy", columns="t,px,py,pz,_")
     assert demo.dim == 3
+
+
+def test_npz_arrays_that_are_not_read_are_an_error(tmp_path, motion):
+    """An archive with t, position and an 'xdot' array is refused naming xdot (the old reader
+    dropped it silently)."""
+    t, p, _ = motion
+    np.savez(tmp_path / "v.npz", t=t, position=p, xdot=np.gradient(p, t, axis=0))
+    with pytest.raises(RecordingError, match=r"v.npz: array\(s\) 'xdot' are not read"):
+        read_recording(tmp_path / "v.npz")
+
+
+def test_arrays_larger_than_the_file_allows_are_refused_before_loading(tmp_path):
+    """A .npy header declaring 48 GB in an 800-byte file, and a compressed archive expanding 1000
+    times, are refused from their headers: nothing is allocated (the old reader tried to allocate
+    the 48 GB)."""
+    with open(tmp_path / "big.npy", "wb") as stream:
+        np.lib.format.write_array_header_1_0(stream, {"descr": "<f8", "fortran_order": False, "shape": (2_000_000_000, 3)})
+        stream.write(b"\0" * 800)
+    with pytest.raises(RecordingError, match=r"big.npy: the header declares shape \(2000000000, 3\) \(48000000000 bytes\) but the file holds 800"):
+        read_recording(tmp_path / "big.npy")
+    n = 2_000_000
+    np.savez_compressed(tmp_path / "bomb.npz", t=np.zeros(n), x=np.zeros((n, 2)))
+    with pytest.raises(RecordingError, match=r"bomb.npz: the arrays would take 45.78 MiB from a file of .* more than 100 times its size"):
+        read_recording(tmp_path / "bomb.npz")

@@ -44,7 +44,7 @@ def test_robottasks_smoothed_velocities_pass_the_velocity_check(task):
         preprocessing=Preprocessing(position_scale=0.01, smooth_hz=2.0), kind="position",
     )
     assert len(demos) == 9
-    assert max(velocity_mismatch(d.t, d.x, d.xdot)[0] for d in demos) < 0.1 * VELOCITY_RTOL
+    assert max(velocity_mismatch(d.t, d.x, d.xdot)[0] for d in demos) < 1e-3 < VELOCITY_RTOL
 
 
 def test_robottasks_fit_pose_from_the_command_line(tmp_path, capsys):
