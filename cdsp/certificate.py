@@ -159,8 +159,9 @@ def check_rate(gamma: Any, info: Any = None) -> float:
 
 def lmi_tolerance(a: np.ndarray, metric: np.ndarray, gamma: float) -> float:
     """How negative the LMIs' largest eigenvalue must be to be more than rounding (see :data:`LMI_TOL`)."""
-    size = float(np.linalg.norm(a, ord=2, axis=(1, 2)).max()) + gamma
-    return LMI_TOL * float(np.linalg.eigvalsh(metric)[-1]) * size
+    with np.errstate(over="ignore", invalid="ignore"):  # absurd sizes give inf: the LMI test then fails
+        size = float(np.linalg.norm(a, ord=2, axis=(1, 2)).max()) + gamma
+        return LMI_TOL * float(np.linalg.eigvalsh(metric)[-1]) * size
 
 
 def check_field_numbers(field: Any) -> None:
@@ -195,6 +196,8 @@ def check_lmis(a: np.ndarray, metric: Any, gamma: Any, info: Any = None) -> floa
     if not np.all(np.isfinite(a)):
         raise _fail("A finite", "the matrices A_k contain NaN or inf", info)
     metric = check_metric(metric, "M", info)
+    if a.ndim != 3 or metric.shape != a.shape[1:]:
+        raise _fail("M square", f"M has shape {metric.shape} for matrices A_k of shape {a.shape}", info)
     gamma = check_rate(gamma, info)
     worst = lmi_max_eigenvalue(a, metric, gamma)
     tol = lmi_tolerance(a, metric, gamma)
@@ -289,7 +292,8 @@ def check_time_law(law: Any, field: Any) -> None:
     if starts is not None:
         if starts.shape[1] != field.dim:
             raise ParameterError(f"the time law's nominal starts have dimension {starts.shape[1]}, the field {field.dim}")
-        farthest = float(np.linalg.norm(starts, axis=1).max())
+        with np.errstate(over="ignore"):  # an absurd start overflows to inf, which is refused below
+            farthest = float(np.linalg.norm(starts, axis=1).max())
         if farthest > field.length_scale * (1.0 + REVERIFY_TOL):
             raise ParameterError(f"the time law's nominal starts lie up to {farthest:.4g} from the goal, beyond the "
                                  f"field's length scale {field.length_scale:.4g} (the demonstrations' farthest sample)")
@@ -308,8 +312,13 @@ def euler_step_limit(a: np.ndarray, metric: np.ndarray | None) -> float:
     ``1 / max_k |A_k|``: a spectral estimate, no guarantee.
 
     Returns:
-        h > 0 (inf for a field with A = 0).
+        h >= 0 (inf for a field with A = 0; 0 when the sizes are beyond float64: no step is stable).
     """
+    with np.errstate(over="ignore", invalid="ignore", divide="ignore"):  # absurd sizes give a limit of 0
+        return _euler_step_limit(a, metric)
+
+
+def _euler_step_limit(a: np.ndarray, metric: np.ndarray | None) -> float:
     limits = []
     if metric is not None:
         for a_k in a:
@@ -327,4 +336,5 @@ def euler_step_limit(a: np.ndarray, metric: np.ndarray | None) -> float:
         norm = float(np.linalg.norm(a, ord=2, axis=(1, 2)).max())
         if norm > 0:
             limits.append(1.0 / norm)
-    return EULER_SAFETY * min(limits) if limits else float("inf")
+    limit = EULER_SAFETY * min(limits) if limits else float("inf")
+    return limit if limit > 0 else 0.0  # NaN (from inf / inf) counts as no usable step

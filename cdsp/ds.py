@@ -229,12 +229,13 @@ class PositionPrimitive:
             ParameterError: ``dt`` is :data:`MAX_SUBSTEPS` times the limit or more.
         """
         limit = self._euler_limit
-        if not np.isfinite(limit):
+        if limit == np.inf:
             return 1
-        n = max(1, int(np.ceil(dt / limit * (1.0 - 1e-12))))
+        ratio = dt / limit if limit > 0 else np.inf
+        n = max(1, int(np.ceil(ratio * (1.0 - 1e-12)))) if ratio <= MAX_SUBSTEPS else MAX_SUBSTEPS + 1
         if n > MAX_SUBSTEPS:
             raise ParameterError(
-                f"dt = {dt:g} s is {dt / limit:.3g} times this field's explicit-Euler step limit {limit:.3g} s "
+                f"dt = {dt:g} s is {ratio:.3g} times this field's explicit-Euler step limit {limit:.3g} s "
                 f"(more than {MAX_SUBSTEPS} sub-steps per step); use a dt of at most {MAX_SUBSTEPS * limit:.3g} s"
             )
         return n

@@ -384,11 +384,11 @@ def register(suites: Any) -> None:
 
 def run_from_args(args: argparse.Namespace) -> int:
     """Handler of ``cdsp bench intent``: 0 on success, 2 on a cdsp error (one line on stderr)."""
+    from cdsp.cli._common import UsageError
     from cdsp.exceptions import CdspError
 
     if args.jobs < 1:
-        print(f"cdsp bench intent: --jobs must be positive, got {args.jobs}", file=sys.stderr)
-        return 2
+        raise UsageError("--jobs must be positive")
     try:  # the tasks run on one BLAS thread each (tiny matrices: more threads only spin)
         document = run_intent_benchmark(args.out, quick=args.quick, seed=args.seed, figures=not args.no_figures,
                                         progress=not args.quiet, jobs=args.jobs, resume=args.resume)  # fmt: skip

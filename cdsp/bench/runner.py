@@ -215,13 +215,13 @@ def run_tasks(
                     if stop is not None:
                         stop.check()  # interrupted while it ran: its result may be cut short
                     done(index, result)
-        else:
-            _run_in_workers(function, tasks, jobs, done)
+        elif tasks:
+            _run_in_workers(function, tasks, jobs, done, stop)
     return results
 
 
 def _run_in_workers(function: Callable[..., Any], tasks: Sequence[tuple[Any, ...]], jobs: int,
-                    done: Callable[[int, Any], None]) -> None:
+                    done: Callable[[int, Any], None], stop: _Stop | None) -> None:
     pool = concurrent.futures.ProcessPoolExecutor(
         max_workers=jobs, mp_context=multiprocessing.get_context("spawn"), initializer=init_worker
     )
@@ -230,8 +230,11 @@ def _run_in_workers(function: Callable[..., Any], tasks: Sequence[tuple[Any, ...
             futures = {pool.submit(_guarded, function, task): index for index, task in enumerate(tasks)}
         for future in concurrent.futures.as_completed(futures):
             done(futures[future], future.result())
-    except BaseException:
+    except BaseException as exc:
         _terminate_workers(pool)
+        if stop is not None and stop.signum is not None and not isinstance(exc, BenchmarkInterrupted):
+            # a signal to the whole process group also ended the workers: report the signal
+            raise BenchmarkInterrupted(stop.signum) from exc
         raise
     finally:
         pool.shutdown(wait=True, cancel_futures=True)

@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from cdsp.cli._common import (
+    EXIT_ERROR,
     EXIT_OK,
     _METHODS,
     _components,
@@ -97,10 +98,17 @@ def interruptible(handler: Callable[[argparse.Namespace], int]) -> Callable[[arg
 
     @functools.wraps(handler)
     def run(args: argparse.Namespace) -> int:
+        from concurrent.futures.process import BrokenProcessPool
+
         from cdsp.bench.runner import BenchmarkInterrupted
 
         try:
             return handler(args)
+        except BrokenProcessPool:
+            print(f"cdsp bench {args.suite}: error: a worker process died while running a task (killed, or out of "
+                  f"memory?); the finished tasks are kept in {args.out / 'tasks'}: run the same command with --resume "
+                  "to continue (fewer --jobs use less memory)", file=sys.stderr, flush=True)  # fmt: skip
+            return EXIT_ERROR
         except BenchmarkInterrupted as exc:
             kept = ""
             if exc.done is not None:

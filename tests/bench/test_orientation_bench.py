@@ -7,6 +7,7 @@ import pytest
 
 from cdsp import quaternion as quat
 from cdsp.bench.dmp import fit_dmp, run_dmp
+from cdsp.bench.journal import without_timing
 from cdsp.bench.orientation import (
     format_table,
     mean_demonstration,
@@ -76,3 +77,13 @@ def test_bad_arguments_are_refused():
         run_orientation_benchmark(motions=[0], methods=["lpvds"], progress=False)
     with pytest.raises(ValueError, match="0..49"):
         run_orientation_benchmark(motions=[50], progress=False)
+
+
+@pytest.mark.slow
+def test_results_do_not_depend_on_the_machines_load(busy_cores):
+    """One motion on an idle and on a busy machine: the same results, timing fields aside."""
+    options = {"n_components": 3}
+    idle = run_orientation_benchmark(motions=[0], methods=["cdsp"], jobs=1, progress=False, fit_options=options)
+    with busy_cores():
+        busy = run_orientation_benchmark(motions=[0], methods=["cdsp"], jobs=1, progress=False, fit_options=options)
+    assert without_timing(busy) == without_timing(idle)

@@ -5,6 +5,7 @@ from pathlib import Path
 
 import pytest
 
+from cdsp.bench.journal import without_timing
 from cdsp.bench.robottasks import format_table, run_robottasks_benchmark
 from cdsp.exceptions import DemonstrationError
 
@@ -30,3 +31,15 @@ def test_one_task_holdout_converges_and_is_recorded(tmp_path):
 def test_missing_data_folder_is_a_clear_error(tmp_path):
     with pytest.raises(DemonstrationError, match="no such file"):
         run_robottasks_benchmark(tmp_path, progress=False)
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not DATA.is_dir(), reason=f"robottasks data not found at {DATA}")
+def test_results_do_not_depend_on_the_machines_load(busy_cores):
+    """One task on an idle and on a busy machine: the same results, timing fields aside."""
+    run = dict(tasks=["openbox"], methods=["cdsp"], protocols=["holdout"], jobs=1, progress=False,
+               fit_options={"n_components": 3})  # fmt: skip
+    idle = run_robottasks_benchmark(DATA, **run)
+    with busy_cores():
+        busy = run_robottasks_benchmark(DATA, **run)
+    assert without_timing(busy) == without_timing(idle)

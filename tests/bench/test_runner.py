@@ -94,3 +94,24 @@ def test_a_signal_while_a_result_is_handed_over_waits_for_it():
     with pytest.raises(BenchmarkInterrupted):
         run_tasks(sleep_for, [(0.0,), (0.0,)], jobs=1, progress=False, on_result=on_result)
     assert saved == [0]
+
+
+def die(code):
+    os._exit(code)
+
+
+def test_a_worker_that_dies_is_an_error_not_a_result():
+    """A worker killed (out of memory, say) is not a finished task; the command line says what to do."""
+    import argparse
+    from concurrent.futures.process import BrokenProcessPool
+    from pathlib import Path
+
+    from cdsp.cli.bench import interruptible
+
+    with pytest.raises(BrokenProcessPool):
+        run_tasks(die, [(3,)], jobs=2, progress=False, on_result=lambda index, result: pytest.fail("handed over"))
+
+    def handler(args):
+        run_tasks(die, [(3,)], jobs=2, progress=False)
+
+    assert interruptible(handler)(argparse.Namespace(suite="lasa", out=Path("runs"))) == 2
