@@ -182,11 +182,21 @@ class _Candidate:
     mse: float = np.inf
     reproduction_sea: float = np.inf
     worse_than_baseline: bool = False
+    refused_by_check: str | None = None
+
+    @property
+    def certifiable(self) -> bool:
+        """Whether the candidate passes the whole certificate check (not only max eig < 0)."""
+        return self.worst < 0 and self.refused_by_check is None
 
     def score(self, gamma: float, method: str, z, v, z_demos, dts) -> None:
-        """Velocity error and reproduction error, only for candidates that pass the LMI check."""
+        """Velocity error and reproduction error, only for candidates that pass the certificate check."""
         if self.worst < 0:
-            field = _scaled_field(self.mixture, self.a, metric=self.metric, gamma=gamma, method=method)
+            try:
+                field = _scaled_field(self.mixture, self.a, metric=self.metric, gamma=gamma, method=method)
+            except CertificateError as exc:  # e.g. an LMI within rounding of 0, a nearly singular M
+                self.refused_by_check = str(exc)
+                return
             self.mse = _velocity_mse(field, z, v)
             self.reproduction_sea = _reproduction_sea(field, z_demos, dts)
 
@@ -461,7 +471,7 @@ def fit(
             f"larger max_iter= (now {max_iter})",
             status=str(stages[-1]["status"]), iterations=int(stages[-1]["iterations"]),
         )  # fmt: skip
-    feasible = [c for c in candidates if c.worst < 0 and not c.worse_than_baseline]
+    feasible = [c for c in candidates if c.certifiable and not c.worse_than_baseline]
 
     # --- step 3: everything free, warm-started from the best candidate -----------------
     if refine and feasible:
@@ -474,15 +484,15 @@ def fit(
             entry.update(velocity_mse_scaled=cand.mse, reproduction_sea_scaled=cand.reproduction_sea)
             _mark_worse_than_baseline(cand, entry, baseline)
             candidates.append(cand)
-            if not cand.worse_than_baseline:
+            if cand.certifiable and not cand.worse_than_baseline:
                 feasible.append(cand)
         stages.append(entry)
         log(f"joint problem from {base.label}: {entry['status']} in {entry['iterations']} it, polish "
             f"{entry.get('polish_status', '-')} ({entry['seconds']:.2f} s), reproduction SEA "
             f"{entry.get('reproduction_sea_scaled', float('nan')):.4g}" + (f"; skipped: {entry['error']}" if "error" in entry else ""))  # fmt: skip
 
-    if not feasible and any(c.worst < 0 for c in candidates):  # certified, but all worse than the baseline
-        best = min((c for c in candidates if c.worst < 0), key=lambda c: c.mse)
+    if not feasible and any(c.certifiable for c in candidates):  # certified, but all worse than the baseline
+        best = min((c for c in candidates if c.certifiable), key=lambda c: c.mse)
         raise _worse_than_baseline(method, best.mse, baseline)
     if method == "cdsp-sd":
         return _fit_state_dependent(feasible, candidates, stages, solve_s, info, common, z, v, z_demos, dts, box,
@@ -504,7 +514,9 @@ def fit(
 
 def _mark_worse_than_baseline(cand: _Candidate, entry: dict[str, Any], baseline: float) -> None:
     """Record (in the candidate and its stage entry) whether it fits the velocities worse than ``-c z``."""
-    cand.worse_than_baseline = bool(cand.worst < 0 and not cand.mse <= baseline)
+    cand.worse_than_baseline = bool(cand.certifiable and not cand.mse <= baseline)
+    if cand.refused_by_check is not None:
+        entry["refused"] = f"certificate check: {cand.refused_by_check}"
     if cand.worse_than_baseline:
         entry["refused"] = f"velocity error {cand.mse:.4g} above the linear baseline's {baseline:.4g}"
 

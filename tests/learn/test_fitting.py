@@ -238,6 +238,24 @@ def test_a_degenerate_tangent_problem_converges_after_the_restart():
     assert primitive.certified
 
 
+def test_a_candidate_the_certificate_check_refuses_is_skipped(spiral2d, monkeypatch):
+    """max eig < 0 is not enough: a candidate the whole check refuses (e.g. a nearly singular M) is skipped, not fatal."""
+    real = fit_module._scaled_field
+    calls = []
+
+    def first_refused(mixture, a, **kwargs):
+        calls.append(mixture.n_components)
+        if len(calls) == 1:
+            raise CertificateError("metric nearly singular", status="test", worst_eigenvalue=-1e-3)
+        return real(mixture, a, **kwargs)
+
+    monkeypatch.setattr(fit_module, "_scaled_field", first_refused)
+    primitive = cdsp.fit(spiral2d, n_components=(3, 4), refine=False)
+    assert primitive.n_components == 4 and primitive.certified
+    (refused,) = [s for s in primitive.info["stages"] if "certificate check" in s.get("refused", "")]
+    assert refused["n_components"] == 3
+
+
 def test_baseline_is_the_best_linear_field():
     """The baseline's error is that of -c z with c by least squares (0 when the data is exactly linear)."""
     rng = np.random.default_rng(0)
