@@ -211,7 +211,8 @@ class Journal:
         for path in earlier:
             os.replace(path, previous / path.name)
         if progress:
-            print(f"moved the earlier run in {self.out} ({', '.join(p.name for p in earlier)}) to {previous}",
+            hint = "; --resume continues a stopped run instead" if self.out / "tasks" in earlier else ""
+            print(f"moved the earlier run in {self.out} ({', '.join(p.name for p in earlier)}) to {previous}{hint}",
                   file=sys.stderr)  # fmt: skip
 
     def _write_manifest(self) -> None:

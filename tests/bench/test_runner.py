@@ -1,5 +1,6 @@
 """The benchmark task runner: order, errors handed back, worker processes, stopping on a signal."""
 
+import functools
 import multiprocessing
 import os
 import signal
@@ -45,13 +46,18 @@ def sleep_for(seconds):
     return seconds
 
 
-def solve_for(seconds):
-    """IPOPT solves in a loop: CasADi turns an interrupt during a solve into a stopped solve and goes on."""
+@functools.lru_cache(maxsize=1)
+def _solver():
     import casadi as ca
 
     x = ca.MX.sym("x", 300)
-    solver = ca.nlpsol("s", "ipopt", {"x": x, "f": ca.sum1((x - ca.sin(ca.cumsum(x))) ** 4)},
-                       {"print_time": False, "ipopt.print_level": 0, "ipopt.max_iter": 200})  # fmt: skip
+    return ca.nlpsol("s", "ipopt", {"x": x, "f": ca.sum1((x - ca.sin(ca.cumsum(x))) ** 4)},
+                     {"print_time": False, "ipopt.print_level": 0, "ipopt.max_iter": 200})  # fmt: skip
+
+
+def solve_for(seconds):
+    """IPOPT solves in a loop: CasADi turns an interrupt during a solve into a stopped solve and goes on."""
+    solver = _solver()  # built by the first task (building does not look at signals)
     started = time.perf_counter()
     while time.perf_counter() - started < seconds:
         solver(x0=0)
