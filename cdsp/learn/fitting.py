@@ -455,7 +455,8 @@ def fit(
         cand.score(*scoring)
         candidates.append(cand)
         stages.append({"problem": "regression", "n_components": mixture.n_components, "status": result.status,
-                       "iterations": result.iterations, "seconds": result.seconds, "velocity_mse_scaled": cand.mse,
+                       "iterations": result.iterations, "stalled": result.stalled, "seconds": result.seconds,
+                       "velocity_mse_scaled": cand.mse,
                        "lmi_max_eig": cand.worst, "reproduction_sea_scaled": cand.reproduction_sea})
         _mark_worse_than_baseline(cand, stages[-1], baseline)
         log(f"K={mixture.n_components} ({number}/{len(k_candidates)}): EM + regression problem {result.status} in "

@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import time
+from typing import Any
 
 import casadi as ca
 import numpy as np
@@ -32,6 +33,17 @@ WALL_TIME_STATUS = "Maximum_WallTime_Exceeded"
 #: than any fit needs, and the solve is then an error (never a silently different result).
 SAFETY_SECONDS = 600.0
 
+#: A solve that reaches its iteration cap has converged all the same when, over its last
+#: STALL_WINDOW iterations, the objective moved by at most STALL_RELATIVE_CHANGE (relative) and
+#: its final point violates the constraints by at most STALL_CONSTRAINT_VIOLATION (IPOPT's own
+#: default ``constr_viol_tol``). The LMIs are equalities on Cholesky-factored slacks, which are
+#: rank deficient where an LMI is active: IPOPT can then circle a stationary point a little
+#: infeasible (3e-5) for thousands of iterations without meeting its 1e-8 tolerance. The
+#: certificate is checked on (A, M) independently afterwards, so this loses no guarantee.
+STALL_WINDOW = 50
+STALL_RELATIVE_CHANGE = 1e-7
+STALL_CONSTRAINT_VIOLATION = 1e-4
+
 
 @dataclasses.dataclass(frozen=True, eq=False)
 class SolveResult:
@@ -46,6 +58,7 @@ class SolveResult:
         seconds: wall time of the solve.
         success: whether the status is one after which ``x`` is a usable point (a solution,
             or the last iterate of a solve that reached its iteration cap).
+        stalled: the solve reached its iteration cap at a stationary point (:func:`stalled`).
     """
 
     x: np.ndarray
@@ -55,11 +68,27 @@ class SolveResult:
     iterations: int
     seconds: float
     success: bool
+    stalled: bool = False
 
     @property
     def converged(self) -> bool:
-        """Whether IPOPT solved the problem (to its tolerance or its acceptable level)."""
-        return self.status in CONVERGED_STATUSES
+        """Whether IPOPT solved the problem (to its tolerance or its acceptable level), or stalled at a stationary point."""
+        return self.status in CONVERGED_STATUSES or self.stalled
+
+
+def stalled(status: str, objectives: Any, constraint_violation: float) -> bool:
+    """Whether a solve stopped by its iteration cap sits at a stationary point (see :data:`STALL_WINDOW`).
+
+    Args:
+        status: IPOPT's return status.
+        objectives: the objective at each iteration (CasADi's ``stats()["iterations"]["obj"]``).
+        constraint_violation: the final point's largest constraint violation.
+    """
+    recent = np.asarray(list(objectives)[-STALL_WINDOW:], dtype=np.float64)
+    if status != "Maximum_Iterations_Exceeded" or len(recent) < STALL_WINDOW or not np.all(np.isfinite(recent)):
+        return False
+    change = float(recent.max() - recent.min()) / (1.0 + float(np.abs(recent).max()))
+    return change <= STALL_RELATIVE_CHANGE and constraint_violation <= STALL_CONSTRAINT_VIOLATION
 
 
 @functools.lru_cache(maxsize=32)
@@ -137,4 +166,5 @@ def solve_problem(
             status=status,
             iterations=iterations,
         )
-    return SolveResult(x, objective, violation, status, iterations, seconds, success)
+    objectives = stats.get("iterations", {}).get("obj", [])
+    return SolveResult(x, objective, violation, status, iterations, seconds, success, stalled(status, objectives, violation))

@@ -55,3 +55,15 @@ def test_a_capped_solve_is_usable_but_not_converged():
     problem = BuiltProblem("rosenbrock", nlp, Layout((("x", (2,)),)), Layout((("p", (1,)),)), 1)
     result = solve_problem(problem, np.array([-1.2, 1.0]), np.array([100.0]), max_iter=2)
     assert result.status == "Maximum_Iterations_Exceeded" and result.success and not result.converged
+
+
+def test_a_capped_solve_on_a_flat_objective_within_the_constraint_tolerance_has_stalled():
+    """The stall rule: iteration cap, objective flat over the window, feasible to 1e-4; anything else has not."""
+    from cdsp.learn.solve import STALL_WINDOW, stalled
+
+    flat = [-0.88151669, -0.88151665] * STALL_WINDOW
+    assert stalled("Maximum_Iterations_Exceeded", flat, 3.3e-5)
+    assert not stalled("Maximum_Iterations_Exceeded", flat, 5.7e-4)  # too infeasible
+    assert not stalled("Maximum_Iterations_Exceeded", np.linspace(1.0, 0.9, STALL_WINDOW), 0.0)  # still moving
+    assert not stalled("Maximum_Iterations_Exceeded", flat[: STALL_WINDOW - 1], 0.0)  # too few iterations
+    assert not stalled("Restoration_Failed", flat, 0.0)
