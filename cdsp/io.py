@@ -93,13 +93,13 @@ def nested_from_dict(data: Any) -> Any:
     """Inverse of :func:`nested_to_dict`.
 
     Raises:
-        ValueError: an unknown kind or a malformed entry (:func:`load` reports it with the file).
+        ParameterError: an unknown kind or a malformed entry (:func:`load` reports it with the file).
     """
     if not isinstance(data, dict) or "kind" not in data or "model" not in data:
-        raise ValueError("expected a nested primitive {'kind': ..., 'model': ...}")
+        raise ParameterError("expected a nested primitive {'kind': ..., 'model': ...}")
     cls = _kinds().get(data["kind"])
     if cls is None:
-        raise ValueError(f"unknown nested primitive kind {data['kind']!r}")
+        raise ParameterError(f"unknown nested primitive kind {data['kind']!r}")
     return cls.from_dict(data["model"])
 
 

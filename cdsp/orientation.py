@@ -384,7 +384,7 @@ class OrientationPrimitive:
             law = None if law is None else TimeLaw.from_dict(law)
             return cls(nested_from_dict(data["field"]), np.asarray(data["goal"], dtype=np.float64), data.get("info"), law)
         except QuaternionError as exc:
-            raise ValueError(str(exc)) from None
+            raise ParameterError(str(exc)) from None
 
     def __repr__(self) -> str:
         timing = "" if self._time_law is None else f", time_law={self._time_law!r}"

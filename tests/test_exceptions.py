@@ -2,6 +2,7 @@
 
 import functools
 import pickle
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -80,6 +81,12 @@ class _NotAPrimitive:
     pass
 
 
+def _robots():
+    import robots
+
+    return robots
+
+
 def _play_a_2d_model():
     from robots.baxter import BaxterArm
     from robots.playback import play
@@ -88,6 +95,7 @@ def _play_a_2d_model():
 
 
 _ANGLE = ["Angle"]
+POUR = Path(__file__).resolve().parents[1] / "robots" / "demos" / "data" / "pour.npy"
 
 #: (id, call): each call gets a bad argument and must raise a CdspError saying what is wrong.
 BAD_CALLS = [
@@ -110,11 +118,15 @@ BAD_CALLS = [
     ("Preprocessing: unknown resample", lambda: Preprocessing(resample="sometimes")),
     ("Preprocessing: negative dt", lambda: Preprocessing(dt=-1.0)),
     ("read_recordings: missing file", lambda: read_recordings(["/nonexistent.csv"])),
-    ("read_recordings: unknown kind", lambda: read_recordings(["/nonexistent.csv"], kind="velocity")),
+    ("read_recordings: unknown kind", lambda: read_recordings([POUR], kind="velocity", columns="t,px,py,pz,qw,qx,qy,qz")),
     ("bench: unknown protocol", lambda: run_lasa_benchmark(_ANGLE, ["cdsp"], protocol="most")),
     ("bench: zero jobs", lambda: run_lasa_benchmark(_ANGLE, ["cdsp"], jobs=0)),
     ("bench: unknown method", lambda: run_lasa_benchmark(_ANGLE, ["nope"])),
     ("robots.playback.play: a 2-D model", _play_a_2d_model),
+    ("robots.playback.Push: a time that is no number", lambda: _robots().Push("soon", gripper_displacement=[0.0, 0.0, 0.1])),
+    ("robots.playback.GoalChange: a position that is no number", lambda: _robots().GoalChange(1.0, position="up")),
+    ("robots.BaxterArm: unknown arm", lambda: _robots().BaxterArm("middle")),
+    ("robots.BaxterArm: joint angles that are no numbers", lambda: _robots().BaxterArm("right").check_configuration("rest")),
 ]  # fmt: skip
 
 

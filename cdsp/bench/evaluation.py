@@ -27,6 +27,7 @@ from typing import Any
 import numpy as np
 
 from cdsp.demonstration import Demonstration
+from cdsp.exceptions import ParameterError
 from cdsp.metrics import dtw_distance, final_distance, swept_error_area, velocity_rmse
 
 #: A reproduction is run to this many times its demonstration's length to test convergence.
@@ -106,12 +107,12 @@ def evaluate_primitive(
         The :class:`Evaluation`.
 
     Raises:
-        ValueError: If ``test_demos`` is empty or ``horizon < 1``.
+        ParameterError: If ``test_demos`` is empty or ``horizon < 1``.
     """
     if not test_demos:
-        raise ValueError("expected at least one test demonstration, got none")
+        raise ParameterError("expected at least one test demonstration, got none")
     if horizon < 1:
-        raise ValueError(f"expected horizon >= 1, got {horizon}")
+        raise ParameterError(f"expected horizon >= 1, got {horizon}")
     goal = np.asarray(primitive.goal, dtype=float)
     seas, dtws, finals, repros = [], [], [], []
     rollout_s = 0.0

@@ -167,7 +167,7 @@ class Journal:
     def tasks_dir(self) -> Path:
         """Where the finished tasks are (``out_dir/tasks``)."""
         if self.out is None:
-            raise ValueError("a journal without an output folder keeps no task files")
+            raise ParameterError("a journal without an output folder keeps no task files")
         return self.out / "tasks"
 
     def _reopen(self, manifest: Path) -> None:
@@ -254,7 +254,7 @@ class Journal:
         from cdsp.io import replacing, strict_jsonable, write_json_atomic
 
         if task_id not in self.task_ids:
-            raise ValueError(f"unknown task {task_id!r}")
+            raise ParameterError(f"unknown task {task_id!r}")
         record = strict_jsonable(dict(record))
         if self.out is None:
             if arrays is not None:
@@ -319,7 +319,7 @@ def run_journaled(
     from cdsp.io import strict_jsonable
 
     if len(tasks) != len(journal.task_ids):
-        raise ValueError(f"expected one argument tuple per task ({len(journal.task_ids)}), got {len(tasks)}")
+        raise ParameterError(f"expected one argument tuple per task ({len(journal.task_ids)}), got {len(tasks)}")
 
     def document() -> dict[str, Any]:
         out = dict(build(journal.records()))

@@ -38,7 +38,7 @@ from cdsp.bench.evaluation import (
 from cdsp.bench.figures import DistancePanel, MotionPanel, bounding_box, sample_field
 from cdsp.datasets.lasa import LASA_SHAPES, load_lasa
 from cdsp.demonstration import Demonstration
-from cdsp.exceptions import CdspError, DemonstrationError, RegionWarning
+from cdsp.exceptions import CdspError, DemonstrationError, ParameterError, RegionWarning
 
 METHODS: tuple[str, ...] = ("cdsp", "cdsp-sd", "seds", "gmr")
 """Methods the benchmark knows, in display order."""
@@ -117,19 +117,19 @@ def split_demos(
         ``(train, test)``.
 
     Raises:
-        ValueError: Unknown protocol, or too few demonstrations for ``"holdout"``.
+        ParameterError: Unknown protocol, or too few demonstrations for ``"holdout"``.
     """
     demos = list(demos)
     if protocol == "all":
         return demos, demos
     if protocol == "holdout":
         if len(demos) <= HOLDOUT_TRAIN:
-            raise ValueError(
+            raise ParameterError(
                 f"protocol 'holdout' needs more than {HOLDOUT_TRAIN} demonstrations, "
                 f"got {len(demos)}"
             )
         return demos[:HOLDOUT_TRAIN], demos[HOLDOUT_TRAIN:]
-    raise ValueError(f"expected protocol in {PROTOCOLS}, got {protocol!r}")
+    raise ParameterError(f"expected protocol in {PROTOCOLS}, got {protocol!r}")
 
 
 def run_task(
@@ -287,8 +287,8 @@ def run_lasa_benchmark(
 
     Raises:
         DemonstrationError: Unknown shape.
-        ValueError: Unknown method or protocol, or ``jobs < 1``.
-        ParameterError: ``resume`` and ``out_dir`` holds a run of another configuration.
+        ParameterError: Unknown method or protocol, ``jobs < 1``, or ``resume`` and ``out_dir``
+            holds a run of another configuration.
         BenchmarkInterrupted: SIGINT / SIGTERM; ``results.json`` then holds what finished.
     """
     from cdsp.bench.journal import Journal, run_identity, run_journaled
@@ -297,9 +297,9 @@ def run_lasa_benchmark(
     shapes = resolve_shapes(shapes)
     methods = _check_methods(methods)
     if protocol not in PROTOCOLS:
-        raise ValueError(f"expected protocol in {PROTOCOLS}, got {protocol!r}")
+        raise ParameterError(f"expected protocol in {PROTOCOLS}, got {protocol!r}")
     if jobs < 1:
-        raise ValueError(f"expected jobs >= 1, got {jobs}")
+        raise ParameterError(f"expected jobs >= 1, got {jobs}")
     fit_options = dict(fit_options or {})
     tasks = [(shape, method) for shape in shapes for method in methods]
     settings = {"shapes": shapes, "methods": methods, "protocol": protocol, "fit_options": fit_options}
@@ -539,7 +539,7 @@ def _check_methods(methods: Sequence[str]) -> list[str]:
     methods = list(dict.fromkeys(methods))
     unknown = [m for m in methods if m not in METHODS]
     if unknown or not methods:
-        raise ValueError(f"expected methods from {METHODS}, got {methods!r}")
+        raise ParameterError(f"expected methods from {METHODS}, got {methods!r}")
     return methods
 
 

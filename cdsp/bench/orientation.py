@@ -37,6 +37,7 @@ from typing import Any
 import numpy as np
 
 from cdsp import quaternion as quat
+from cdsp.exceptions import ParameterError
 from cdsp.metrics import orientation_path_error
 
 METHODS = ("cdsp", "cdsp-uncoupled", "cdsp-untimed", "dmp")
@@ -116,7 +117,7 @@ def run_task(index: int, method: str, fit_options: dict[str, Any]) -> dict[str, 
             # a DMP's clock ends the motion: FINAL_HORIZON times the duration is enough
             return float(quat.distance(reproduce(q0, dt, FINAL_HORIZON * n)[-1], goal)), FINAL_HORIZON * n * dt
     else:
-        raise ValueError(f"expected a method from {METHODS}, got {method!r}")
+        raise ParameterError(f"expected a method from {METHODS}, got {method!r}")
 
     demo_err, demo_path, demo_final, norm_err, settle, first = [], [], [], [], [], None
     for demo in demos:
@@ -268,11 +269,11 @@ def run_orientation_benchmark(
 
     unknown = [m for m in methods if m not in METHODS]
     if unknown:
-        raise ValueError(f"expected methods from {METHODS}, got {unknown}")
+        raise ParameterError(f"expected methods from {METHODS}, got {unknown}")
     indices = list(range(N_MOTIONS)) if motions is None else [int(i) for i in motions]
     bad = [i for i in indices if not 0 <= i < N_MOTIONS]
     if bad:
-        raise ValueError(f"motion indices must be in 0..{N_MOTIONS - 1}, got {bad}")
+        raise ParameterError(f"motion indices must be in 0..{N_MOTIONS - 1}, got {bad}")
     methods = list(dict.fromkeys(methods))
     options = dict(fit_options or {})
     pairs = [(i, m) for i in indices for m in methods]

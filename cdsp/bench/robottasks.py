@@ -27,6 +27,7 @@ from typing import Any
 import numpy as np
 
 from cdsp import quaternion as quat
+from cdsp.exceptions import ParameterError
 
 METHODS = ("cdsp", "dmp")
 PROTOCOLS = ("all", "holdout")
@@ -97,7 +98,7 @@ def run_task(folder: str, task: str, protocol: str, method: str, fit_options: di
                                            demo.goal_position, demo.goal_quaternion, HORIZON * n)  # fmt: skip
             scores.append(_score(demo, position, quaternion, position, quaternion))
     else:
-        raise ValueError(f"expected a method from {METHODS}, got {method!r}")
+        raise ParameterError(f"expected a method from {METHODS}, got {method!r}")
     record: dict[str, Any] = {"task": task, "protocol": protocol, "method": method, "fit_s": fit_s}
     for key in ("sea", "dtwd", "ori_err", "ori_path_err"):
         record[key] = float(np.mean([s[key] for s in scores]))
@@ -183,7 +184,7 @@ def run_robottasks_benchmark(
     for name, given, known in (("method", methods, METHODS), ("protocol", protocols, PROTOCOLS)):
         unknown = [g for g in given if g not in known]
         if unknown:
-            raise ValueError(f"expected {name}s from {known}, got {unknown}")
+            raise ParameterError(f"expected {name}s from {known}, got {unknown}")
     methods, protocols = list(dict.fromkeys(methods)), list(dict.fromkeys(protocols))
     options = dict(fit_options or {})
     triples = [(t, p, m) for t in tasks for p in protocols for m in methods]

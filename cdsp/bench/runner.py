@@ -25,6 +25,8 @@ import threading
 from collections.abc import Callable, Iterator, Sequence
 from typing import Any
 
+from cdsp.exceptions import ParameterError
+
 THREAD_VARIABLES = (
     "OMP_NUM_THREADS",
     "OPENBLAS_NUM_THREADS",
@@ -190,7 +192,7 @@ def run_tasks(
     from tqdm import tqdm
 
     if jobs < 1:
-        raise ValueError(f"expected jobs >= 1, got {jobs}")
+        raise ParameterError(f"expected jobs >= 1, got {jobs}")
     results: list[Any] = [None] * len(tasks)
     bar = tqdm(total=len(tasks) + reused, initial=reused, desc=desc, unit="task", file=sys.stderr,
                disable=not progress, dynamic_ncols=True)  # fmt: skip

@@ -35,6 +35,8 @@ import math
 import casadi as ca
 import numpy as np
 
+from cdsp.exceptions import ParameterError
+
 #: eps in M = L L^T + eps I (in the trace-d normalisation): bounds cond(M) by about d / eps.
 METRIC_FLOOR = 1e-3
 
@@ -368,7 +370,7 @@ def state_dependent_problem(
     vectorised MX: every entry is one 1 x n row operation (see :func:`joint_problem`).
     """
     if dim not in (2, 3):
-        raise ValueError(f"the state-dependent problem supports d = 2 or 3, got {dim}")
+        raise ParameterError(f"the state-dependent problem supports d = 2 or 3, got {dim}")
     k, km, d, n = n_components, n_metrics, dim, n_points
     nt = len(_tril_indices(d))
     variables = Layout((("a", (k, d, d)), ("metric_factors", (km, nt))))

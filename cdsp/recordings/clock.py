@@ -6,6 +6,8 @@ import dataclasses
 
 import numpy as np
 
+from cdsp.exceptions import ParameterError
+
 
 @dataclasses.dataclass(frozen=True)
 class UniformClock:
@@ -25,9 +27,9 @@ class UniformClock:
     def __post_init__(self) -> None:
         given = [v for v in (self.rate_hz, self.duration_s) if v is not None]
         if len(given) != 1:
-            raise ValueError("declare a clock by exactly one of rate_hz and duration_s")
+            raise ParameterError("declare a clock by exactly one of rate_hz and duration_s")
         if not (np.isfinite(given[0]) and given[0] > 0):
-            raise ValueError(f"a clock's rate or duration must be a positive number, got {given[0]}")
+            raise ParameterError(f"a clock's rate or duration must be a positive number, got {given[0]}")
 
     def times(self, n_samples: int) -> np.ndarray:
         """Sample times, shape (n_samples,) [s]."""

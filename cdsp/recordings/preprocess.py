@@ -34,7 +34,7 @@ import numpy as np
 
 from cdsp import quaternion as quat
 from cdsp.demonstration import Demonstration
-from cdsp.exceptions import DemonstrationError, QuaternionError, RecordingError
+from cdsp.exceptions import DemonstrationError, ParameterError, QuaternionError, RecordingError
 from cdsp.pose_demonstration import PoseDemonstration
 from cdsp.recordings.recording import Recording
 from cdsp.recordings.report import RecordingReport
@@ -88,13 +88,13 @@ class Preprocessing:
 
     def __post_init__(self) -> None:
         if self.resample not in RESAMPLE_MODES:
-            raise ValueError(f"resample must be one of {', '.join(RESAMPLE_MODES)}, got {self.resample!r}")
+            raise ParameterError(f"resample must be one of {', '.join(RESAMPLE_MODES)}, got {self.resample!r}")
         if not (self.max_gap_steps >= 1):  # NaN fails too; inf accepts any gap
-            raise ValueError(f"max_gap_steps must be a number >= 1 (median steps), got {self.max_gap_steps}")
+            raise ParameterError(f"max_gap_steps must be a number >= 1 (median steps), got {self.max_gap_steps}")
         for name in ("position_scale", "dt", "smooth_hz", "still_fraction", "still_angle", "unit_tolerance"):
             value = getattr(self, name)
             if value is not None and not (np.isfinite(value) and value > 0):
-                raise ValueError(f"{name} must be a positive number, got {value}")
+                raise ParameterError(f"{name} must be a positive number, got {value}")
 
 
 KINDS = ("position", "orientation", "pose")
@@ -126,7 +126,7 @@ def preprocess(
     if kind is None:
         kind = "pose" if recording.has_orientation else "position"
     if kind not in KINDS:
-        raise ValueError(f"kind must be one of {', '.join(KINDS)}, got {kind!r}")
+        raise ParameterError(f"kind must be one of {', '.join(KINDS)}, got {kind!r}")
     if kind != "position" and not recording.has_orientation:
         raise recording.error(f"no quaternion columns: a {kind} demonstration needs orientations ({recording.source})")
     report = RecordingReport(label=recording.label, path=recording.path, source=recording.source,
