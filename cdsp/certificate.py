@@ -62,8 +62,11 @@ MAX_CHECK_STATES = 2_000_000
 #: A time law's duration must lie within these multiples of the field's time scale T.
 DURATION_LIMITS = (1e-3, 1e3)
 #: Explicit Euler: the step limit is this fraction of the largest step that never increases the
-#: generalised distance (:func:`euler_step_limit`).
-EULER_SAFETY = 0.5
+#: generalised distance (:func:`euler_step_limit`). Any fraction below 1 makes every step shrink
+#: the distance strictly (the M-norm of I + h A_k is convex in h, 1 at h = 0 and at the largest
+#: step, so below 1 in between); 0.9 keeps a margin without sub-stepping the steps the benchmarks
+#: take (0.55-0.67 of the largest step on the synthetic orientations; 0.5 split each of them in two).
+EULER_SAFETY = 0.9
 
 
 @dataclasses.dataclass(frozen=True)
