@@ -24,7 +24,6 @@ import sys
 import traceback
 import warnings
 from collections.abc import Sequence
-from pathlib import Path
 from typing import Any
 
 from cdsp.cli._common import (
@@ -35,7 +34,6 @@ from cdsp.cli._common import (
     _join_vector_values,
     _one_line,
     _version,
-    check_destination,
 )
 from cdsp.cli.fit import read_demonstration_file
 from cdsp.exceptions import CdspError, RegionWarning
@@ -71,9 +69,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     except SystemExit as exc:  # argparse has printed usage and message (or --help)
         return exc.code if isinstance(exc.code, int) else EXIT_ERROR
     try:
-        if args.command == "bench" and isinstance(getattr(args, "out", None), Path):
-            # every suite writes into a folder: refuse one that cannot be written before the work
-            check_destination(args.out, "--out", folder=True)
         with warnings.catch_warnings():
             warnings.simplefilter("always", RegionWarning)  # every run that leaves its region says so
             warnings.showwarning = _one_line_warning(args.command)

@@ -24,6 +24,7 @@ from cdsp.cli._common import (
     _name_list,
     _positive_float,
     _positive_int,
+    check_destination,
 )
 
 #: Benchmark modules that add their own suite: each has ``register(suites)``, which adds a
@@ -102,6 +103,7 @@ def interruptible(handler: Callable[[argparse.Namespace], int]) -> Callable[[arg
 
         from cdsp.bench.runner import BenchmarkInterrupted
 
+        check_destination(args.out, "--out", folder=True)  # every suite writes into a folder: refuse it before the work
         try:
             return handler(args)
         except BrokenProcessPool:
