@@ -15,19 +15,18 @@ time-aligned error.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import warnings
 from pathlib import Path
 
 import numpy as np
 
-from cdsp import quaternion as quat
 from cdsp.bench.orientation import N_PERTURBED, mean_demonstration, perturbed_starts
 from cdsp.datasets.synthetic_orientation import synthetic_orientation_motions
 from cdsp.io import write_json_atomic
-from cdsp.orientation import fit_orientation
-from cdsp.time_law import monotone_alignment
+from cdsp.learn.orientation import fit_orientation
+from cdsp.learn.time_law import monotone_alignment
+from cdsp.spaces import quaternion as quat
 
 FINE = 4  # rollout steps per reference sample
 LENGTH = 30  # rollout length in multiples of the reference's samples

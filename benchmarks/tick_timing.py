@@ -5,7 +5,7 @@ timed, each during a real closed-loop playback (the ticks' wall times that
 ``robots.playback.play`` records) and part by part in tight loops:
 
 - ``draw``: the draw demo's field (a 2-D LASA primitive on a plane + a held orientation);
-- ``pose``: a pose primitive (``cdsp.pose.fit_pose``) learned from the shipped
+- ``pose``: a pose primitive (``cdsp.learn.pose.fit_pose``) learned from the shipped
   pick_and_place recordings.
 
     python benchmarks/tick_timing.py --out benchmarks/results/tick_timing.json
@@ -29,7 +29,7 @@ import qpsolvers
 import cdsp
 from cdsp.datasets.lasa import load_lasa
 from cdsp.io import write_json_atomic
-from cdsp.pose import fit_pose
+from cdsp.learn.pose import fit_pose
 from robots.baxter import BaxterArm
 from robots.demos.draw import TABLE_AXES, TABLE_CENTER, pen_quaternion
 from robots.demos.pose_task import DATA_DIR, read_demonstrations

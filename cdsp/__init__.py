@@ -2,8 +2,9 @@
 
 import importlib.metadata as _metadata
 
-from cdsp.demonstration import Demonstration, check_common_goal
-from cdsp.ds import PositionPrimitive, Rollout
+from cdsp.certificates.region import Box
+from cdsp.data.demonstration import Demonstration, check_common_goal
+from cdsp.data.pose_demonstration import PoseDemonstration
 from cdsp.exceptions import (
     CdspError,
     CertificateError,
@@ -19,11 +20,12 @@ from cdsp.exceptions import (
 )
 from cdsp.io import load, save
 from cdsp.learn import fit
-from cdsp.orientation import OrientationPrimitive, fit_orientation, hold_orientation
-from cdsp.pose import PosePrimitive, fit_pose
-from cdsp.pose_demonstration import PoseDemonstration
-from cdsp.region import Box
-from cdsp.state_dependent_ds import StateDependentPrimitive
+from cdsp.learn.orientation import fit_orientation
+from cdsp.learn.pose import fit_pose
+from cdsp.primitives.orientation import OrientationPrimitive, hold_orientation
+from cdsp.primitives.pose import PosePrimitive
+from cdsp.primitives.position import PositionPrimitive, Rollout
+from cdsp.primitives.state_dependent import StateDependentPrimitive
 
 try:
     __version__ = _metadata.version("cdsp")

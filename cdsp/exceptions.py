@@ -102,7 +102,7 @@ class CertificateError(CdspError):
         status: The solver's return status for the fit that produced the model.
         worst_eigenvalue: Largest eigenvalue of ``A_k^T M + M A_k + gamma M`` over the
             components; positive means the contraction inequality is violated.
-        condition: The condition of :mod:`cdsp.certificate` that failed (for example
+        condition: The condition of :mod:`cdsp.certificates.checks` that failed (for example
             ``"metric positive definite"``), or ``None``.
     """
 

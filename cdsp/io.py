@@ -18,7 +18,7 @@ that fails half-way leaves an existing file untouched.
 
 The ``kind`` field selects the class whose ``from_dict`` rebuilds the primitive, via a
 small registry (:func:`register_kind`); ``"position"`` maps to
-:class:`cdsp.ds.PositionPrimitive`.
+:class:`cdsp.primitives.position.PositionPrimitive`.
 """
 
 from __future__ import annotations
@@ -29,8 +29,8 @@ import json
 import math
 import os
 import tempfile
-from pathlib import Path
 from collections.abc import Iterator
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -47,10 +47,10 @@ _REQUIRED_KEYS = ("format", "version", "kind", "model")
 
 # Kinds that ship with cdsp, resolved lazily (module, class name) to avoid import cycles.
 _BUILTIN_KINDS: dict[str, tuple[str, str]] = {
-    "position": ("cdsp.ds", "PositionPrimitive"),
-    "position-sd": ("cdsp.state_dependent_ds", "StateDependentPrimitive"),
-    "orientation": ("cdsp.orientation", "OrientationPrimitive"),
-    "pose": ("cdsp.pose", "PosePrimitive"),
+    "position": ("cdsp.primitives.position", "PositionPrimitive"),
+    "position-sd": ("cdsp.primitives.state_dependent", "StateDependentPrimitive"),
+    "orientation": ("cdsp.primitives.orientation", "OrientationPrimitive"),
+    "pose": ("cdsp.primitives.pose", "PosePrimitive"),
 }
 _KINDS: dict[str, type] = {}
 
@@ -107,7 +107,7 @@ def save(primitive: Any, path: str | os.PathLike) -> Path:
     """Save a primitive to a versioned JSON model file, atomically.
 
     Args:
-        primitive: A registered primitive, e.g. a :class:`cdsp.ds.PositionPrimitive`.
+        primitive: A registered primitive, e.g. a :class:`cdsp.primitives.position.PositionPrimitive`.
         path: Target file (conventionally ``*.json``). Its directory must exist.
 
     Returns:
@@ -144,13 +144,13 @@ def load(path: str | os.PathLike) -> Any:
 
     Returns:
         The primitive, an instance of the class registered for the file's ``kind``
-        (a :class:`cdsp.ds.PositionPrimitive` for ``"position"``).
+        (a :class:`cdsp.primitives.position.PositionPrimitive` for ``"position"``).
 
     Raises:
         ModelFileError: If the file is missing or unreadable, is not JSON (e.g.
             truncated, nested too deeply, an object with a key twice), is not a cdsp model
             file, was written by a newer cdsp, lacks a required field, holds model data its
-            class rejects, or fails the certificate check of :mod:`cdsp.certificate` (run by
+            class rejects, or fails the certificate check of :mod:`cdsp.certificates.checks` (run by
             the primitives' constructors: docs/certificate.md). The message names the file
             and says what was expected and what was found (for a certificate, the condition
             that failed).

@@ -12,8 +12,8 @@ from typing import Any
 import numpy as np
 from dtw import dtw, symmetric1
 
-from cdsp import quaternion as quat
 from cdsp.exceptions import MetricInputError, QuaternionError
+from cdsp.spaces import quaternion as quat
 
 
 def _as_array(name: str, value: Any) -> np.ndarray:

@@ -39,7 +39,11 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 import cdsp
-from cdsp.contraction import lmi_matrices, lmi_max_eigenvalue, metric_condition_number
+from cdsp.certificates.contraction import (
+    lmi_matrices,
+    lmi_max_eigenvalue,
+    metric_condition_number,
+)
 from cdsp.datasets.lasa import LASA_SHAPES, load_lasa
 from cdsp.metrics import dtw_distance, swept_error_area, velocity_rmse
 

@@ -40,7 +40,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 import cdsp
-from cdsp.contraction import pointwise_max_eigenvalues
+from cdsp.certificates.contraction import pointwise_max_eigenvalues
 from cdsp.datasets.lasa import load_lasa
 from cdsp.exceptions import RegionWarning
 

@@ -41,8 +41,8 @@ import numpy as np
 from scipy.linalg import expm
 
 import cdsp
-from cdsp import quaternion as quat
-from cdsp.pose import fit_pose
+from cdsp.learn.pose import fit_pose
+from cdsp.spaces import quaternion as quat
 
 print("cdsp", cdsp.__version__)
 
@@ -161,7 +161,7 @@ assert np.mean(errors) < 2.0 * pairwise
 
 # %% [markdown]
 # The orientation part follows the demonstrations' **time law** (`model.orientation.time_law`,
-# see `cdsp.time_law`): a positive speed factor on the learned field that makes its Lyapunov
+# see `cdsp.timing.time_law`): a positive speed factor on the learned field that makes its Lyapunov
 # function decrease as it did along the demonstrations. It changes only the speed along the
 # field's paths, so the certificate holds at a lower rate while the law runs and unchanged
 # afterwards. Without it (`without_time_law()`) the field moves at its own speed, which a

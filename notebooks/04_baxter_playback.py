@@ -36,11 +36,21 @@ from pathlib import Path
 import numpy as np
 
 import cdsp
-from cdsp import quaternion as quat
 from cdsp.datasets.lasa import load_lasa
-from cdsp.pose import fit_pose
+from cdsp.learn.pose import fit_pose
+from cdsp.spaces import quaternion as quat
+from robots import (
+    BaxterArm,
+    GoalChange,
+    HeldOrientation,
+    PlanarField,
+    Push,
+    TaskSpaceField,
+    play,
+    reach,
+    retime,
+)
 from robots.demos.draw import pen_quaternion
-from robots import BaxterArm, GoalChange, HeldOrientation, PlanarField, Push, TaskSpaceField, play, reach, retime
 
 # %% [markdown]
 # ## 1. The arm
@@ -123,7 +133,7 @@ assert np.allclose(retimed.q[-1], report.q[-1], atol=1e-9)
 
 # %% [markdown]
 # ## 6. A pose primitive from recorded poses
-# `cdsp.pose.fit_pose` learns position and orientation primitives from pose demonstrations;
+# `cdsp.learn.pose.fit_pose` learns position and orientation primitives from pose demonstrations;
 # the result is a `TaskSpaceField` as it is. The recordings shipped with the demos are
 # synthetic (`demos/record_tasks.py` drives the simulated arm through the task).
 

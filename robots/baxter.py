@@ -25,8 +25,8 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 
-from cdsp import quaternion as quat
 from cdsp.exceptions import ParameterError
+from cdsp.spaces import quaternion as quat
 from robots._values import float_array
 
 #: The arms of Baxter.

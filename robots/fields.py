@@ -21,8 +21,8 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
-from cdsp import quaternion as quat
 from cdsp.exceptions import ParameterError
+from cdsp.spaces import quaternion as quat
 from robots._values import float_array
 
 

@@ -32,11 +32,16 @@ from typing import Any
 
 import numpy as np
 
-from cdsp import quaternion as quat
 from cdsp.exceptions import ParameterError, RegionWarning
-from robots.baxter import BaxterArm, JointLimits
-from robots.fields import PointAttractor, TaskSpaceField, certified_region_mask, not_a_task_space_field
+from cdsp.spaces import quaternion as quat
 from robots._values import finite_float, float_array
+from robots.baxter import BaxterArm, JointLimits
+from robots.fields import (
+    PointAttractor,
+    TaskSpaceField,
+    certified_region_mask,
+    not_a_task_space_field,
+)
 from robots.ik import DifferentialIK
 
 STATUSES = ("converged", "unreachable", "singular", "timeout")

@@ -39,8 +39,8 @@ from pathlib import Path
 import numpy as np
 import scipy.interpolate
 
-from cdsp import quaternion as quat
 from cdsp.exceptions import ParameterError
+from cdsp.spaces import quaternion as quat
 from robots.baxter import BaxterArm
 from robots.ik import DifferentialIK
 from robots.playback import reach

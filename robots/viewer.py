@@ -35,9 +35,9 @@ import pinocchio as pin
 import umsgpack
 from meshcat.animation import Animation
 
-from cdsp import quaternion as quat
 from cdsp.exceptions import ParameterError
 from cdsp.io import replacing
+from cdsp.spaces import quaternion as quat
 from robots.baxter import BaxterArm, baxter_urdf_path
 from robots.playback import PlaybackReport
 

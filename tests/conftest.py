@@ -50,7 +50,7 @@ def pose_spiral_demonstrations(
     at t = 2 s: ``e(t) = expm(A t) e0``, ``q = q* exp(e / 2)``, ``x(t) = x* + expm(A t) x0``.
     """
     from cdsp import PoseDemonstration
-    from cdsp import quaternion as quat
+    from cdsp.spaces import quaternion as quat
 
     rng = np.random.default_rng(seed)
     goal_position = POSE_GOAL_POSITION if goal_position is None else np.asarray(goal_position, dtype=float)

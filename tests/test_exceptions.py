@@ -8,11 +8,8 @@ import numpy as np
 import pytest
 
 import cdsp
-from cdsp import metrics, quaternion
+from cdsp import metrics
 from cdsp.bench.lasa import run_lasa_benchmark
-from cdsp.io import register_kind
-from cdsp.recordings import Preprocessing, UniformClock, read_recordings
-
 from cdsp.exceptions import (
     CdspError,
     CertificateError,
@@ -21,6 +18,9 @@ from cdsp.exceptions import (
     ModelFileError,
     SolverError,
 )
+from cdsp.io import register_kind
+from cdsp.recordings import Preprocessing, UniformClock, read_recordings
+from cdsp.spaces import quaternion
 
 ERRORS = [
     (DemonstrationError("bad demo", index=3), {"index": 3}),

@@ -12,7 +12,15 @@ from hypothesis import strategies as st
 import cdsp.io
 from cdsp.datasets.lasa import load_lasa
 from cdsp.exceptions import CdspError, ModelFileError
-from cdsp.io import FORMAT_NAME, FORMAT_VERSION, load, register_kind, replacing, save, write_json_atomic
+from cdsp.io import (
+    FORMAT_NAME,
+    FORMAT_VERSION,
+    load,
+    register_kind,
+    replacing,
+    save,
+    write_json_atomic,
+)
 
 
 class Toy:

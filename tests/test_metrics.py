@@ -9,7 +9,6 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
 from cdsp.exceptions import MetricInputError
-from cdsp import quaternion as quat
 from cdsp.metrics import (
     dtw_distance,
     final_distance,
@@ -17,6 +16,7 @@ from cdsp.metrics import (
     swept_error_area,
     velocity_rmse,
 )
+from cdsp.spaces import quaternion as quat
 
 coordinates = st.floats(-100.0, 100.0, allow_nan=False)
 

@@ -12,7 +12,7 @@ from typing import Any
 
 import numpy as np
 
-from cdsp import quaternion as quat
+from cdsp.spaces import quaternion as quat
 
 #: Weights (basis functions) per dimension; movement-primitives' default is 10.
 N_WEIGHTS = 30

@@ -26,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from cdsp.demonstration import Demonstration
+from cdsp.data.demonstration import Demonstration
 from cdsp.exceptions import ParameterError
 from cdsp.metrics import dtw_distance, final_distance, swept_error_area, velocity_rmse
 

@@ -49,8 +49,8 @@ from typing import Any
 
 import numpy as np
 
-from cdsp.intent import simulator as sim
 from cdsp.intent import calibration
+from cdsp.intent import simulator as sim
 from cdsp.intent.adaptation import SubjectAdaptation, one_step_error
 from cdsp.intent.anie import Anie
 from cdsp.intent.baselines import GmmLibraryEstimator, nearest_goal

@@ -36,8 +36,8 @@ from cdsp.bench.evaluation import (
     evaluate_region_starts,
 )
 from cdsp.bench.figures import DistancePanel, MotionPanel, bounding_box, sample_field
+from cdsp.data.demonstration import Demonstration
 from cdsp.datasets.lasa import LASA_SHAPES, load_lasa
-from cdsp.demonstration import Demonstration
 from cdsp.exceptions import CdspError, DemonstrationError, ParameterError, RegionWarning
 
 METHODS: tuple[str, ...] = ("cdsp", "cdsp-sd", "seds", "gmr")
@@ -510,7 +510,11 @@ def _write_figures(
     summary: Mapping[str, Any],
     protocol: str,
 ) -> None:
-    from cdsp.bench.figures import plot_distance_grid, plot_metric_bars, plot_motion_grid
+    from cdsp.bench.figures import (
+        plot_distance_grid,
+        plot_metric_bars,
+        plot_motion_grid,
+    )
 
     for method in methods:
         panels = [finished[(shape, method)].panel for shape in shapes]

@@ -3,7 +3,7 @@
 For each of the 50 fixed-seed motions of :mod:`cdsp.datasets.synthetic_orientation`:
 
 - cdsp learns one orientation primitive from the motion's demonstrations, with its time law
-  (the default; :mod:`cdsp.time_law`) coupled to the nominal reproduction;
+  (the default; :mod:`cdsp.timing.time_law`) coupled to the nominal reproduction;
   ``cdsp-uncoupled`` is the same fit with the time law alone, ``cdsp-untimed`` without a
   time law (the field's own speed);
 - the DMP (``movement-primitives``) imitates one trajectory, so it is fitted on the mean
@@ -36,9 +36,9 @@ from typing import Any
 
 import numpy as np
 
-from cdsp import quaternion as quat
 from cdsp.exceptions import ParameterError
 from cdsp.metrics import orientation_path_error
+from cdsp.spaces import quaternion as quat
 
 METHODS = ("cdsp", "cdsp-uncoupled", "cdsp-untimed", "dmp")
 N_PERTURBED = 20
@@ -53,7 +53,7 @@ FIGURES = ("quaternions.png", "errors.png")
 
 def mean_demonstration(demos: Sequence[Any], goal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Sample-by-sample mean of demonstrations in the tangent space at ``goal``: ``(t (n,), q (n, 4))``."""
-    from cdsp.orientation import tangent_demonstrations
+    from cdsp.learn.orientation import tangent_demonstrations
 
     e = np.mean([d.x for d in tangent_demonstrations(demos, goal)], axis=0)
     t = np.mean([d.t - d.t[0] for d in demos], axis=0)
@@ -87,7 +87,7 @@ def run_task(index: int, method: str, fit_options: dict[str, Any]) -> dict[str, 
     dt_mean = float(t_mean[1])
 
     if method in ("cdsp", "cdsp-uncoupled", "cdsp-untimed"):
-        from cdsp.orientation import fit_orientation
+        from cdsp.learn.orientation import fit_orientation
 
         options = dict(fit_options, timing=False) if method == "cdsp-untimed" else fit_options
         tic = time.perf_counter()
@@ -253,7 +253,7 @@ def run_orientation_benchmark(
         methods: from :data:`METHODS`.
         out_dir: output folder (created); None writes nothing.
         jobs: worker processes.
-        fit_options: keyword arguments for :func:`cdsp.orientation.fit_orientation`.
+        fit_options: keyword arguments for :func:`cdsp.learn.orientation.fit_orientation`.
         figures: draw the figures (with ``out_dir``, once every task is finished).
         progress: progress bar on stderr.
         resume: reuse the finished tasks of a stopped run of the same configuration in
@@ -316,7 +316,10 @@ def run_orientation_benchmark(
             f"perturbed {r['perturbed_err']:.4f}, fit {r['fit_s']:.2f} s",
         )  # fmt: skip
         if journal.out is not None and figures:
-            from cdsp.bench.pose_figures import plot_error_distributions, plot_quaternion_panels
+            from cdsp.bench.pose_figures import (
+                plot_error_distributions,
+                plot_quaternion_panels,
+            )
 
             figure_data = {}
             for index, method in pairs:

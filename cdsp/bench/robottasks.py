@@ -5,7 +5,7 @@ from its start; ``holdout`` trains on demonstrations 0-5 and reproduces 6-8 from
 The demonstrations of a task end at one position but at orientations up to 0.4 rad apart, so
 cdsp learns each demonstration's orientation relative to its own final orientation
 (``align_goals``), and every reproduction is given its test demonstration's final pose as the
-goal (:meth:`~cdsp.pose.PosePrimitive.with_goal`), as a robot is given its goal.
+goal (:meth:`~cdsp.primitives.pose.PosePrimitive.with_goal`), as a robot is given its goal.
 The DMP imitates one trajectory: under ``all`` each demonstration is imitated from its own
 start, under ``holdout`` it is fitted on demonstration 0 and started from 6-8.
 
@@ -26,8 +26,8 @@ from typing import Any
 
 import numpy as np
 
-from cdsp import quaternion as quat
 from cdsp.exceptions import ParameterError
+from cdsp.spaces import quaternion as quat
 
 METHODS = ("cdsp", "dmp")
 PROTOCOLS = ("all", "holdout")
@@ -72,7 +72,7 @@ def run_task(folder: str, task: str, protocol: str, method: str, fit_options: di
     train, test = (demos, demos) if protocol == "all" else (demos[:HOLDOUT_TRAIN], demos[HOLDOUT_TRAIN:])
     scores, fit_s = [], 0.0
     if method == "cdsp":
-        from cdsp.pose import fit_pose
+        from cdsp.learn.pose import fit_pose
 
         tic = time.perf_counter()
         primitive = fit_pose(train, **{"align_goals": True, **fit_options})

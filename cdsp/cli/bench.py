@@ -16,9 +16,9 @@ from pathlib import Path
 from typing import Any
 
 from cdsp.cli._common import (
+    _METHODS,
     EXIT_ERROR,
     EXIT_OK,
-    _METHODS,
     _components,
     _method_list,
     _name_list,

@@ -12,11 +12,10 @@ from typing import Any
 import numpy as np
 
 from cdsp.cli._common import (
+    _METHODS,
     EXIT_OK,
     UsageError,
-    _METHODS,
     _certificate,
-    check_destination,
     _components,
     _components_text,
     _first,
@@ -28,6 +27,7 @@ from cdsp.cli._common import (
     _progress,
     _region_rows,
     _timing_row,
+    check_destination,
 )
 
 _KINDS = ("position", "orientation", "pose")
@@ -100,7 +100,7 @@ def register(commands: Any) -> None:
                      "[rad] (default 0.35)")
     fit.add_argument("--no-timing", action="store_true",
                      help="orientation and pose: reproduce at the fields' own speed "
-                     "instead of the demonstrations' time law (cdsp.time_law)")
+                     "instead of the demonstrations' time law (cdsp.timing.time_law)")
     fit.add_argument("-v", "--verbose", action="store_true", help="show the solver's output")
 
     reading = fit.add_argument_group("reading the recordings")
@@ -194,7 +194,7 @@ def _run_fit(args: argparse.Namespace) -> int:
     components = args.components
     if components is None:
         from cdsp.learn import fit
-        from cdsp.orientation import POSE_COMPONENTS
+        from cdsp.learn.orientation import POSE_COMPONENTS
 
         default = inspect.signature(fit).parameters["n_components"].default if kind == "position" else POSE_COMPONENTS
         components = f"{_components_text(default)} (default)"
@@ -244,10 +244,10 @@ def _fit(kind: str, demos: list[Any], verbose: bool, options: dict[str, Any]) ->
 
         return fit(demos, verbose=verbose, **options)
     if kind == "orientation":
-        from cdsp.orientation import fit_orientation
+        from cdsp.learn.orientation import fit_orientation
 
         return fit_orientation(demos, verbose=verbose, **options)
-    from cdsp.pose import fit_pose
+    from cdsp.learn.pose import fit_pose
 
     return fit_pose(demos, verbose=verbose, **options)
 
@@ -314,7 +314,7 @@ def read_demonstration_file(path: str | os.PathLike) -> Any:
             header names the columns); a .npz may instead hold arrays ``t`` (n,) and ``x`` (n, d).
 
     Returns:
-        The :class:`cdsp.demonstration.Demonstration`, velocities from the positions,
+        The :class:`cdsp.data.demonstration.Demonstration`, velocities from the positions,
         labelled with the file name.
 
     Raises:

@@ -9,7 +9,17 @@ from typing import Any
 
 import numpy as np
 
-from cdsp.cli._common import EXIT_OK, _first, _fmt, _goal_spread_rows, _lmi_max_eig, _print_rows, _region_rows, _timing_row, _vec
+from cdsp.cli._common import (
+    EXIT_OK,
+    _first,
+    _fmt,
+    _goal_spread_rows,
+    _lmi_max_eig,
+    _print_rows,
+    _region_rows,
+    _timing_row,
+    _vec,
+)
 
 
 def register(commands: Any) -> None:
@@ -113,7 +123,7 @@ def _position_rows(prefix: str, primitive: Any, unit: str, *, training: bool = T
 
 
 def _certificate_text(primitive: Any) -> str:
-    """The certificate's verdict: "holds" only when the whole check of cdsp.certificate passed on load."""
+    """The certificate's verdict: "holds" only when the whole check of cdsp.certificates.checks passed on load."""
     eig = _lmi_max_eig(primitive)
     value = "n/a" if eig is None else f"{eig:.3e}"
     if getattr(primitive, "certified", False) is True and eig is not None and eig < 0:

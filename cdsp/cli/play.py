@@ -107,8 +107,8 @@ def _run_play(args: argparse.Namespace) -> int:
             f"cdsp play needs the robots package (Baxter model, IK, meshcat playback), which "
             f"cannot be imported here: {exc}"
         ) from None
-    from cdsp.ds import PositionPrimitive
-    from cdsp.pose import PosePrimitive
+    from cdsp.primitives.pose import PosePrimitive
+    from cdsp.primitives.position import PositionPrimitive
 
     if isinstance(primitive, PosePrimitive):
         field = primitive

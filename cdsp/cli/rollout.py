@@ -79,8 +79,8 @@ def _run_rollout(args: argparse.Namespace) -> int:
     if dt is None:
         dt, dt_source = _DEFAULT_DT, " (default)"
     dt = float(dt)
-    from cdsp.ds import MAX_SUBSTEPS
     from cdsp.exceptions import ParameterError
+    from cdsp.primitives.position import MAX_SUBSTEPS
 
     try:
         n_sub = primitive.substeps(dt)

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import scipy.io
 
-from cdsp.demonstration import Demonstration
+from cdsp.data.demonstration import Demonstration
 from cdsp.exceptions import DemonstrationError
 
 #: Names of the 30 LASA motions, exactly as the .mat files are named, sorted.

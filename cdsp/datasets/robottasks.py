@@ -13,8 +13,8 @@ from pathlib import Path
 
 import numpy as np
 
+from cdsp.data.pose_demonstration import PoseDemonstration
 from cdsp.exceptions import DemonstrationError
-from cdsp.pose_demonstration import PoseDemonstration
 
 ROBOTTASKS = ("openbox", "pouring", "bottle2shelf")
 

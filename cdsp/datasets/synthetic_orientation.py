@@ -20,8 +20,8 @@ import dataclasses
 import numpy as np
 from scipy.interpolate import CubicSpline
 
-from cdsp import quaternion as quat
-from cdsp.pose_demonstration import PoseDemonstration
+from cdsp.data.pose_demonstration import PoseDemonstration
+from cdsp.spaces import quaternion as quat
 
 N_MOTIONS = 50
 N_DEMOS = 4

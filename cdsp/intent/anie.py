@@ -58,7 +58,12 @@ from cdsp.exceptions import ParameterError
 from cdsp.intent.adaptation import SubjectAdaptation
 from cdsp.intent.ekf import ExtendedKalmanFilter
 from cdsp.intent.network import SigmoidNetwork
-from cdsp.intent.q_function import StepStatistics, TransitionModel, expected_transition_cost, stack_statistics
+from cdsp.intent.q_function import (
+    StepStatistics,
+    TransitionModel,
+    expected_transition_cost,
+    stack_statistics,
+)
 from cdsp.intent.rise import RiseGains, RiseIdentifier
 
 M_STEPS = ("direct", "gradem")

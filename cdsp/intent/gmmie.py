@@ -28,11 +28,11 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from cdsp.demonstration import Demonstration
-from cdsp.ds import PositionPrimitive
+from cdsp.data.demonstration import Demonstration
 from cdsp.exceptions import ParameterError
 from cdsp.intent.anie import check_goals, check_measurements
 from cdsp.intent.gaze import uniform_prior
+from cdsp.primitives.position import PositionPrimitive
 
 
 class ReachingModel:

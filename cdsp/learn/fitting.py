@@ -29,7 +29,7 @@ that shows what the constraints cost and buy).
 :mod:`cdsp.learn.state_dependent` from the best constant-metric candidate(s); every
 candidate is verified on a dense grid over the region box, and the passing one whose
 reproductions sweep the least error area is returned as a
-:class:`~cdsp.state_dependent_ds.StateDependentPrimitive`.
+:class:`~cdsp.primitives.state_dependent.StateDependentPrimitive`.
 """
 
 from __future__ import annotations
@@ -45,17 +45,17 @@ from typing import Any
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from cdsp.contraction import is_positive_definite, lmi_max_eigenvalue
-from cdsp.demonstration import Demonstration, check_common_goal, goal_spread
-from cdsp.ds import METHODS, PositionPrimitive
+from cdsp.certificates.contraction import is_positive_definite, lmi_max_eigenvalue
+from cdsp.certificates.region import CertifiedRegion, resolve_region
+from cdsp.data.demonstration import Demonstration, check_common_goal, goal_spread
+from cdsp.data.gaussian_mixture import GaussianMixture, fit_joint_mixture
 from cdsp.exceptions import CertificateError, FitError, ParameterError, SolverError
-from cdsp.gmm import GaussianMixture, fit_joint_mixture
 from cdsp.learn import problem as problems
 from cdsp.learn import state_dependent
 from cdsp.learn.solve import WALL_TIME_STATUS, solve_problem
 from cdsp.metrics import swept_error_area
-from cdsp.region import CertifiedRegion, resolve_region
-from cdsp.state_dependent_ds import StateDependentPrimitive
+from cdsp.primitives.position import METHODS, PositionPrimitive
+from cdsp.primitives.state_dependent import StateDependentPrimitive
 
 #: Methods :func:`fit` accepts: the position primitive's, and the state-dependent metric.
 FIT_METHODS = (*METHODS, "cdsp-sd")
@@ -339,7 +339,7 @@ def fit(
             problem does not converge within it is skipped.
         align_goals: translate demonstrations onto their mean goal instead of refusing
             demonstrations that end at different goals, provided the goals spread by at most
-            ``max_goal_spread`` (:func:`cdsp.demonstration.position_alignment_problem`, the
+            ``max_goal_spread`` (:func:`cdsp.data.demonstration.position_alignment_problem`, the
             rule ``cdsp fit --align-goals`` applies too). The spread before alignment is
             recorded in the model's info (``goal_spread``, ``goal_spread_relative``).
         max_goal_spread: largest goal spread ``align_goals`` accepts [data units]; default
@@ -347,7 +347,7 @@ def fit(
             ``float("inf")`` for any.
         verbose: print progress to stderr.
         region: ``cdsp-sd`` only: the box the condition is enforced and verified on, as a
-            :class:`~cdsp.region.Box` or a (d, 2) array of ``[low, high]`` rows [data units];
+            :class:`~cdsp.certificates.region.Box` or a (d, 2) array of ``[low, high]`` rows [data units];
             None for the demonstrations' bounding box (goal included) enlarged by
             ``sd_options["region_margin"]`` (2, i.e. twice) of its size per side.
         sd_options: ``cdsp-sd`` only: a dict or
@@ -356,9 +356,9 @@ def fit(
             printing them.
 
     Returns:
-        The learned :class:`~cdsp.ds.PositionPrimitive`; for ``cdsp``/``seds`` it has passed
+        The learned :class:`~cdsp.primitives.position.PositionPrimitive`; for ``cdsp``/``seds`` it has passed
         the numerical contraction check. For ``cdsp-sd`` a
-        :class:`~cdsp.state_dependent_ds.StateDependentPrimitive` (same interface) that has
+        :class:`~cdsp.primitives.state_dependent.StateDependentPrimitive` (same interface) that has
         passed the dense pointwise check on its region.
 
     Raises:

@@ -17,7 +17,7 @@ Normalisation: the condition is homogeneous in the M_j, so ``sum_j trace(M_j) = 
 
 A finite sample of states certifies nothing between them: the caller checks the exact condition
 on a denser pool (:class:`ConditionEvaluator`) and, for the certificate, on the independent
-dense grid of :func:`cdsp.contraction.verify_pointwise_condition`.
+dense grid of :func:`cdsp.certificates.contraction.verify_pointwise_condition`.
 """
 
 from __future__ import annotations
@@ -26,7 +26,7 @@ import time
 
 import numpy as np
 
-from cdsp.contraction import responsibilities_and_gradients
+from cdsp.certificates.contraction import responsibilities_and_gradients
 
 
 def _symmetric_basis(d: int) -> np.ndarray:

@@ -74,7 +74,7 @@ positive.
 The certified level uses a boundary argument: ``{x in box : V <= c}`` is forward invariant
 if V falls inside the box and the field enters the box wherever the sublevel meets a face,
 so c is the least V over the sampled face points where the field does not point strictly
-inwards (:func:`cdsp.contraction.face_exit_points`). The default box is the demonstrations'
+inwards (:func:`cdsp.certificates.contraction.face_exit_points`). The default box is the demonstrations'
 bounding box enlarged by twice its size per side (``region_margin`` 2): with the 25 % of the
 first version the goal sat close to a face and the sublevel held 23 of the 210 LASA
 demonstration starts; with the larger box the constant-metric certificates (which hold
@@ -100,12 +100,16 @@ from typing import Any
 
 import numpy as np
 
-from cdsp.contraction import pointwise_max_eigenvalues, responsibilities_and_gradients, verify_pointwise_condition
+from cdsp.certificates.contraction import (
+    pointwise_max_eigenvalues,
+    responsibilities_and_gradients,
+    verify_pointwise_condition,
+)
+from cdsp.certificates.region import DEFAULT_REGION_MARGIN, Box
+from cdsp.data.gaussian_mixture import GaussianMixture
 from cdsp.exceptions import CertificateError, ParameterError, SolverError
-from cdsp.gmm import GaussianMixture
 from cdsp.learn import problem as problems
 from cdsp.learn.solve import SAFETY_SECONDS, WALL_TIME_STATUS, solve_problem
-from cdsp.region import DEFAULT_REGION_MARGIN, Box
 
 #: The certified sublevel is the minimum of V on the box's faces times this (sampling safety).
 LEVEL_SAFETY = 0.98
@@ -508,7 +512,11 @@ def sequential_candidates(base, z, v, box: Box, gamma: float, options: StateDepe
     Raises:
         SolverError: the scheme ran past its ``convex_seconds`` safety stop.
     """
-    from cdsp.learn.metric_sdp import ConditionEvaluator, joint_step, least_squares_terms
+    from cdsp.learn.metric_sdp import (
+        ConditionEvaluator,
+        joint_step,
+        least_squares_terms,
+    )
 
     started = _now()
     mixture = base.mixture

@@ -28,9 +28,9 @@ import os
 from collections.abc import Sequence
 from pathlib import Path
 
-from cdsp.demonstration import Demonstration
+from cdsp.data.demonstration import Demonstration
+from cdsp.data.pose_demonstration import PoseDemonstration
 from cdsp.exceptions import RecordingError
-from cdsp.pose_demonstration import PoseDemonstration
 from cdsp.recordings.clock import UniformClock
 from cdsp.recordings.columns import ColumnLayout, layout_from_names, parse_layout
 from cdsp.recordings.csv_files import read_csv

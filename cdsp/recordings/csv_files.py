@@ -24,7 +24,13 @@ import numpy as np
 from cdsp.exceptions import RecordingError
 from cdsp.recordings.clock import UniformClock
 from cdsp.recordings.columns import (
-    TIME_UNITS, ColumnLayout, LayoutError, check_unused, default_layout, layout_from_names, parse_layout,
+    TIME_UNITS,
+    ColumnLayout,
+    LayoutError,
+    check_unused,
+    default_layout,
+    layout_from_names,
+    parse_layout,
 )
 from cdsp.recordings.file_checks import require_regular_file
 from cdsp.recordings.recording import Recording

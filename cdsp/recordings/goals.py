@@ -4,8 +4,8 @@ Without alignment the demonstrations must share their goal (to ``1e-6`` of the m
 scale, as :func:`cdsp.check_common_goal`). With alignment each is moved onto the mean goal
 (translated; orientations turned in the world frame onto the mean final orientation) provided
 the spread stays within the rule the fits apply too
-(:func:`cdsp.demonstration.position_alignment_problem`,
-:func:`~cdsp.demonstration.orientation_alignment_problem`): by default 10 % of the motion's
+(:func:`cdsp.data.demonstration.position_alignment_problem`,
+:func:`~cdsp.data.demonstration.orientation_alignment_problem`): by default 10 % of the motion's
 size (the largest distance of a sample from its goal) and 0.35 rad (20 deg). A larger spread
 usually means the recordings are of different tasks or frames, so it is refused unless the
 threshold is raised explicitly.
@@ -18,16 +18,16 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from cdsp import quaternion as quat
-from cdsp.demonstration import (
+from cdsp.data.demonstration import (
     Demonstration,
     check_common_goal,
     orientation_alignment_problem,
     position_alignment_problem,
 )
+from cdsp.data.pose_demonstration import PoseDemonstration
 from cdsp.exceptions import RecordingError
-from cdsp.pose_demonstration import PoseDemonstration
-from cdsp.quaternion import mean_quaternion
+from cdsp.spaces import quaternion as quat
+from cdsp.spaces.quaternion import mean_quaternion
 
 _SAME_GOAL_RTOL = 1e-6
 _SAME_GOAL_ANGLE = 1e-6
@@ -50,9 +50,9 @@ def check_goals(
         kind: ``"position"``, ``"orientation"`` (positions ignored) or ``"pose"``.
         align: move every demonstration onto the mean goal instead of refusing any spread.
         max_spread: largest position spread accepted by alignment [data units]; default
-            :data:`~cdsp.demonstration.ALIGN_MAX_FRACTION` of the motion's size.
+            :data:`~cdsp.data.demonstration.ALIGN_MAX_FRACTION` of the motion's size.
         max_angle: largest orientation spread accepted by alignment [rad]; default
-            :data:`~cdsp.demonstration.ALIGN_MAX_ANGLE`.
+            :data:`~cdsp.data.demonstration.ALIGN_MAX_ANGLE`.
         paths: the demonstrations' files, for the error's ``path``.
         move: with ``align``, move the demonstrations onto the mean goal; False checks the
             spread only and returns them as recorded, for a fit given ``align_goals=True`` to
@@ -133,7 +133,7 @@ def check_goals(
 def _align_poses(demos: list[PoseDemonstration]) -> list[PoseDemonstration]:
     """Translate each motion onto the mean goal position and turn its orientations onto the mean
     final orientation (``q -> turn * q``, world frame); the path of the positions keeps its shape,
-    as in :func:`cdsp.pose.fit_pose` with ``align_goals``."""
+    as in :func:`cdsp.learn.pose.fit_pose` with ``align_goals``."""
     mean_p = np.mean([d.goal_position for d in demos], axis=0)
     mean_q = mean_quaternion(np.stack([d.goal_quaternion for d in demos]))
     out = []

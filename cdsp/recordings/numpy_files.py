@@ -16,12 +16,18 @@ from pathlib import Path
 
 import numpy as np
 
-from cdsp import quaternion as quat
 from cdsp.exceptions import RecordingError
 from cdsp.recordings.clock import UniformClock
-from cdsp.recordings.columns import TIME_UNITS, LayoutError, check_unused, default_layout, parse_layout
+from cdsp.recordings.columns import (
+    TIME_UNITS,
+    LayoutError,
+    check_unused,
+    default_layout,
+    parse_layout,
+)
 from cdsp.recordings.file_checks import require_regular_file
 from cdsp.recordings.recording import Recording
+from cdsp.spaces import quaternion as quat
 
 _QUATERNION_KEYS = {"quaternion_wxyz": "wxyz", "quaternion_xyzw": "xyzw", "quaternion": None}
 

@@ -32,13 +32,18 @@ import dataclasses
 
 import numpy as np
 
-from cdsp import quaternion as quat
-from cdsp.demonstration import Demonstration
-from cdsp.exceptions import DemonstrationError, ParameterError, QuaternionError, RecordingError
-from cdsp.pose_demonstration import PoseDemonstration
+from cdsp.data.demonstration import Demonstration
+from cdsp.data.pose_demonstration import PoseDemonstration
+from cdsp.exceptions import (
+    DemonstrationError,
+    ParameterError,
+    QuaternionError,
+    RecordingError,
+)
 from cdsp.recordings.recording import Recording
 from cdsp.recordings.report import RecordingReport
 from cdsp.recordings.smoothing import rts_smooth
+from cdsp.spaces import quaternion as quat
 
 RESAMPLE_MODES = ("auto", "always", "never")
 

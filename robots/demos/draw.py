@@ -26,8 +26,8 @@ from pathlib import Path
 import numpy as np
 
 import cdsp
-from cdsp import quaternion as quat
 from cdsp.datasets.lasa import load_lasa
+from cdsp.spaces import quaternion as quat
 from robots.baxter import BaxterArm
 from robots.demos import options
 from robots.fields import HeldOrientation, PlanarField

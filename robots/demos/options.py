@@ -8,7 +8,7 @@ import sys
 from collections.abc import Callable
 from pathlib import Path
 
-from cdsp.cli._common import PLAYBACK_EXIT_CODES as EXIT_CODES  # the demos' --help states them
+from cdsp.cli._common import PLAYBACK_EXIT_CODES as EXIT_CODES  # noqa: F401  (the demos' --help states them)
 from cdsp.cli._common import UsageError, _one_line, check_destination
 from cdsp.datasets.lasa import LASA_SHAPES
 from cdsp.exceptions import CdspError

@@ -10,7 +10,7 @@
    position for Baxter's right gripper, the whole motion fits in a ``--extent`` metre box,
    and the start and goal poses are reachable. The shipped recordings are already there
    (the motion is the identity).
-3. Learn a pose primitive with ``cdsp.pose.fit_pose`` (position and orientation primitives,
+3. Learn a pose primitive with ``cdsp.learn.pose.fit_pose`` (position and orientation primitives,
    each with its contraction certificate).
 4. Play it three times from the first demonstration's start (:mod:`robots.scenarios`):
    plain, with a 10 cm push at 35 % of the demonstration's duration, and with a goal change
@@ -27,11 +27,11 @@ from pathlib import Path
 
 import numpy as np
 
-from cdsp import quaternion as quat
+from cdsp.data.pose_demonstration import PoseDemonstration
 from cdsp.exceptions import CdspError, ParameterError
-from cdsp.pose import fit_pose
-from cdsp.pose_demonstration import PoseDemonstration
+from cdsp.learn.pose import fit_pose
 from cdsp.recordings import UniformClock, read_recordings
+from cdsp.spaces import quaternion as quat
 from robots.baxter import BaxterArm
 from robots.demos import options
 from robots.playback import reach

@@ -5,7 +5,13 @@ import json
 import numpy as np
 import pytest
 
-from cdsp.bench.journal import Journal, run_identity, run_journaled, source_digest, without_timing
+from cdsp.bench.journal import (
+    Journal,
+    run_identity,
+    run_journaled,
+    source_digest,
+    without_timing,
+)
 from cdsp.bench.runner import BenchmarkInterrupted
 from cdsp.exceptions import ParameterError
 

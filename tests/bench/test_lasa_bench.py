@@ -12,7 +12,6 @@ import pytest
 
 import cdsp.learn
 from cdsp.bench import lasa
-from cdsp.bench.journal import without_timing
 from cdsp.bench.evaluation import evaluate_primitive
 from cdsp.bench.figures import (
     MotionPanel,
@@ -21,6 +20,7 @@ from cdsp.bench.figures import (
     plot_motion_grid,
     sample_field,
 )
+from cdsp.bench.journal import without_timing
 from cdsp.bench.lasa import (
     format_table,
     resolve_shapes,
@@ -29,9 +29,9 @@ from cdsp.bench.lasa import (
     split_demos,
     summarize,
 )
-from cdsp.datasets.lasa import LASA_SHAPES, load_lasa
-from cdsp.demonstration import Demonstration
 from cdsp.cli import main
+from cdsp.data.demonstration import Demonstration
+from cdsp.datasets.lasa import LASA_SHAPES, load_lasa
 from cdsp.exceptions import CertificateError, DemonstrationError
 
 

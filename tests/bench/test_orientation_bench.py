@@ -5,7 +5,6 @@ import json
 import numpy as np
 import pytest
 
-from cdsp import quaternion as quat
 from cdsp.bench.dmp import fit_dmp, run_dmp
 from cdsp.bench.journal import without_timing
 from cdsp.bench.orientation import (
@@ -15,6 +14,7 @@ from cdsp.bench.orientation import (
     run_orientation_benchmark,
 )
 from cdsp.datasets.synthetic_orientation import synthetic_orientation_motions
+from cdsp.spaces import quaternion as quat
 
 
 def test_mean_demonstration_ends_at_the_goal_and_lies_among_the_demos():

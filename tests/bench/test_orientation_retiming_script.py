@@ -5,7 +5,7 @@ from pathlib import Path
 
 import numpy as np
 
-from cdsp import quaternion as quat
+from cdsp.spaces import quaternion as quat
 
 _SCRIPT = Path(__file__).resolve().parents[2] / "benchmarks" / "orientation_retiming.py"
 

@@ -55,7 +55,7 @@ def test_play_refuses_a_2d_model(position_model, capsys, tmp_path):
 
 def test_fit_pose_csv_files_from_the_command_line(tmp_path, capsys):
     """Three pose CSV files fit as a pose model; the summary names both certificates."""
-    from cdsp import quaternion as quat
+    from cdsp.spaces import quaternion as quat
 
     t = np.linspace(0.0, 2.0, 80)
     s = 0.5 - 0.5 * np.cos(np.pi * t / 2.0)

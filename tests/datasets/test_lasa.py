@@ -39,7 +39,7 @@ def test_every_shape_has_seven_demos_ending_at_the_origin(name):
 def test_every_recorded_velocity_is_consistent_with_its_positions():
     """The velocity check accepts all 210 LASA demonstrations with a wide margin: integrated, the
     recorded velocities follow the positions to within 1 % of the motion's extent (25 % accepted)."""
-    from cdsp.demonstration import VELOCITY_RTOL, velocity_mismatch
+    from cdsp.data.demonstration import VELOCITY_RTOL, velocity_mismatch
 
     worst = max(velocity_mismatch(d.t, d.x, d.xdot)[0] for name in LASA_SHAPES for d in load_lasa(name))
     assert worst < 0.01 < VELOCITY_RTOL

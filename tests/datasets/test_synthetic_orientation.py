@@ -2,8 +2,12 @@
 
 import numpy as np
 
-from cdsp import quaternion as quat
-from cdsp.datasets.synthetic_orientation import N_DEMOS, N_MOTIONS, synthetic_orientation_motions
+from cdsp.datasets.synthetic_orientation import (
+    N_DEMOS,
+    N_MOTIONS,
+    synthetic_orientation_motions,
+)
+from cdsp.spaces import quaternion as quat
 
 
 def test_motions_are_reproducible_and_end_at_their_goal():

@@ -1,6 +1,5 @@
 """Small synthetic data shared by the intent tests (fixed seeds, well under a second to make)."""
 
-import numpy as np
 import pytest
 
 from cdsp.intent import simulator as sim

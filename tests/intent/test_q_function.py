@@ -3,7 +3,11 @@
 import numpy as np
 
 from cdsp.intent.network import SigmoidNetwork, sigmoid
-from cdsp.intent.q_function import TransitionModel, expected_transition_cost, stack_statistics
+from cdsp.intent.q_function import (
+    TransitionModel,
+    expected_transition_cost,
+    stack_statistics,
+)
 
 
 def _setup(seed=0, n=6, h=7):

@@ -6,8 +6,14 @@ import numpy as np
 import pytest
 
 import cdsp
-from cdsp import CertificateError, DemonstrationError, FitError, ParameterError, SolverError
-from cdsp.contraction import lmi_max_eigenvalue
+from cdsp import (
+    CertificateError,
+    DemonstrationError,
+    FitError,
+    ParameterError,
+    SolverError,
+)
+from cdsp.certificates.contraction import lmi_max_eigenvalue
 from cdsp.learn import fitting as fit_module
 from tests.conftest import spiral_demonstrations
 

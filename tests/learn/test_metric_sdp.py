@@ -6,10 +6,12 @@ import numpy as np
 import pytest
 
 import cdsp
-from cdsp.contraction import pointwise_condition_matrices, pointwise_max_eigenvalues
-from cdsp.gmm import GaussianMixture
-from cdsp.learn import metric_sdp
-from cdsp.learn import state_dependent
+from cdsp.certificates.contraction import (
+    pointwise_condition_matrices,
+    pointwise_max_eigenvalues,
+)
+from cdsp.data.gaussian_mixture import GaussianMixture
+from cdsp.learn import metric_sdp, state_dependent
 
 FAST = dict(n_components=3, refine_samples=100, refine_iterations=10)
 SD_CONVEX = dict(demo_points=40, region_points=32, spare_points=16, check_per_axis=40,
@@ -85,8 +87,8 @@ def test_a_convex_step_failing_the_check_is_refused(spiral2d, monkeypatch):
 
 def test_background_component_keeps_the_constant_certificate():
     """The broad component added at the goal leaves every LMI of the base's constant metric satisfied."""
-    from cdsp.contraction import lmi_max_eigenvalue
-    from cdsp.region import Box
+    from cdsp.certificates.contraction import lmi_max_eigenvalue
+    from cdsp.certificates.region import Box
 
     rng = np.random.default_rng(6)
     mixture = _mixture(rng)

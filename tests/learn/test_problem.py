@@ -6,7 +6,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from cdsp.gmm import GaussianMixture
+from cdsp.data.gaussian_mixture import GaussianMixture
 from cdsp.learn import problem as problems
 
 

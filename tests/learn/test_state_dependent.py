@@ -9,14 +9,23 @@ import numpy as np
 import pytest
 
 import cdsp
-from cdsp.contraction import pointwise_condition_matrices, pointwise_max_eigenvalues, responsibilities_and_gradients
-from cdsp.exceptions import CertificateError, ModelFileError, ParameterError, RegionWarning
-from cdsp.gmm import GaussianMixture
+from cdsp.certificates.contraction import (
+    pointwise_condition_matrices,
+    pointwise_max_eigenvalues,
+    responsibilities_and_gradients,
+)
+from cdsp.certificates.region import DEFAULT_REGION_MARGIN, Box
+from cdsp.data.gaussian_mixture import GaussianMixture
+from cdsp.exceptions import (
+    CertificateError,
+    ModelFileError,
+    ParameterError,
+    RegionWarning,
+)
 from cdsp.learn import fitting as fit_module
 from cdsp.learn import problem as problems
 from cdsp.learn import state_dependent
-from cdsp.region import DEFAULT_REGION_MARGIN, Box
-from cdsp.state_dependent_ds import StateDependentPrimitive
+from cdsp.primitives.state_dependent import StateDependentPrimitive
 
 FAST = dict(n_components=3, refine_samples=100, refine_iterations=10)
 SD_FAST = dict(demo_points=40, region_points=32, spare_points=16, pool_points=256, check_per_axis=40,

@@ -5,12 +5,12 @@ import numpy as np
 import pytest
 
 import cdsp
-from cdsp import quaternion as quat
 from cdsp.cli import main
 from cdsp.exceptions import DemonstrationError, RecordingError
-from cdsp.orientation import fit_orientation
-from cdsp.pose import fit_pose
+from cdsp.learn.orientation import fit_orientation
+from cdsp.learn.pose import fit_pose
 from cdsp.recordings import read_recording, read_recordings
+from cdsp.spaces import quaternion as quat
 
 GMR = dict(method="gmr", n_components=2)  # no solver: the goal handling is what is tested
 

@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 
 from cdsp import Demonstration, PoseDemonstration
-from cdsp import quaternion as quat
 from cdsp.exceptions import RecordingError
 from cdsp.recordings import Preprocessing, UniformClock, read_csv, read_recording
+from cdsp.spaces import quaternion as quat
 
 
 def write_csv(path, header, table, fmt="%.17g"):

@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from cdsp import quaternion as quat
 from cdsp.exceptions import RecordingError
 from cdsp.recordings import UniformClock, read_numpy, read_recording
+from cdsp.spaces import quaternion as quat
 
 
 def test_stack_with_declared_columns_and_clock(tmp_path, motion):

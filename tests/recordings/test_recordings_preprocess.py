@@ -3,10 +3,10 @@
 import numpy as np
 import pytest
 
-from cdsp import quaternion as quat
 from cdsp.exceptions import RecordingError
 from cdsp.recordings import Preprocessing, Recording, preprocess, read_recordings
 from cdsp.recordings.smoothing import rts_smooth
+from cdsp.spaces import quaternion as quat
 
 
 def recording(t, p, q=None, label="r"):

@@ -37,7 +37,7 @@ def test_robottasks_load_as_declared_npy(task):
 def test_robottasks_smoothed_velocities_pass_the_velocity_check(task):
     """The real recordings, smoothed (velocities from the Kalman/RTS smoother, not differentiated),
     pass the check that velocities follow the positions, with a wide margin."""
-    from cdsp.demonstration import VELOCITY_RTOL, velocity_mismatch
+    from cdsp.data.demonstration import VELOCITY_RTOL, velocity_mismatch
 
     demos, _ = read_recording(
         DATA / f"{task}.npy", columns="px,py,pz,qw,qx,qy,qz", clock=UniformClock(duration_s=10.0),

@@ -6,7 +6,12 @@ import numpy as np
 import pytest
 
 from cdsp.exceptions import ParameterError
-from robots.baxter import ARM_JOINTS, BaxterArm, baxter_urdf_path, quaternion_from_rotation
+from robots.baxter import (
+    ARM_JOINTS,
+    BaxterArm,
+    baxter_urdf_path,
+    quaternion_from_rotation,
+)
 
 
 def test_urdf_and_meshes_found_in_installed_package():
@@ -53,7 +58,7 @@ def test_left_arm_mirrors_right(arm):
 
 def test_jacobian_matches_finite_differences(arm):
     """The LOCAL_WORLD_ALIGNED Jacobian's rows [v; omega] match finite differences of the FK."""
-    from cdsp import quaternion as quat
+    from cdsp.spaces import quaternion as quat
 
     q = arm.neutral + 0.1
     p0, q0, jacobian = arm.pose_and_jacobian(q)

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 import robots
-from cdsp import quaternion as quat
 from cdsp.exceptions import ParameterError
+from cdsp.spaces import quaternion as quat
 from robots.fields import HeldOrientation, PlanarField, PointAttractor, TaskSpaceField
 
 

@@ -65,7 +65,7 @@ def test_goal_change_mid_motion_is_followed(arm, draw_field, start):
 
 def test_joint_push_and_orientation_goal_change(arm, draw_field, start):
     """A joint-space push and a new held orientation are handled too."""
-    from cdsp import quaternion as quat
+    from cdsp.spaces import quaternion as quat
 
     turned = quat.multiply(quat.from_rotation_vector([0.0, 0.0, 0.2]), draw_field.goal_quaternion)
     events = [Push(1.0, joint_displacement=[0.0, 0.1, 0.0, -0.1, 0.0, 0.1, 0.0]), GoalChange(2.0, quaternion=turned)]

@@ -5,11 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from cdsp import quaternion as quat
-from cdsp.pose import fit_pose
+from cdsp.learn.pose import fit_pose
+from cdsp.spaces import quaternion as quat
 from robots.demos.pose_task import DATA_DIR, read_demonstrations
-from robots.playback import GoalChange, Push, play, reach
 from robots.fields import TaskSpaceField
+from robots.playback import GoalChange, Push, play, reach
 
 
 @pytest.fixture(scope="module")

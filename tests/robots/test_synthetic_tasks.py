@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from cdsp import quaternion as quat
+from cdsp.spaces import quaternion as quat
 from robots.demos.pose_task import DATA_DIR, read_demonstrations
 from robots.synthetic_tasks import TASKS, record_task
 

@@ -1,4 +1,4 @@
-"""Tests of cdsp.certificate: one check of every stored number, on fit and on load.
+"""Tests of cdsp.certificates.checks: one check of every stored number, on fit and on load.
 
 Each broken file below is a real model file with one condition broken the way an edit or a
 corruption would; every one is refused by cdsp.io.load with ModelFileError naming the file and
@@ -14,11 +14,16 @@ import numpy as np
 import pytest
 
 import cdsp
-from cdsp import certificate
+from cdsp.certificates import checks as certificate
 from cdsp.cli import main
-from cdsp.ds import PositionPrimitive
-from cdsp.exceptions import CertificateError, ModelFileError, ParameterError, RolloutError
-from tests.certificate_models import read_model, save_models, write_model
+from cdsp.exceptions import (
+    CertificateError,
+    ModelFileError,
+    ParameterError,
+    RolloutError,
+)
+from cdsp.primitives.position import PositionPrimitive
+from tests.certificates.certificate_models import read_model, save_models, write_model
 
 
 @pytest.fixture(scope="module")
@@ -260,14 +265,14 @@ def test_a_time_law_is_sub_stepped_consistently(files):
 def test_an_orientation_rollout_with_a_huge_dt_converges(files):
     model = cdsp.load(files["orientation"])
     dt = 50 * model.field.euler_dt_limit
-    run = model.rollout(cdsp.quaternion.from_rotation_vector([0.0, 0.0, 1.0]), dt, until_converged=True, max_steps=2000)
+    run = model.rollout(cdsp.spaces.quaternion.from_rotation_vector([0.0, 0.0, 1.0]), dt, until_converged=True, max_steps=2000)
     assert run.converged and np.all(np.isfinite(run.q))
 
 
 def test_a_pose_rollout_with_a_huge_dt_converges(files):
     model = cdsp.load(files["pose"])
     dt = 30 * max(model.position.euler_dt_limit, model.orientation.field.euler_dt_limit)
-    run = model.rollout(model.goal_position + 0.2, cdsp.quaternion.IDENTITY, dt, until_converged=True, max_steps=5000)
+    run = model.rollout(model.goal_position + 0.2, cdsp.spaces.quaternion.IDENTITY, dt, until_converged=True, max_steps=5000)
     assert run.converged
 
 

@@ -1,4 +1,4 @@
-"""cdsp.quaternion against scipy's Rotation, and its algebraic properties."""
+"""cdsp.spaces.quaternion against scipy's Rotation, and its algebraic properties."""
 
 import numpy as np
 import pytest
@@ -7,8 +7,8 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 from scipy.spatial.transform import Rotation
 
-from cdsp import quaternion as quat
 from cdsp.exceptions import CdspError, QuaternionError
+from cdsp.spaces import quaternion as quat
 
 
 def random_quaternions(n, seed=0):

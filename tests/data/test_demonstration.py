@@ -8,7 +8,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from cdsp.demonstration import Demonstration, check_common_goal
+from cdsp.data.demonstration import Demonstration, check_common_goal
 from cdsp.exceptions import DemonstrationError
 
 
@@ -330,7 +330,7 @@ def test_max_goal_spread_must_be_a_non_negative_number(bad):
 
 def test_goal_spread_measures_before_alignment():
     """goal_spread gives the spread, the motion's size and the worst demonstration."""
-    from cdsp.demonstration import goal_spread
+    from cdsp.data.demonstration import goal_spread
 
     base = Demonstration(*line(n=10, start=(10.0, 5.0, 0.0)))
     spread, scale, worst = goal_spread([base, base, shifted(base, np.array([3.0, 0.0]))])
@@ -370,7 +370,7 @@ def test_velocities_in_another_unit_or_sign_are_refused(factor, accepted):
 
 def test_noisy_but_consistent_velocities_are_accepted():
     """Velocity noise of the size of the motion's speed, per sample, integrates out: accepted."""
-    from cdsp.demonstration import VELOCITY_RTOL, velocity_mismatch
+    from cdsp.data.demonstration import VELOCITY_RTOL, velocity_mismatch
 
     rng = np.random.default_rng(0)
     t = np.linspace(0.0, 4.0, 1000)

@@ -1,4 +1,4 @@
-"""Tests of cdsp.gmm: EM initialisation, responsibilities, regression matrices."""
+"""Tests of cdsp.data.gaussian_mixture: EM initialisation, responsibilities, regression matrices."""
 
 from __future__ import annotations
 
@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 from scipy.stats import multivariate_normal
 
+from cdsp.data.gaussian_mixture import GaussianMixture, JointMixture, fit_joint_mixture
 from cdsp.exceptions import DemonstrationError
-from cdsp.gmm import GaussianMixture, JointMixture, fit_joint_mixture
 
 
 def test_responsibilities_match_scipy_and_sum_to_one():

@@ -70,7 +70,7 @@ def responsibilities_and_gradients(mixture, z: np.ndarray) -> tuple[np.ndarray, 
     ``g_k = -Sigma_k^{-1} (z - mu_k)``: ``grad h_k = h_k (g_k - sum_j h_j g_j)``.
 
     Args:
-        mixture: a :class:`cdsp.gmm.GaussianMixture`.
+        mixture: a :class:`cdsp.data.gaussian_mixture.GaussianMixture`.
         z: shape (n, d).
 
     Returns:
@@ -135,8 +135,8 @@ def face_exit_points(faces: np.ndarray, box, mixture, a: np.ndarray) -> np.ndarr
     when ``f_i <= 0`` (on an edge or corner, when that holds for any face it lies on).
 
     Args:
-        faces: shape (n, d), points on the box's faces (:meth:`cdsp.region.Box.boundary`).
-        box: the :class:`cdsp.region.Box`.
+        faces: shape (n, d), points on the box's faces (:meth:`cdsp.certificates.region.Box.boundary`).
+        box: the :class:`cdsp.certificates.region.Box`.
         mixture, a: the field (scaled, goal-centred coordinates).
 
     Returns:
@@ -154,7 +154,7 @@ def verify_pointwise_condition(mixture, a, metric_mixture, metrics, gamma: float
     """The dense check of a state-dependent model on a box (scaled, goal-centred coordinates).
 
     The check states are the ``per_axis``^d cell centres of a regular grid over ``box`` (a
-    :class:`cdsp.region.Box`), independent of any training sample.
+    :class:`cdsp.certificates.region.Box`), independent of any training sample.
 
     Args:
         mixture, a, metric_mixture, metrics, gamma: as for :func:`pointwise_condition_matrices`.

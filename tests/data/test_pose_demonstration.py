@@ -3,9 +3,13 @@
 import numpy as np
 import pytest
 
-from cdsp import quaternion as quat
+from cdsp.data.pose_demonstration import (
+    PoseDemonstration,
+    check_common_goal_pose,
+    mean_quaternion,
+)
 from cdsp.exceptions import DemonstrationError
-from cdsp.pose_demonstration import PoseDemonstration, check_common_goal_pose, mean_quaternion
+from cdsp.spaces import quaternion as quat
 
 
 def pose_demo(goal_q=quat.IDENTITY, n=50, seed=0, label=""):
@@ -92,7 +96,7 @@ def test_alignment_follows_the_one_rule_of_goal_alignment():
 def test_pose_velocities_are_the_positions_own():
     """A pose demonstration stores no velocities: its position part differentiates the positions, so
     it always passes the velocity check (nothing the user gives can contradict them)."""
-    from cdsp.demonstration import velocity_mismatch
+    from cdsp.data.demonstration import velocity_mismatch
 
     position = pose_demo(n=200).position_demonstration()
     assert velocity_mismatch(position.t, position.x, position.xdot)[0] < 1e-3

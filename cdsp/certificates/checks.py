@@ -19,8 +19,8 @@ the method name says. What is checked (docs/certificate.md says why):
   that grid: the stored margin and Lipschitz estimate must be what the re-verification gives
   (:data:`REVERIFY_TOL`), the stored level no more than it gives: a file whose region was
   enlarged or edited is refused;
-- a time law: its bounds (:data:`cdsp.time_law.RHO_LIMITS`, level, gain, coupling, checked by
-  :class:`~cdsp.time_law.TimeLaw`), its duration within :data:`DURATION_LIMITS` of the field's
+- a time law: its bounds (:data:`cdsp.timing.time_law.RHO_LIMITS`, level, gain, coupling, checked by
+  :class:`~cdsp.timing.time_law.TimeLaw`), its duration within :data:`DURATION_LIMITS` of the field's
   time scale, its nominal starts within the field's length scale of the goal;
 - orientation and pose primitives: each part (their constructors run the checks above).
 
@@ -193,7 +193,7 @@ def check_lmis(a: np.ndarray, metric: Any, gamma: Any, info: Any = None) -> floa
     Raises:
         CertificateError: naming the condition that fails.
     """
-    from cdsp.contraction import lmi_max_eigenvalue
+    from cdsp.certificates.contraction import lmi_max_eigenvalue
 
     a = np.asarray(a, dtype=np.float64)
     if not np.all(np.isfinite(a)):
@@ -281,7 +281,7 @@ def check_state_dependent(field: Any) -> Certificate:
 
 
 def check_time_law(law: Any, field: Any) -> None:
-    """A time law on a field: the bounds :class:`~cdsp.time_law.TimeLaw` checks, its duration and starts.
+    """A time law on a field: the bounds :class:`~cdsp.timing.time_law.TimeLaw` checks, its duration and starts.
 
     Raises:
         ParameterError: a bound outside its limits.

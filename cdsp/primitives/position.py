@@ -9,13 +9,13 @@ from typing import Any
 
 import numpy as np
 
-from cdsp import certificate
 from cdsp._arrays import readonly_copy
-from cdsp.contraction import lmi_max_eigenvalue
+from cdsp.certificates import checks as certificate
+from cdsp.certificates.contraction import lmi_max_eigenvalue
+from cdsp.data.gaussian_mixture import GaussianMixture
 from cdsp.exceptions import ParameterError, RolloutError
-from cdsp.gmm import GaussianMixture
 from cdsp.io import to_jsonable
-from cdsp.time_law import TimeLaw, TimedRun, checked_time_law
+from cdsp.timing.time_law import TimedRun, TimeLaw, checked_time_law
 
 #: Methods a position primitive can come from; which carry a contraction certificate.
 METHODS = ("cdsp", "seds", "gmr")
@@ -27,7 +27,7 @@ MAX_SUBSTEPS = 10_000
 #: A certified rollout whose distance to the goal exceeds this many times its reference (the
 #: start's distance, the length scale L, the distance after a push or goal change) has diverged.
 #: A certified field can take a Euclidean distance up by at most sqrt(cond M) <= 3.2e4 (the
-#: metric floor of :mod:`cdsp.certificate`), and at most 2x more while a coupled time law pulls.
+#: metric floor of :mod:`cdsp.certificates.checks`), and at most 2x more while a coupled time law pulls.
 DIVERGENCE_FACTOR = 1e6
 
 
@@ -69,7 +69,7 @@ class PositionPrimitive:
     that scaled time. For ``cdsp`` and ``seds`` ``b_k = 0`` (the equilibrium is the goal) and
     ``A_k^T M + M A_k + gamma M < 0`` holds for every k, so from any start
     ``|x(t) - goal|_M <= exp(-gamma t / (2 T)) |x(0) - goal|_M``. The constructor runs the whole
-    certificate check of :mod:`cdsp.certificate` (M positive definite, gamma > 0, finite numbers,
+    certificate check of :mod:`cdsp.certificates.checks` (M positive definite, gamma > 0, finite numbers,
     the LMIs, ...) and raises :class:`~cdsp.exceptions.CertificateError` when a condition fails,
     so a fitted and a loaded model pass the same check. ``gmr`` models carry no guarantee
     (their numbers must still be finite) and are never :attr:`certified`.
@@ -88,7 +88,7 @@ class PositionPrimitive:
         gamma: contraction rate in scaled time (None for gmr).
         method: one of :data:`METHODS`.
         info: what produced the model (solver status, iterations, times, hyper-parameters).
-        time_law: the demonstrations' timing for rollouts (:mod:`cdsp.time_law`; constant-metric
+        time_law: the demonstrations' timing for rollouts (:mod:`cdsp.timing.time_law`; constant-metric
             methods only), None for the field's own speed.
     """
 
@@ -206,17 +206,17 @@ class PositionPrimitive:
 
     @property
     def certified(self) -> bool:
-        """Whether the certificate check of :mod:`cdsp.certificate` passed (False for gmr)."""
+        """Whether the certificate check of :mod:`cdsp.certificates.checks` passed (False for gmr)."""
         return bool(self._certificate is not None and self._certificate.certified)
 
     @property
     def certificate(self) -> certificate.Certificate | None:
-        """What the certificate check found (:class:`cdsp.certificate.Certificate`)."""
+        """What the certificate check found (:class:`cdsp.certificates.checks.Certificate`)."""
         return self._certificate
 
     @property
     def euler_dt_limit(self) -> float:
-        """The largest explicit-Euler step [s] a rollout takes (:func:`cdsp.certificate.euler_step_limit`).
+        """The largest explicit-Euler step [s] a rollout takes (:func:`cdsp.certificates.checks.euler_step_limit`).
 
         A rollout with a larger ``dt`` splits each step into ``ceil(dt / limit)`` sub-steps.
         """
@@ -331,7 +331,7 @@ class PositionPrimitive:
         With a :attr:`time_law` the step is ``rho f(x)`` (split into ``ceil(rho)`` Euler steps
         where ``rho > 1``) for the law's duration, then ``f(x)``; a coupled law also pulls
         towards the nominal reproduction until its end or the first push or goal change
-        (:mod:`cdsp.time_law`; ``velocity`` includes the pull).
+        (:mod:`cdsp.timing.time_law`; ``velocity`` includes the pull).
 
         Args:
             x0: shape (d,), or (p, d) to roll out p starts together.

@@ -1,11 +1,11 @@
-"""Tests of the pointwise (state-dependent metric) condition in cdsp.contraction."""
+"""Tests of the pointwise (state-dependent metric) condition in cdsp.certificates.contraction."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from cdsp.contraction import (
+from cdsp.certificates.contraction import (
     face_exit_points,
     generalised_squared_distance,
     lmi_matrices,
@@ -14,8 +14,8 @@ from cdsp.contraction import (
     responsibilities_and_gradients,
     verify_pointwise_condition,
 )
-from cdsp.gmm import GaussianMixture
-from cdsp.region import Box
+from cdsp.certificates.region import Box
+from cdsp.data.gaussian_mixture import GaussianMixture
 
 
 def _mixture(rng, k, d):

@@ -1,4 +1,4 @@
-"""Tests of cdsp.pose: position and orientation primitives on one clock, fitted, rolled out and saved."""
+"""Tests of cdsp.primitives.pose: position and orientation primitives on one clock, fitted, rolled out and saved."""
 
 from __future__ import annotations
 
@@ -11,10 +11,11 @@ import numpy as np
 import pytest
 
 import cdsp
-from cdsp import quaternion as quat
+from cdsp.data.pose_demonstration import PoseDemonstration, mean_quaternion
 from cdsp.exceptions import DemonstrationError, ModelFileError, ParameterError
-from cdsp.pose import PosePrimitive, PoseRollout, fit_pose
-from cdsp.pose_demonstration import PoseDemonstration, mean_quaternion
+from cdsp.learn.pose import fit_pose
+from cdsp.primitives.pose import PosePrimitive, PoseRollout
+from cdsp.spaces import quaternion as quat
 
 #: Convergence tolerances: position [m] for the synthetic spirals, orientation [rad].
 POSITION_TOL = 1e-4
@@ -202,7 +203,7 @@ def test_velocities_are_the_fields_at_each_reproduced_pose(pose_primitive, pose_
 
 def test_both_parts_follow_their_time_laws_on_one_clock(pose_primitive, pose_demos, tmp_path):
     """fit_pose learns a time law for each part; the rollout's velocities are the fields' times a factor in bounds."""
-    from cdsp.time_law import RHO_MAX, RHO_MIN
+    from cdsp.timing.time_law import RHO_MAX, RHO_MIN
 
     assert pose_primitive.position.time_law is not None and pose_primitive.orientation.time_law is not None
     # the orientation part is coupled to its nominal reproduction, the position part is not

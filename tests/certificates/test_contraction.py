@@ -1,11 +1,16 @@
-"""Tests of cdsp.contraction: the numerical LMI check."""
+"""Tests of cdsp.certificates.contraction: the numerical LMI check."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from cdsp.contraction import is_positive_definite, lmi_matrices, lmi_max_eigenvalue, metric_condition_number
+from cdsp.certificates.contraction import (
+    is_positive_definite,
+    lmi_matrices,
+    lmi_max_eigenvalue,
+    metric_condition_number,
+)
 
 
 def test_identity_metric_gives_the_seds_condition():

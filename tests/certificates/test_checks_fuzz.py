@@ -17,9 +17,14 @@ import numpy as np
 import pytest
 
 import cdsp
-from cdsp import quaternion as quat
 from cdsp.exceptions import ModelFileError, ParameterError
-from tests.certificate_models import KINDS, position_parts, save_models, start_states
+from cdsp.spaces import quaternion as quat
+from tests.certificates.certificate_models import (
+    KINDS,
+    position_parts,
+    save_models,
+    start_states,
+)
 
 
 @pytest.fixture(scope="module")
@@ -141,7 +146,7 @@ def mutated_text(document, rng):
 
 
 def assert_distance_decreases(field, states):
-    """From each state, the generalised distance falls along the field (not computed by cdsp.certificate)."""
+    """From each state, the generalised distance falls along the field (not computed by cdsp.certificates.checks)."""
     f = field.velocity(states)
     if getattr(field, "metric", None) is not None:
         metric = np.asarray(field.metric)

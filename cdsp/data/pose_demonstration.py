@@ -8,8 +8,7 @@ from typing import Any
 
 import numpy as np
 
-from cdsp import quaternion as quat
-from cdsp.demonstration import (
+from cdsp.data.demonstration import (
     Demonstration,
     _checked_t_x,
     check_common_goal,
@@ -18,7 +17,8 @@ from cdsp.demonstration import (
     position_alignment_problem,
 )
 from cdsp.exceptions import DemonstrationError, QuaternionError
-from cdsp.quaternion import mean_quaternion
+from cdsp.spaces import quaternion as quat
+from cdsp.spaces.quaternion import mean_quaternion
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -164,8 +164,8 @@ def check_common_goal_pose(
         align: translate and rotate each demonstration so that it ends at the mean goal pose,
             instead of refusing a spread above the tolerances. The rotation is applied on the
             left (world frame) and about the goal position. The spreads must be within the
-            alignment rule (:func:`cdsp.demonstration.position_alignment_problem`,
-            :func:`~cdsp.demonstration.orientation_alignment_problem`).
+            alignment rule (:func:`cdsp.data.demonstration.position_alignment_problem`,
+            :func:`~cdsp.data.demonstration.orientation_alignment_problem`).
         max_goal_spread: largest position spread ``align`` accepts [data units]; default 10 %
             of the motion's size; ``inf`` for any.
         max_goal_angle: largest orientation spread ``align`` accepts [rad]; default 0.35.

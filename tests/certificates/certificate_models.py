@@ -13,9 +13,9 @@ from typing import Any
 import numpy as np
 
 import cdsp
-from cdsp.orientation import fit_orientation
-from cdsp.pose import fit_pose
-from cdsp.time_law import fit_time_law
+from cdsp.learn.orientation import fit_orientation
+from cdsp.learn.pose import fit_pose
+from cdsp.learn.time_law import fit_time_law
 from tests.conftest import pose_spiral_demonstrations, spiral_demonstrations
 
 #: The cdsp-sd settings: a small problem, the smallest check grid the certificate accepts.

@@ -1,4 +1,4 @@
-"""Tests of cdsp.orientation: the tangent-space field at the goal, its rollouts, fitting and files."""
+"""Tests of cdsp.primitives.orientation: the tangent-space field at the goal, its rollouts, fitting and files."""
 
 from __future__ import annotations
 
@@ -10,17 +10,19 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 import cdsp
-from cdsp import quaternion as quat
+from cdsp.data.pose_demonstration import PoseDemonstration, mean_quaternion
 from cdsp.exceptions import DemonstrationError, ModelFileError, ParameterError
-from cdsp.orientation import (
-    OrientationPrimitive,
+from cdsp.learn.orientation import (
     common_orientation,
     fit_orientation,
-    hold_orientation,
-    left_jacobian,
     tangent_demonstrations,
 )
-from cdsp.pose_demonstration import PoseDemonstration, mean_quaternion
+from cdsp.primitives.orientation import (
+    OrientationPrimitive,
+    hold_orientation,
+    left_jacobian,
+)
+from cdsp.spaces import quaternion as quat
 
 #: The convergence tolerance the issue asks for [rad].
 GOAL_TOL = 1e-3
@@ -432,7 +434,7 @@ def test_single_demonstration_fits(pose_demos):
 
 def test_single_quaternion_fast_path_matches_the_batched_one(pose_demos):
     """The scalar path used at every control tick gives the batched path's angular velocity."""
-    from cdsp.orientation import fit_orientation
+    from cdsp.learn.orientation import fit_orientation
 
     primitive = fit_orientation(pose_demos, n_components=3)
     rng = np.random.default_rng(5)

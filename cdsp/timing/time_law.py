@@ -59,13 +59,14 @@ for uncoupled laws.
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
 
 from cdsp._arrays import readonly_copy
 from cdsp.exceptions import ParameterError
+from cdsp.methods import CONSTANT_METRIC
 
 #: Knots of the progress curve l(u) on u in [0, 1].
 N_KNOTS = 101
@@ -78,10 +79,6 @@ RHO_LIMITS = (1e-3, 1e3)
 LEVEL_END = 1e-3
 #: Gain of the correction towards the demonstrated level (per duration).
 GAIN = 15.0
-#: Samples of each demonstration matched to the field's path, and the path's length in
-#: multiples of the demonstration's duration.
-MATCH_SAMPLES = 200
-PATH_LENGTH = 4
 #: Gain of the coupling to the nominal reproduction (per duration; 0: no coupling) and the
 #: fraction of the duration over which it ramps up from 0.
 COUPLING = 40.0
@@ -346,33 +343,18 @@ class TimedRun:
         return nxt, v
 
 
-#: Fit methods whose field has the constant metric a time law needs.
-TIMED_METHODS = ("cdsp", "seds")
-
-
-def wants_time_law(timing: bool | None, method: str) -> bool:
-    """Whether a fit learns a time law: ``timing`` True/False, or None for the methods that can.
-
-    Raises:
-        ParameterError: ``timing=True`` with a method that has no constant metric.
-    """
-    if timing and method not in TIMED_METHODS:
-        raise ParameterError(f"timing needs a constant-metric method ({' or '.join(map(repr, TIMED_METHODS))}), got method {method!r}")
-    return bool(timing) or (timing is None and method in TIMED_METHODS)
-
-
 def checked_time_law(time_law: Any, field: Any) -> TimeLaw | None:
     """``time_law`` if it can run on ``field`` (a TimeLaw, a constant-metric field), or None.
 
     Raises:
         ParameterError: not a :class:`TimeLaw`, a field without a constant metric, or a law
-            whose duration or nominal starts do not fit the field (:func:`cdsp.certificate.check_time_law`).
+            whose duration or nominal starts do not fit the field (:func:`cdsp.certificates.checks.check_time_law`).
     """
     if time_law is None:
         return None
     if not isinstance(time_law, TimeLaw):
-        raise ParameterError(f"time_law must be a cdsp.time_law.TimeLaw, got {type(time_law).__name__}")
-    from cdsp.certificate import check_time_law
+        raise ParameterError(f"time_law must be a cdsp.timing.time_law.TimeLaw, got {type(time_law).__name__}")
+    from cdsp.certificates.checks import check_time_law
 
     lyapunov(field, np.zeros((1, field.dim)))  # refuses a field without a constant metric
     check_time_law(time_law, field)  # its duration and nominal starts against the field (the bounds: TimeLaw)
@@ -385,7 +367,7 @@ def lyapunov(field: Any, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     ``z`` is the scaled state of the field; the units cancel in the time law's ratios.
     """
     metric = getattr(field, "metric", None)
-    if metric is None or getattr(field, "method", None) not in TIMED_METHODS:
+    if metric is None or getattr(field, "method", None) not in CONSTANT_METRIC:
         raise ParameterError(
             "a time law needs a field certified with a constant metric (method 'cdsp' or 'seds'), "
             f"got method {getattr(field, 'method', None)!r}"
@@ -395,67 +377,3 @@ def lyapunov(field: Any, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return v, rate
 
 
-def monotone_alignment(cost: np.ndarray) -> np.ndarray:
-    """For each row i of ``cost`` (n, m), the column j(i), non-decreasing from j(0) = 0, that
-    minimises ``sum_i cost[i, j(i)]`` (dynamic programming; the end is free).
-
-    Not dtw-python: its step patterns bound how far j moves per row, and here a fast field's
-    finely sampled path may move many samples between two demonstration samples.
-    """
-    cost = np.asarray(cost, dtype=np.float64)
-    columns = np.arange(cost.shape[1])
-    total = np.full(cost.shape[1], np.inf)
-    total[0] = cost[0, 0]
-    back = np.empty(cost.shape, dtype=np.int64)
-    for i in range(1, len(cost)):
-        best = np.minimum.accumulate(total)
-        back[i] = np.maximum.accumulate(np.where(total <= best, columns, 0))  # where that minimum sits
-        total = cost[i] + best
-    index = np.empty(len(cost), dtype=np.int64)
-    index[-1] = int(np.argmin(total))
-    for i in range(len(cost) - 1, 0, -1):
-        index[i - 1] = back[i, index[i]]
-    return index
-
-
-def fit_time_law(field: Any, states: Sequence[np.ndarray], times: Sequence[np.ndarray], coupling: float = COUPLING) -> TimeLaw:
-    """The demonstrations' mean progress, measured on the field's own paths.
-
-    Each demonstration is matched, sample by sample and in order, to the field's path from its
-    start (dynamic time warping with the start fixed); the progress at time t is ``V/V0`` at
-    the matched point of that path. Measured on the path rather than on the demonstration,
-    the progress never increases (V decreases along the field), also where a demonstration
-    leaves the field's metric balls.
-
-    Args:
-        field: the certified field (constant metric) the law will run on, goal at 0.
-        states: each demonstration's goal-centred states, shape (n_i, d).
-        times: their time stamps [s], shape (n_i,).
-        coupling: the gain of the coupling to the nominal reproduction from the
-            demonstrations' starts (per duration; 0: none).
-
-    Returns:
-        The :class:`TimeLaw` with the demonstrations' mean duration.
-    """
-    knots = np.linspace(0.0, 1.0, N_KNOTS)
-    samples, durations = [], []
-    for x, t in zip(states, times):
-        x, t = np.asarray(x, dtype=np.float64), np.asarray(t, dtype=np.float64)
-        duration = float(t[-1] - t[0])
-        if not duration > 0 or not np.linalg.norm(x[0]) > 0:
-            raise ParameterError("a demonstration for a time law must start away from the goal and last a positive time")
-        keep = np.unique(np.linspace(0, len(t) - 1, min(len(t), MATCH_SAMPLES)).astype(int))  # enough for the knots
-        samples.append((x[keep], (t[keep] - t[0]) / duration))
-        durations.append(duration)
-    # the field's paths from all starts at once, at about half the matched samples' step
-    step = float(np.mean(durations)) / (2 * (MATCH_SAMPLES - 1))
-    starts = np.stack([x[0] for x, _ in samples]) + field.goal
-    paths = field.rollout(starts, step, n_steps=2 * PATH_LENGTH * MATCH_SAMPLES).x - field.goal  # (m, p, d)
-    curves = []
-    for j, (x, u) in enumerate(samples):
-        v_path, _ = lyapunov(field, paths[:, j])
-        matched = monotone_alignment(np.linalg.norm(x[:, None, :] - paths[None, :, j], axis=2))
-        curves.append(np.interp(knots, u, v_path[matched] / v_path[0]))
-    level = np.minimum.accumulate(np.clip(np.mean(curves, axis=0), 0.0, 1.0))
-    level[0] = 1.0
-    return TimeLaw(level, float(np.mean(durations)), nominal_starts=np.stack([x[0] for x, _ in samples]), coupling=coupling)

@@ -1,4 +1,4 @@
-"""Tests of cdsp.time_law: the demonstrations' timing as a bounded speed factor on a certified field."""
+"""Tests of cdsp.timing.time_law: the demonstrations' timing as a bounded speed factor on a certified field."""
 
 from __future__ import annotations
 
@@ -8,11 +8,13 @@ import numpy as np
 import pytest
 
 import cdsp
-from cdsp import quaternion as quat
 from cdsp.datasets.synthetic_orientation import synthetic_orientation_motions
 from cdsp.exceptions import ParameterError
-from cdsp.orientation import OrientationPrimitive, fit_orientation
-from cdsp.time_law import RHO_MAX, RHO_MIN, TimeLaw, fit_time_law, lyapunov
+from cdsp.learn.orientation import fit_orientation
+from cdsp.learn.time_law import fit_time_law
+from cdsp.primitives.orientation import OrientationPrimitive
+from cdsp.spaces import quaternion as quat
+from cdsp.timing.time_law import RHO_MAX, RHO_MIN, TimeLaw, lyapunov
 
 
 @pytest.fixture(scope="module")
@@ -98,7 +100,7 @@ def test_the_level_is_the_progress_along_the_fields_path(rest_to_rest):
 
 
 def test_monotone_alignment_recovers_a_re_timing():
-    from cdsp.time_law import monotone_alignment
+    from cdsp.learn.time_law import monotone_alignment
 
     path = np.stack([np.linspace(1.0, 0.0, 500), np.zeros(500)], axis=1)
     chosen = np.unique((499 * np.linspace(0.0, 1.0, 60) ** 3).astype(int))  # slow first, then fast
@@ -211,7 +213,7 @@ def test_after_a_goal_change_or_a_push_the_law_goes_on_from_the_new_state(rest_t
 
 
 def test_the_law_ends_when_the_demonstrations_have_arrived(rest_to_rest):
-    from cdsp.time_law import LEVEL_END
+    from cdsp.timing.time_law import LEVEL_END
 
     _, primitive = rest_to_rest
     law = primitive.time_law
@@ -290,7 +292,7 @@ def test_coupling_is_stable_for_coarse_steps(rest_to_rest, perturbed):
     """The pull is taken exactly over each step: even a huge gain on coarse steps never overshoots."""
     import dataclasses
 
-    from cdsp.time_law import COUPLING_BOUND
+    from cdsp.timing.time_law import COUPLING_BOUND
 
     _, primitive = rest_to_rest
     _, _, starts = perturbed
@@ -303,7 +305,7 @@ def test_coupling_is_stable_for_coarse_steps(rest_to_rest, perturbed):
 
 def test_the_coupling_does_not_drag_starts_near_the_goal_out(rest_to_rest):
     """A start at the goal stays there; a start near it stays within the bound on V."""
-    from cdsp.time_law import COUPLING_BOUND
+    from cdsp.timing.time_law import COUPLING_BOUND
 
     motion, primitive = rest_to_rest
     at_goal = primitive.rollout(primitive.goal, 0.01, 300)
@@ -384,7 +386,7 @@ def test_the_nominal_starts_are_the_demonstrations_starts(rest_to_rest):
 
 def test_the_nominal_of_a_new_start_weights_the_nearer_demonstrations(rest_to_rest):
     """Between two demonstration starts the nominal is a blend, nearer the nearer start."""
-    from cdsp.time_law import TimedRun
+    from cdsp.timing.time_law import TimedRun
 
     _, primitive = rest_to_rest
     law = primitive.time_law

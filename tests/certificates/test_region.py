@@ -1,12 +1,12 @@
-"""Tests of cdsp.region: the region box, its validation, samples and the certified region."""
+"""Tests of cdsp.certificates.region: the region box, its validation, samples and the certified region."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
+from cdsp.certificates.region import Box, CertifiedRegion, resolve_region
 from cdsp.exceptions import ParameterError
-from cdsp.region import Box, CertifiedRegion, resolve_region
 
 
 def test_box_validation_messages():

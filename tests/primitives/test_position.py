@@ -1,4 +1,4 @@
-"""Tests of cdsp.ds: the position primitive's field, rollouts, pushes, goal changes."""
+"""Tests of cdsp.primitives.position: the position primitive's field, rollouts, pushes, goal changes."""
 
 from __future__ import annotations
 
@@ -7,9 +7,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from cdsp.contraction import lmi_max_eigenvalue
-from cdsp.ds import PositionPrimitive
-from cdsp.gmm import GaussianMixture
+from cdsp.certificates.contraction import lmi_max_eigenvalue
+from cdsp.data.gaussian_mixture import GaussianMixture
+from cdsp.primitives.position import PositionPrimitive
 
 
 def random_contracting_primitive(rng: np.random.Generator, dim: int, k: int, gamma: float = 1.0) -> PositionPrimitive:
@@ -136,6 +136,6 @@ def test_dict_round_trip_and_tampered_certificate():
 
 
 def test_lmi_eigenvalue_matches_independent_check():
-    """lmi_max_eig agrees with cdsp.contraction."""
+    """lmi_max_eig agrees with cdsp.certificates.contraction."""
     p = random_contracting_primitive(np.random.default_rng(9), 3, 3)
     assert p.lmi_max_eig() == pytest.approx(lmi_max_eigenvalue(p.a, p.metric, p.gamma))

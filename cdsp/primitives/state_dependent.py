@@ -1,11 +1,11 @@
 """Position primitives certified by a state-dependent contraction metric (method ``cdsp-sd``).
 
-The field is a :class:`~cdsp.ds.PositionPrimitive`'s, ``xdot = sum_k h_k(z) A_k z L / T``;
+The field is a :class:`~cdsp.primitives.position.PositionPrimitive`'s, ``xdot = sum_k h_k(z) A_k z L / T``;
 the certificate is different (DESIGN.md section 2): with ``M(z) = sum_j w_j(z) M_j`` the
 pointwise condition ``J^T M + M J + Mdot <= -gamma M`` was verified on a dense grid over a box,
 and ``V(x) = (x - x*)^T M(z) (x - x*)`` decays like ``exp(-gamma t / T)`` while the state stays
 in the box. The certified region is the sublevel ``{x in box : V(x) <= level}`` inside it
-(:class:`cdsp.region.CertifiedRegion`). Outside it the model has no guarantee, and
+(:class:`cdsp.certificates.region.CertifiedRegion`). Outside it the model has no guarantee, and
 :meth:`StateDependentPrimitive.rollout` warns (:class:`~cdsp.exceptions.RegionWarning`) when a
 state leaves it.
 """
@@ -18,14 +18,18 @@ from typing import Any
 
 import numpy as np
 
-from cdsp import certificate
 from cdsp._arrays import readonly_copy
-from cdsp.contraction import generalised_squared_distance, state_dependent_metric, verify_pointwise_condition
-from cdsp.ds import PositionPrimitive, Rollout
+from cdsp.certificates import checks as certificate
+from cdsp.certificates.contraction import (
+    generalised_squared_distance,
+    state_dependent_metric,
+    verify_pointwise_condition,
+)
+from cdsp.certificates.region import CertifiedRegion
+from cdsp.data.gaussian_mixture import GaussianMixture
 from cdsp.exceptions import ParameterError, RegionWarning
-from cdsp.gmm import GaussianMixture
 from cdsp.io import register_kind, to_jsonable
-from cdsp.region import CertifiedRegion
+from cdsp.primitives.position import PositionPrimitive, Rollout
 
 #: Model-file kind of :class:`StateDependentPrimitive` (see :func:`cdsp.io.register_kind`).
 KIND = "position-sd"
@@ -34,7 +38,7 @@ KIND = "position-sd"
 class StateDependentPrimitive(PositionPrimitive):
     """A position primitive certified by ``M(z) = sum_j w_j(z) M_j`` on a region.
 
-    It has :class:`~cdsp.ds.PositionPrimitive`'s interface (``goal``, ``dim``,
+    It has :class:`~cdsp.primitives.position.PositionPrimitive`'s interface (``goal``, ``dim``,
     ``velocity``, ``rollout``, ``with_goal``, ``method``, ``info``, ``certified``,
     ``to_dict``/``from_dict``), plus the certificate: ``metrics``, ``certified_region``,
     ``certified_margin``, ``generalised_squared_distance`` and ``in_certified_region``.
@@ -173,7 +177,7 @@ class StateDependentPrimitive(PositionPrimitive):
         """:meth:`PositionPrimitive.rollout`, warning once if a state is outside the certified region.
 
         The region moves with the goal in force (``goal_changes``). Arguments and result as
-        for :meth:`cdsp.ds.PositionPrimitive.rollout`.
+        for :meth:`cdsp.primitives.position.PositionPrimitive.rollout`.
 
         Warns:
             RegionWarning: some state of the rollout (the start included) is outside the

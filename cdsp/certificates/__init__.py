@@ -1,0 +1,1 @@
+"""Contraction certificates: the mathematics, the checks, and the region a certificate covers."""

@@ -1,0 +1,1 @@
+"""What learning starts from: demonstrations (positions, poses) and Gaussian mixtures."""

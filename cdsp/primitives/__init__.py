@@ -1,0 +1,1 @@
+"""Learned movement primitives: position, state-dependent metric, orientation and pose."""

@@ -1,0 +1,1 @@
+"""Time laws: the demonstrations' timing along a contracting field's paths."""
