@@ -3,7 +3,7 @@
 The recording is synthetic: one smooth 3-D motion (a shrinking helix with minimum-jerk timing,
 ending at rest on its goal) sampled at 50 kHz for 40 s, written to a temporary CSV file
 (``t,px,py,pz``) by a child process, so that this process's peak memory counts only reading
-and fitting. The fit subsamples long demonstrations (``cdsp.learn.fitting.MAX_FIT_SAMPLES``)
+and fitting. The fit subsamples long demonstrations (``cdsp.learn.training_data.MAX_FIT_SAMPLES``)
 and scores candidates on ``SCORING_POINTS`` points each, so it should take about as long as
 a fit of a short recording. Target: the fit under 60 s on a 2-core machine.
 
@@ -65,7 +65,7 @@ def main(argv: list[str] | None = None) -> int:
 
     import cdsp
     from cdsp.io import write_json_atomic
-    from cdsp.learn.fitting import MAX_FIT_SAMPLES, SCORING_POINTS
+    from cdsp.learn.training_data import MAX_FIT_SAMPLES, SCORING_POINTS
     from cdsp.recordings import read_recording
 
     with tempfile.TemporaryDirectory() as folder:
@@ -88,7 +88,7 @@ def main(argv: list[str] | None = None) -> int:
     model = cdsp.fit(demos, verbose=True)
     fit_s = time.perf_counter() - tic
     fit_peak_mb = _peak_mb()
-    print(f"fit in {fit_s:.2f} s (peak {fit_peak_mb:.0f} MB), lmi max eig {model.lmi_max_eig():.3g}", flush=True)
+    print(f"fit in {fit_s:.2f} s (peak {fit_peak_mb:.0f} MB), lmi max eig {model.certified_margin:.3g}", flush=True)
 
     info = model.info
     document = {
@@ -108,7 +108,7 @@ def main(argv: list[str] | None = None) -> int:
             "n_components": model.n_components,
             "selected": info["selected"],
             "solver_status": info["solver_status"],
-            "lmi_max_eig": model.lmi_max_eig(),
+            "lmi_max_eig": model.certified_margin,
             "certified": bool(model.certified),
             "velocity_mse_scaled": info["velocity_mse_scaled"],
             "baseline_velocity_mse_scaled": info["baseline_velocity_mse_scaled"],

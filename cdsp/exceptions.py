@@ -102,7 +102,7 @@ class CertificateError(CdspError):
         status: The solver's return status for the fit that produced the model.
         worst_eigenvalue: Largest eigenvalue of ``A_k^T M + M A_k + gamma M`` over the
             components; positive means the contraction inequality is violated.
-        condition: The condition of :mod:`cdsp.certificates.checks` that failed (for example
+        condition: The condition of :mod:`cdsp.certificates.checker` that failed (for example
             ``"metric positive definite"``), or ``None``.
     """
 
@@ -147,6 +147,33 @@ class QuaternionError(CdspError, ValueError):
     cdsp stores quaternions scalar first, ``(w, x, y, z)``; a norm far from 1 often means
     the columns are in another order.
     """
+
+
+class UsageError(CdspError):
+    """A command-line option value that is well-formed but does not fit.
+
+    Raised by ``cdsp`` subcommands and benchmark suites (for example an output path that
+    cannot be written, or two options that exclude each other); the command line reports it
+    on one line and exits 2.
+    """
+
+
+class MissingExtraError(CdspError, ImportError):
+    """An optional part of cdsp is used, but the extra that installs its packages is not.
+
+    The learning core needs no extra; the Baxter playback needs ``robots``, the benchmarks
+    ``bench`` and ROS bags ``recordings`` (pyproject.toml). An :class:`ImportError` too, so
+    code that tests for an optional package with ``except ImportError`` keeps working.
+
+    Attributes:
+        extra: The extra to install, e.g. ``"robots"`` (``pip install 'cdsp[robots]'``).
+        modules: The missing modules, by import name.
+    """
+
+    def __init__(self, message: str, *, extra: str, modules: tuple[str, ...]) -> None:
+        super().__init__(message)
+        self.extra = extra
+        self.modules = modules
 
 
 class RegionWarning(UserWarning):

@@ -35,7 +35,7 @@ from typing import Any
 
 import numpy as np
 
-from cdsp.exceptions import CertificateError, ModelFileError, ParameterError
+from cdsp.exceptions import CdspError, CertificateError, ModelFileError, ParameterError
 
 FORMAT_NAME = "cdsp-primitive"
 """Value of the ``format`` field of every model file."""
@@ -123,7 +123,7 @@ def save(primitive: Any, path: str | os.PathLike) -> Path:
     kind = _kind_of(primitive, path)
     try:
         model = to_jsonable(primitive.to_dict())
-    except TypeError as exc:
+    except ParameterError as exc:
         raise _error(path, f"cannot save the {kind} primitive: {exc}") from exc
     document = {
         "format": FORMAT_NAME,
@@ -150,7 +150,7 @@ def load(path: str | os.PathLike) -> Any:
         ModelFileError: If the file is missing or unreadable, is not JSON (e.g.
             truncated, nested too deeply, an object with a key twice), is not a cdsp model
             file, was written by a newer cdsp, lacks a required field, holds model data its
-            class rejects, or fails the certificate check of :mod:`cdsp.certificates.checks` (run by
+            class rejects, or fails the certificate check of :mod:`cdsp.certificates.checker` (run by
             the primitives' constructors: docs/certificate.md). The message names the file
             and says what was expected and what was found (for a certificate, the condition
             that failed).
@@ -238,7 +238,7 @@ def write_json_atomic(obj: Any, path: str | os.PathLike, *, indent: int | None =
         indent: Spaces per nesting level; lists of numbers stay on one line.
 
     Raises:
-        TypeError: If ``obj`` holds a value JSON cannot represent.
+        ParameterError: If ``obj`` holds a value JSON cannot represent.
         OSError: If the file cannot be written. An existing file is then left intact
             and no temporary file is left behind.
     """
@@ -260,7 +260,7 @@ def to_jsonable(value: Any, _where: str = "model") -> Any:
         The same structure made of dict, list, str, int, float, bool and None.
 
     Raises:
-        TypeError: On a value JSON cannot hold (the message gives its location).
+        ParameterError: On a value JSON cannot hold (the message gives its location).
     """
     if value is None or isinstance(value, (bool, str)):
         return value
@@ -268,7 +268,7 @@ def to_jsonable(value: Any, _where: str = "model") -> Any:
         return value
     if isinstance(value, np.ndarray):
         if value.dtype.kind not in "biuf":
-            raise TypeError(f"{_where}: expected a numeric array, got dtype {value.dtype}")
+            raise ParameterError(f"{_where}: expected a numeric array, got dtype {value.dtype}")
         return value.tolist()
     if isinstance(value, np.generic):
         return value.item()
@@ -276,12 +276,12 @@ def to_jsonable(value: Any, _where: str = "model") -> Any:
         out = {}
         for key, item in value.items():
             if not isinstance(key, str):
-                raise TypeError(f"{_where}: expected string keys, got {key!r}")
+                raise ParameterError(f"{_where}: expected string keys, got {key!r}")
             out[key] = to_jsonable(item, f"{_where}.{key}")
         return out
     if isinstance(value, (list, tuple)):
         return [to_jsonable(item, f"{_where}[{i}]") for i, item in enumerate(value)]
-    raise TypeError(f"{_where}: cannot store a value of type {type(value).__name__}")
+    raise ParameterError(f"{_where}: cannot store a value of type {type(value).__name__}")
 
 
 def strict_jsonable(value: Any) -> Any:
@@ -361,8 +361,11 @@ def _check_header(document: dict, path: Path) -> None:
         )
 
 
-class _DuplicateKey(Exception):
-    """A JSON object with one key twice (json.loads would silently keep the last value)."""
+class _DuplicateKey(CdspError):
+    """A JSON object with one key twice (json.loads would silently keep the last value).
+
+    Never leaves :func:`load`, which turns it into a :class:`ModelFileError`.
+    """
 
 
 def _unique_keys(pairs: list[tuple[str, Any]]) -> dict[str, Any]:

@@ -1,7 +1,7 @@
 """The learning methods cdsp knows: one registry for the library, the command line and the benchmarks.
 
 Each entry says what a method's models carry (a certificate, and of which kind) and whether a
-time law can time them; :mod:`cdsp.learn.fitting` maps each name to the function that fits it.
+time law can time them; :data:`cdsp.learn.fitting.FITTERS` maps each name to the function that fits it.
 A new method is one entry here plus one fitting function there (docs/architecture.md).
 """
 

@@ -10,8 +10,8 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
-from dtw import dtw, symmetric1
 
+from cdsp._extras import require
 from cdsp.exceptions import MetricInputError, QuaternionError
 from cdsp.spaces import quaternion as quat
 
@@ -137,6 +137,7 @@ def dtw_distance(a: np.ndarray, b: np.ndarray, step: int = 10) -> float:
 
     Raises:
         MetricInputError: Wrong shapes, different d, NaN or inf, or a bad ``step``.
+        MissingExtraError: dtw-python (the ``bench`` extra) is not installed.
     """
     a = _as_trajectory("a", a)
     b = _as_trajectory("b", b)
@@ -149,8 +150,9 @@ def dtw_distance(a: np.ndarray, b: np.ndarray, step: int = 10) -> float:
         raise MetricInputError(
             f"expected step to be an integer >= 1, got {step!r}", argument="step"
         )
-    alignment = dtw(
-        a[::step], b[::step], dist_method="euclidean", step_pattern=symmetric1, distance_only=True
+    dtw = _dtw("cdsp.metrics.dtw_distance")
+    alignment = dtw.dtw(
+        a[::step], b[::step], dist_method="euclidean", step_pattern=dtw.symmetric1, distance_only=True
     )
     return float(alignment.distance)
 
@@ -174,6 +176,7 @@ def orientation_path_error(q_a: Any, q_b: Any, step: int = 1) -> float:
     Raises:
         MetricInputError: wrong shapes, NaN or inf, quaternions that are not unit, or a bad
             ``step``.
+        MissingExtraError: dtw-python (the ``bench`` extra) is not installed.
     """
     if isinstance(step, bool) or not isinstance(step, (int, np.integer)) or step < 1:
         raise MetricInputError(f"expected step to be an integer >= 1, got {step!r}", argument="step")
@@ -186,8 +189,14 @@ def orientation_path_error(q_a: Any, q_b: Any, step: int = 1) -> float:
             raise MetricInputError(f"{name}: {error}", argument=name) from error
     a, b = sequences[0][::step], sequences[1][::step]
     cost = quat.distance(a[:, None, :], b[None, :, :])
-    alignment = dtw(cost, step_pattern=symmetric1)
+    dtw = _dtw("cdsp.metrics.orientation_path_error")
+    alignment = dtw.dtw(cost, step_pattern=dtw.symmetric1)
     return float(alignment.distance / len(alignment.index1))
+
+
+def _dtw(what: str) -> Any:
+    # DTW is a benchmark score: dtw-python comes with the bench extra, not the learning core.
+    return require("dtw", "bench", what)
 
 
 def final_distance(x: np.ndarray, goal: np.ndarray) -> float:

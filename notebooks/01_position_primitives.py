@@ -99,7 +99,7 @@ print("selected:", primitive.info["selected"], "| solver status:", primitive.inf
 #
 # Three numbers make the guarantee:
 #
-# - `lmi_max_eig()`: the largest eigenvalue of `A_k^T M + M A_k + gamma M` over all k.
+# - `certified_margin`: the largest eigenvalue of `A_k^T M + M A_k + gamma M` over all k.
 #   Negative means every inequality holds. The fit enforces them with a small margin
 #   (`<= -1e-4 I`), so a value of about `-1e-4` means the constraint is active, as it
 #   usually is at the optimum.
@@ -108,9 +108,9 @@ print("selected:", primitive.info["selected"], "| solver status:", primitive.inf
 #   scaled by the demonstrations' mean duration `T` (`time_scale`).
 
 # %%
-worst = primitive.lmi_max_eig()
+worst = primitive.certified_margin
 M = primitive.metric
-print(f"lmi_max_eig = {worst:.3g}")
+print(f"certified_margin = {worst:.3g}")
 print("M =\n", M)
 print(f"eigenvalues of M: {np.linalg.eigvalsh(M)}, cond(M) = {metric_condition_number(M):.3g}")
 print(f"gamma = {primitive.gamma} (scaled time), T = {primitive.time_scale:.3f} s, "
@@ -247,7 +247,7 @@ assert np.all(np.isfinite(seas)) and np.all(np.isfinite(dtws))
 
 # %%
 seds = cdsp.fit(demos, method="seds")
-assert np.array_equal(seds.metric, np.eye(2)) and seds.lmi_max_eig() < 0
+assert np.array_equal(seds.metric, np.eye(2)) and seds.certified_margin < 0
 seds_repros, seds_seas, seds_dtws, seds_vrmse = reproduce(seds, demos)
 
 print(f"{'method':8} {'K':>3} {'mean SEA':>10} {'mean DTW':>10} {'vRMSE':>8} {'fit':>7}")
@@ -351,5 +351,5 @@ g1, g2, _ = field_grid(primitive, lo, hi, n=20)
 probe = np.column_stack([g1.ravel(), g2.ravel()])
 assert np.array_equal(loaded.velocity(probe), primitive.velocity(probe))
 assert np.array_equal(loaded.metric, primitive.metric) and loaded.rate == primitive.rate
-assert loaded.lmi_max_eig() == primitive.lmi_max_eig() < 0
+assert loaded.certified_margin == primitive.certified_margin < 0
 print(loaded)

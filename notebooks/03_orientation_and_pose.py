@@ -121,9 +121,9 @@ assert refused == (spread > 1e-6)
 
 model = fit_pose(demos, n_components=3, align_goals=True)
 print(model)
-print(f"fit {model.info['fit_s']:.2f} s; position lmi_max_eig {model.position.lmi_max_eig():.3g}, "
-      f"orientation lmi_max_eig {model.orientation.lmi_max_eig():.3g}")
-assert model.certified and model.lmi_max_eig() < 0
+print(f"fit {model.info['fit_s']:.2f} s; position lmi_max_eig {model.position.certified_margin:.3g}, "
+      f"orientation lmi_max_eig {model.orientation.certified_margin:.3g}")
+assert model.certified and model.certified_margin < 0
 
 # %% [markdown]
 # ## 3. Reproductions

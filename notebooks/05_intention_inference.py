@@ -54,7 +54,7 @@ assert network.u.shape == (28, 50) and network.w.shape == (50, 24)
 # %%
 palms = [(t.z @ H)[t.onset:, 9:12] for t in train]
 reaching = ReachingModel.fit(palms, [t.goal for t in train], sim.FRAME_PERIOD, n_components=4)
-assert reaching.primitive.lmi_max_eig() < 0  # the contraction certificate of cdsp.fit
+assert reaching.primitive.certified_margin < 0  # the contraction certificate of cdsp.fit
 gmmie = Gmmie(reaching, camera.rotation, prefilter_steady_covariance(sim.FRAME_PERIOD, 0.0095)[0, 0])
 noise = float(np.sqrt(np.mean(np.array([sim.NOISE_LATERAL, sim.NOISE_LATERAL, sim.NOISE_DEPTH]) ** 2)))
 sigma_z = calibration.measurement_noise(sim.FRAME_PERIOD, noise)

@@ -1,6 +1,7 @@
 """robots: play cdsp movement primitives on Baxter (Pinocchio kinematics, IK, toppra, meshcat).
 
-``cdsp`` never imports this package (its CLI's ``demo`` command aside). The pieces:
+``cdsp`` never imports this package (its CLI's ``demo`` and ``play`` commands aside); its
+packages are cdsp's ``robots`` extra (``pip install 'cdsp[robots]'``). The pieces:
 
 - :mod:`robots.baxter`: the Baxter model from example-robot-data, one arm at a time
   (:class:`BaxterArm`), its gripper frames and joint limits.
@@ -16,6 +17,12 @@
 
 import importlib
 from typing import Any
+
+from cdsp._extras import require_extra
+
+# Pinocchio, meshcat, toppra and the IK solvers come with cdsp's robots extra. Checked here,
+# without importing them, so that any way into the package says what to install.
+require_extra("robots", "the robots package (Baxter playback: cdsp demo, cdsp play)")
 
 # Names -> defining module. Imported on first use, so that ``import robots.cli`` (which the
 # ``cdsp`` command line does to build its parser) does not load Pinocchio and meshcat.

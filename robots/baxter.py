@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 
-from cdsp.exceptions import ParameterError
+from cdsp.exceptions import MissingExtraError, ModelFileError, ParameterError
 from cdsp.spaces import quaternion as quat
 from robots._values import float_array
 
@@ -52,7 +52,7 @@ DEFAULT_ACCELERATION_LIMITS = (4.0, 4.0, 4.0, 4.0, 8.0, 8.0, 8.0)
 GRIPPER_FRAMES = ("{arm}_gripper", "{arm}_endpoint", "{arm}_hand")
 
 _ERD_SUBDIR = Path("example-robot-data", "robots", "baxter_description", "urdf", "baxter.urdf")
-_INSTALL_HINT = "pip install example-robot-data>=6.0"
+_INSTALL_HINT = "pip install 'cdsp[robots]' (or example-robot-data>=6.0 alone)"
 
 
 def _cmeel_share_dirs() -> list[Path]:
@@ -82,15 +82,17 @@ def baxter_urdf_path() -> tuple[Path, Path]:
         ``package://example-robot-data/...`` mesh references.
 
     Raises:
-        ParameterError: example-robot-data is not installed (the message says how to install it).
+        MissingExtraError: example-robot-data is not installed (the message says how to install it).
     """
     for share in _cmeel_share_dirs():
         urdf = share / _ERD_SUBDIR
         if urdf.is_file():
             return urdf, share
-    raise ParameterError(
-        f"Baxter's URDF ({_ERD_SUBDIR}) was not found in any cmeel prefix; "
-        f"the package example-robot-data is not installed: {_INSTALL_HINT}"
+    raise MissingExtraError(
+        f"Baxter's URDF ({_ERD_SUBDIR}) was not found in any cmeel prefix; the package "
+        f"example-robot-data, which cdsp's 'robots' extra installs, is not installed: {_INSTALL_HINT}",
+        extra="robots",
+        modules=("example-robot-data",),
     )
 
 
@@ -178,6 +180,8 @@ class BaxterArm:
     Raises:
         ParameterError: an unknown arm or frame (the message lists the valid names), or
             limits of the wrong shape.
+        ModelFileError: the installed URDF does not give the arm joints in the expected order.
+        MissingExtraError: example-robot-data is not installed.
     """
 
     def __init__(
@@ -207,7 +211,9 @@ class BaxterArm:
         # Where each arm joint sits in the full 19-joint configuration (for the viewer).
         self._full_index = np.array([full.joints[full.getJointId(n)].idx_q for n in self._joint_names])
         if tuple(self._model.names[1:]) != self._joint_names:
-            raise AssertionError(f"unexpected reduced joint order {tuple(self._model.names[1:])}")
+            urdf = baxter_urdf_path()[0]  # the installed URDF is not the one this code was written for
+            raise ModelFileError(f"{urdf}: expected the arm joints {self._joint_names}, got {tuple(self._model.names[1:])} "
+                                 "(another example-robot-data version?)", path=urdf)  # fmt: skip
 
         self._frame_name = f"{arm}_gripper" if frame is None else frame
         self._frame_id = self._check_frame(self._frame_name)

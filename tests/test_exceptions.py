@@ -1,7 +1,12 @@
 """Errors derive from CdspError, keep their data, and survive pickling; the public API raises them."""
 
+import argparse
+import ast
+import builtins
 import functools
+import importlib
 import pickle
+import typing
 from pathlib import Path
 
 import numpy as np
@@ -10,11 +15,13 @@ import pytest
 import cdsp
 from cdsp import metrics
 from cdsp.bench.lasa import run_lasa_benchmark
+from cdsp.bench.runner import BenchmarkInterrupted
 from cdsp.exceptions import (
     CdspError,
     CertificateError,
     DemonstrationError,
     MetricInputError,
+    MissingExtraError,
     ModelFileError,
     SolverError,
 )
@@ -32,6 +39,7 @@ ERRORS = [
                       worst_eigenvalue=0.25),
      {"status": "Maximum_Iterations_Exceeded", "worst_eigenvalue": 0.25}),
     (ModelFileError("corrupt", path="/tmp/model.json"), {"path": "/tmp/model.json"}),
+    (MissingExtraError("no robots", extra="robots", modules=("pinocchio",)), {"extra": "robots", "modules": ("pinocchio",)}),
 ]  # fmt: skip
 
 
@@ -136,3 +144,138 @@ def test_public_entry_points_raise_cdsp_errors(call):
     with pytest.raises(CdspError) as error:
         call()
     assert str(error.value).strip()
+
+
+# ------------------------------------------- every raise in the library names a CdspError
+
+ROOT = Path(__file__).resolve().parents[1]
+
+#: The only other exceptions library code may raise, each where a protocol demands it.
+ALLOWED = {
+    argparse.ArgumentTypeError: "how an option's value type tells argparse that a value is bad (a usage error, exit 2)",
+    AttributeError: "what a module's __getattr__ must raise for an unknown name (robots/__init__.py)",
+    SystemExit: "a script's exit code (python -m robots.cli)",
+    BenchmarkInterrupted: "a KeyboardInterrupt, so that no task's `except Exception` swallows a stop by signal",
+}
+
+
+def _module_name(path: Path) -> str:
+    parts = path.relative_to(ROOT).with_suffix("").parts
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+def _library_files() -> list[Path]:
+    return sorted(path for folder in ("cdsp", "robots") for path in (ROOT / folder).rglob("*.py"))
+
+
+@functools.cache
+def _functions_by_name() -> dict[str, list[tuple[str, ast.expr | None]]]:
+    """Every function defined in the library, by name: (its module, its return annotation)."""
+    found: dict[str, list[tuple[str, ast.expr | None]]] = {}
+    for path in _library_files():
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                found.setdefault(node.name, []).append((_module_name(path), node.returns))
+    return found
+
+
+@functools.cache
+def _local_imports(module: str) -> dict[str, object]:
+    """Names imported inside the module's functions (``from cdsp.exceptions import X`` there)."""
+    path = ROOT / Path(*module.split("."))
+    path = path / "__init__.py" if path.is_dir() else path.with_suffix(".py")
+    names: dict[str, object] = {}
+    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+        if isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            for alias in node.names:
+                names[alias.asname or alias.name] = getattr(importlib.import_module(node.module), alias.name, None)
+    return names
+
+
+def _lookup(module: str, dotted: str) -> object:
+    """The object a dotted name means in a module, or KeyError when it means none there."""
+    first, *rest = dotted.split(".")
+    namespace = {**_local_imports(module), **vars(importlib.import_module(module))}
+    if first in namespace:
+        value = namespace[first]
+    elif hasattr(builtins, first):
+        value = getattr(builtins, first)
+    else:
+        raise KeyError(dotted)
+    for attribute in rest:
+        value = getattr(value, attribute)
+    return value
+
+
+def _raised_types(module: str, expr: ast.expr) -> list[type]:
+    """The classes a ``raise expr`` can raise: the class called, or what the function called returns."""
+    target = expr.func if isinstance(expr, ast.Call) else expr
+    name = ast.unparse(target)
+    try:
+        value = _lookup(module, name)
+    except (KeyError, AttributeError):  # a local helper or a method of an instance: read its annotation
+        definitions = _functions_by_name().get(name.rsplit(".", 1)[-1], [])
+        assert definitions, f"{module}: cannot tell what `raise {ast.unparse(expr)}` raises"
+        types = []
+        for where, returns in definitions:
+            assert returns is not None, f"{where}: the error factory {name} has no return annotation"
+            types.append(_lookup(where, ast.unparse(returns)))
+        return types
+    if isinstance(value, type):
+        return [value]
+    return [typing.get_type_hints(value)["return"]]
+
+
+def _caught_names(tree: ast.AST) -> set[str]:
+    """Names that hold an error caught elsewhere: ``except ... as name``, parameters, and their copies."""
+    names: set[str] = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ExceptHandler) and node.name:
+            names.add(node.name)
+        elif isinstance(node, ast.arg):
+            names.add(node.arg)
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Assign) and isinstance(node.value, ast.Name) and node.value.id in names:
+            names.update(target.id for target in node.targets if isinstance(target, ast.Name))
+    return names
+
+
+def _raises(path: Path) -> list[tuple[int, ast.expr]]:
+    tree = ast.parse(path.read_text(encoding="utf-8"))
+    caught = _caught_names(tree)
+    return sorted(
+        (node.lineno, node.exc)
+        for node in ast.walk(tree)
+        if isinstance(node, ast.Raise) and node.exc is not None  # a bare `raise` re-raises
+        and not (isinstance(node.exc, ast.Name) and node.exc.id in caught)  # re-raising a caught error
+    )
+
+
+def test_library_code_raises_only_cdsp_errors():
+    """Every `raise` under cdsp/ and robots/ raises a CdspError subclass (or one of ALLOWED, where a protocol needs it)."""
+    wrong = []
+    count = 0
+    for path in _library_files():
+        module = _module_name(path)
+        for line, expr in _raises(path):
+            count += 1
+            for raised in _raised_types(module, expr):
+                if not (isinstance(raised, type) and (issubclass(raised, CdspError) or raised in ALLOWED)):
+                    wrong.append(f"{path.relative_to(ROOT)}:{line}: raise {ast.unparse(expr)[:80]} ({raised!r})")
+    assert count > 300, f"only {count} raise statements found: is the scan looking at the library?"
+    assert not wrong, "library code raises errors that are not CdspErrors:\n" + "\n".join(wrong)
+
+
+def test_the_raise_check_catches_a_plain_error(tmp_path):
+    """The scan resolves names in the module: a ValueError is caught, a CdspError and a re-raise are not."""
+    source = tmp_path / "sample.py"
+    source.write_text(
+        "def f(x):\n"
+        "    try:\n        raise ParameterError('bad')\n    except ParameterError as exc:\n        raise exc\n"
+        "    raise ValueError('bad')\n",
+        encoding="utf-8",
+    )
+    raises = _raises(source)
+    assert [ast.unparse(expr) for _, expr in raises] == ["ParameterError('bad')", "ValueError('bad')"]
+    assert _raised_types("cdsp.exceptions", raises[0][1]) == [cdsp.ParameterError]
+    assert _raised_types("cdsp.exceptions", raises[1][1]) == [ValueError]

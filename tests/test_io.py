@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 
 import cdsp.io
 from cdsp.datasets.lasa import load_lasa
-from cdsp.exceptions import CdspError, ModelFileError
+from cdsp.exceptions import CdspError, ModelFileError, ParameterError
 from cdsp.io import (
     FORMAT_NAME,
     FORMAT_VERSION,
@@ -19,6 +19,7 @@ from cdsp.io import (
     register_kind,
     replacing,
     save,
+    to_jsonable,
     write_json_atomic,
 )
 
@@ -85,7 +86,7 @@ def test_round_trip_keeps_the_model(primitive, tmp_path):
     assert (loaded.method, loaded.n_components) == (primitive.method, primitive.n_components)
     assert loaded.gamma == primitive.gamma
     assert np.array_equal(loaded.metric, primitive.metric)
-    assert loaded.lmi_max_eig() == primitive.lmi_max_eig()
+    assert loaded.certified_margin == primitive.certified_margin
     start = load_lasa("Angle")[0].x[0]
     assert np.array_equal(loaded.rollout(start, 0.01, n_steps=50).x,
                           primitive.rollout(start, 0.01, n_steps=50).x)  # fmt: skip
@@ -300,3 +301,14 @@ def test_position_model_missing_data(tmp_path):
     path = write_document(tmp_path / "model.json", kind="position", model={})
     with pytest.raises(ModelFileError, match="invalid position model data"):
         load(path)
+
+
+@pytest.mark.parametrize(
+    ("value", "where"),
+    [({"a": {1, 2}}, "model.a"), ({"a": [np.array(["x"])]}, "model.a[0]"), ({"a": {3: 1.0}}, "model.a")],
+    ids=["a set", "an array of strings", "a key that is no string"],
+)
+def test_a_value_json_cannot_hold_is_a_parameter_error(value, where):
+    """to_jsonable refuses what JSON cannot hold with a CdspError naming where it is (was a TypeError)."""
+    with pytest.raises(ParameterError, match=re.escape(f"{where}: ")):
+        to_jsonable(value)

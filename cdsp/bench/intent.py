@@ -49,6 +49,8 @@ from typing import Any
 
 import numpy as np
 
+from cdsp.bench.options import add_resume_option
+from cdsp.exceptions import CdspError, UsageError
 from cdsp.intent import calibration
 from cdsp.intent import simulator as sim
 from cdsp.intent.adaptation import SubjectAdaptation, one_step_error
@@ -376,17 +378,12 @@ def register(suites: Any) -> None:
     parser.add_argument("--jobs", type=int, default=2, metavar="N", help="worker processes (default 2)")
     parser.add_argument("--no-figures", action="store_true", help="write results.json only")
     parser.add_argument("-q", "--quiet", action="store_true", help="no progress lines")
-    from cdsp.cli.bench import add_resume_option
-
     add_resume_option(parser)
     parser.set_defaults(handler=run_from_args)
 
 
 def run_from_args(args: argparse.Namespace) -> int:
     """Handler of ``cdsp bench intent``: 0 on success, 2 on a cdsp error (one line on stderr)."""
-    from cdsp.cli._common import UsageError
-    from cdsp.exceptions import CdspError
-
     if args.jobs < 1:
         raise UsageError("--jobs must be positive")
     try:  # the tasks run on one BLAS thread each (tiny matrices: more threads only spin)

@@ -11,11 +11,12 @@ Scores follow :mod:`cdsp.bench.evaluation`. Tasks run in parallel worker process
 OpenMP thread so that parallel tasks do not compete for cores. With ``out_dir`` the run
 keeps each finished task in ``out_dir/tasks/`` as it finishes (:mod:`cdsp.bench.journal`:
 a stopped run resumes with ``resume=True``) and writes ``results.json`` (atomically),
-``grid_<method>.png`` and ``metrics.png``.
+``grid_<method>.png`` and ``metrics.png``. :func:`register` adds ``cdsp bench lasa``.
 """
 
 from __future__ import annotations
 
+import argparse
 import dataclasses
 import os
 import platform
@@ -28,6 +29,13 @@ from typing import Any
 
 import numpy as np
 
+from cdsp._argument_types import (
+    components,
+    method_list,
+    name_list,
+    positive_float,
+    positive_int,
+)
 from cdsp.bench.evaluation import (
     CONVERGENCE_HORIZON,
     CONVERGENCE_TOL,
@@ -36,12 +44,11 @@ from cdsp.bench.evaluation import (
     evaluate_region_starts,
 )
 from cdsp.bench.figures import DistancePanel, MotionPanel, bounding_box, sample_field
+from cdsp.bench.options import add_resume_option
 from cdsp.data.demonstration import Demonstration
-from cdsp.datasets.lasa import LASA_SHAPES, load_lasa
-from cdsp.exceptions import CdspError, DemonstrationError, ParameterError, RegionWarning
-
-METHODS: tuple[str, ...] = ("cdsp", "cdsp-sd", "seds", "gmr")
-"""Methods the benchmark knows, in display order."""
+from cdsp.datasets.lasa import load_lasa, resolve_shapes
+from cdsp.exceptions import CdspError, ParameterError, RegionWarning
+from cdsp.methods import NAMES
 
 PROTOCOLS: tuple[str, ...] = ("all", "holdout")
 """Benchmark protocols."""
@@ -72,35 +79,6 @@ class TaskResult:
     record: dict[str, Any]
     panel: MotionPanel
     distance: DistancePanel | None = None
-
-
-def resolve_shapes(names: Sequence[str] | None) -> list[str]:
-    """Map shape names to LASA's spelling (case-insensitive); None means all 30.
-
-    Args:
-        names: Shape names such as ``["angle", "Sine"]``, or None.
-
-    Returns:
-        The canonical names, in the order given, without duplicates.
-
-    Raises:
-        DemonstrationError: On an unknown name; the message lists the valid ones.
-    """
-    if names is None:
-        return list(LASA_SHAPES)
-    by_lower = {shape.lower(): shape for shape in LASA_SHAPES}
-    resolved: list[str] = []
-    for name in names:
-        shape = by_lower.get(name.strip().lower())
-        if shape is None:
-            raise DemonstrationError(
-                f"unknown LASA motion {name!r}; expected one of: {', '.join(LASA_SHAPES)}"
-            )
-        if shape not in resolved:
-            resolved.append(shape)
-    if not resolved:
-        raise DemonstrationError("expected at least one LASA motion, got none")
-    return resolved
 
 
 def split_demos(
@@ -202,7 +180,7 @@ def run_task(
     record["n_components"] = int(primitive.n_components)
     record["solver_status"] = _first(info, "solver_status", "status", "return_status")
     record["iterations"] = _first(info, "iterations", "iter_count", "n_iterations")
-    record["lmi_max_eig"] = _lmi_max_eig(primitive)
+    record["lmi_max_eig"] = _certified_margin(primitive)
     state_dependent = hasattr(primitive, "certified_region")
     try:
         with warnings.catch_warnings(record=True) as caught:
@@ -256,7 +234,7 @@ def _region_record(primitive: Any, test: Sequence[Demonstration], info: Mapping[
 
 def run_lasa_benchmark(
     shapes: Sequence[str] | None = None,
-    methods: Sequence[str] = METHODS,
+    methods: Sequence[str] = NAMES,
     *,
     protocol: str = "all",
     out_dir: str | os.PathLike | None = None,
@@ -270,7 +248,7 @@ def run_lasa_benchmark(
 
     Args:
         shapes: LASA motions (case-insensitive); None runs all 30.
-        methods: Methods to compare, from :data:`METHODS`.
+        methods: Methods to compare, from :data:`cdsp.methods.NAMES`.
         protocol: ``"all"`` or ``"holdout"``.
         out_dir: Folder for ``tasks/``, ``results.json``, ``grid_<method>.png`` and
             ``metrics.png`` (created if missing); None writes nothing.
@@ -323,6 +301,69 @@ def run_lasa_benchmark(
         if journal.out is not None and figures:
             _write_figures(journal.out, _finished(journal, tasks), shapes, methods, document["summary"], protocol)
     return document
+
+
+def register(suites: Any) -> None:
+    """Add ``cdsp bench lasa`` to the bench suites."""
+    lasa = suites.add_parser(
+        "lasa",
+        help="LASA handwriting benchmark",
+        description="Fit each method on each LASA motion, reproduce the test demonstrations "
+        "from their starts, and write DIR/results.json, DIR/grid_<method>.png and "
+        "DIR/metrics.png. Protocol 'all' trains and tests on the 7 demonstrations; "
+        "'holdout' trains on demonstrations 1-4 and tests on 5-7.",
+    )
+    lasa.add_argument("--shapes", type=name_list, default=None, metavar="S1,S2",
+                      help="comma-separated LASA motions (default: all 30)")
+    lasa.add_argument("--methods", type=method_list, default=["cdsp", "seds", "gmr"],
+                      metavar="M1,M2", help="comma-separated methods from "
+                      f"{','.join(NAMES)} (default: cdsp,seds,gmr)")
+    lasa.add_argument("--protocol", choices=PROTOCOLS, default="all",
+                      help="evaluation protocol (default: all)")
+    lasa.add_argument("--out", type=Path, default=Path("bench_lasa"), metavar="DIR",
+                      help="output folder (default: ./bench_lasa)")
+    lasa.add_argument("--jobs", type=positive_int, default=DEFAULT_JOBS, metavar="N",
+                      help=f"parallel worker processes (default {DEFAULT_JOBS})")
+    lasa.add_argument("--components", type=components, default=None, metavar="K|K1,K2|auto",
+                      help="Gaussian components, as for 'cdsp fit' (default: cdsp.fit's)")
+    lasa.add_argument("--gamma", type=positive_float, default=None, metavar="G",
+                      help="contraction rate (default: fit's default)")
+    lasa.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    lasa.add_argument("--no-figures", action="store_true", help="write results.json only")
+    lasa.add_argument("-q", "--quiet", action="store_true",
+                      help="no progress bar or per-task lines")
+    add_resume_option(lasa)
+    lasa.set_defaults(handler=_run_cli)  # fmt: skip
+
+
+def _run_cli(args: argparse.Namespace) -> int:
+    options: dict[str, Any] = {"seed": args.seed}
+    if args.components is not None:
+        options["n_components"] = args.components
+    if args.gamma is not None:
+        options["gamma"] = args.gamma
+    document = run_lasa_benchmark(
+        args.shapes,
+        args.methods,
+        protocol=args.protocol,
+        out_dir=args.out,
+        jobs=args.jobs,
+        fit_options=options,
+        figures=not args.no_figures,
+        progress=not args.quiet,
+        resume=args.resume,
+    )
+    n_shapes = len(document["config"]["shapes"])
+    print(
+        f"LASA protocol {args.protocol}, {n_shapes} motion(s), "
+        f"{len(args.methods)} method(s), {document['wall_s']:.1f} s"
+    )
+    print(format_table(document))
+    written = ["results.json"]
+    if not args.no_figures:
+        written += [f"grid_{method}.png" for method in args.methods] + ["metrics.png"]
+    print(f"wrote {', '.join(str(args.out / name) for name in written)}")
+    return 0
 
 
 def task_id(shape: str, method: str) -> str:
@@ -541,9 +582,9 @@ def _write_figures(
 
 def _check_methods(methods: Sequence[str]) -> list[str]:
     methods = list(dict.fromkeys(methods))
-    unknown = [m for m in methods if m not in METHODS]
+    unknown = [m for m in methods if m not in NAMES]
     if unknown or not methods:
-        raise ParameterError(f"expected methods from {METHODS}, got {methods!r}")
+        raise ParameterError(f"expected methods from {NAMES}, got {methods!r}")
     return methods
 
 
@@ -584,9 +625,9 @@ def _config(
     }
 
 
-def _lmi_max_eig(primitive: Any) -> float | None:
+def _certified_margin(primitive: Any) -> float | None:
     try:
-        value = primitive.lmi_max_eig()
+        value = primitive.certified_margin
     except (AttributeError, NotImplementedError):
         return None
     return float(value) if _finite(value) else None
@@ -604,7 +645,7 @@ def _small_info(info: Mapping[str, Any]) -> dict[str, Any]:
             continue
         try:
             kept[str(key)] = to_jsonable(value)
-        except TypeError:
+        except ParameterError:  # a value JSON cannot hold: kept as its repr
             kept[str(key)] = repr(value)
     return kept
 

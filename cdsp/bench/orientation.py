@@ -36,7 +36,8 @@ from typing import Any
 
 import numpy as np
 
-from cdsp.exceptions import ParameterError
+from cdsp.bench.options import add_resume_option
+from cdsp.exceptions import ParameterError, UsageError
 from cdsp.metrics import orientation_path_error
 from cdsp.spaces import quaternion as quat
 
@@ -354,15 +355,11 @@ def register(suites: Any) -> None:
     parser.add_argument("--jobs", type=int, default=2, metavar="N", help="worker processes (default 2)")
     parser.add_argument("--no-figures", action="store_true", help="write results.json only")
     parser.add_argument("-q", "--quiet", action="store_true", help="no progress output")
-    from cdsp.cli.bench import add_resume_option
-
     add_resume_option(parser)
     parser.set_defaults(handler=_run_cli)
 
 
 def _run_cli(args: Any) -> int:
-    from cdsp.cli._common import UsageError
-
     if args.jobs < 1 or (args.motions is not None and args.motions < 1):
         raise UsageError("--jobs and --motions must be positive")
     motions = None if args.motions is None else range(min(args.motions, 50))

@@ -26,7 +26,8 @@ from typing import Any
 
 import numpy as np
 
-from cdsp.exceptions import ParameterError
+from cdsp.bench.options import add_resume_option
+from cdsp.exceptions import ParameterError, UsageError
 from cdsp.spaces import quaternion as quat
 
 METHODS = ("cdsp", "dmp")
@@ -239,15 +240,11 @@ def register(suites: Any) -> None:
     parser.add_argument("--tasks", default=None, metavar="T1,T2", help="comma-separated tasks (default: all three)")
     parser.add_argument("--jobs", type=int, default=2, metavar="N", help="worker processes (default 2)")
     parser.add_argument("-q", "--quiet", action="store_true", help="no progress output")
-    from cdsp.cli.bench import add_resume_option
-
     add_resume_option(parser)
     parser.set_defaults(handler=_run_cli)
 
 
 def _run_cli(args: Any) -> int:
-    from cdsp.cli._common import UsageError
-
     if args.jobs < 1:
         raise UsageError("--jobs must be positive")
     tasks = None if args.tasks is None else [t.strip() for t in args.tasks.split(",") if t.strip()]

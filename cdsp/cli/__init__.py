@@ -30,13 +30,12 @@ from cdsp.cli._common import (
     EXIT_BUG,
     EXIT_ERROR,
     EXIT_INTERRUPTED,
-    UsageError,
     _join_vector_values,
     _one_line,
     _version,
 )
 from cdsp.cli.fit import read_demonstration_file
-from cdsp.exceptions import CdspError, RegionWarning
+from cdsp.exceptions import CdspError, RegionWarning, UsageError
 
 __all__ = ["build_parser", "main", "read_demonstration_file"]
 

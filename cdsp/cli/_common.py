@@ -1,8 +1,10 @@
-"""Pieces shared by the ``cdsp`` subcommands: exit codes, argument types, output helpers."""
+"""Pieces shared by the ``cdsp`` subcommands: exit codes, output checks and helpers.
+
+The value types of options are in :mod:`cdsp._argument_types` (the benchmark suites use them too).
+"""
 
 from __future__ import annotations
 
-import argparse
 import sys
 import tempfile
 from collections.abc import Sequence
@@ -10,6 +12,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from cdsp.exceptions import UsageError
 
 EXIT_OK = 0
 EXIT_FAILED = 1  # ``cdsp play`` / ``cdsp demo``: the input was fine, a run did not converge within the limits
@@ -25,14 +29,8 @@ PLAYBACK_EXIT_CODES = (
     "an output path that cannot be written, a start pose the arm cannot reach)."
 )
 
-_METHODS = ("cdsp", "cdsp-sd", "seds", "gmr")
-
 # Options whose value may start with "-" (a negative coordinate), e.g. "--start -3,4".
 _VECTOR_OPTIONS = ("--start",)
-
-
-class UsageError(Exception):
-    """A command-line value that is well-formed but does not fit (reported, exit 2)."""
 
 
 def check_destination(path: Path, option: str, *, folder: bool = False, example: str = "model.json") -> None:
@@ -87,72 +85,10 @@ def _check_writable(directory: Path, where: str) -> None:
         raise UsageError(f"{where}: cannot write in the folder {directory} ({reason.lower()})") from None
 
 
-def _components(text: str) -> int | str | tuple[int, ...]:
-    """K, candidates "K1,K2,..." (fit keeps the best), or 'auto' -> "bic" (K by BIC)."""
-    if text.strip().lower() in ("auto", "bic"):
-        return "bic"
-    if "," in text:
-        candidates = tuple(_positive_int(part) for part in text.split(",") if part.strip())
-        if not candidates:
-            raise argparse.ArgumentTypeError(f"expected K, K1,K2,... or auto, got {text!r}")
-        return candidates
-    return _positive_int(text)
-
-
 def _components_text(value: Any) -> str:
     if isinstance(value, (tuple, list)):
         return "best of " + ",".join(str(k) for k in value)
     return str(value)
-
-
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
-    return value
-
-
-def _positive_float(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}") from None
-    if not (np.isfinite(value) and value > 0):
-        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}")
-    return value
-
-
-def _vector(text: str) -> np.ndarray:
-    parts = [part for part in text.replace(" ", "").split(",") if part]
-    try:
-        values = np.array([float(part) for part in parts])
-    except ValueError:
-        raise argparse.ArgumentTypeError(
-            f"expected comma-separated numbers like 1.5,-2, got {text!r}"
-        ) from None
-    if values.size not in (2, 3) or not np.all(np.isfinite(values)):
-        raise argparse.ArgumentTypeError(f"expected 2 or 3 finite numbers, got {text!r}")
-    return values
-
-
-def _name_list(text: str) -> list[str]:
-    names = [name.strip() for name in text.split(",") if name.strip()]
-    if not names:
-        raise argparse.ArgumentTypeError(f"expected comma-separated names, got {text!r}")
-    return names
-
-
-def _method_list(text: str) -> list[str]:
-    methods = _name_list(text.lower())
-    unknown = [method for method in methods if method not in _METHODS]
-    if unknown:
-        raise argparse.ArgumentTypeError(
-            f"expected methods from {','.join(_METHODS)}, got {','.join(unknown)}"
-        )
-    return list(dict.fromkeys(methods))
 
 
 def _join_vector_values(argv: list[str]) -> list[str]:
@@ -189,9 +125,9 @@ def _certificate(eig: float | None, method: str) -> str:
     return f"{eig:.3e} ({verdict})"
 
 
-def _lmi_max_eig(primitive: Any) -> float | None:
+def _certified_margin(primitive: Any) -> float | None:
     try:
-        value = primitive.lmi_max_eig()
+        value = primitive.certified_margin
     except (AttributeError, NotImplementedError):
         return None
     if value is None or not np.isfinite(value):

@@ -11,24 +11,23 @@ from typing import Any
 
 import numpy as np
 
+from cdsp._argument_types import components, positive_float
 from cdsp.cli._common import (
-    _METHODS,
     EXIT_OK,
-    UsageError,
     _certificate,
-    _components,
+    _certified_margin,
     _components_text,
     _first,
     _fmt,
     _goal_spread_rows,
-    _lmi_max_eig,
-    _positive_float,
     _print_rows,
     _progress,
     _region_rows,
     _timing_row,
     check_destination,
 )
+from cdsp.exceptions import UsageError
+from cdsp.methods import NAMES
 
 _KINDS = ("position", "orientation", "pose")
 
@@ -78,15 +77,15 @@ def register(commands: Any) -> None:
     fit.add_argument("--kind", choices=_KINDS, default=None,
                      help="what to learn (default: pose when every recording holds "
                      "quaternions, else position)")
-    fit.add_argument("--method", choices=_METHODS, default="cdsp",
+    fit.add_argument("--method", choices=NAMES, default="cdsp",
                      help="cdsp: learned constant contraction metric (default); cdsp-sd: "
                      "state-dependent metric, certified on a region; seds: metric fixed to "
                      "the identity; gmr: unconstrained regression, no convergence guarantee")
-    fit.add_argument("--components", type=_components, default=None, metavar="K|K1,K2|auto",
+    fit.add_argument("--components", type=components, default=None, metavar="K|K1,K2|auto",
                      help="number of Gaussian components K; candidates K1,K2,... (the best "
                      "reproduction is kept); or 'auto' to choose K by BIC (default: "
                      "cdsp.fit's default)")
-    fit.add_argument("--gamma", type=_positive_float, default=None, metavar="G",
+    fit.add_argument("--gamma", type=positive_float, default=None, metavar="G",
                      help="contraction rate (default: fit's default)")
     fit.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     fit.add_argument("--align-goals", action="store_true",
@@ -112,9 +111,9 @@ def register(commands: Any) -> None:
     reading.add_argument("--time-unit", choices=("s", "ms", "us", "ns"), default="s",
                          help="unit of the time column (default s)")
     clock = reading.add_mutually_exclusive_group()
-    clock.add_argument("--rate", type=_positive_float, metavar="HZ",
+    clock.add_argument("--rate", type=positive_float, metavar="HZ",
                        help="uniform clock of files without timestamps, in samples per second")
-    clock.add_argument("--duration", type=_positive_float, metavar="S",
+    clock.add_argument("--duration", type=positive_float, metavar="S",
                        help="uniform clock of files without timestamps: seconds per recording")
     reading.add_argument("--topic", help="bag topic to read (default: the only pose topic)")
     reading.add_argument("--bag-clock", choices=("auto", "header", "bag"), default="auto",
@@ -127,11 +126,11 @@ def register(commands: Any) -> None:
     steps.add_argument("--resample", choices=("auto", "always", "never"), default="auto",
                        help="put recordings on a uniform clock: auto (when steps are uneven, "
                        "missing or repeated; default), always, never")
-    steps.add_argument("--dt", type=_positive_float, default=None,
+    steps.add_argument("--dt", type=positive_float, default=None,
                        help="step of the uniform clock [s] (default: the median step)")
     steps.add_argument("--trim", action="store_true",
                        help="cut the still parts at the start and the end")
-    steps.add_argument("--smooth", type=_positive_float, default=None, metavar="HZ",
+    steps.add_argument("--smooth", type=positive_float, default=None, metavar="HZ",
                        help="Kalman/RTS smoothing with this cutoff frequency, e.g. 2")
     steps.add_argument("--normalize-quaternions", action="store_true",
                        help="divide quaternions by their norm instead of refusing non-unit ones")
@@ -141,7 +140,7 @@ def register(commands: Any) -> None:
 def _threshold(text: str) -> float:
     if text.strip().lower() in ("inf", "infinity", "none"):
         return float("inf")
-    return _positive_float(text)
+    return positive_float(text)
 
 
 def _unit_conversion(text: str) -> float:
@@ -164,8 +163,7 @@ def _run_fit(args: argparse.Namespace) -> int:
         raise UsageError("--max-goal-spread and --max-goal-angle apply with --align-goals only")
     check_destination(args.output, "-o")  # before reading and fitting: a refused path wastes no work
     if args.lasa:
-        from cdsp.bench.lasa import resolve_shapes
-        from cdsp.datasets.lasa import load_lasa
+        from cdsp.datasets.lasa import load_lasa, resolve_shapes
 
         if args.kind not in (None, "position"):
             raise UsageError(f"LASA motions are 2-D positions: --kind {args.kind} does not apply")
@@ -191,19 +189,18 @@ def _run_fit(args: argparse.Namespace) -> int:
         if kind == "position":
             raise UsageError("--no-timing applies to orientation and pose models: cdsp fit learns no time law for positions alone")
         options["timing"] = False
-    components = args.components
-    if components is None:
+    if args.components is None:
         from cdsp.learn import fit
         from cdsp.learn.orientation import POSE_COMPONENTS
 
         default = inspect.signature(fit).parameters["n_components"].default if kind == "position" else POSE_COMPONENTS
-        components = f"{_components_text(default)} (default)"
+        k_text = f"{_components_text(default)} (default)"
     else:
-        components = _components_text(components)
+        k_text = _components_text(args.components)
     n_samples = sum(demo.n_samples for demo in demos)
     what = f"d = {demos[0].dim}" if kind == "position" else "poses"
     _progress(
-        f"fitting {args.method} {kind} primitive (K {components}, seed {args.seed}) on {len(demos)} "
+        f"fitting {args.method} {kind} primitive (K {k_text}, seed {args.seed}) on {len(demos)} "
         f"demonstrations from {source}: {what}, {n_samples} samples ..."
     )
     tic = time.perf_counter()
@@ -299,7 +296,7 @@ def _summary(kind: str, primitive: Any, demos: list[Any], output: Path, fit_s: f
         if hasattr(part, "certified_region"):  # cdsp-sd: a pointwise certificate on a region, not LMIs
             rows += _region_rows(prefix, part)
         else:
-            rows.append((f"{prefix}lmi_max_eig", _certificate(_lmi_max_eig(part), part.method)))
+            rows.append((f"{prefix}lmi_max_eig", _certificate(_certified_margin(part), part.method)))
     return rows
 
 

@@ -11,15 +11,16 @@ import numpy as np
 
 from cdsp.cli._common import (
     EXIT_OK,
+    _certified_margin,
     _first,
     _fmt,
     _goal_spread_rows,
-    _lmi_max_eig,
     _print_rows,
     _region_rows,
     _timing_row,
     _vec,
 )
+from cdsp.methods import CERTIFIED
 
 
 def register(commands: Any) -> None:
@@ -47,7 +48,7 @@ def _run_info(args: argparse.Namespace) -> int:
 
         document = {
             "kind": kind, "format_version": header.get("version"), "cdsp_version": header.get("cdsp_version"),
-            "certified": bool(getattr(primitive, "certified", False)), "lmi_max_eig": _lmi_max_eig(primitive),
+            "certified": bool(getattr(primitive, "certified", False)), "lmi_max_eig": _certified_margin(primitive),
             "info": getattr(primitive, "info", {}),
         }
         if kind == "pose":
@@ -123,12 +124,12 @@ def _position_rows(prefix: str, primitive: Any, unit: str, *, training: bool = T
 
 
 def _certificate_text(primitive: Any) -> str:
-    """The certificate's verdict: "holds" only when the whole check of cdsp.certificates.checks passed on load."""
-    eig = _lmi_max_eig(primitive)
+    """The certificate's verdict: "holds" only when the whole check of cdsp.certificates.checker passed on load."""
+    eig = _certified_margin(primitive)
     value = "n/a" if eig is None else f"{eig:.3e}"
     if getattr(primitive, "certified", False) is True and eig is not None and eig < 0:
         return f"{value} (< 0: contraction certificate holds; every condition re-checked on load, docs/certificate.md)"
-    if primitive.method == "gmr":
+    if primitive.method not in CERTIFIED:
         return f"{value} ({primitive.method} carries no contraction certificate)"
     return f"{value} (NOT certified)"
 

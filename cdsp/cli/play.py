@@ -1,7 +1,8 @@
 """``cdsp play MODEL --robot baxter --html out.html``: play a saved primitive on a simulated robot.
 
 The robot side lives in the separate ``robots`` package (Pinocchio, IK, meshcat); it is
-imported inside the command only, so ``cdsp`` itself never depends on it.
+imported inside the command only, so ``cdsp`` itself never depends on it; without cdsp's
+``robots`` extra the command says to install it.
 """
 
 from __future__ import annotations
@@ -12,16 +13,16 @@ from typing import Any
 
 import numpy as np
 
+from cdsp._argument_types import positive_float
 from cdsp.cli._common import (
     EXIT_FAILED,
     EXIT_OK,
     PLAYBACK_EXIT_CODES,
-    UsageError,
-    _positive_float,
     _progress,
     _vec,
     check_destination,
 )
+from cdsp.exceptions import UsageError
 
 _ROBOTS = ("baxter",)
 
@@ -50,7 +51,7 @@ def register(commands: Any) -> None:
                       help="start position [m] (default: 0.1 m from the goal along +z and -y)")
     play.add_argument("--start-quaternion", type=_quaternion, default=None, metavar="W,X,Y,Z",
                       help="start orientation (default: the goal orientation)")
-    play.add_argument("--event-time", type=_positive_float, default=1.0, metavar="S",
+    play.add_argument("--event-time", type=positive_float, default=1.0, metavar="S",
                       help="time of the push and of the goal change [s] (default 1)")
     play.add_argument("--push", type=_vector3, default=np.array([0.0, 0.0, 0.05]), metavar="DX,DY,DZ",
                       help="gripper push of the second run [m] (default 0,0,0.05)")
@@ -62,7 +63,7 @@ def register(commands: Any) -> None:
 
 
 def _run_duration(text: str) -> float:
-    value = _positive_float(text)
+    value = positive_float(text)
     if value > MAX_DURATION:
         raise argparse.ArgumentTypeError(f"expected at most {MAX_DURATION:g} s, got {text}")
     return value
@@ -98,17 +99,12 @@ def _run_play(args: argparse.Namespace) -> int:
     if args.html is not None:
         check_destination(args.html, "--html", example="play.html")
     primitive = load(args.model)
-    try:
-        from robots.baxter import BaxterArm
-        from robots.fields import HeldOrientation
-        from robots.scenarios import run_demo, summary
-    except ImportError as exc:
-        raise UsageError(
-            f"cdsp play needs the robots package (Baxter model, IK, meshcat playback), which "
-            f"cannot be imported here: {exc}"
-        ) from None
+    # Without the robots extra, importing robots raises MissingExtraError (exit 2, one line).
     from cdsp.primitives.pose import PosePrimitive
     from cdsp.primitives.position import PositionPrimitive
+    from robots.baxter import BaxterArm
+    from robots.fields import HeldOrientation
+    from robots.scenarios import run_demo, summary
 
     if isinstance(primitive, PosePrimitive):
         field = primitive

@@ -8,18 +8,16 @@ from typing import Any
 
 import numpy as np
 
+from cdsp._argument_types import positive_float, positive_int, vector
 from cdsp.cli._common import (
     EXIT_OK,
-    UsageError,
-    _positive_float,
-    _positive_int,
     _print_rows,
     _progress,
     _training_dt,
     _vec,
-    _vector,
     check_destination,
 )
+from cdsp.exceptions import UsageError
 
 _DEFAULT_DT = 0.01  # [s] rollout step when neither --dt nor the model says otherwise
 
@@ -36,19 +34,19 @@ def register(commands: Any) -> None:
         epilog="A negative first coordinate works either way: --start -3,4 or --start=-3,4.",
     )
     rollout.add_argument("model", type=Path, help="model file written by 'cdsp fit'")
-    rollout.add_argument("--start", required=True, type=_vector, metavar="X1,X2[,X3]",
+    rollout.add_argument("--start", required=True, type=vector, metavar="X1,X2[,X3]",
                          help="start position, comma-separated, in the model's units")
-    rollout.add_argument("--dt", type=_positive_float, default=None,
+    rollout.add_argument("--dt", type=positive_float, default=None,
                          help="time step [s] (default: the training data's mean step if "
                          f"the model records it, else {_DEFAULT_DT})")
     length = rollout.add_mutually_exclusive_group()
-    length.add_argument("--steps", type=_positive_int, metavar="N",
+    length.add_argument("--steps", type=positive_int, metavar="N",
                         help="number of Euler steps")
     length.add_argument("--until-converged", action="store_true",
                         help="run until within the tolerance of the goal (the default)")
-    rollout.add_argument("--tol", type=_positive_float, default=None,
+    rollout.add_argument("--tol", type=positive_float, default=None,
                          help="convergence tolerance, model units (default: rollout's)")
-    rollout.add_argument("--max-steps", type=_positive_int, default=None, metavar="N",
+    rollout.add_argument("--max-steps", type=positive_int, default=None, metavar="N",
                          help="step limit with --until-converged (default: rollout's)")
     rollout.add_argument("-o", "--output", type=Path, metavar="CSV",
                          help="write the trajectory as CSV with columns t,x1..xd")
@@ -79,8 +77,8 @@ def _run_rollout(args: argparse.Namespace) -> int:
     if dt is None:
         dt, dt_source = _DEFAULT_DT, " (default)"
     dt = float(dt)
+    from cdsp.certificates.euler import MAX_SUBSTEPS
     from cdsp.exceptions import ParameterError
-    from cdsp.primitives.position import MAX_SUBSTEPS
 
     try:
         n_sub = primitive.substeps(dt)

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import functools
 import importlib.util
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -94,3 +95,32 @@ def load_lasa(name: str) -> list[Demonstration]:
             f"unknown LASA motion {name!r}; expected one of: {', '.join(LASA_SHAPES)}"
         )
     return list(_load(name))
+
+
+def resolve_shapes(names: Sequence[str] | None) -> list[str]:
+    """Map shape names to LASA's spelling (case-insensitive); None means all 30.
+
+    Args:
+        names: Shape names such as ``["angle", "Sine"]``, or None.
+
+    Returns:
+        The canonical names, in the order given, without duplicates.
+
+    Raises:
+        DemonstrationError: On an unknown name; the message lists the valid ones.
+    """
+    if names is None:
+        return list(LASA_SHAPES)
+    by_lower = {shape.lower(): shape for shape in LASA_SHAPES}
+    resolved: list[str] = []
+    for name in names:
+        shape = by_lower.get(name.strip().lower())
+        if shape is None:
+            raise DemonstrationError(
+                f"unknown LASA motion {name!r}; expected one of: {', '.join(LASA_SHAPES)}"
+            )
+        if shape not in resolved:
+            resolved.append(shape)
+    if not resolved:
+        raise DemonstrationError("expected at least one LASA motion, got none")
+    return resolved

@@ -23,11 +23,18 @@ from typing import Any
 import numpy as np
 
 from cdsp._arrays import readonly_copy
-from cdsp.exceptions import ParameterError, QuaternionError
-from cdsp.primitives.position import diverged
+from cdsp.certificates.checker import FieldCertificate
+from cdsp.exceptions import ParameterError
+from cdsp.primitives.position import PositionPrimitive
+from cdsp.primitives.rollout import Schedule, Track, check_schedule, checked_events, run
+from cdsp.primitives.timed import TimeLawHolder, checked_time_law
 from cdsp.spaces import quaternion as quat
 from cdsp.spaces.quaternion import left_jacobian
-from cdsp.timing.time_law import TimedRun, TimeLaw, checked_time_law
+from cdsp.spaces.unit_quaternion import UnitQuaternionSpace
+from cdsp.timing.time_law import TimeLaw
+
+#: The chart of every orientation primitive.
+UNIT_QUATERNIONS = UnitQuaternionSpace()
 
 #: Default convergence tolerance of :meth:`OrientationPrimitive.rollout` [rad].
 DEFAULT_TOL = 1e-4
@@ -59,26 +66,31 @@ class OrientationRollout:
         return float(np.max(quat.distance(self.q[-1], self.goal[-1])))
 
 
-class OrientationPrimitive:
+class OrientationPrimitive(TimeLawHolder):
     """``edot = f(e)``, ``e = 2 log(conj(q*) q)`` [rad], reproduced as ``q = q* exp(e/2)``.
 
     Args:
-        field: a learned 3-D primitive with goal 0 (a :class:`cdsp.PositionPrimitive` or any
-            primitive with the same interface), in radians and seconds.
+        field: a learned 3-D position primitive with goal 0, in radians and seconds.
         goal: the goal orientation ``q*``, unit, (w, x, y, z).
         info: what produced the model (demonstrations, fit time, ...).
         time_law: the demonstrations' timing for rollouts (None: the field's own speed).
+
+    Raises:
+        ParameterError: a field that is not a 3-D position primitive centred at ``e = 0``, a goal
+            that is not one unit quaternion, or a time law that does not fit the field.
     """
 
-    def __init__(self, field: Any, goal: Any, info: Mapping[str, Any] | None = None, time_law: TimeLaw | None = None) -> None:
-        if getattr(field, "dim", None) != 3:
-            raise ParameterError(f"an orientation field must be 3-D, got dim {getattr(field, 'dim', None)}")
-        if np.any(np.asarray(field.goal) != 0.0):
+    #: The model-file kind (:mod:`cdsp.io`).
+    kind = "orientation"
+
+    def __init__(self, field: PositionPrimitive, goal: Any, info: Mapping[str, Any] | None = None,
+                 time_law: TimeLaw | None = None) -> None:  # fmt: skip
+        if not isinstance(field, PositionPrimitive) or field.dim != 3:
+            raise ParameterError(f"an orientation field must be a 3-D position primitive, got {field!r}")
+        if np.any(field.goal != 0.0):
             raise ParameterError(f"an orientation field must have its equilibrium at e = 0, got {field.goal}")
         self._field = field
-        goal = quat.check_unit(goal, "goal quaternion")
-        if goal.shape != (4,):
-            raise ParameterError(f"expected one goal quaternion of shape (4,), got {goal.shape}")
+        goal = UNIT_QUATERNIONS.check_goal(goal, "goal quaternion")
         self._goal = readonly_copy(goal)
         self._goal_tuple = tuple(float(value) for value in goal)
         self._goal_matrix = quat.to_matrix(goal).tolist()
@@ -92,7 +104,7 @@ class OrientationPrimitive:
         return self._goal
 
     @property
-    def field(self) -> Any:
+    def field(self) -> PositionPrimitive:
         """The learned tangent-space field ``f`` (radians, seconds)."""
         return self._field
 
@@ -102,50 +114,38 @@ class OrientationPrimitive:
 
     @property
     def certified(self) -> bool:
-        return bool(self._field.certified)
+        """Whether the field's certificate check passed."""
+        return self._field.certified
+
+    @property
+    def certificate(self) -> FieldCertificate | None:
+        """The field's certificate (None for uncertified methods)."""
+        return self._field.certificate
+
+    @property
+    def certified_margin(self) -> float | None:
+        """The field's certified margin (negative: contracting); None for uncertified methods."""
+        return self._field.certified_margin
 
     @property
     def info(self) -> dict[str, Any]:
         return dict(self._info)
 
-    @property
-    def time_law(self) -> TimeLaw | None:
-        """The timing rollouts follow (None: the field's own speed)."""
-        return self._time_law
-
-    def lmi_max_eig(self) -> float | None:
-        """The field's certificate (negative: contracting); None for uncertified methods."""
-        worst = getattr(self._field, "lmi_max_eig", None)
-        return worst() if callable(worst) else None
-
     def with_goal(self, goal: Any) -> OrientationPrimitive:
         """The same field (and time law) around a new goal orientation."""
         return OrientationPrimitive(self._field, goal, self._info, self._time_law)
 
-    def with_time_law(self, time_law: TimeLaw | None) -> OrientationPrimitive:
-        """The same field whose rollouts follow ``time_law`` (None: the field's own speed)."""
-        if time_law is self._time_law:
-            return self
+    def _timed_field(self) -> PositionPrimitive:
+        return self._field
+
+    def _with_checked_time_law(self, time_law: TimeLaw | None) -> OrientationPrimitive:
         return OrientationPrimitive(self._field, self._goal, self._info, time_law)
 
-    def without_time_law(self) -> OrientationPrimitive:
-        """The same primitive whose rollouts move at the field's own speed."""
-        return self.with_time_law(None)
-
     # --- evaluation ------------------------------------------------------------------
-    def _quaternions(self, q: Any, name: str) -> np.ndarray:
-        try:
-            q = quat.check_unit(q, name)
-        except QuaternionError as exc:
-            raise ParameterError(str(exc)) from None
-        if q.ndim not in (1, 2):
-            raise ParameterError(f"expected {name} of shape (4,) or (n, 4), got {q.shape}")
-        return q
-
     def tangent(self, q: Any) -> np.ndarray:
         """``e = 2 log(conj(q*) q)`` on the shortest arc, shape (3,) or (n, 3) [rad]."""
-        q = self._quaternions(q, "q")
-        return quat.to_rotation_vector(quat.multiply(quat.conjugate(self._goal), q))
+        q = UNIT_QUATERNIONS.check_states(q, "q")
+        return UNIT_QUATERNIONS.to_tangent(q, self._goal)
 
     def _omega(self, e: np.ndarray, goal: np.ndarray) -> np.ndarray:
         edot = self._field.velocity(e)
@@ -166,8 +166,8 @@ class OrientationPrimitive:
         """
         if np.shape(q) == (4,):
             return self._angular_velocity_one(q)
-        q = self._quaternions(q, "q")
-        e = np.atleast_2d(self.tangent(q))
+        q = UNIT_QUATERNIONS.check_states(q, "q")
+        e = np.atleast_2d(UNIT_QUATERNIONS.to_tangent(q, self._goal))
         out = self._omega(e, self._goal)
         return out[0] if q.ndim == 1 else out
 
@@ -196,7 +196,7 @@ class OrientationPrimitive:
         s = math.sqrt(rx * rx + ry * ry + rz * rz)
         scale = 2.0 / max(rw, 1e-12) if s < 1e-8 else 2.0 * math.atan2(s, rw) / s
         e = (scale * rx, scale * ry, scale * rz)
-        vx, vy, vz = (float(value) for value in self._field.velocity(np.array(e)))
+        vx, vy, vz = (float(value) for value in self._field.field_velocity(np.array([e]), self._field.goal)[0])
         # J(e) v = v + c1 (e x v) + c2 (e x (e x v))
         ex, ey, ez = e
         theta = math.sqrt(ex * ex + ey * ey + ez * ez)
@@ -255,103 +255,42 @@ class OrientationPrimitive:
 
         Raises:
             ParameterError: bad arguments, or a ``dt`` too far beyond the field's step limit.
-            RolloutError: a certified field's rollout diverged (see :func:`cdsp.primitives.position.diverged`).
+            RolloutError: a certified field's rollout diverged (see :func:`cdsp.primitives.rollout.diverged`).
         """
-        q = self._quaternions(q0, "q0")
-        if not (np.isfinite(dt) and dt > 0):
-            raise ParameterError(f"dt must be a positive number of seconds, got {dt}")
-        substeps = getattr(self._field, "substeps", None)  # a dt beyond the field's Euler limit is sub-stepped
-        n_sub = substeps(dt) if callable(substeps) else 1
-        if n_steps is None and not until_converged:
-            raise ParameterError("give n_steps, or until_converged=True")
-        steps = int(max_steps if n_steps is None else n_steps)
-        if steps < 0:
-            raise ParameterError(f"n_steps must be >= 0, got {n_steps}")
-        changes = {int(k): self._quaternions(v, f"goal_changes[{k}]") for k, v in (goal_changes or {}).items()}
-        for step, value in changes.items():
-            if value.shape != (4,):
-                raise ParameterError(f"goal_changes[{step}] must be one quaternion of shape (4,), got {value.shape}")
-        kicks = {int(k): np.asarray(v, dtype=np.float64) for k, v in (pushes or {}).items()}
-        for step, value in kicks.items():
-            if value.shape != (3,) or not np.all(np.isfinite(value)):
-                raise ParameterError(f"pushes[{step}] must be a finite rotation vector of shape (3,), got {value.shape}")
-        if duration is not None and not (np.isfinite(duration) and duration > 0):
-            raise ParameterError(f"duration must be a positive number of seconds, got {duration}")
-        last_event = max((*changes, *kicks), default=-1)
-        single = q.ndim == 1
-        goal = self._goal
-        e = np.atleast_2d(quat.to_rotation_vector(quat.multiply(quat.conjugate(goal), q)))
-        timed = None if self._time_law is None else TimedRun(self._time_law, self._field.velocity, self._field.metric, e,
-                                                             dt / n_sub, duration)  # fmt: skip
-        reference = np.maximum(np.linalg.norm(e, axis=1), float(getattr(self._field, "length_scale", 1.0)))
-        certified = self.certified
-        es, goals, edots = [e], [goal], []
-        i = 0
-        while i < steps:
-            if i in changes or i in kicks:
-                current = quat.multiply(goal, quat.exp(0.5 * e))
-                if i in kicks:
-                    current = quat.multiply(quat.from_rotation_vector(kicks[i]), current)
-                if i in changes:
-                    goal = changes[i]
-                    goals[-1] = goal
-                e = quat.to_rotation_vector(quat.multiply(quat.conjugate(goal), current))
-                es[-1] = e
-                reference = np.maximum(reference, np.linalg.norm(e, axis=1))
-                if timed is not None:  # go on with the law from here
-                    timed.restart(i * n_sub, e)
-            if until_converged and i > last_event and np.linalg.norm(e, axis=1).max() <= tol:
-                break
-            e, edot = self._step(e, i, dt, timed, n_sub)
-            edots.append(edot)  # kept for the angular velocities: the field is evaluated once per state
-            if diverged(e, np.zeros(3), reference, certified, i + 1, "e"):
-                break  # an uncertified (gmr) field can diverge: stop, report not converged
-            es.append(e)
-            goals.append(goal)
-            i += 1
-        e_all = np.array(es)
-        goal_all = np.array(goals)
+        schedule = check_schedule(dt, n_steps, until_converged, max_steps, duration)
+        track = self._track(q0, "q0", schedule, tol, goal_changes, pushes)
+        run([track], schedule)
+        return self._result(track)
+
+    def _track(self, starts: Any, name: str, schedule: Schedule, tol: float, goal_changes: Mapping[int, Any] | None,
+               pushes: Mapping[int, Any] | None) -> Track:  # fmt: skip
+        """The rollout loop's track from ``starts`` (called ``name`` in messages); checks them and the events."""
+        chart = UNIT_QUATERNIONS
+        return Track(field=self._field, chart=chart, starts=chart.check_states(starts, name), goal=self._goal,
+                     goal_changes=checked_events(goal_changes, chart.check_goal, "goal_changes"),
+                     pushes=checked_events(pushes, chart.check_push, "pushes"), tol=float(tol),
+                     time_law=self._time_law, certified=self.certified, schedule=schedule)  # fmt: skip
+
+    def _result(self, track: Track) -> OrientationRollout:
+        """The :class:`OrientationRollout` of a finished track: quaternions and world-frame angular velocities."""
+        e_all = np.array(track.states)
+        goal_all = np.array(track.goals)
         q_all = quat.multiply(goal_all[:, None, :], quat.exp(0.5 * e_all))
         q_all /= np.linalg.norm(q_all, axis=-1, keepdims=True)
         # q = q* exp(e/2) may change sign where the goal changes: keep each path continuous.
         q_all = quat.make_continuous(q_all)
         with np.errstate(over="ignore", invalid="ignore"):  # an uncertified (gmr) field may diverge
-            if len(edots) < len(es):
-                last = self._field.velocity(es[-1]) if np.all(np.isfinite(es[-1])) else np.full_like(es[-1], np.nan)
-                j = (len(es) - 1) * n_sub
-                if timed is not None and timed.running(j) and np.all(np.isfinite(last)):
-                    last = timed.step(self._field.velocity, es[-1], last, j)[1]
-                edots.append(last)
-            spatial = np.einsum("mpij,mpj->mpi", left_jacobian(e_all), np.array(edots))
+            spatial = np.einsum("mpij,mpj->mpi", left_jacobian(e_all), np.array(track.velocities))
             omega = np.einsum("mij,mpj->mpi", quat.to_matrix(goal_all), spatial)
-        final = quat.distance(q_all[-1], goal_all[-1][None, :])
-        converged = bool(np.all(np.isfinite(e_all[-1])) and np.max(final) <= tol)
+        single = track.single
         return OrientationRollout(
-            t=readonly_copy(dt * np.arange(len(e_all))),
+            t=readonly_copy(track.dt * np.arange(len(e_all))),
             q=readonly_copy(q_all[:, 0] if single else q_all),
             angular_velocity=readonly_copy(omega[:, 0] if single else omega),
             goal=readonly_copy(goal_all),
-            converged=converged,
-            tol=float(tol),
+            converged=track.converged(q_all[-1]),
+            tol=track.tol,
         )
-
-    def _step(self, e: np.ndarray, i: int, dt: float, timed: TimedRun | None, n_sub: int) -> tuple[np.ndarray, np.ndarray]:
-        """Step ``i``: ``n_sub`` Euler steps of ``f`` (or of the time law's step, which counts sub-steps).
-
-        Returns:
-            The next ``e`` and the velocity at ``e``.
-        """
-        first = None
-        for j in range(i * n_sub, (i + 1) * n_sub):
-            edot = self._field.velocity(e)
-            if timed is not None and timed.running(j) and np.all(np.isfinite(edot)):
-                e, edot = timed.step(self._field.velocity, e, edot, j)
-            else:
-                e = e + (dt / n_sub) * edot
-            first = edot if first is None else first
-            if not np.all(np.isfinite(e)):
-                break
-        return e, first
 
     # --- serialisation ---------------------------------------------------------------
     def to_dict(self) -> dict[str, Any]:
@@ -367,12 +306,9 @@ class OrientationPrimitive:
         """Inverse of :meth:`to_dict` (the field re-checks its certificate)."""
         from cdsp.io import nested_from_dict
 
-        try:
-            law = data.get("time_law")  # absent from files written before time laws
-            law = None if law is None else TimeLaw.from_dict(law)
-            return cls(nested_from_dict(data["field"]), np.asarray(data["goal"], dtype=np.float64), data.get("info"), law)
-        except QuaternionError as exc:
-            raise ParameterError(str(exc)) from None
+        law = data.get("time_law")  # absent from files written before time laws
+        law = None if law is None else TimeLaw.from_dict(law)
+        return cls(nested_from_dict(data["field"]), np.asarray(data["goal"], dtype=np.float64), data.get("info"), law)
 
     def __repr__(self) -> str:
         timing = "" if self._time_law is None else f", time_law={self._time_law!r}"

@@ -9,8 +9,11 @@ from typing import Any
 import numpy as np
 
 from cdsp._arrays import readonly_copy
+from cdsp.certificates.product import ProductCertificate
 from cdsp.exceptions import ParameterError
 from cdsp.primitives.orientation import DEFAULT_TOL, OrientationPrimitive
+from cdsp.primitives.position import PositionPrimitive
+from cdsp.primitives.rollout import check_schedule, run
 from cdsp.spaces import quaternion as quat
 
 
@@ -53,14 +56,20 @@ class PosePrimitive:
     """``xdot = f_x(x)`` and ``edot = f_e(e)`` side by side; each contracts to its goal.
 
     Args:
-        position: a 3-D position primitive (:class:`cdsp.PositionPrimitive` or the same interface).
+        position: a 3-D :class:`~cdsp.primitives.position.PositionPrimitive`.
         orientation: an :class:`~cdsp.primitives.orientation.OrientationPrimitive`.
         info: what produced the model.
+
+    Raises:
+        ParameterError: parts of another type, or a position part that is not 3-D.
     """
 
-    def __init__(self, position: Any, orientation: OrientationPrimitive, info: Mapping[str, Any] | None = None) -> None:
-        if getattr(position, "dim", None) != 3:
-            raise ParameterError(f"a pose primitive needs a 3-D position primitive, got dim {getattr(position, 'dim', None)}")
+    #: The model-file kind (:mod:`cdsp.io`).
+    kind = "pose"
+
+    def __init__(self, position: PositionPrimitive, orientation: OrientationPrimitive, info: Mapping[str, Any] | None = None) -> None:
+        if not isinstance(position, PositionPrimitive) or position.dim != 3:
+            raise ParameterError(f"a pose primitive needs a 3-D position primitive, got {position!r}")
         if not isinstance(orientation, OrientationPrimitive):
             raise ParameterError(f"expected an OrientationPrimitive, got {type(orientation).__name__}")
         self._position = position
@@ -68,7 +77,7 @@ class PosePrimitive:
         self._info = dict(info or {})
 
     @property
-    def position(self) -> Any:
+    def position(self) -> PositionPrimitive:
         """The position primitive."""
         return self._position
 
@@ -93,22 +102,36 @@ class PosePrimitive:
 
     @property
     def certified(self) -> bool:
-        return bool(self._position.certified and self._orientation.certified)
+        """Whether both parts' certificate checks passed."""
+        return self._position.certified and self._orientation.certified
+
+    @property
+    def certificate(self) -> ProductCertificate | None:
+        """Both parts' certificates (None unless both are certified)."""
+        position, orientation = self._position.certificate, self._orientation.certificate
+        if position is None or orientation is None:
+            return None
+        return ProductCertificate((("position", position), ("orientation", orientation)))
+
+    @property
+    def certified_margin(self) -> float | None:
+        """The worse of the two parts' certified margins (negative: both contract); None unless both are certified."""
+        certificate = self.certificate
+        return None if certificate is None else certificate.margin
 
     @property
     def info(self) -> dict[str, Any]:
         return dict(self._info)
-
-    def lmi_max_eig(self) -> float | None:
-        """The worse of the two parts' certificates (negative: both contract)."""
-        values = [part.lmi_max_eig() for part in (self._position, self._orientation)]
-        return None if any(v is None for v in values) else float(max(values))
 
     def with_goal(self, position: Any | None = None, quaternion: Any | None = None) -> PosePrimitive:
         """The same primitive with a new goal position and/or orientation."""
         moved = self._position if position is None else self._position.with_goal(position)
         turned = self._orientation if quaternion is None else self._orientation.with_goal(quaternion)
         return PosePrimitive(moved, turned, self._info)
+
+    def without_time_law(self) -> PosePrimitive:
+        """The same primitive whose parts move at their fields' own speeds."""
+        return PosePrimitive(self._position.without_time_law(), self._orientation.without_time_law(), self._info)
 
     def twist(self, position: Any, quaternion: Any) -> tuple[np.ndarray, np.ndarray]:
         """Desired linear and world-frame angular velocity at a pose.
@@ -154,24 +177,14 @@ class PosePrimitive:
             duration: the time laws' duration [s] (default the demonstrations' mean); see
                 :meth:`OrientationPrimitive.rollout`.
         """
-        changes = dict(goal_changes or {})
-        kicks = dict(pushes or {})
-        for name, events in (("goal_changes", changes), ("pushes", kicks)):
-            for step, value in events.items():
-                if not (isinstance(value, (tuple, list)) and len(value) == 2):
-                    raise ParameterError(f"{name}[{step}] must be a pair (position part, orientation part), either may be None")
-        options = {"until_converged": until_converged, "max_steps": max_steps}
-        position_options = dict(options) if tol is None else dict(options, tol=tol)
-        moved = self._position.rollout(
-            position0, dt, n_steps, **position_options, duration=duration,
-            goal_changes={k: v[0] for k, v in changes.items() if v[0] is not None},
-            pushes={k: v[0] for k, v in kicks.items() if v[0] is not None},
-        )
-        turned = self._orientation.rollout(
-            quaternion0, dt, n_steps, tol=angle_tol, duration=duration, **options,
-            goal_changes={k: v[1] for k, v in changes.items() if v[1] is not None},
-            pushes={k: v[1] for k, v in kicks.items() if v[1] is not None},
-        )
+        position_changes, orientation_changes = split_events(goal_changes, "goal_changes")
+        position_pushes, orientation_pushes = split_events(pushes, "pushes")
+        schedule = check_schedule(dt, n_steps, until_converged, max_steps, duration)
+        moving = self._position._track(position0, "position0", schedule, tol, position_changes, position_pushes)
+        turning = self._orientation._track(quaternion0, "quaternion0", schedule, angle_tol, orientation_changes,
+                                           orientation_pushes)  # fmt: skip
+        run([moving, turning], schedule)  # one clock; each part stops when it converges
+        moved, turned = self._position._result(moving), self._orientation._result(turning)
         m = max(len(moved.t), len(turned.t))
 
         def hold(array: np.ndarray) -> np.ndarray:  # the part that converged first rests at its goal
@@ -219,3 +232,18 @@ class PosePrimitive:
         return f"PosePrimitive(position={self._position!r}, orientation={self._orientation!r})"
 
 
+def split_events(events: Mapping[int, tuple[Any | None, Any | None]] | None, name: str) -> tuple[dict[int, Any], dict[int, Any]]:
+    """``{step: (position part, orientation part)}`` as one dict per part (a None part is no event).
+
+    Raises:
+        ParameterError: an event that is not a pair.
+    """
+    position: dict[int, Any] = {}
+    orientation: dict[int, Any] = {}
+    for step, value in (events or {}).items():
+        if not (isinstance(value, (tuple, list)) and len(value) == 2):
+            raise ParameterError(f"{name}[{step}] must be a pair (position part, orientation part), either may be None")
+        for part, event in zip((position, orientation), value):
+            if event is not None:
+                part[step] = event
+    return position, orientation

@@ -10,26 +10,20 @@ from typing import Any
 import numpy as np
 
 from cdsp._arrays import readonly_copy
-from cdsp.certificates import checks as certificate
-from cdsp.certificates.contraction import lmi_max_eigenvalue
+from cdsp.certificates import euler
+from cdsp.certificates.checker import FieldCertificate, certify
+from cdsp.certificates.constant_metric import ConstantMetricCertificate
 from cdsp.data.gaussian_mixture import GaussianMixture
-from cdsp.exceptions import ParameterError, RolloutError
+from cdsp.exceptions import ParameterError
 from cdsp.io import to_jsonable
-from cdsp.timing.time_law import TimedRun, TimeLaw, checked_time_law
+from cdsp.primitives.rollout import Schedule, Track, check_schedule, checked_events, run
+from cdsp.primitives.timed import TimeLawHolder, checked_time_law
+from cdsp.spaces.euclidean import EuclideanSpace
+from cdsp.timing.time_law import TimeLaw
 
 #: Methods a position primitive can come from; which carry a contraction certificate.
 METHODS = ("cdsp", "seds", "gmr")
 CERTIFIED_METHODS = ("cdsp", "seds")
-
-#: A rollout is refused with a step this many times the field's explicit-Euler step limit or more
-#: (it would take that many sub-steps per step).
-MAX_SUBSTEPS = 10_000
-#: A certified rollout whose distance to the goal exceeds this many times its reference (the
-#: start's distance, the length scale L, the distance after a push or goal change) has diverged.
-#: A certified field can take a Euclidean distance up by at most sqrt(cond M) <= 3.2e4 (the
-#: metric floor of :mod:`cdsp.certificates.checks`), and at most 2x more while a coupled time law pulls.
-DIVERGENCE_FACTOR = 1e6
-
 
 _readonly = readonly_copy
 
@@ -61,7 +55,7 @@ class Rollout:
         return float(np.linalg.norm(self.x[-1] - self.goal[-1], axis=-1).max())
 
 
-class PositionPrimitive:
+class PositionPrimitive(TimeLawHolder):
     """``xdot = f(x) = sum_k h_k(z) (A_k z + b_k) L / T`` with ``z = (x - goal) / L``.
 
     The mixture and the matrices live in the goal-centred frame scaled by a length ``L`` and
@@ -69,7 +63,7 @@ class PositionPrimitive:
     that scaled time. For ``cdsp`` and ``seds`` ``b_k = 0`` (the equilibrium is the goal) and
     ``A_k^T M + M A_k + gamma M < 0`` holds for every k, so from any start
     ``|x(t) - goal|_M <= exp(-gamma t / (2 T)) |x(0) - goal|_M``. The constructor runs the whole
-    certificate check of :mod:`cdsp.certificates.checks` (M positive definite, gamma > 0, finite numbers,
+    certificate check of :func:`cdsp.certificates.checker.certify` (M positive definite, gamma > 0, finite numbers,
     the LMIs, ...) and raises :class:`~cdsp.exceptions.CertificateError` when a condition fails,
     so a fitted and a loaded model pass the same check. ``gmr`` models carry no guarantee
     (their numbers must still be finite) and are never :attr:`certified`.
@@ -92,6 +86,8 @@ class PositionPrimitive:
             methods only), None for the field's own speed.
     """
 
+    #: The model-file kind (:mod:`cdsp.io`).
+    kind = "position"
     #: Methods this class accepts, and those that need a constant metric (subclasses override).
     _methods: tuple[str, ...] = METHODS
     _metric_methods: tuple[str, ...] = CERTIFIED_METHODS
@@ -111,6 +107,14 @@ class PositionPrimitive:
         info: Mapping[str, Any] | None = None,
         time_law: TimeLaw | None = None,
     ) -> None:
+        self._set_field(goal=goal, length_scale=length_scale, time_scale=time_scale, mixture=mixture, a=a, b=b,
+                        metric=metric, gamma=gamma, method=method, info=info)  # fmt: skip
+        self._certify(time_law)
+
+    def _set_field(self, *, goal: np.ndarray, length_scale: float, time_scale: float, mixture: GaussianMixture,
+                   a: np.ndarray, b: np.ndarray | None, metric: np.ndarray | None, gamma: float | None, method: str,
+                   info: Mapping[str, Any] | None) -> None:  # fmt: skip
+        """Store the field's numbers, checking their shapes (the certificate comes in :meth:`_certify`)."""
         if method not in self._methods:
             raise ParameterError(f"method must be one of {self._methods}, got {method!r}")
         self._goal = _readonly(goal)
@@ -134,18 +138,13 @@ class PositionPrimitive:
         self._mixture = mixture
         self._method = method
         self._info = dict(info or {})
-        if method in self._metric_methods:
-            self._certificate = certificate.check_constant_metric(self)
-        elif method == "gmr":
-            if gamma is not None and not np.isfinite(self._gamma):
-                raise ParameterError(f"gamma must be finite, got {gamma!r}")
-            if self._metric is not None:
-                certificate.finite_array(self._metric, "metric")
-            self._certificate = certificate.uncertified(self)
-        else:  # a subclass checks its own certificate once its parts are set
-            self._certificate = None
-        self._euler_limit = self._time * certificate.euler_step_limit(
-            self._a, self._metric if method in self._metric_methods else None)  # fmt: skip
+        self._chart = EuclideanSpace(d)
+
+    def _certify(self, time_law: TimeLaw | None) -> None:
+        """Run the certificate check (:func:`cdsp.certificates.checker.certify`), then set what depends on it."""
+        self._certificate = certify(self)
+        constant = self._certificate.metric if isinstance(self._certificate, ConstantMetricCertificate) else None
+        self._euler_limit = self._time * euler.euler_step_limit(self._a, None if constant is None else self._metric)
         self._time_law = checked_time_law(time_law, self)
 
     # --- read-only views -------------------------------------------------------------
@@ -206,17 +205,27 @@ class PositionPrimitive:
 
     @property
     def certified(self) -> bool:
-        """Whether the certificate check of :mod:`cdsp.certificates.checks` passed (False for gmr)."""
-        return bool(self._certificate is not None and self._certificate.certified)
+        """Whether the certificate check passed (:func:`cdsp.certificates.checker.certify`; False for gmr)."""
+        return self._certificate is not None
 
     @property
-    def certificate(self) -> certificate.Certificate | None:
-        """What the certificate check found (:class:`cdsp.certificates.checks.Certificate`)."""
+    def certificate(self) -> FieldCertificate | None:
+        """What the certificate check verified (:class:`~cdsp.certificates.constant_metric.ConstantMetricCertificate`,
+        :class:`~cdsp.certificates.pointwise.PointwiseCertificate`); None for gmr."""
         return self._certificate
 
     @property
+    def certified_margin(self) -> float | None:
+        """The largest eigenvalue of the verified condition (negative: contracting); None for gmr.
+
+        For a constant metric the LMIs' ``A_k^T M + M A_k + gamma M`` over k; for a state-dependent
+        metric the pointwise ``J^T M + M J + Mdot + gamma M`` over the check grid.
+        """
+        return None if self._certificate is None else self._certificate.margin
+
+    @property
     def euler_dt_limit(self) -> float:
-        """The largest explicit-Euler step [s] a rollout takes (:func:`cdsp.certificates.checks.euler_step_limit`).
+        """The largest explicit-Euler step [s] a rollout takes (:func:`cdsp.certificates.euler.euler_step_limit`).
 
         A rollout with a larger ``dt`` splits each step into ``ceil(dt / limit)`` sub-steps.
         """
@@ -226,47 +235,23 @@ class PositionPrimitive:
         """Euler sub-steps per rollout step of ``dt`` [s]: ``ceil(dt / euler_dt_limit)``.
 
         Raises:
-            ParameterError: ``dt`` is :data:`MAX_SUBSTEPS` times the limit or more.
+            ParameterError: ``dt`` is :data:`cdsp.certificates.euler.MAX_SUBSTEPS` times the limit or more.
         """
-        limit = self._euler_limit
-        if limit == np.inf:
-            return 1
-        ratio = dt / limit if limit > 0 else np.inf
-        n = max(1, int(np.ceil(ratio * (1.0 - 1e-12)))) if ratio <= MAX_SUBSTEPS else MAX_SUBSTEPS + 1
-        if n > MAX_SUBSTEPS:
-            raise ParameterError(
-                f"dt = {dt:g} s is {ratio:.3g} times this field's explicit-Euler step limit {limit:.3g} s "
-                f"(more than {MAX_SUBSTEPS} sub-steps per step); use a dt of at most {MAX_SUBSTEPS * limit:.3g} s"
-            )
-        return n
-
-    @property
-    def time_law(self) -> TimeLaw | None:
-        """The timing rollouts follow (None: the field's own speed)."""
-        return self._time_law
-
-    def lmi_max_eig(self) -> float | None:
-        """Largest eigenvalue of ``A_k^T M + M A_k + gamma M`` over k (None for gmr)."""
-        if not self.certified:
-            return None
-        return lmi_max_eigenvalue(self._a, self._metric, self._gamma)
+        return euler.substeps(dt, self._euler_limit)
 
     def with_goal(self, goal: np.ndarray) -> PositionPrimitive:
-        """The same primitive, translated to a new goal."""
-        goal = np.asarray(goal, dtype=np.float64)
-        if goal.shape != self._goal.shape or not np.all(np.isfinite(goal)):
-            raise ParameterError(f"expected a finite goal of shape {self._goal.shape}, got {goal.shape}")
-        return self._copy(goal=goal)
+        """The same primitive, translated to a new goal.
 
-    def with_time_law(self, time_law: TimeLaw | None) -> PositionPrimitive:
-        """The same field whose rollouts follow ``time_law`` (None: the field's own speed)."""
-        if time_law is self._time_law:
-            return self
-        return self._copy(time_law=checked_time_law(time_law, self))  # a clear error before _copy's
+        Raises:
+            ParameterError: not one finite goal of the field's dimension.
+        """
+        return self._copy(goal=self._chart.check_goal(goal, "goal"))
 
-    def without_time_law(self) -> PositionPrimitive:
-        """The same field whose rollouts move at its own speed."""
-        return self.with_time_law(None)
+    def _timed_field(self) -> PositionPrimitive:
+        return self
+
+    def _with_checked_time_law(self, time_law: TimeLaw | None) -> PositionPrimitive:
+        return self._copy(time_law=time_law)
 
     def _copy(self, *, goal: np.ndarray | None = None, time_law: Any = ...) -> PositionPrimitive:
         """The same primitive with a new (checked) goal or time law.
@@ -282,15 +267,8 @@ class PositionPrimitive:
         return out
 
     # --- evaluation ------------------------------------------------------------------
-    def _check_states(self, x: Any, name: str = "x") -> np.ndarray:
-        x = np.asarray(x, dtype=np.float64)
-        if x.shape[-1:] != (self.dim,) or x.ndim not in (1, 2):
-            raise ParameterError(f"expected {name} of shape ({self.dim},) or (n, {self.dim}), got {x.shape}")
-        if not np.all(np.isfinite(x)):
-            raise ParameterError(f"{name} contains NaN or inf")
-        return x
-
-    def _velocity(self, x: np.ndarray, goal: np.ndarray) -> np.ndarray:
+    def field_velocity(self, x: np.ndarray, goal: np.ndarray) -> np.ndarray:
+        """f translated to ``goal``, at states ``x`` of shape (n, d), unchecked (the rollout loop's evaluation)."""
         z = (x - goal) / self._length
         h = self._mixture.responsibilities(z)
         zdot = np.einsum("nk,kij,nj->ni", h, self._a, z) + h @ self._b
@@ -304,9 +282,12 @@ class PositionPrimitive:
 
         Returns:
             the same shape as ``x``.
+
+        Raises:
+            ParameterError: another shape, or NaN/inf.
         """
-        x = self._check_states(x)
-        out = self._velocity(np.atleast_2d(x), self._goal)
+        x = self._chart.check_states(x, "x")
+        out = self.field_velocity(np.atleast_2d(x), self._goal)
         return out[0] if x.ndim == 1 else out
 
     def rollout(
@@ -322,7 +303,7 @@ class PositionPrimitive:
         pushes: Mapping[int, Any] | None = None,
         duration: float | None = None,
     ) -> Rollout:
-        """Reproduce from ``x0`` by explicit Euler, ``x_{i+1} = x_i + dt f(x_i)``.
+        """Reproduce from ``x0`` by explicit Euler, ``x_{i+1} = x_i + dt f(x_i)`` (:mod:`cdsp.primitives.rollout`).
 
         A ``dt`` above :attr:`euler_dt_limit` is split into :meth:`substeps` equal Euler steps
         (the result keeps the requested ``dt``); under the limit every step of a certified
@@ -352,97 +333,38 @@ class PositionPrimitive:
             The :class:`Rollout`.
 
         Raises:
-            ParameterError: bad arguments, or a ``dt`` beyond :data:`MAX_SUBSTEPS` times the limit.
+            ParameterError: bad arguments, or a ``dt`` beyond :data:`cdsp.certificates.euler.MAX_SUBSTEPS`
+                times the limit.
             RolloutError: a certified field's rollout diverged (non-finite, or farther than
-                :data:`DIVERGENCE_FACTOR` times its reference distance from the goal).
+                :data:`cdsp.primitives.rollout.DIVERGENCE_FACTOR` times its reference distance from the goal).
         """
-        x = self._check_states(x0, "x0").copy()
-        if not (np.isfinite(dt) and dt > 0):
-            raise ParameterError(f"dt must be a positive number of seconds, got {dt}")
-        n_sub = self.substeps(dt)
-        if n_steps is None and not until_converged:
-            raise ParameterError("give n_steps, or until_converged=True")
-        steps = int(max_steps if n_steps is None else n_steps)
-        if steps < 0:
-            raise ParameterError(f"n_steps must be >= 0, got {n_steps}")
-        tol = 1e-6 * self._length if tol is None else float(tol)
-        goal_changes = {int(k): np.asarray(v, dtype=np.float64) for k, v in (goal_changes or {}).items()}
-        pushes = {int(k): np.asarray(v, dtype=np.float64) for k, v in (pushes or {}).items()}
-        for name, events in (("goal_changes", goal_changes), ("pushes", pushes)):
-            for step, value in events.items():
-                if value.shape != (self.dim,) or not np.all(np.isfinite(value)):
-                    raise ParameterError(f"{name}[{step}] must be a finite vector of shape ({self.dim},), got {value.shape}")
-        if duration is not None and not (np.isfinite(duration) and duration > 0):
-            raise ParameterError(f"duration must be a positive number of seconds, got {duration}")
-        last_event = max((*goal_changes, *pushes), default=-1)
-        single = x.ndim == 1
-        x = np.atleast_2d(x)
-        # Every update below makes a new array (never in place), so the lists can hold references.
-        goal = self._goal
-        timed = None if self._time_law is None else TimedRun(self._time_law, self._centred_velocity(goal), self._metric, x - goal,
-                                                             dt / n_sub, duration)  # fmt: skip
-        reference = np.maximum(np.linalg.norm(x - goal, axis=1), self._length)
-        states = [x]
-        goals = [goal]
-        velocities = []
-        i = 0
-        while i < steps:
-            if i in goal_changes:
-                goal = goal_changes[i]
-                goals[-1] = goal
-            if i in pushes:
-                x = x + pushes[i]
-                states[-1] = x
-            if i in goal_changes or i in pushes:
-                reference = np.maximum(reference, np.linalg.norm(x - goal, axis=1))
-                if timed is not None:  # go on with the law from here
-                    timed.restart(i * n_sub, x - goal)
-            if until_converged and i > last_event and np.linalg.norm(x - goal, axis=1).max() <= tol:
-                break
-            v, x = self._step(x, goal, i, dt, timed, n_sub)
-            velocities.append(v)
-            if diverged(x, goal, reference, self.certified, i + 1, "x"):
-                break  # an uncertified (gmr) field can diverge: stop, report not converged
-            states.append(x)
-            goals.append(goal)
-            i += 1
-        if len(velocities) < len(states):  # the last state: its velocity without taking the step
-            with np.errstate(over="ignore", invalid="ignore"):
-                velocities.append(self._step(states[-1], goals[-1], len(states) - 1, dt, timed, n_sub, first_only=True)[0])
-        xs = np.array(states)
-        vs = np.array(velocities)
-        converged = bool(np.all(np.isfinite(xs[-1])) and np.linalg.norm(xs[-1] - goals[-1], axis=1).max() <= tol)
-        t = dt * np.arange(len(xs))
+        schedule = check_schedule(dt, n_steps, until_converged, max_steps, duration)
+        track = self._track(x0, "x0", schedule, tol, goal_changes, pushes)
+        run([track], schedule)
+        return self._result(track)
+
+    def _track(self, starts: Any, name: str, schedule: Schedule, tol: float | None, goal_changes: Mapping[int, Any] | None,
+               pushes: Mapping[int, Any] | None) -> Track:  # fmt: skip
+        """The rollout loop's track from ``starts`` (called ``name`` in messages); checks them and the events."""
+        return Track(field=self, chart=self._chart, starts=self._chart.check_states(starts, name), goal=self._goal,
+                     goal_changes=checked_events(goal_changes, self._chart.check_goal, "goal_changes"),
+                     pushes=checked_events(pushes, self._chart.check_push, "pushes"),
+                     tol=1e-6 * self._length if tol is None else float(tol), time_law=self._time_law,
+                     certified=self.certified, schedule=schedule)  # fmt: skip
+
+    def _result(self, track: Track) -> Rollout:
+        """The :class:`Rollout` of a finished track."""
+        xs = np.array(track.states)
+        vs = np.array(track.velocities)
+        single = track.single
         return Rollout(
-            t=_readonly(t),
+            t=_readonly(track.dt * np.arange(len(xs))),
             x=_readonly(xs[:, 0] if single else xs),
-            goal=_readonly(np.array(goals)),
-            converged=converged,
-            tol=tol,
+            goal=_readonly(np.array(track.goals)),
+            converged=track.converged(xs[-1]),
+            tol=track.tol,
             velocity=_readonly(vs[:, 0] if single else vs),
         )
-
-    def _centred_velocity(self, goal: np.ndarray) -> Any:
-        """``f`` on goal-centred states, for the time law."""
-        return lambda z: self._velocity(z + goal, goal)
-
-    def _step(self, x: np.ndarray, goal: np.ndarray, i: int, dt: float, timed: TimedRun | None, n_sub: int = 1,
-              first_only: bool = False) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
-        """The velocity at ``x`` and the next states at step ``i``: ``n_sub`` Euler steps of ``f`` or,
-        while the time law runs, of its step (the law counts sub-steps: it was built with ``dt / n_sub``)."""
-        first = None
-        for j in range(i * n_sub, (i + 1) * n_sub):
-            v = self._velocity(x, goal)
-            if timed is None or not timed.running(j) or not np.all(np.isfinite(v)):
-                x = x + (dt / n_sub) * v
-            else:
-                z, v = timed.step(self._centred_velocity(goal), x - goal, v, j)
-                x = z + goal
-            if first is None:
-                first = v
-                if first_only:
-                    break
-        return first, x
 
     # --- serialisation ---------------------------------------------------------------
     def to_dict(self) -> dict[str, Any]:
@@ -479,30 +401,7 @@ class PositionPrimitive:
         )
 
     def __repr__(self) -> str:
-        worst = self.lmi_max_eig()
+        worst = self.certified_margin
         cert = "uncertified" if worst is None else f"lmi_max_eig={worst:.3g}"
         timing = "" if self._time_law is None else f", time_law={self._time_law!r}"
         return f"PositionPrimitive(method={self._method!r}, dim={self.dim}, K={self.n_components}, goal={self._goal.tolist()}, {cert}{timing})"
-
-
-def diverged(x: np.ndarray, goal: np.ndarray, reference: np.ndarray, certified: bool, step: int, name: str) -> bool:
-    """Whether states ``x`` (p, d) have diverged: non-finite, or beyond :data:`DIVERGENCE_FACTOR` x ``reference``.
-
-    Raises:
-        RolloutError: they have, and the field is certified (an uncertified field's rollout stops).
-    """
-    # largest coordinate against the reference distance: cheap at every step, no overflow, NaN fails
-    if np.all(np.abs(x - goal).max(axis=1) <= DIVERGENCE_FACTOR * reference):
-        return False
-    if certified:
-        with np.errstate(over="ignore", invalid="ignore"):
-            distance = np.linalg.norm(x - goal, axis=1)
-        start = int(np.argmax(np.where(np.isfinite(distance), distance / reference, np.inf)))
-        raise RolloutError(
-            f"the rollout diverged at step {step}: |{name} - goal| = {distance[start]:.3g}"
-            f"{f' (start {start})' if len(x) > 1 else ''}, more than {DIVERGENCE_FACTOR:g} times its reference "
-            f"{reference[start]:.3g} (the start's distance or the length scale); a certified field cannot do "
-            "this inside its certificate, so the model or the start is outside what was certified",
-            step=step,
-        )
-    return True

@@ -19,7 +19,6 @@ from typing import Any
 import numpy as np
 
 from cdsp._arrays import readonly_copy
-from cdsp.certificates import checks as certificate
 from cdsp.certificates.contraction import (
     generalised_squared_distance,
     state_dependent_metric,
@@ -30,6 +29,7 @@ from cdsp.data.gaussian_mixture import GaussianMixture
 from cdsp.exceptions import ParameterError, RegionWarning
 from cdsp.io import register_kind, to_jsonable
 from cdsp.primitives.position import PositionPrimitive, Rollout
+from cdsp.primitives.rollout import Track
 
 #: Model-file kind of :class:`StateDependentPrimitive` (see :func:`cdsp.io.register_kind`).
 KIND = "position-sd"
@@ -41,9 +41,10 @@ class StateDependentPrimitive(PositionPrimitive):
     It has :class:`~cdsp.primitives.position.PositionPrimitive`'s interface (``goal``, ``dim``,
     ``velocity``, ``rollout``, ``with_goal``, ``method``, ``info``, ``certified``,
     ``to_dict``/``from_dict``), plus the certificate: ``metrics``, ``certified_region``,
-    ``certified_margin``, ``generalised_squared_distance`` and ``in_certified_region``.
-    ``metric`` is None (there is no constant metric); ``lmi_max_eig()`` returns the certified
-    margin, the largest eigenvalue of ``J^T M + M J + Mdot + gamma M`` over the check grid.
+    ``generalised_squared_distance`` and ``in_certified_region``. ``metric`` is None (there is
+    no constant metric); :attr:`certified_margin` is the largest eigenvalue of
+    ``J^T M + M J + Mdot + gamma M`` over the check grid, and :attr:`certificate` a
+    :class:`~cdsp.certificates.pointwise.PointwiseCertificate`.
 
     Args:
         goal: shape (d,) [data units].
@@ -59,6 +60,7 @@ class StateDependentPrimitive(PositionPrimitive):
         info: what produced the model.
     """
 
+    kind = KIND
     _methods = ("cdsp-sd",)
     _metric_methods = ()
 
@@ -77,8 +79,8 @@ class StateDependentPrimitive(PositionPrimitive):
         method: str = "cdsp-sd",
         info: Mapping[str, Any] | None = None,
     ) -> None:
-        super().__init__(goal=goal, length_scale=length_scale, time_scale=time_scale, mixture=mixture, a=a,
-                         gamma=gamma, method=method, info=info)  # fmt: skip
+        self._set_field(goal=goal, length_scale=length_scale, time_scale=time_scale, mixture=mixture, a=a, b=None,
+                        metric=None, gamma=gamma, method=method, info=info)  # fmt: skip
         metrics = readonly_copy(metrics)
         k, d = metric_mixture.n_components, self.dim
         if metric_mixture.dim != d or metrics.shape != (k, d, d):
@@ -92,7 +94,7 @@ class StateDependentPrimitive(PositionPrimitive):
         self._metric_mixture = metric_mixture
         self._region = region.with_goal(self.goal)
         # The whole certificate (M_j, gamma, the dense re-verification on the stored region).
-        self._certificate = certificate.check_state_dependent(self)
+        self._certify(None)
 
     # --- the certificate ---------------------------------------------------------------
     @property
@@ -115,25 +117,16 @@ class StateDependentPrimitive(PositionPrimitive):
         """Box and sublevel where the certificate holds (moves with :meth:`with_goal`)."""
         return self._region
 
-    @property
-    def certified_margin(self) -> float:
-        """Largest eigenvalue of ``J^T M + M J + Mdot + gamma M`` over the check grid (< 0)."""
-        return self._region.margin
-
-    def lmi_max_eig(self) -> float:
-        """The certified margin (the state-dependent counterpart of the LMIs' largest eigenvalue)."""
-        return self._region.margin
-
     def metric_at(self, x: Any) -> np.ndarray:
         """M(z) at states (d,) or (n, d) [dimensionless], shape (d, d) or (n, d, d)."""
-        x = self._check_states(x)
+        x = self._chart.check_states(x, "x")
         out = state_dependent_metric((np.atleast_2d(x) - self.goal) / self.length_scale, self._metric_mixture,
                                      self._metrics)  # fmt: skip
         return out[0] if x.ndim == 1 else out
 
     def generalised_squared_distance(self, x: Any) -> np.ndarray | float:
         """``V(x) = (x - goal)^T M(z) (x - goal)`` [data units^2] for states (d,) or (n, d)."""
-        x = self._check_states(x)
+        x = self._chart.check_states(x, "x")
         out = self._distance(np.atleast_2d(x), self.goal)
         return float(out[0]) if x.ndim == 1 else out
 
@@ -143,7 +136,7 @@ class StateDependentPrimitive(PositionPrimitive):
 
     def in_certified_region(self, x: Any) -> np.ndarray | bool:
         """Whether states (d,) or (n, d) lie in the certified region (box and sublevel)."""
-        x = self._check_states(x)
+        x = self._chart.check_states(x, "x")
         inside = self._inside(np.atleast_2d(x), self.goal)
         return bool(inside[0]) if x.ndim == 1 else inside
 
@@ -173,19 +166,18 @@ class StateDependentPrimitive(PositionPrimitive):
                                           self._region.per_axis)  # fmt: skip
 
     # --- evaluation --------------------------------------------------------------------
-    def rollout(self, x0: Any, dt: float, n_steps: int | None = None, **kwargs: Any) -> Rollout:
-        """:meth:`PositionPrimitive.rollout`, warning once if a state is outside the certified region.
+    def _result(self, track: Track) -> Rollout:
+        """The rollout (:meth:`PositionPrimitive.rollout`), warning once if a state is outside the certified region.
 
-        The region moves with the goal in force (``goal_changes``). Arguments and result as
-        for :meth:`cdsp.primitives.position.PositionPrimitive.rollout`.
+        The region moves with the goal in force (``goal_changes``).
 
         Warns:
             RegionWarning: some state of the rollout (the start included) is outside the
                 certified region: the certificate does not cover that part of the motion.
         """
-        run = super().rollout(x0, dt, n_steps, **kwargs)
+        run = super()._result(track)
         states = run.x if run.x.ndim == 3 else run.x[:, None, :]
-        steps, starts, d = states.shape
+        _, starts, d = states.shape
         goals = np.repeat(run.goal[:, None, :], starts, axis=1).reshape(-1, d)
         flat = states.reshape(-1, d)
         outside = np.ones(len(flat), dtype=bool)
@@ -202,7 +194,7 @@ class StateDependentPrimitive(PositionPrimitive):
                 f"{self._region.goal.tolist()}, V <= {self._region.level:.6g}); the contraction certificate "
                 f"does not hold there ({int(outside.sum())} of {len(flat)} states outside)",
                 RegionWarning,
-                stacklevel=2,
+                stacklevel=3,  # the caller of rollout
             )
         return run
 

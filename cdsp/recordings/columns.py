@@ -18,6 +18,8 @@ import dataclasses
 import re
 from collections.abc import Callable, Sequence
 
+from cdsp.exceptions import ParameterError
+
 #: Accepted quaternion orders: cdsp's scalar-first and ROS / scipy's scalar-last.
 QUATERNION_ORDERS = ("wxyz", "xyzw")
 
@@ -30,7 +32,7 @@ _QUATERNION_PREFIXES = {"q", "quat", "quaternion", "orientation", "rotation", "r
 _UNIT = re.compile(r"\s*[\[(]\s*([a-zA-Zµ]+)\s*[\])]\s*$")
 
 
-class LayoutError(ValueError):
+class LayoutError(ParameterError):
     """A column list that does not describe a usable layout (the readers add the file name)."""
 
 

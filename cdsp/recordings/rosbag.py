@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from cdsp._extras import require
 from cdsp.exceptions import RecordingError
 from cdsp.recordings.file_checks import require_bag_folder, require_regular_file
 from cdsp.recordings.recording import Recording
@@ -55,9 +56,11 @@ def read_bag(path: str | Path, *, topic: str | None = None, clock: str = "auto")
         RecordingError: unreadable or corrupt bag, a missing topic (the message lists the
             topics that exist, with their types), a topic of another type, an unknown clock,
             header stamps requested on ``Pose``, fewer than 2 messages.
+        MissingExtraError: rosbags (the ``recordings`` extra) is not installed.
     """
-    from rosbags.highlevel import AnyReader
-    from rosbags.typesys import Stores, get_typestore
+    # Only bags need rosbags: it comes with the recordings extra, not the learning core.
+    highlevel = require("rosbags.highlevel", "recordings", "reading ROS bags")
+    typesys = require("rosbags.typesys", "recordings", "reading ROS bags")
 
     path = Path(path)
     label = path.name
@@ -80,7 +83,7 @@ def read_bag(path: str | Path, *, topic: str | None = None, clock: str = "auto")
     # rosbags raises a variety of errors on corrupt input (its own, struct, KeyError, ...):
     # all of them mean "this is not a readable bag" to the user.
     try:
-        with AnyReader([bag_path], default_typestore=get_typestore(Stores.ROS2_HUMBLE)) as reader:
+        with highlevel.AnyReader([bag_path], default_typestore=typesys.get_typestore(typesys.Stores.ROS2_HUMBLE)) as reader:
             topics = {name: info.msgtype for name, info in reader.topics.items()}
             topic, msgtype = _choose_topic(topics, topic, fail)
             member, position_field, orientation_field = POSE_TYPES[msgtype]

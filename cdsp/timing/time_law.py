@@ -59,14 +59,20 @@ for uncoupled laws.
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Mapping
-from typing import Any
+from collections.abc import Callable, Mapping
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from cdsp._arrays import readonly_copy
+from cdsp.certificates.constant_metric import ConstantMetricCertificate
 from cdsp.exceptions import ParameterError
-from cdsp.methods import CONSTANT_METRIC
+
+if TYPE_CHECKING:
+    from cdsp.primitives.position import PositionPrimitive
+
+#: A field on goal-centred states, (n, d) -> (n, d).
+CentredVelocity = Callable[[np.ndarray], np.ndarray]
 
 #: Knots of the progress curve l(u) on u in [0, 1].
 N_KNOTS = 101
@@ -234,7 +240,7 @@ def quadratic(a: np.ndarray, metric: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 def timed_step(
     law: TimeLaw,
-    velocity: Any,
+    velocity: CentredVelocity,
     metric: np.ndarray,
     z: np.ndarray,
     zdot: np.ndarray,
@@ -275,7 +281,7 @@ class TimedRun:
         duration: the law's duration for this rollout [s] (default the law's).
     """
 
-    def __init__(self, law: TimeLaw, velocity: Any, metric: np.ndarray, z0: np.ndarray, dt: float, duration: float | None = None) -> None:
+    def __init__(self, law: TimeLaw, velocity: CentredVelocity, metric: np.ndarray, z0: np.ndarray, dt: float, duration: float | None = None) -> None:
         self._law = law
         self._metric = metric
         self._dt = float(dt)
@@ -325,7 +331,7 @@ class TimedRun:
         self._v_start = self._law.restart(i * self._dt, self._lyapunov(z), self.duration)
         self._coupled = False
 
-    def step(self, velocity: Any, z: np.ndarray, zdot: np.ndarray, i: int) -> tuple[np.ndarray, np.ndarray]:
+    def step(self, velocity: CentredVelocity, z: np.ndarray, zdot: np.ndarray, i: int) -> tuple[np.ndarray, np.ndarray]:
         """Step ``i`` from ``z`` with ``zdot = f(z)``: the next states and the velocity at ``z``."""
         law, dt, t = self._law, self._dt, i * self._dt
         nxt, v = timed_step(law, velocity, self._metric, z, zdot, t, dt, self._v_start, self.duration)
@@ -343,37 +349,29 @@ class TimedRun:
         return nxt, v
 
 
-def checked_time_law(time_law: Any, field: Any) -> TimeLaw | None:
-    """``time_law`` if it can run on ``field`` (a TimeLaw, a constant-metric field), or None.
-
-    Raises:
-        ParameterError: not a :class:`TimeLaw`, a field without a constant metric, or a law
-            whose duration or nominal starts do not fit the field (:func:`cdsp.certificates.checks.check_time_law`).
-    """
-    if time_law is None:
-        return None
-    if not isinstance(time_law, TimeLaw):
-        raise ParameterError(f"time_law must be a cdsp.timing.time_law.TimeLaw, got {type(time_law).__name__}")
-    from cdsp.certificates.checks import check_time_law
-
-    lyapunov(field, np.zeros((1, field.dim)))  # refuses a field without a constant metric
-    check_time_law(time_law, field)  # its duration and nominal starts against the field (the bounds: TimeLaw)
-    return time_law
-
-
-def lyapunov(field: Any, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def lyapunov(field: PositionPrimitive, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """``V = z^T M z`` and ``dV/dt = 2 z^T M zdot`` under ``field`` at goal-centred states ``x`` (n, d).
 
     ``z`` is the scaled state of the field; the units cancel in the time law's ratios.
+
+    Raises:
+        ParameterError: the field is not certified with a constant metric.
     """
-    metric = getattr(field, "metric", None)
-    if metric is None or getattr(field, "method", None) not in CONSTANT_METRIC:
-        raise ParameterError(
-            "a time law needs a field certified with a constant metric (method 'cdsp' or 'seds'), "
-            f"got method {getattr(field, 'method', None)!r}"
-        )
+    metric = constant_metric(field)
     v = quadratic(x, metric, x)
     rate = 2.0 * quadratic(x, metric, field.velocity(x + field.goal))
     return v, rate
 
 
+def constant_metric(field: PositionPrimitive) -> np.ndarray:
+    """The metric M of a field certified with one (a time law needs it).
+
+    Raises:
+        ParameterError: the field carries no constant-metric certificate.
+    """
+    if not isinstance(field.certificate, ConstantMetricCertificate):
+        raise ParameterError(
+            "a time law needs a field certified with a constant metric (method 'cdsp' or 'seds'), "
+            f"got method {field.method!r}"
+        )
+    return field.metric

@@ -9,7 +9,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 from cdsp.cli._common import PLAYBACK_EXIT_CODES as EXIT_CODES  # noqa: F401  (the demos' --help states them)
-from cdsp.cli._common import UsageError, _one_line, check_destination
+from cdsp.cli._common import _one_line, check_destination
 from cdsp.datasets.lasa import LASA_SHAPES
 from cdsp.exceptions import CdspError
 
@@ -31,7 +31,7 @@ def exit_code(run: Callable[[argparse.Namespace], int], args: argparse.Namespace
     """Run a demo as a script: a usage or cdsp error is one line on stderr and exit code 2."""
     try:
         return run(args)
-    except (UsageError, CdspError) as error:
+    except CdspError as error:  # UsageError included
         print(f"error: {_one_line(error)}", file=sys.stderr)
         return 2
 

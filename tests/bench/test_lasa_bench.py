@@ -23,7 +23,6 @@ from cdsp.bench.figures import (
 from cdsp.bench.journal import without_timing
 from cdsp.bench.lasa import (
     format_table,
-    resolve_shapes,
     run_lasa_benchmark,
     run_task,
     split_demos,
@@ -31,8 +30,8 @@ from cdsp.bench.lasa import (
 )
 from cdsp.cli import main
 from cdsp.data.demonstration import Demonstration
-from cdsp.datasets.lasa import LASA_SHAPES, load_lasa
-from cdsp.exceptions import CertificateError, DemonstrationError
+from cdsp.datasets.lasa import load_lasa
+from cdsp.exceptions import CertificateError
 
 
 @dataclasses.dataclass
@@ -118,14 +117,6 @@ def test_split_protocol_all_and_holdout():
     assert train == demos[:4] and test == demos[4:]
     with pytest.raises(ValueError, match="expected protocol"):
         split_demos(demos, "leave-one-out")
-
-
-def test_resolve_shapes():
-    """Shape names match case-insensitively; None means all 30; unknown ones list the valid."""
-    assert resolve_shapes(["angle", "SINE", "Angle"]) == ["Angle", "Sine"]
-    assert resolve_shapes(None) == list(LASA_SHAPES)
-    with pytest.raises(DemonstrationError, match="unknown LASA motion 'Circle'.*heee"):
-        resolve_shapes(["Circle"])
 
 
 # --------------------------------------------------------------------- runner
@@ -260,7 +251,7 @@ def test_bounding_box_adds_ten_percent_per_side():
 
 _SD_FAST = {"n_components": 2, "refine_iterations": 5,
             "sd_options": {"demo_points": 40, "region_points": 32, "spare_points": 16, "pool_points": 256,
-                           "check_per_axis": 40, "max_iter": 20}}  # fmt: skip
+                           "check_per_axis": 40}}  # fmt: skip
 
 
 def test_cdsp_sd_records_its_certificate_and_region_starts(tmp_path):

@@ -20,7 +20,7 @@ from tests.conftest import pose_spiral_demonstrations, spiral_demonstrations
 
 #: The cdsp-sd settings: a small problem, the smallest check grid the certificate accepts.
 SD_FAST = dict(demo_points=40, region_points=32, spare_points=16, pool_points=256, check_per_axis=24,
-               max_iter=30, n_bases=1, alternations=0)  # fmt: skip
+               convex_steps=3)  # fmt: skip
 FAST = dict(n_components=2, refine_samples=100, refine_iterations=10)
 
 #: Kinds written by :func:`save_models`.

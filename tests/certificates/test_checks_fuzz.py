@@ -146,7 +146,7 @@ def mutated_text(document, rng):
 
 
 def assert_distance_decreases(field, states):
-    """From each state, the generalised distance falls along the field (not computed by cdsp.certificates.checks)."""
+    """From each state, the generalised distance falls along the field (not computed by cdsp.certificates)."""
     f = field.velocity(states)
     if getattr(field, "metric", None) is not None:
         metric = np.asarray(field.metric)
@@ -199,7 +199,7 @@ def check_loaded(model, seed):
     parts = position_parts(model)
     if not model.certified:
         assert any(part.method == "gmr" for _, part in parts)
-        assert model.lmi_max_eig() is None
+        assert model.certified_margin is None
         return
     for _, part in parts:
         assert part.certified

@@ -13,7 +13,8 @@ import cdsp.bench.lasa
 import cdsp.learn
 import cdsp.recordings
 from cdsp.cli import build_parser, main
-from cdsp.cli._common import UsageError, check_destination
+from cdsp.cli._common import check_destination
+from cdsp.exceptions import UsageError
 
 # Import every command and demo module now: one first imported while `no_work` patches a
 # function would keep the patched function after the test.

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cdsp.datasets import LASA_SHAPES, lasa, load_lasa
+from cdsp.datasets import LASA_SHAPES, lasa, load_lasa, resolve_shapes
 from cdsp.exceptions import DemonstrationError
 
 
@@ -68,6 +68,14 @@ def test_unknown_name_lists_the_valid_names():
     with pytest.raises(DemonstrationError, match=re.escape("unknown LASA motion 'angle'")) as info:
         load_lasa("angle")
     assert all(name in str(info.value) for name in LASA_SHAPES)
+
+
+def test_resolve_shapes():
+    """Shape names match case-insensitively; None means all 30; unknown ones list the valid."""
+    assert resolve_shapes(["angle", "SINE", "Angle"]) == ["Angle", "Sine"]
+    assert resolve_shapes(None) == list(LASA_SHAPES)
+    with pytest.raises(DemonstrationError, match="unknown LASA motion 'Circle'.*heee"):
+        resolve_shapes(["Circle"])
 
 
 def test_missing_package_says_how_to_install_it(monkeypatch):

@@ -1,4 +1,4 @@
-"""Tests of cdsp.learn.fitting: certified fits, baselines, determinism, refusals."""
+"""Tests of cdsp.learn.fitting: the dispatcher, its argument checks, goals, determinism, progress."""
 
 from __future__ import annotations
 
@@ -6,49 +6,35 @@ import numpy as np
 import pytest
 
 import cdsp
-from cdsp import (
-    CertificateError,
-    DemonstrationError,
-    FitError,
-    ParameterError,
-    SolverError,
-)
-from cdsp.certificates.contraction import lmi_max_eigenvalue
+from cdsp import DemonstrationError, ParameterError, methods
 from cdsp.learn import fitting as fit_module
 from tests.conftest import spiral_demonstrations
 
 FAST = dict(n_components=3, refine_samples=100, refine_iterations=15)
 
 
-@pytest.mark.parametrize("method", ["cdsp", "seds"])
-def test_certified_fit_has_negative_lmi_eigenvalue(spiral2d, method):
-    """cdsp and seds fits pass the LMI check and record what produced them."""
-    p = cdsp.fit(spiral2d, method=method, **FAST)
-    assert p.lmi_max_eig() < 0
-    assert lmi_max_eigenvalue(p.a, p.metric, p.gamma) == pytest.approx(p.lmi_max_eig())
-    assert np.all(p.b == 0)
-    for key in ("solver_status", "iterations", "fit_s", "hyper_parameters", "stages"):
-        assert key in p.info
-    if method == "seds":
-        assert np.array_equal(p.metric, np.eye(2))
+def test_every_registered_method_has_a_fitter():
+    """The registry of cdsp.methods and the dispatcher's fitters name the same methods."""
+    assert set(fit_module.FITTERS) == set(methods.NAMES)
+    assert all(callable(fitter) for fitter in fit_module.FITTERS.values())
 
 
-def test_fit_3d_converges_from_random_starts(spiral3d):
-    """A 3-D primitive brings random starts to its (non-origin) goal."""
-    p = cdsp.fit(spiral3d, **FAST)
-    rng = np.random.default_rng(1)
-    starts = p.goal + rng.uniform(-300, 300, size=(20, 3))
-    r = p.rollout(starts, dt=0.01, n_steps=3000)
-    assert r.converged, r.final_distance
+@pytest.mark.parametrize("name", methods.NAMES)
+def test_each_method_is_fitted_by_its_fitter(spiral2d, monkeypatch, name):
+    """fit(method=name) hands the checked options and the scaled data to FITTERS[name], and returns its result."""
+    seen = []
 
+    def fitter(data, options, record):
+        seen.append((data, options, record))
+        return "model"
 
-def test_fit_reproduces_the_demonstrations(spiral2d):
-    """Reproductions from the demonstrations' starts stay close to them (a learnable field)."""
-    p = cdsp.fit(spiral2d, **FAST)
-    for demo in spiral2d:
-        r = p.rollout(demo.x[0], demo.mean_dt, demo.n_samples - 1)
-        err = np.linalg.norm(r.x - demo.x, axis=1).max()
-        assert err < 10.0, err  # starts are 100 away from the goal
+    monkeypatch.setitem(fit_module.FITTERS, name, fitter)
+    assert cdsp.fit(spiral2d, method=name, n_components=(3, 4), seed=2) == "model"
+    ((data, options, record),) = seen
+    assert options.method == name and options.em.n_components == (3, 4) and options.em.seed == 2
+    assert (options.state_dependent is not None) == (name == "cdsp-sd") == (options.region is not None)
+    assert np.allclose(data.goal, spiral2d[0].goal) and len(data.z) == sum(d.n_samples for d in spiral2d)
+    assert record.info["method"] == name and record.info["hyper_parameters"]["n_components"] == [3, 4]
 
 
 def test_fit_is_deterministic_for_a_seed(spiral2d):
@@ -57,69 +43,6 @@ def test_fit_is_deterministic_for_a_seed(spiral2d):
     p2 = cdsp.fit(spiral2d, seed=3, **FAST)
     np.testing.assert_array_equal(p1.a, p2.a)
     np.testing.assert_array_equal(p1.metric, p2.metric)
-
-
-def test_gmr_has_no_certificate(spiral2d):
-    """The unconstrained baseline reports no LMI eigenvalue."""
-    p = cdsp.fit(spiral2d, method="gmr", n_components=3)
-    assert p.lmi_max_eig() is None and not p.certified
-
-
-def test_bic_choice_of_components(spiral2d):
-    """n_components='bic' picks a K from the BIC range."""
-    p = cdsp.fit(spiral2d, n_components="bic", refine=False)
-    assert 3 <= p.n_components <= 10
-
-
-def test_broken_inequality_is_refused(spiral2d, monkeypatch):
-    """A solver answer that violates an LMI never becomes a model: CertificateError with data."""
-    real = fit_module._solve_regression
-
-    def broken(*args, **kwargs):
-        result, a, metric, factor = real(*args, **kwargs)
-        a = a.copy()
-        a[0] = -a[0]  # an unstable component: A_0^T M + M A_0 + gamma M is no longer <= 0
-        return result, a, metric, factor
-
-    monkeypatch.setattr(fit_module, "_solve_regression", broken)
-    with pytest.raises(CertificateError) as info:
-        cdsp.fit(spiral2d, **FAST)
-    assert info.value.worst_eigenvalue > 0
-    assert info.value.status
-    assert "refused" in str(info.value)
-
-
-def test_solver_failure_is_reported(spiral2d, monkeypatch):
-    """An IPOPT failure surfaces as SolverError carrying the status."""
-    from cdsp.learn.solve import SolveResult
-
-    def failing(problem, x0, parameters, **kwargs):
-        return SolveResult(x0, 0.0, 1.0, "Restoration_Failed", 7, 0.0, False)
-
-    monkeypatch.setattr(fit_module, "solve_problem", failing)
-    with pytest.raises(SolverError) as info:
-        cdsp.fit(spiral2d, **FAST)
-    assert info.value.status == "Restoration_Failed" and info.value.iterations == 7
-
-
-def test_one_failing_candidate_does_not_lose_the_others(spiral2d, monkeypatch):
-    """IPOPT failing for one K skips that candidate (recorded in info); the others still fit."""
-    from cdsp.learn.solve import SolveResult
-
-    real = fit_module.solve_problem
-    calls = []
-
-    def first_fails(problem, x0, parameters, **kwargs):
-        calls.append(1)
-        if len(calls) == 1:
-            return SolveResult(x0, 0.0, 1.0, "Error_In_Step_Computation", 3, 0.0, False)
-        return real(problem, x0, parameters, **kwargs)
-
-    monkeypatch.setattr(fit_module, "solve_problem", first_fails)
-    primitive = cdsp.fit(spiral2d, n_components=(3, 4), refine=False)
-    assert primitive.lmi_max_eig() < 0 and primitive.n_components == 4
-    failed = [s for s in primitive.info["stages"] if s.get("error")]
-    assert len(failed) == 1 and failed[0]["status"] == "Error_In_Step_Computation"
 
 
 def test_goals_that_differ_are_refused_unless_aligned():
@@ -145,201 +68,8 @@ def test_bad_demonstration_lists(bad, error):
 @pytest.mark.parametrize("kwargs", [{"method": "lpv"}, {"gamma": 0.0}, {"gamma": float("nan")}, {"n_components": 0}])
 def test_bad_hyper_parameters(spiral2d, kwargs):
     """Unknown methods, non-positive rates and component counts are refused."""
-    with pytest.raises(ValueError):
+    with pytest.raises(ParameterError):
         cdsp.fit(spiral2d, **kwargs)
-
-
-def test_refinement_never_returns_an_uncertified_model(spiral2d):
-    """Every stage recorded as accepted-or-not, and the returned model is certified."""
-    p = cdsp.fit(spiral2d, n_components=(3, 4), refine_samples=100, refine_iterations=5)
-    assert p.lmi_max_eig() < 0
-    problems = [s["problem"] for s in p.info["stages"]]
-    assert problems.count("regression") == 2 and "joint" in problems
-
-
-# --------------------------------------------------------------------- runaway solves, the baseline
-
-
-def test_a_solve_stopped_at_its_iteration_cap_is_refused(spiral2d):
-    """A regression problem that ends Maximum_Iterations_Exceeded is no model: SolverError naming the options."""
-    with pytest.raises(SolverError) as info:
-        cdsp.fit(spiral2d, n_components=3, refine=False, max_iter=3)
-    # the solve and its one consistent restart, 3 iterations each
-    assert info.value.status == "Maximum_Iterations_Exceeded" and info.value.iterations == 6
-    assert "K=3" in str(info.value) and "gamma" in str(info.value) and "max_iter" in str(info.value)
-
-
-def test_a_huge_rate_is_refused_as_an_unsolved_fit(spiral2d):
-    """gamma = 1e6 (the command line's --gamma 1e6): IPOPT runs away, the fit says so and names gamma."""
-    with pytest.raises(SolverError, match="smaller gamma") as info:
-        cdsp.fit(spiral2d, gamma=1e6, **FAST)
-    assert info.value.status == "Maximum_Iterations_Exceeded"
-
-
-def test_an_unconverged_candidate_is_skipped_and_recorded(spiral2d, monkeypatch):
-    """One K whose solve stops at the iteration cap is skipped (recorded in info); the others compete."""
-    import dataclasses
-
-    real = fit_module.solve_problem
-    calls = []
-
-    def first_capped(problem, x0, parameters, **kwargs):
-        result = real(problem, x0, parameters, **kwargs)
-        calls.append(1)
-        return dataclasses.replace(result, status="Maximum_Iterations_Exceeded") if len(calls) <= 2 else result
-
-    monkeypatch.setattr(fit_module, "solve_problem", first_capped)  # the solve and its restart
-    primitive = cdsp.fit(spiral2d, n_components=(3, 4), refine=False)
-    assert primitive.n_components == 4
-    (failed,) = [s for s in primitive.info["stages"] if s.get("error")]
-    assert failed["n_components"] == 3 and failed["status"] == "Maximum_Iterations_Exceeded"
-
-
-def test_an_unconverged_polish_skips_the_joint_candidate(spiral2d, monkeypatch):
-    """The joint problem's final solve (the polish) must converge too, else its candidate is skipped."""
-    import dataclasses
-
-    real = fit_module.solve_problem
-
-    def polish_capped(problem, x0, parameters, **kwargs):
-        result = real(problem, x0, parameters, **kwargs)
-        polishing = problem.name.startswith("regression") and any(s == "joint" for s in seen)
-        seen.append(problem.name.split()[0])
-        return dataclasses.replace(result, status="Maximum_Iterations_Exceeded") if polishing else result
-
-    seen: list[str] = []
-    monkeypatch.setattr(fit_module, "solve_problem", polish_capped)
-    primitive = cdsp.fit(spiral2d, n_components=3, refine_samples=100, refine_iterations=5)
-    (joint,) = [s for s in primitive.info["stages"] if s["problem"] == "joint"]
-    assert joint["polish_status"] == "Maximum_Iterations_Exceeded" and "polish" in joint["error"]
-    assert primitive.info["selected"] == "regression K=3"
-
-
-def test_a_stalled_solve_is_restarted_from_consistent_slacks(spiral2d, monkeypatch):
-    """A regression solve that reaches its cap is restarted once from its (A, M) with fresh slacks; the restart's result counts."""
-    import dataclasses
-
-    real = fit_module.solve_problem
-    statuses = []
-
-    def first_capped(problem, x0, parameters, **kwargs):
-        result = real(problem, x0, parameters, **kwargs)
-        if not statuses:
-            result = dataclasses.replace(result, status="Maximum_Iterations_Exceeded")
-        statuses.append(result.status)
-        return result
-
-    monkeypatch.setattr(fit_module, "solve_problem", first_capped)
-    primitive = cdsp.fit(spiral2d, n_components=3, refine=False)
-    assert statuses[:2] == ["Maximum_Iterations_Exceeded", "Solve_Succeeded"]
-    assert primitive.info["selected"] == "regression K=3" and primitive.certified
-
-
-def test_a_degenerate_tangent_problem_converges_after_the_restart():
-    """Straight rotations onto the goal (the CLI's pose test): IPOPT stalls 3e-5 infeasible, the restart converges."""
-    t = np.linspace(0, 2, 80)
-    s = 0.5 - 0.5 * np.cos(np.pi * t / 2.0)
-    demos = [cdsp.Demonstration.from_positions(t, (1.0 - s)[:, None] * np.array([0.3 + 0.1 * i, -0.2, 0.4])) for i in range(3)]
-    primitive = cdsp.fit(demos, n_components=2, refine=False)
-    assert primitive.certified
-
-
-def test_a_candidate_the_certificate_check_refuses_is_skipped(spiral2d, monkeypatch):
-    """max eig < 0 is not enough: a candidate the whole check refuses (e.g. a nearly singular M) is skipped, not fatal."""
-    real = fit_module._scaled_field
-    calls = []
-
-    def first_refused(mixture, a, **kwargs):
-        calls.append(mixture.n_components)
-        if len(calls) == 1:
-            raise CertificateError("metric nearly singular", status="test", worst_eigenvalue=-1e-3)
-        return real(mixture, a, **kwargs)
-
-    monkeypatch.setattr(fit_module, "_scaled_field", first_refused)
-    primitive = cdsp.fit(spiral2d, n_components=(3, 4), refine=False)
-    assert primitive.n_components == 4 and primitive.certified
-    (refused,) = [s for s in primitive.info["stages"] if "certificate check" in s.get("refused", "")]
-    assert refused["n_components"] == 3
-
-
-def test_baseline_is_the_best_linear_field():
-    """The baseline's error is that of -c z with c by least squares (0 when the data is exactly linear)."""
-    rng = np.random.default_rng(0)
-    z = rng.normal(size=(50, 2))
-    assert fit_module.baseline_velocity_mse(z, -2.5 * z) == pytest.approx(0.0, abs=1e-12)
-    v = -1.5 * z + rng.normal(size=(50, 2))
-    errors = [np.mean(np.sum((v + c * z) ** 2, axis=1)) for c in np.linspace(0.0, 3.0, 301)]
-    assert fit_module.baseline_velocity_mse(z, v) <= min(errors)
-    assert fit_module.baseline_velocity_mse(z, z) == pytest.approx(np.mean(np.sum(z**2, axis=1)))  # c >= 0: the zero field
-
-
-def test_a_certified_fit_worse_than_the_linear_baseline_is_refused(spiral2d):
-    """gamma = 30 on the spiral: the LMIs hold, but the field fits the velocities worse than -c (x - x*)."""
-    with pytest.raises(FitError, match="gamma") as info:
-        cdsp.fit(spiral2d, n_components=3, refine=False, gamma=30.0)
-    assert info.value.velocity_error > info.value.baseline_error > 0
-
-
-def test_a_good_fit_records_the_baseline(spiral2d):
-    """The default fit beats the baseline by far and records both errors."""
-    p = cdsp.fit(spiral2d, **FAST)
-    assert p.info["velocity_mse_scaled"] < 0.1 * p.info["baseline_velocity_mse_scaled"]
-
-
-# --------------------------------------------------------------------- long recordings
-
-
-def _resampled(demos, factor):
-    """The same motions sampled ``factor`` times as densely."""
-    out = []
-    for demo in demos:
-        t = np.linspace(demo.t[0], demo.t[-1], (demo.n_samples - 1) * factor + 1)
-        x = np.column_stack([np.interp(t, demo.t, demo.x[:, i]) for i in range(demo.dim)])
-        out.append(cdsp.Demonstration.from_positions(t, x, goal=demo.goal))
-    return out
-
-
-class _CountingField:
-    """A field that counts its evaluations (calls and states)."""
-
-    def __init__(self, field):
-        self.field, self.calls, self.states = field, 0, 0
-
-    def velocity(self, z):
-        self.calls += 1
-        self.states += len(z)
-        return self.field.velocity(z)
-
-
-def test_scoring_takes_a_fixed_number_of_steps_at_any_sample_rate(spiral2d):
-    """Scoring a candidate evaluates the field as often for a 100x denser recording (SCORING_POINTS - 1 steps)."""
-    p = cdsp.fit(spiral2d, **FAST)
-    counts, scores = [], []
-    for factor in (10, 100):  # 1991 and 19901 samples per demonstration, both above SCORING_POINTS
-        demos = _resampled(spiral2d, factor)
-        paths, dts = fit_module._scoring_paths(demos, p.goal, p.length_scale, p.time_scale)
-        assert [len(path) for path in paths] == [fit_module.SCORING_POINTS] * len(demos)
-        field = _CountingField(fit_module._scaled_field(p.mixture, p.a, metric=p.metric, gamma=p.gamma))
-        scores.append(fit_module._reproduction_sea(field, paths, dts))
-        counts.append((field.calls, field.states))
-    assert counts[0] == counts[1] == (fit_module.SCORING_POINTS - 1, (fit_module.SCORING_POINTS - 1) * len(spiral2d))
-    assert scores[0] == pytest.approx(scores[1], rel=1e-3)
-
-
-def test_a_long_recording_is_subsampled_and_scored_on_bounded_points(spiral2d, monkeypatch):
-    """A fit of 10x denser demonstrations uses at most MAX_FIT_SAMPLES each and scores on SCORING_POINTS."""
-    monkeypatch.setattr(fit_module, "MAX_FIT_SAMPLES", 500)
-    scored = []
-    real = fit_module._reproduction_sea
-
-    def spy(field, z_demos, dts):
-        scored.append([len(z) for z in z_demos])
-        return real(field, z_demos, dts)
-
-    monkeypatch.setattr(fit_module, "_reproduction_sea", spy)
-    p = cdsp.fit(_resampled(spiral2d, 10), **FAST)
-    assert p.info["n_samples"] == 3 * 1991 and p.info["n_fit_samples"] == 3 * 500
-    assert scored and all(lengths == [fit_module.SCORING_POINTS] * 3 for lengths in scored)
 
 
 def test_progress_lines_go_to_the_callback(spiral2d, capsys):

@@ -196,7 +196,7 @@ def test_with_goal_keeps_the_field_and_the_certificate(primitive):
     original = primitive.goal.copy()
     moved = primitive.with_goal(new_goal)
     assert moved.field is primitive.field
-    assert moved.certified and moved.lmi_max_eig() == primitive.lmi_max_eig() < 0
+    assert moved.certified and moved.certified_margin == primitive.certified_margin < 0
     np.testing.assert_allclose(moved.goal, new_goal)
     q = random_quaternions(10, 6)
     expected = primitive.angular_velocity(q) @ quat.to_matrix(turn).T
@@ -212,7 +212,7 @@ def test_fitted_primitive_reproduces_the_demonstrations(primitive, pose_demos):
     hold_orientation (edot = -3 e, the spirals' decay without their rotation). The bound 0.02 rad
     (1.1 degrees, 1.3 % of the 1.5 rad initial angle) leaves a 4x margin.
     """
-    assert primitive.certified and primitive.lmi_max_eig() < 0
+    assert primitive.certified and primitive.certified_margin < 0
     baseline = hold_orientation(primitive.goal, rate=3.0)
     for demo in pose_demos:
         run = primitive.rollout(demo.start_quaternion, demo.mean_dt, n_steps=demo.n_samples - 1)
@@ -282,7 +282,7 @@ def test_hold_orientation_turns_straight_back_and_converges():
     """hold_orientation: omega = -rate * (world rotation vector from the goal); every start reaches the goal."""
     goal = quat.from_rotation_vector([1.0, 0.2, -2.0])
     held = hold_orientation(goal, rate=2.0)
-    assert held.certified and held.lmi_max_eig() < 0 and held.info["hold"]
+    assert held.certified and held.certified_margin < 0 and held.info["hold"]
     starts = np.concatenate([random_quaternions(40, 10), near_half_turns(goal, 10, 11)])
     offsets = quat.to_rotation_vector(quat.multiply(starts, quat.conjugate(goal)))
     np.testing.assert_allclose(held.angular_velocity(starts), -2.0 * offsets, atol=1e-10)
@@ -338,7 +338,7 @@ def test_save_load_round_trip_gives_identical_angular_velocities(primitive, tmp_
         assert isinstance(loaded, OrientationPrimitive)
         np.testing.assert_array_equal(loaded.goal, model.goal)
         np.testing.assert_array_equal(loaded.angular_velocity(q), model.angular_velocity(q))
-        assert loaded.lmi_max_eig() == model.lmi_max_eig()
+        assert loaded.certified_margin == model.certified_margin
         assert loaded.info == model.info
 
 

@@ -72,8 +72,8 @@ def test_twist_shapes_and_values(pose_primitive, pose_demos):
 def test_parts_and_certificate(pose_primitive, pose_demos):
     """Both parts are certified; the pose certificate is the worse of the two; goals are the demonstrations'."""
     assert pose_primitive.certified and pose_primitive.method == "cdsp"
-    worst = max(pose_primitive.position.lmi_max_eig(), pose_primitive.orientation.lmi_max_eig())
-    assert pose_primitive.lmi_max_eig() == worst < 0
+    worst = max(pose_primitive.position.certified_margin, pose_primitive.orientation.certified_margin)
+    assert pose_primitive.certified_margin == worst < 0
     np.testing.assert_allclose(pose_primitive.goal_position, pose_demos[0].goal_position)
     assert quat.distance(pose_primitive.goal_quaternion, pose_demos[0].goal_quaternion) < 1e-12
     info = pose_primitive.info
@@ -88,7 +88,7 @@ def test_with_goal_moves_either_part(pose_primitive):
     np.testing.assert_array_equal(both.goal_position, position)
     np.testing.assert_array_equal(both.goal_quaternion, quaternion)
     assert both.orientation.field is pose_primitive.orientation.field
-    assert both.lmi_max_eig() == pose_primitive.lmi_max_eig()
+    assert both.certified_margin == pose_primitive.certified_margin
     only_turned = pose_primitive.with_goal(quaternion=quaternion)
     np.testing.assert_array_equal(only_turned.goal_position, pose_primitive.goal_position)
     assert only_turned.position is pose_primitive.position
@@ -299,7 +299,7 @@ def test_save_load_round_trip_gives_identical_twists(pose_primitive, tmp_path):
         for mine, theirs in zip(loaded.twist(x, q), pose_primitive.twist(x, q)):
             np.testing.assert_array_equal(mine, theirs)
     assert loaded.info == pose_primitive.info
-    assert loaded.lmi_max_eig() == pose_primitive.lmi_max_eig()
+    assert loaded.certified_margin == pose_primitive.certified_margin
 
 
 def _negate_a(model: dict) -> None:
@@ -379,7 +379,7 @@ def test_fit_pose_on_real_pouring_recordings(options):
     tic = time.perf_counter()
     model = fit_pose(demos, align_goals=True, **options)
     fit_s = time.perf_counter() - tic
-    assert model.certified and model.lmi_max_eig() < 0
+    assert model.certified and model.certified_margin < 0
     assert model.info["aligned_goals"] and model.info["fit_s"] <= fit_s
     for demo in demos:
         run = model.with_goal(demo.goal_position, demo.goal_quaternion).rollout(

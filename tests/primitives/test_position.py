@@ -42,7 +42,7 @@ def test_random_contracting_models_converge_from_random_starts(seed, dim, k):
     """Property: a model satisfying its LMIs brings any start to the goal, with M-distance decaying."""
     rng = np.random.default_rng(seed)
     p = random_contracting_primitive(rng, dim, k)
-    assert p.lmi_max_eig() < 0
+    assert p.certified_margin < 0
     starts = p.goal + rng.uniform(-20, 20, size=(10, dim))
     scale = max(np.abs(np.linalg.eigvals(p.a[i])).max() for i in range(k)) * p.length_scale / p.time_scale
     dt = min(0.01, 0.2 / scale)  # explicit Euler must resolve the fastest mode
@@ -91,7 +91,7 @@ def test_with_goal_translates_the_field():
     q = p.with_goal(p.goal + [1.0, 2.0])
     x = np.array([0.3, -0.7])
     np.testing.assert_allclose(q.velocity(x + [1.0, 2.0]), p.velocity(x))
-    assert q.lmi_max_eig() == pytest.approx(p.lmi_max_eig())
+    assert q.certified_margin == pytest.approx(p.certified_margin)
 
 
 def test_stored_arrays_are_read_only():
@@ -138,4 +138,4 @@ def test_dict_round_trip_and_tampered_certificate():
 def test_lmi_eigenvalue_matches_independent_check():
     """lmi_max_eig agrees with cdsp.certificates.contraction."""
     p = random_contracting_primitive(np.random.default_rng(9), 3, 3)
-    assert p.lmi_max_eig() == pytest.approx(lmi_max_eigenvalue(p.a, p.metric, p.gamma))
+    assert p.certified_margin == pytest.approx(lmi_max_eigenvalue(p.a, p.metric, p.gamma))

@@ -55,7 +55,7 @@ def test_robottasks_fit_pose_from_the_command_line(tmp_path, capsys):
     captured = capsys.readouterr()
     assert code == 0, captured.err
     model = load(out)
-    assert model.lmi_max_eig() < 0
+    assert model.certified_margin < 0
     assert np.allclose(model.goal_position, 0.01 * np.load(DATA / "pouring.npy")[0, -1, :3])
     assert "trimmed still parts" in captured.out and "orientation lmi_max_eig" in captured.out
     assert main(["info", str(out)]) == 0
@@ -71,4 +71,4 @@ def test_robottasks_fit_every_task_with_defaults(tmp_path, capsys, task):
     code = main(["fit", str(DATA / f"{task}.npy"), *ROBOTTASKS, "--kind", "pose", "--align-goals",
                  "--trim", "--smooth", "2", "-o", str(out)])  # fmt: skip
     assert code == 0, capsys.readouterr().err
-    assert load(out).lmi_max_eig() < 0
+    assert load(out).certified_margin < 0

@@ -11,7 +11,7 @@ import casadi as ca
 import numpy as np
 
 from cdsp.exceptions import SolverError
-from cdsp.learn.problem import BuiltProblem
+from cdsp.learn.constant_metric.problem import BuiltProblem
 
 #: IPOPT statuses after which the point it returns is a local solution: a fit's final solve
 #: must end with one of these (:attr:`SolveResult.converged`).

@@ -1,4 +1,4 @@
-"""Tests of cdsp.certificates.checks: one check of every stored number, on fit and on load.
+"""Tests of cdsp.certificates.checker: one check of every stored number, on fit and on load.
 
 Each broken file below is a real model file with one condition broken the way an edit or a
 corruption would; every one is refused by cdsp.io.load with ModelFileError naming the file and
@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 import cdsp
-from cdsp.certificates import checks as certificate
+from cdsp.certificates import euler
 from cdsp.cli import main
 from cdsp.exceptions import (
     CertificateError,
@@ -101,7 +101,7 @@ def test_certified_means_the_check_passed(files):
     for kind in ("cdsp", "seds", "cdsp-sd", "orientation", "pose"):
         assert cdsp.load(files[kind]).certified, kind
     gmr = cdsp.load(files["gmr"])
-    assert not gmr.certified and gmr.certificate.kind == "none" and gmr.lmi_max_eig() is None
+    assert not gmr.certified and gmr.certificate is None and gmr.certified_margin is None
 
 
 def test_a_gmr_file_needs_finite_numbers(files, tmp_path):
@@ -301,8 +301,8 @@ def test_cli_rollout_with_dt_100_converges_or_names_dt(files, tmp_path, capsys):
 class _Flipped(PositionPrimitive):
     """A certified model whose rollout uses the opposite field: a divergence the checks did not see."""
 
-    def _velocity(self, x, goal):
-        return -super()._velocity(x, goal)
+    def field_velocity(self, x, goal):
+        return -super().field_velocity(x, goal)
 
 
 def test_a_diverging_certified_rollout_is_an_error(files):
@@ -325,7 +325,7 @@ def test_a_diverging_uncertified_rollout_stops_unconverged(files):
 def test_the_euler_limit_of_a_constant_metric_is_the_largest_non_expanding_step():
     a = np.array([[[-1.0, 5.0], [-5.0, -1.0]]])
     metric = np.eye(2)
-    h = certificate.euler_step_limit(a, metric) / certificate.EULER_SAFETY
+    h = euler.euler_step_limit(a, metric) / euler.EULER_SAFETY
     # |1 + h lambda| = 1 for lambda = -1 +- 5i at h = 2 / 26
     assert h == pytest.approx(2.0 / 26.0)
     for step, grows in ((0.99 * h, False), (1.01 * h, True)):

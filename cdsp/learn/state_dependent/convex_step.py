@@ -1,4 +1,4 @@
-"""Convex steps of cdsp-sd: the pointwise condition, linearised, as conic constraints (Clarabel).
+"""One convex step of cdsp-sd in A_k and M_j together: the pointwise condition, linearised, as conic constraints (Clarabel).
 
 For a field ``f(z) = sum_k h_k(z) A_k z`` (virtual-system Jacobian ``J = sum_k h_k A_k``)
 and a metric ``M(z) = sum_j w_j(z) M_j`` with fixed weights w_j, the condition of DESIGN.md

@@ -1,4 +1,4 @@
-"""The CDSP learning problems, written symbolically in CasADi (built here, solved in solve.py).
+"""The constant-metric learning problems, written symbolically in CasADi (solved by ipopt.py).
 
 Both problems are posed in goal-centred, scaled coordinates ``z = (x - x*) / L`` and time
 ``tau = t / T``, where the goal is the origin, so ``b_k = -A_k x*`` is enforced by substitution
@@ -13,7 +13,7 @@ and the metric is ``M = L L^T + eps I`` with ``trace(M) = d`` (the inequalities 
 homogeneous in M; fixing the trace removes that redundant direction). With
 ``metric="identity"`` M is the constant identity (SEDS).
 
-Two problems, solved one after the other (see :mod:`cdsp.learn.fitting`):
+Two problems, solved one after the other (see :mod:`cdsp.learn.constant_metric.candidates`):
 
 - :class:`RegressionProblem`: the mixture (hence every h_k) fixed at its EM value, decision
   variables A_k, M and the slacks. The mean squared velocity error is then a quadratic form
@@ -34,8 +34,6 @@ import math
 
 import casadi as ca
 import numpy as np
-
-from cdsp.exceptions import ParameterError
 
 #: eps in M = L L^T + eps I (in the trace-d normalisation): bounds cond(M) by about d / eps.
 METRIC_FLOOR = 1e-3
@@ -124,7 +122,7 @@ def _metric_constraints(a_list, xv: dict, pv: dict, d: int, learn_metric: bool, 
 
 @dataclasses.dataclass(frozen=True, eq=False)  # hashed by identity: solvers are cached per problem
 class BuiltProblem:
-    """A CasADi NLP ready for :func:`cdsp.learn.solve.solve_problem`.
+    """A CasADi NLP ready for :func:`cdsp.learn.constant_metric.ipopt.solve_problem`.
 
     Attributes:
         name: what it is (used in messages).
@@ -293,172 +291,3 @@ def covariances_from_entries(entries: np.ndarray, dim: int) -> np.ndarray:
 def log_diagonal_mask(dim: int) -> np.ndarray:
     """Which entries of a row of :func:`cholesky_entries` are log-diagonals (bounded below)."""
     return np.array([i == j for i, j in _tril_indices(dim)])
-
-
-def _principal_minors(c: dict, d: int) -> list:
-    """All principal minors of the symmetric matrix whose entries ``c[(i, j)]`` (i <= j) are rows.
-
-    A symmetric matrix is positive semidefinite if and only if all its principal minors are
-    >= 0 (for d <= 3: 2^d - 1 smooth polynomial inequalities, no slack variables).
-    """
-    def e(i, j):
-        return c[(min(i, j), max(i, j))]
-
-    minors = [e(i, i) for i in range(d)]
-    for i in range(d):
-        for j in range(i + 1, d):
-            minors.append(e(i, i) * e(j, j) - e(i, j) ** 2)
-    if d == 3:
-        minors.append(
-            e(0, 0) * (e(1, 1) * e(2, 2) - e(1, 2) ** 2)
-            - e(0, 1) * (e(0, 1) * e(2, 2) - e(1, 2) * e(0, 2))
-            + e(0, 2) * (e(0, 1) * e(1, 2) - e(1, 1) * e(0, 2))
-        )
-    return minors
-
-
-#: Value given to the minors of inactive (state, component) pairs in the aggregated constraints.
-_INACTIVE_MINOR = 1e3
-
-
-@functools.lru_cache(maxsize=32)
-def state_dependent_problem(
-    n_components: int, n_metrics: int, dim: int, n_points: int, group_size: int = 16, per_component: bool = True,
-    active_only: bool = False,
-) -> BuiltProblem:
-    """A_k and the metrics M_j of ``M(z) = sum_j w_j(z) M_j`` with both mixtures fixed.
-
-    The objective is the regression problem's quadratic form in the A_k (parameters "gram"
-    and "cross"), plus ``ridge |A|^2`` and ``smoothing sum_j |M_j - mean_j M_j|_F^2``. The
-    constraints are the contraction condition of DESIGN.md section 2 at ``n_points`` states
-    z_i (parameters "z", "h" = h(z_i) of the field, "w" = w(z_i) and "grad_w" = grad w(z_i)
-    of the metric, all fixed with the mixtures)::
-
-        C_i = -(J_i^T M_i + M_i J_i + Mdot_i + gamma M_i) - margin I  >=  0   (PSD)
-        J_i = sum_k h_k(z_i) A_k,   M_i = sum_j w_j(z_i) M_j,
-        Mdot_i = sum_j (grad w_j(z_i) . f_i) M_j,   f_i = J_i z_i,
-
-    as "all principal minors of C_i >= 0" (d = 2: 3 per point, d = 3: 7), and
-    ``sum_j trace(M_j) = Km d`` (the condition is homogeneous in the M_j). The minors of each
-    group of ``group_size`` consecutive points are aggregated into one constraint
-    ``KS(-m) = log(sum exp(-rho m)) / rho <= 0`` (Kreisselmeier-Steinhauser, "sharpness" rho):
-    KS >= max(-m), so it implies every minor >= 0 (conservatively, by at most log(count) / rho),
-    and IPOPT, whose sparse KKT solves cost ~0.3 ms per constraint row on this dense-column
-    problem, gets tens of rows instead of thousands.
-
-    With ``per_component`` (the default) the constraint is the sufficient condition that
-    every component's matrix ``P_k = A_k^T M + M A_k + Mdot_k + gamma M`` satisfies it, with
-    ``Mdot_k = sum_j (grad w_j . A_k z) M_j``. Mdot is linear in f, so the condition
-    decomposes exactly as ``sum_k h_k(z) P_k(z)``: P_k <= -margin I for all k implies it for
-    any responsibilities. P_k depends on z only through the smooth metric weights, not on the
-    field's sharply switching h_k, so a sample of states covers the box far better. With
-    ``M_j = L_j L_j^T + eps I`` every M(z) is uniformly positive definite. Without
-    ``per_component``, the condition itself (J = sum_k h_k A_k) is constrained.
-
-    With ``per_component`` and ``active_only``, P_k(z_i) is constrained only where component
-    k is active, ``h_k(z_i) >= tau`` (parameter "active", (K, n), 1 or 0, set by the caller):
-    since ``Q = sum_k h_k P_k``, the components with negligible weight at z_i hardly matter
-    there, so each A_k needs to contract in M(z) only where it acts, not in every metric of
-    the box (the freedom a constant metric, for which P_k does not depend on z, cannot give).
-    Inactive minors are replaced by a large positive constant (never binding) before the aggregation.
-
-    Parameter "allowance" (one per group, >= 0) relaxes each aggregated constraint to
-    ``KS <= allowance``: the fitter sets it to the start point's excess, so that a certified
-    start (whose aggregated values exceed 0 by the KS conservativeness) is feasible; the dense
-    verification, not these constraints, decides whether a solution is certified.
-    Written with
-    vectorised MX: every entry is one 1 x n row operation (see :func:`joint_problem`).
-    """
-    if dim not in (2, 3):
-        raise ParameterError(f"the state-dependent problem supports d = 2 or 3, got {dim}")
-    k, km, d, n = n_components, n_metrics, dim, n_points
-    nt = len(_tril_indices(d))
-    variables = Layout((("a", (k, d, d)), ("metric_factors", (km, nt))))
-    parameters = Layout(
-        (
-            ("z", (d, n)), ("h", (k, n)), ("w", (km, n)), ("grad_w", (d, km, n)), ("gram", (k * d, k * d)),
-            ("cross", (k * d, d)), ("gamma", (1,)), ("margin", (1,)), ("ridge", (1,)), ("smoothing", (1,)),
-            ("sharpness", (1,)), ("active", (k, n)), ("allowance", (-(-n // group_size),)),
-        )
-    )  # fmt: skip
-    x = ca.MX.sym("x", variables.size)
-    p = ca.MX.sym("p", parameters.size)
-    xv, pv = variables.split(x), parameters.split(p)
-    z = _matrix_from_rows(pv["z"], d, n)
-    h = _matrix_from_rows(pv["h"], k, n)
-    w = _matrix_from_rows(pv["w"], km, n)
-    grad_w = [_matrix_from_rows(pv["grad_w"][l * km * n : (l + 1) * km * n], km, n) for l in range(d)]
-    a_list = [_matrix_from_rows(xv["a"][c * d * d : (c + 1) * d * d], d, d) for c in range(k)]
-    metrics = [
-        _metric_expression(xv["metric_factors"][c * nt : (c + 1) * nt], d, True, ca.MX, ca.MX.eye) for c in range(km)
-    ]
-    # Entry (i, j) of every A_k (resp. M_j) as a (d*d) x K matrix: one product with h gives all J_i.
-    a_entries = ca.horzcat(*[ca.reshape(a_c.T, d * d, 1) for a_c in a_list])
-    m_entries = ca.horzcat(*[ca.reshape(m_c.T, d * d, 1) for m_c in metrics])
-    met = m_entries @ w
-
-    def entry(rows, i, j):
-        return rows[i * d + j, :]
-
-    gamma, margin = pv["gamma"], pv["margin"]
-
-    def minors_of(jac, met_dot):
-        """Principal minors, (n_minors, n), of -(J^T M + M J + Mdot + gamma M) - margin I."""
-        c_entries = {}
-        for i in range(d):
-            for j in range(i, d):
-                q = sum(entry(jac, c, i) * entry(met, c, j) + entry(met, i, c) * entry(jac, c, j) for c in range(d))
-                q = q + entry(met_dot, i, j) + gamma * entry(met, i, j)
-                c_entries[(i, j)] = -q - (margin if i == j else 0.0)
-        return ca.vertcat(*_principal_minors(c_entries, d))
-
-    def rate_of(jac):
-        f = [sum(entry(jac, i, b) * z[b, :] for b in range(d)) for i in range(d)]
-        rate = sum(grad_w[l] * ca.repmat(f[l], km, 1) for l in range(d))  # (Km, n): grad w_j . f
-        return m_entries @ rate
-
-    if per_component:
-        blocks = []
-        for c in range(k):
-            jac_c = ca.repmat(a_entries[:, c], 1, n)  # A_c at every point
-            block = minors_of(jac_c, rate_of(jac_c))
-            if active_only:  # an inactive state's minors are set to +INACTIVE: never the binding ones
-                on = ca.repmat(pv["active"][c * n : (c + 1) * n].T, block.shape[0], 1)
-                block = on * block + (1 - on) * _INACTIVE_MINOR
-            blocks.append(block)
-        minors = ca.vertcat(*blocks)
-    else:
-        jac = a_entries @ h  # row i*d + j: J_ij at every point
-        minors = minors_of(jac, rate_of(jac))
-    rho = pv["sharpness"]
-    groups = []
-    for start in range(0, n, group_size):
-        values = -ca.vec(minors[:, start : min(n, start + group_size)])
-        shift = ca.mmax(values)  # cancels exactly in value and derivative; keeps exp() finite
-        groups.append(shift + ca.log(ca.sum1(ca.exp(rho * (values - shift)))) / rho - pv["allowance"][len(groups)])
-    g = ca.vertcat(*groups, sum(ca.trace(m_c) for m_c in metrics) - km * d)
-    theta = ca.vertcat(*[a_c.T for a_c in a_list])  # row c*d + b, column r: A_c[r, b]
-    gram = _matrix_from_rows(pv["gram"], k * d, k * d)
-    cross = _matrix_from_rows(pv["cross"], k * d, d)
-    mean_metric = sum(metrics) / km
-    objective = (
-        ca.sum1(ca.sum2(theta * (gram @ theta))) - 2 * ca.sum1(ca.sum2(theta * cross))
-        + pv["ridge"] * ca.sumsqr(xv["a"])
-        + pv["smoothing"] * sum(ca.sumsqr(m_c - mean_metric) for m_c in metrics)
-    )  # fmt: skip
-    lbg = np.concatenate([np.full(len(groups), -np.inf), [0.0]])
-    ubg = np.zeros(len(groups) + 1)
-    nlp = {"x": x, "p": p, "f": objective, "g": g}
-    return BuiltProblem("state_dependent (mixtures fixed)", nlp, variables, parameters, len(groups) + 1, lbg, ubg)
-
-
-def metrics_from_factors(factors: np.ndarray) -> np.ndarray:
-    """Numeric M_j = L_j L_j^T + eps I from the (K, nt) decision variables, shape (K, d, d)."""
-    k, nt = factors.shape
-    d = int(round((np.sqrt(8 * nt + 1) - 1) / 2))
-    return np.array([metric_from_factor(row, d) for row in factors])
-
-
-def factors_from_metrics(metrics: np.ndarray) -> np.ndarray:
-    """Inverse of :func:`metrics_from_factors` (each M_j - eps I must be positive definite)."""
-    return np.array([factor_from_metric(m) for m in metrics])

@@ -1,4 +1,4 @@
-"""Tests of cdsp.learn.problem: the symbolic problems evaluate what they claim."""
+"""Tests of cdsp.learn.constant_metric.problem: the symbolic problems evaluate what they claim."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from cdsp.data.gaussian_mixture import GaussianMixture
-from cdsp.learn import problem as problems
+from cdsp.learn.constant_metric import problem as problems
 
 
 def _evaluate(built, x, p):

@@ -1,4 +1,4 @@
-"""Tests of cdsp.learn.solve: IPOPT results and failures in cdsp's own types."""
+"""Tests of cdsp.learn.constant_metric.ipopt: IPOPT results and failures in cdsp's own types."""
 
 from __future__ import annotations
 
@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from cdsp.exceptions import SolverError
-from cdsp.learn.problem import BuiltProblem, Layout
-from cdsp.learn.solve import solve_problem
+from cdsp.learn.constant_metric.ipopt import solve_problem
+from cdsp.learn.constant_metric.problem import BuiltProblem, Layout
 
 
 def _problem(objective) -> BuiltProblem:
@@ -59,7 +59,7 @@ def test_a_capped_solve_is_usable_but_not_converged():
 
 def test_a_capped_solve_on_a_flat_objective_within_the_constraint_tolerance_has_stalled():
     """The stall rule: iteration cap, objective flat over the window, feasible to 1e-4; anything else has not."""
-    from cdsp.learn.solve import STALL_WINDOW, stalled
+    from cdsp.learn.constant_metric.ipopt import STALL_WINDOW, stalled
 
     flat = [-0.88151669, -0.88151665] * STALL_WINDOW
     assert stalled("Maximum_Iterations_Exceeded", flat, 3.3e-5)

@@ -1,0 +1,206 @@
+"""The hyper-parameters of a fit, as frozen values: what :func:`cdsp.fit` hands to a fitting function.
+
+:func:`cdsp.learn.fitting.fit` checks its keyword arguments and packs them here; each fitting
+function reads only the groups it uses (``gmr`` the EM options, ``cdsp``/``seds`` the EM and
+solver options, ``cdsp-sd`` all three and the region).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import numbers
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+
+from cdsp.certificates.region import DEFAULT_REGION_MARGIN, Box
+from cdsp.exceptions import ParameterError
+from cdsp.learn.constant_metric.ipopt import SAFETY_SECONDS
+
+#: Defaults, chosen on the LASA benchmark (see benchmarks/README.md).
+DEFAULT_COMPONENTS = (6, 8, 10)
+DEFAULT_GAMMA = 1.0  # contraction rate in time scaled by the mean duration
+DEFAULT_MARGIN = 1e-4  # LMIs are enforced as <= -margin I, so the check has slack to spare
+DEFAULT_EM_SAMPLES = 1000
+DEFAULT_REFINE_SAMPLES = 200
+DEFAULT_REFINE_ITERATIONS = 25
+
+
+@dataclasses.dataclass(frozen=True)
+class EmOptions:
+    """The mixtures EM fits: one per candidate number of components.
+
+    Attributes:
+        n_components: the candidate K, in order (an int each, or ``"bic"``).
+        seed: EM's random state.
+        samples: samples EM runs on (an even subsample of the fit's data).
+    """
+
+    n_components: tuple[int | str, ...]
+    seed: int
+    samples: int
+
+
+@dataclasses.dataclass(frozen=True)
+class ConstantMetricOptions:
+    """The IPOPT problems of the constant-metric methods (see :mod:`cdsp.learn.constant_metric`).
+
+    Attributes:
+        gamma: contraction rate in scaled time.
+        margin: the LMIs are enforced as ``<= -margin I``.
+        ridge: weight of the penalty on |A_k|^2.
+        max_iter: iteration cap of the regression problem.
+        refine: run the joint problem from the best candidate.
+        refine_samples: samples the joint problem's objective is evaluated on.
+        refine_iterations: iteration cap of the joint problem.
+    """
+
+    gamma: float
+    margin: float
+    ridge: float
+    max_iter: int
+    refine: bool
+    refine_samples: int
+    refine_iterations: int
+
+
+@dataclasses.dataclass(frozen=True)
+class StateDependentOptions:
+    """Hyper-parameters of the ``cdsp-sd`` stage (sizes per problem; scaled units).
+
+    Attributes:
+        demo_points: training states taken evenly from the demonstrations.
+        region_points: training states from a Sobol sample of the box (None: 96 in 2-D,
+            192 in 3-D).
+        spare_points: pool states that violate a full convex step join the sample (at most
+            this many per step; at least one).
+        pool_points: Sobol states (another scramble) the exact condition is evaluated on after
+            each convex step.
+        check_per_axis: the verification grid has ``check_per_axis``^d cell centres (None:
+            160 in 2-D, 36 in 3-D).
+        margin: a convex step is accepted when the exact condition is ``<= -margin / 2`` on
+            the sample and the pool.
+        region_margin: the default region is the demonstrations' bounding box (goal
+            included) enlarged by this fraction of its size per side.
+        metric_bandwidth: s of the metric mixture (covariances Sigma_j + s^2 I), scaled units.
+        correction_gain: the reproduction-aware part of the objective (see
+            :func:`cdsp.learn.state_dependent.training.corrective_samples`): gain kappa of the
+            corrective velocities, scaled units.
+        correction_spread: standard deviation of the perturbations of the demonstration
+            states, scaled units (0: no corrective samples, plain velocity error).
+        correction_copies: perturbed copies of every demonstration sample.
+        convex_steps: accepted convex steps from the best constant-metric candidate (0: none,
+            only the constant-metric candidates compete).
+        field_margin: the linearised condition is enforced as ``<= -field_margin I`` in a
+            convex step (a cushion so that it holds between the sample states too).
+        convex_seconds: wall-clock safety stop of the convex scheme per fit [s]: reaching it is
+            an error (SolverError); the scheme's budget is ``max_solves``.
+        max_solves: convex solves per fit (~0.1-0.2 s each, 1.4-3 s with their checks on
+            LASA): the budget, so the result does not depend on the machine.
+        background_prior: the convex scheme adds one broad mixture component (this prior, the
+            others scaled by 1 - it) centred at the goal, with a contracting A to start
+            (certified by any constant metric): far from the demonstrations it, not the
+            widest demonstration component, dominates h, so the demonstration components
+            are free to change where they act (0: no background component).
+        background_scale: its standard deviation, as a fraction of the box's largest side.
+        background_rate: its starting matrix is ``-background_rate gamma I`` (> 1/2: contracting
+            at rate gamma in any metric; 1 left far starts of the box more than 0.1 mm from the
+            goal after 5 durations).
+        step_weight: initial weight of the step penalty (raised x4 when a step fails the
+            exact condition, lowered /2 when it passes).
+        min_metric_eigenvalue: lower bound on every M_j in a convex step (the mean M_j has trace d).
+        field_ridge: ridge of a convex step's field, towards the current A_k.
+    """
+
+    demo_points: int = 100
+    region_points: int | None = None
+    spare_points: int = 48
+    pool_points: int = 16384
+    check_per_axis: int | None = None
+    margin: float = 1e-3
+    region_margin: float = DEFAULT_REGION_MARGIN
+    metric_bandwidth: float = 0.25
+    correction_gain: float = 10.0
+    correction_spread: float = 0.03
+    correction_copies: int = 1
+    convex_steps: int = 30
+    field_margin: float = 0.01
+    convex_seconds: float = SAFETY_SECONDS
+    max_solves: int = 10
+    background_prior: float = 1e-2
+    background_scale: float = 0.5
+    background_rate: float = 1.5
+    step_weight: float = 1e-2
+    min_metric_eigenvalue: float = 1e-2
+    field_ridge: float = 1e-4
+
+    @classmethod
+    def from_value(cls, value: Any) -> StateDependentOptions:
+        """The options from None (the defaults), a dict of some of them, or the options themselves.
+
+        Raises:
+            ParameterError: an unknown option name, or another type.
+        """
+        if value is None:
+            return cls()
+        if isinstance(value, cls):
+            return value
+        if isinstance(value, Mapping):
+            names = {f.name for f in dataclasses.fields(cls)}
+            unknown = sorted(set(value) - names)
+            if unknown:
+                raise ParameterError(f"unknown state-dependent option(s) {unknown}; expected some of {sorted(names)}")
+            return cls(**value)
+        raise ParameterError(f"expected state-dependent options as a dict or StateDependentOptions, got {value!r}")
+
+    def resolved(self, dim: int) -> StateDependentOptions:
+        """Defaults that depend on the dimension filled in, and every value checked.
+
+        Raises:
+            ParameterError: naming the option and the values it accepts.
+        """
+        out = dataclasses.replace(
+            self,
+            region_points=self.region_points if self.region_points is not None else (96 if dim == 2 else 192),
+            check_per_axis=self.check_per_axis if self.check_per_axis is not None else (160 if dim == 2 else 36),
+        )
+        for name in ("demo_points", "region_points", "pool_points", "check_per_axis", "max_solves"):
+            _check_option(name, getattr(out, name), "a positive integer", integer=True, ok=lambda x: x >= 1)
+        for name in ("spare_points", "correction_copies", "convex_steps"):
+            _check_option(name, getattr(out, name), "an integer >= 0", integer=True, ok=lambda x: x >= 0)
+        for name in ("metric_bandwidth", "convex_seconds"):
+            _check_option(name, getattr(out, name), "a finite number > 0", ok=lambda x: x > 0)
+        _check_option("background_rate", out.background_rate, "a finite number > 0.5", ok=lambda x: x > 0.5)
+        for name in ("margin", "region_margin", "correction_gain", "correction_spread", "min_metric_eigenvalue",
+                     "field_ridge", "field_margin", "step_weight", "background_prior", "background_scale"):  # fmt: skip
+            _check_option(name, getattr(out, name), "a finite number >= 0", ok=lambda x: x >= 0)
+        return out
+
+
+def _check_option(name: str, value: Any, accepted: str, *, integer: bool = False, ok=lambda x: True) -> None:
+    """ParameterError naming the state-dependent option unless ``value`` is a real (or integer) number passing ``ok``."""
+    kind = (int, np.integer) if integer else numbers.Real
+    valid = isinstance(value, kind) and not isinstance(value, (bool, np.bool_)) and bool(np.isfinite(value))
+    if not (valid and ok(value)):
+        raise ParameterError(f"state-dependent option {name} must be {accepted}, got {value!r}")
+
+
+@dataclasses.dataclass(frozen=True)
+class FitOptions:
+    """Everything a fitting function is told about how to fit.
+
+    Attributes:
+        method: the registered method's name (:mod:`cdsp.methods`).
+        em: the EM options (every method).
+        solver: the constant-metric problems' options (every method but ``gmr``, which
+            records them only).
+        state_dependent: ``cdsp-sd`` only, resolved for the dimension.
+        region: ``cdsp-sd`` only: the box the condition is enforced and verified on [data units].
+    """
+
+    method: str
+    em: EmOptions
+    solver: ConstantMetricOptions
+    state_dependent: StateDependentOptions | None = None
+    region: Box | None = None

@@ -1,0 +1,63 @@
+"""The state-dependent method (``cdsp-sd``): a metric ``M(z) = sum_j w_j(z) M_j``, certified on a region.
+
+The constant-metric fit (``cdsp``) gives candidates (mixture, A_k, M), each certified
+globally by K LMIs. This method keeps the best candidate's mixture (plus one broad background
+component at the goal), frees A_k and the matrices M_j, and enforces the condition of
+DESIGN.md section 2, ``J^T M + M J + Mdot + gamma M <= -margin I``, at training states: an
+even subsample of the demonstrations, a Sobol sample of the region box, and pool states that
+violated an earlier step.
+
+The condition is bilinear in (A_k, M_j): linear in the M_j for a fixed field and affine in
+the A_k for fixed M_j (convex_step.py). Each convex step minimises the reproduction-aware
+least-squares objective (training.py) subject to the condition linearised at the current
+pair (a QP with small LMIs, Clarabel, ~0.1 s on LASA), then checks the exact condition on the
+sample and a 16384-state Sobol pool with a backtracking line search, and the dense grid; a
+refused step shrinks the trust region (convex_scheme.py). Every candidate, the constant-metric
+ones included, is verified on the dense grid (candidate.py), and fit.py selects one.
+
+Why the background component: without it the widest demonstration components dominate h far
+from the demonstrations, their A_k must then be contracting on their own there, and on Sharpc
+even 5 % of the step towards the least-squares field violated the condition on 92 % of the
+box (3 % with the background, all within ~0.1 of the demonstrations). Measured on LASA
+(``cdsp bench lasa --methods cdsp,cdsp-sd,seds``, benchmarks/results/lasa_all_sd): mean SEA
+211.4 against cdsp's 219.1, a state-dependent model selected on 12 of 30 motions (Sharpc
+225 -> 158, JShape_2 451 -> 385, PShape 360 -> 311), never worse than cdsp (the selection
+keeps the constant-metric candidates), 6000 of 6000 region starts converged, median fit
+3.5 s. What did not work, and was removed: the homotopy ``(1 - lambda) A_base + lambda A_ls``
+with a metric SDP per lambda (the base's LMIs are active, so the SDP's best slack fell like
+-3 lambda: no lambda > 0 was certified on Sharpc); alternating metric SDP / constrained field
+(it stalls at the first field step, whose constraints the re-centred metric cannot relax);
+and IPOPT on the condition's principal minors at sample states, aggregated per group
+(its solutions within the time budget violated the dense check on 29 of 30 LASA motions).
+
+The weights w_j are the responsibilities of a *metric mixture*: the field's priors and means
+with covariances ``Sigma_j + s^2 I`` (``metric_bandwidth`` s). The field's own responsibilities
+switch sharply between narrow components, and Mdot grows with the weights' gradients; with the
+field's h_k as weights the solutions violated the condition by orders of magnitude between the
+sample points.
+
+A finite sample certifies only approximately, hence two checks after each step:
+
+1. verification of the exact condition on a regular grid of cell centres over the box
+   (``check_per_axis``^d states), which no step saw: a candidate whose largest eigenvalue
+   there is not negative is refused;
+2. the certified region: ``{x in box : V(x) <= level}`` with ``V(z) = z^T M(z) z`` and level
+   the least V over the sampled face points where the field does not point strictly inwards
+   (:func:`cdsp.certificates.contraction.face_exit_points`), shrunk by
+   :data:`~cdsp.learn.state_dependent.candidate.LEVEL_SAFETY` (DESIGN.md section 2: if V
+   falls inside the box and the field enters the box wherever the sublevel meets a face, that
+   sublevel set is forward invariant).
+
+What is guaranteed: the condition holds at every check point with the reported margin, and
+(by the sublevel argument) trajectories that start in the certified region stay in it and
+converge, *if* the condition holds between check points too. That last step is not proved:
+``lipschitz_margin`` estimates the worst value between grid points (margin + the largest
+finite-difference slope x half a cell per axis); it is reported, not enforced, and is often
+positive.
+
+The default box is the demonstrations' bounding box enlarged by twice its size per side
+(``region_margin`` 2): with 25 % the goal sat close to a face and the sublevel held 23 of the
+210 LASA demonstration starts; with the larger box the constant-metric certificates (which hold
+everywhere) reach the starts. The price: the state-dependent candidates must satisfy the
+condition on a larger box.
+"""

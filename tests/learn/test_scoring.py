@@ -1,0 +1,48 @@
+"""Tests of cdsp.learn.scoring: the linear baseline, the unchecked mixture field, reproduction errors."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import cdsp
+from cdsp.learn.scoring import (
+    MixtureField,
+    baseline_velocity_mse,
+    reproduction_sea,
+    velocity_mse,
+)
+
+
+def test_baseline_is_the_best_linear_field():
+    """The baseline's error is that of -c z with c by least squares (0 when the data is exactly linear)."""
+    rng = np.random.default_rng(0)
+    z = rng.normal(size=(50, 2))
+    assert baseline_velocity_mse(z, -2.5 * z) == pytest.approx(0.0, abs=1e-12)
+    v = -1.5 * z + rng.normal(size=(50, 2))
+    errors = [np.mean(np.sum((v + c * z) ** 2, axis=1)) for c in np.linspace(0.0, 3.0, 301)]
+    assert baseline_velocity_mse(z, v) <= min(errors)
+    assert baseline_velocity_mse(z, z) == pytest.approx(np.mean(np.sum(z**2, axis=1)))  # c >= 0: the zero field
+
+
+@pytest.mark.parametrize("method", ["cdsp", "gmr"])
+def test_the_mixture_field_is_the_primitives_field_in_the_scaled_frame(spiral2d, method):
+    """MixtureField gives exactly the primitive's velocity, in scaled coordinates (goal 0, L = T = 1)."""
+    p = cdsp.fit(spiral2d, method=method, n_components=3, refine=False)
+    field = MixtureField(p.mixture, p.a, p.b if method == "gmr" else None)
+    x = p.goal + np.random.default_rng(0).normal(size=(20, 2)) * 50
+    z = (x - p.goal) / p.length_scale
+    np.testing.assert_allclose(field.velocity(z) * p.length_scale / p.time_scale, p.velocity(x), rtol=1e-12, atol=1e-12)
+    assert velocity_mse(field, z, field.velocity(z)) == 0.0
+
+
+def test_a_diverging_reproduction_scores_inf():
+    """An expanding field's reproduction leaves every bound: its swept error area is inf, not a number."""
+    from cdsp.data.gaussian_mixture import GaussianMixture
+
+    mixture = GaussianMixture(np.ones(1), np.zeros((1, 2)), np.eye(2)[None])
+    field = MixtureField(mixture, 50.0 * np.eye(2)[None])
+    path = np.linspace([1.0, 0.5], [0.0, 0.0], 400)
+    assert reproduction_sea(field, [path], [0.05]) == np.inf
+    assert np.isfinite(reproduction_sea(MixtureField(mixture, -np.eye(2)[None]), [path], [0.01]))
+
