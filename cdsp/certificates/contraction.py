@@ -9,7 +9,7 @@ has Jacobian ``J(x) = sum_k h_k(x) A_k`` in y. Because h_k >= 0 and sum_k h_k = 
     \\;\\Rightarrow\\; J^T M + M J \\preceq -\\gamma M \\text{ everywhere,}
 
 so ``|x(t) - x*|_M <= exp(-gamma t / 2) |x(0) - x*|_M`` from every start (partial
-contraction). The symbolic form of these inequalities lives in :mod:`cdsp.learn.problem`;
+contraction). The symbolic form of these inequalities lives in :mod:`cdsp.learn.constant_metric.problem`;
 this module is the independent numerical check run after every fit.
 """
 
@@ -54,7 +54,7 @@ def is_positive_definite(metric: np.ndarray, *, tol: float = 0.0) -> bool:
 # --- state-dependent metric M(x) = sum_j w_j(x) M_j (DESIGN.md section 2) -------------------
 #
 # The weights w_j are the responsibilities of a "metric mixture": the field's priors and
-# means with covariances Sigma_j + s^2 I (see cdsp.learn.state_dependent), so their gradients,
+# means with covariances Sigma_j + s^2 I (see cdsp.learn.state_dependent.training), so their gradients,
 # and hence Mdot, stay bounded where the field's responsibilities switch sharply. As a convex
 # combination of SPD matrices, M(x) >= min_j lambda_min(M_j) I everywhere: uniformly positive
 # definite by construction. The virtual system ydot = J(x) (y - x*), J(x) = sum_k h_k(x) A_k,

@@ -367,8 +367,8 @@ class PositionPrimitive(TimeLawHolder):
         )
 
     # --- serialisation ---------------------------------------------------------------
-    def to_dict(self) -> dict[str, Any]:
-        """JSON-able description (lists of floats); see :func:`cdsp.io.save`."""
+    def _field_dict(self) -> dict[str, Any]:
+        """The entries every position primitive's file starts with: method, goal, scales, mixture, A_k."""
         return {
             "method": self._method,
             "goal": self._goal.tolist(),
@@ -376,6 +376,25 @@ class PositionPrimitive(TimeLawHolder):
             "time_scale": self._time,
             "mixture": self._mixture.to_dict(),
             "a": self._a.tolist(),
+        }
+
+    @staticmethod
+    def _field_arguments(data: Mapping[str, Any]) -> dict[str, Any]:
+        """The constructor arguments of :meth:`_field_dict`'s entries (and ``info``)."""
+        return {
+            "goal": np.asarray(data["goal"], dtype=np.float64),
+            "length_scale": float(data["length_scale"]),
+            "time_scale": float(data["time_scale"]),
+            "mixture": GaussianMixture.from_dict(data["mixture"]),
+            "a": np.asarray(data["a"], dtype=np.float64),
+            "method": str(data["method"]),
+            "info": data.get("info") or {},
+        }
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-able description (lists of floats); see :func:`cdsp.io.save`."""
+        return {
+            **self._field_dict(),
             "b": self._b.tolist(),
             "metric": None if self._metric is None else self._metric.tolist(),
             "gamma": self._gamma,
@@ -387,16 +406,10 @@ class PositionPrimitive(TimeLawHolder):
     def from_dict(cls, data: Mapping[str, Any]) -> PositionPrimitive:
         """Inverse of :meth:`to_dict`; the constructor re-checks the whole certificate."""
         return cls(
-            goal=np.asarray(data["goal"], dtype=np.float64),
-            length_scale=float(data["length_scale"]),
-            time_scale=float(data["time_scale"]),
-            mixture=GaussianMixture.from_dict(data["mixture"]),
-            a=np.asarray(data["a"], dtype=np.float64),
+            **cls._field_arguments(data),
             b=np.asarray(data["b"], dtype=np.float64),
             metric=None if data.get("metric") is None else np.asarray(data["metric"], dtype=np.float64),
             gamma=data.get("gamma"),
-            method=str(data["method"]),
-            info=data.get("info") or {},
             time_law=None if data.get("time_law") is None else TimeLaw.from_dict(data["time_law"]),
         )
 

@@ -223,12 +223,7 @@ class StateDependentPrimitive(PositionPrimitive):
     def to_dict(self) -> dict[str, Any]:
         """JSON-able description; see :func:`cdsp.io.save` (kind ``"position-sd"``)."""
         return {
-            "method": self.method,
-            "goal": self.goal.tolist(),
-            "length_scale": self.length_scale,
-            "time_scale": self.time_scale,
-            "mixture": self.mixture.to_dict(),
-            "a": self.a.tolist(),
+            **self._field_dict(),
             "metric_mixture": self._metric_mixture.to_dict(),
             "metrics": self._metrics.tolist(),
             "gamma": self.gamma,
@@ -240,17 +235,11 @@ class StateDependentPrimitive(PositionPrimitive):
     def from_dict(cls, data: Mapping[str, Any]) -> StateDependentPrimitive:
         """Inverse of :meth:`to_dict`; the constructor repeats the dense check and refuses a model that fails it."""
         return cls(
-            goal=np.asarray(data["goal"], dtype=np.float64),
-            length_scale=float(data["length_scale"]),
-            time_scale=float(data["time_scale"]),
-            mixture=GaussianMixture.from_dict(data["mixture"]),
-            a=np.asarray(data["a"], dtype=np.float64),
+            **cls._field_arguments(data),
             metric_mixture=GaussianMixture.from_dict(data["metric_mixture"]),
             metrics=np.asarray(data["metrics"], dtype=np.float64),
             gamma=data["gamma"],
             region=CertifiedRegion.from_dict(data["region"]),
-            method=str(data["method"]),
-            info=data.get("info") or {},
         )
 
     def __repr__(self) -> str:
