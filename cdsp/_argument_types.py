@@ -8,10 +8,15 @@ Each takes the option's text and returns its value, or raises
 from __future__ import annotations
 
 import argparse
-
-import numpy as np
+import math
+from typing import TYPE_CHECKING
 
 from cdsp.methods import NAMES
+
+if TYPE_CHECKING:
+    import numpy as np
+
+# numpy is imported where a value needs it: building a parser must not load it (cdsp --help).
 
 
 def components(text: str) -> int | str | tuple[int, ...]:
@@ -43,13 +48,15 @@ def positive_float(text: str) -> float:
         value = float(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}") from None
-    if not (np.isfinite(value) and value > 0):
+    if not (math.isfinite(value) and value > 0):
         raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}")
     return value
 
 
 def vector(text: str) -> np.ndarray:
     """A point "x1,x2[,x3]": 2 or 3 finite numbers."""
+    import numpy as np
+
     parts = [part for part in text.replace(" ", "").split(",") if part]
     try:
         values = np.array([float(part) for part in parts])

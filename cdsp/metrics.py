@@ -1,5 +1,5 @@
-"""Reproduction metrics, defined exactly as in the benchmark anchors (shared/ANCHORS.md),
-and one timing-free orientation error (:func:`orientation_path_error`).
+"""Reproduction metrics, defined exactly as the benchmarks and the peers' figures use them
+(docs/benchmarks.md#metrics), and one timing-free orientation error (:func:`orientation_path_error`).
 
 All functions take row-major trajectories, shape (n, d), and return a Python float in the
 units of the inputs (areas in units squared).
@@ -160,7 +160,7 @@ def dtw_distance(a: np.ndarray, b: np.ndarray, step: int = 10) -> float:
 def orientation_path_error(q_a: Any, q_b: Any, step: int = 1) -> float:
     """Mean angle between two quaternion sequences after dynamic time warping [rad].
 
-    The time-aligned log quaternion error (``shared/DESIGN.md`` section 3) counts timing:
+    The time-aligned log quaternion error (``docs/benchmarks.md#metrics``) counts timing:
     a reproduction that turns along the demonstrated path but early or late is charged for
     it. This error aligns the two sequences first, with the same DTW as
     :func:`dtw_distance` (``symmetric1``, both ends matched) on the local cost

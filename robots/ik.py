@@ -10,8 +10,9 @@ One step solves a small quadratic program over the 7 joint velocities ``qdot``:
 - ``xi`` (6,) is the twist ``[v; omega]`` the field asks for (world frame), ``J`` the
   ``LOCAL_WORLD_ALIGNED`` frame Jacobian, ``W`` weights position against orientation rows.
 - ``lambda`` is an adaptive damping (small everywhere, growing as the smallest singular
-  value of ``J`` falls below a threshold): DESIGN.md measured that a fixed 0.05 drifts at
-  Baxter's untucked pose (smallest singular value about 0.08-0.2) while 0.01 tracks.
+  value of ``J`` falls below a threshold): measured during development, a fixed 0.05 drifts
+  at Baxter's untucked pose (smallest singular value about 0.08-0.2) while 0.01 tracks
+  (docs/design.md#the-baxter-control-tick).
 - ``N = I - J^+ J`` projects onto the null space of ``J``; ``qdot_post = k (q_post - q)``
   pulls towards a posture. Because the posture term only sees null-space motion, it never
   biases the task (no steady-state error at the goal), unlike a plain weighted posture cost.

@@ -5,7 +5,8 @@ is a geometric path in joint space. :func:`retime` hands it to toppra (time-opti
 parameterisation by reachability analysis) with Baxter's joint velocity and acceleration
 limits and returns the fastest trajectory along the same path that keeps both.
 
-toppra's ``ParametrizeConstAccel`` is used: DESIGN.md measured that ``ParametrizeSpline``
+toppra's ``ParametrizeConstAccel`` is used: measured during development
+(docs/design.md#the-baxter-control-tick), ``ParametrizeSpline``
 overshot the acceleration limit by 7 % on these paths, while constant acceleration between
 grid points respects it. The path is a cubic spline through waypoints picked along the
 path's arc length, with near-duplicate samples (a converged rollout ends with many) dropped.

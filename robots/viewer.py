@@ -8,11 +8,11 @@ A :class:`PlaybackScene` records meshcat commands (``set_object``, ``set_transfo
 - or replays the commands to a live viewer (:meth:`PlaybackScene.send`), for example one
   started by :func:`live_visualizer`, bound to 127.0.0.1.
 
-File size: meshcat's own ``static_html()`` of Baxter's DAE meshes is 42 MB (DESIGN.md): the
-meshes hold about 410 000 triangles, sent once per geometry (both arms repeat the same
-files). Here each mesh file is loaded once through Pinocchio, simplified with
-fast-simplification (quadric decimation) to at most ``max_faces`` triangles, and sent as
-binary float32/uint32 buffers with vertex normals: a whole playback file is a few MB.
+File size: meshcat's own ``static_html()`` of Baxter's DAE meshes is 42 MB
+(docs/design.md#the-baxter-control-tick): the meshes hold about 410 000 triangles, sent once
+per geometry (both arms repeat the same files). Here each mesh file is loaded once through
+Pinocchio, simplified with fast-simplification (quadric decimation) to at most ``max_faces``
+triangles, and sent as binary float32/uint32 buffers with vertex normals: a whole playback file is a few MB.
 """
 
 from __future__ import annotations

@@ -17,6 +17,8 @@ def test_every_name_in_all_is_importable():
 
 def test_all_lists_every_public_name():
     """Every public non-module attribute of cdsp is listed in ``cdsp.__all__``."""
+    for name in cdsp.__all__:  # the exports are imported on first use (cdsp.__getattr__)
+        getattr(cdsp, name)
     public = {
         name
         for name, value in vars(cdsp).items()

@@ -1,4 +1,4 @@
-"""Metrics match the definitions of shared/ANCHORS.md on hand-checkable cases."""
+"""Metrics match the definitions of docs/benchmarks.md#metrics on hand-checkable cases."""
 
 import re
 
@@ -71,7 +71,7 @@ def test_sea_of_one_trapezoid():
 
 
 def test_sea_of_a_crossing_quadrilateral_uses_the_shoelace_formula():
-    """A bow-tie quadrilateral's lobes cancel in the shoelace area, as ANCHORS.md defines."""
+    """A bow-tie quadrilateral's lobes cancel in the shoelace area, as docs/benchmarks.md#metrics defines."""
     d = np.array([[0.0, 0.0], [2.0, 0.0]])
     r = np.array([[2.0, 1.0], [0.0, 1.0]])  # (0,0), (2,0), (0,1), (2,1): two opposite lobes
     assert swept_error_area(d, r) == pytest.approx(0.0)

@@ -65,3 +65,41 @@ def test_notebook_executes(script: Path, tmp_path: Path, kernel_path: Path, monk
         executed.write_text(jupytext.writes(notebook, fmt="ipynb"), encoding="utf-8")
     if failure is not None:
         pytest.fail(f"{script.name} failed (executed notebook: {executed}):\n{failure}", pytrace=False)
+
+
+# The rendered notebooks (notebooks/NAME.ipynb, shown by the documentation site) are made by
+# scripts/render_notebooks.py from the scripts: they must still be those scripts, executed.
+RENDER = "python scripts/render_notebooks.py"
+
+
+def _cells(notebook) -> list[tuple[str, str]]:
+    return [(cell.cell_type, cell.source) for cell in notebook.cells]
+
+
+@pytest.mark.parametrize("script", NOTEBOOKS, ids=[path.name for path in NOTEBOOKS])
+def test_rendered_notebook_is_current(script: Path):
+    """notebooks/NAME.ipynb has the cells of NAME.py (edit the .py, then re-render) and their outputs."""
+    rendered = script.with_suffix(".ipynb")
+    assert rendered.is_file(), f"{rendered.name} is missing: run {RENDER} {script.stem[:2]}"
+    notebook = jupytext.read(rendered)
+    assert _cells(notebook) == _cells(jupytext.read(script)), (
+        f"{rendered.name} does not match {script.name}: run {RENDER} {script.stem[:2]}"
+    )
+    code = [cell for cell in notebook.cells if cell.cell_type == "code"]
+    assert [cell.execution_count for cell in code] == list(range(1, len(code) + 1)), (
+        f"{rendered.name} was not executed top to bottom: run {RENDER} {script.stem[:2]}"
+    )
+    outputs = [output for cell in code for output in cell.outputs]
+    assert outputs, f"{rendered.name} has no outputs"
+    assert not [o for o in outputs if o.output_type == "error"], f"{rendered.name} holds an error"
+    if "plt." in script.read_text():
+        assert any("image/png" in o.get("data", {}) for o in outputs), f"{rendered.name} has no figure"
+
+
+def test_the_freshness_check_sees_an_edited_script(tmp_path: Path):
+    """A changed line in the script no longer matches its rendered notebook."""
+    script = NOTEBOOKS[0]
+    notebook = jupytext.read(script.with_suffix(".ipynb"))
+    edited = tmp_path / script.name
+    edited.write_text(script.read_text().replace("\nimport ", "\nimport os  # an edit\nimport ", 1))
+    assert _cells(notebook) != _cells(jupytext.read(edited))

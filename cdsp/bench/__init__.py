@@ -11,7 +11,25 @@ from cdsp._extras import require_extra
 # cannot stop half-way on a missing one.
 require_extra("bench", "cdsp.bench (the benchmarks)")
 
-from cdsp.bench.evaluation import Evaluation, evaluate_primitive  # noqa: E402 (after the check)
-from cdsp.bench.lasa import run_lasa_benchmark  # noqa: E402
+import importlib as _importlib
+from typing import TYPE_CHECKING as _TYPE_CHECKING
+
+# Names -> defining module, imported on first use, so that building the command line's parser
+# (each suite's ``register``) does not load the benchmarks' packages.
+_EXPORTS = {"Evaluation": "cdsp.bench.evaluation", "evaluate_primitive": "cdsp.bench.evaluation",
+            "run_lasa_benchmark": "cdsp.bench.lasa"}  # fmt: skip
+
+if _TYPE_CHECKING:
+    from cdsp.bench.evaluation import Evaluation, evaluate_primitive
+    from cdsp.bench.lasa import run_lasa_benchmark
+
+
+def __getattr__(name: str) -> object:
+    if name in _EXPORTS:
+        value = getattr(_importlib.import_module(_EXPORTS[name]), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module 'cdsp.bench' has no attribute {name!r}")
+
 
 __all__ = ["Evaluation", "evaluate_primitive", "run_lasa_benchmark"]

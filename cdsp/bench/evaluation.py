@@ -1,7 +1,7 @@
 """Reproduce test demonstrations with a learned primitive and score the reproductions.
 
 This is the evaluation shared by every benchmark (LASA, recorded robot tasks, ...), with
-the definitions of ``shared/ANCHORS.md``:
+the definitions of ``docs/benchmarks.md#metrics``:
 
 - reproduction: from each test demonstration's first sample, explicit Euler at that
   demonstration's mean dt, for as many steps as it has samples (n points including the

@@ -3,6 +3,10 @@
 Plots are drawn with matplotlib's object API on an Agg canvas (no pyplot, no global
 state, no display needed). matplotlib is imported only when a figure is drawn, so the
 benchmark workers never load it.
+
+Every figure has a title, axis labels with their units and a legend when it shows more than
+one series. :func:`redraw_figures` draws a finished run's figures again from what it stored
+(``results.json`` and ``tasks/``) without re-running it (``benchmarks/redraw_figures.py``).
 """
 
 from __future__ import annotations
@@ -133,30 +137,49 @@ def plot_motion_grid(
     *,
     title: str = "",
     max_columns: int = 6,
+    unit: str = "mm",
 ) -> Path:
     """Draw one panel per motion (streamlines, demonstrations, reproductions) to a PNG.
 
-    Thirty LASA motions give a 5 x 6 grid; fewer motions give a smaller one.
+    Thirty LASA motions give a 5 x 6 grid; fewer motions give a smaller one. Every panel's
+    axes are labelled ``x [unit]`` and ``y [unit]``; one legend above the panels names the
+    demonstrations, reproductions, starts, goal and learned field for all of them.
 
     Args:
         panels: The panels, in reading order.
         path: Output PNG file.
         title: Figure title.
         max_columns: Panels per row.
+        unit: Unit of the positions (LASA: mm).
 
     Returns:
         The path written.
     """
-    fig, axes, top = _panel_grid(len(panels), max_columns, 2.3, 2.3, title)
+    from matplotlib.lines import Line2D
+
+    legend_height = 0.3  # [inch]
+    fig, axes, top = _panel_grid(len(panels), max_columns, 2.3, 2.3, title, extra_top=legend_height)
     for ax, panel in zip(axes, panels):
-        _draw_panel(ax, panel)
+        _draw_panel(ax, panel, unit)
+    handles = [
+        Line2D([], [], color="k", linewidth=0.7, alpha=0.6, label="demonstrations"),
+        Line2D([], [], color="C3", linewidth=0.9, label="reproductions"),
+        Line2D([], [], color="C3", marker="o", markersize=3, linestyle="none", label="reproduction starts"),
+        Line2D([], [], color="C2", marker="*", markersize=7, linestyle="none", label="goal"),
+        Line2D([], [], color="0.6", linewidth=0.5, label="learned field (streamlines)"),
+    ]
+    height = fig.get_figheight()
+    fig.legend(handles=handles, loc="upper center", ncol=len(handles), fontsize=7, frameon=False,
+               bbox_to_anchor=(0.5, top + legend_height / height))  # fmt: skip
     fig.tight_layout(pad=0.4, h_pad=0.6, w_pad=0.4, rect=(0.0, 0.0, 1.0, top))
     return _save(fig, path)
 
 
-def _panel_grid(n_panels: int, max_columns: int, width: float, height: float, title: str = "", title_size: float = 8):
+def _panel_grid(n_panels: int, max_columns: int, width: float, height: float, title: str = "", title_size: float = 8,
+                extra_top: float = 0.0):
     """An Agg figure with a grid of ``n_panels`` axes (spare ones hidden) [inches per panel],
-    and room above them for ``title`` (one text line per line of the title).
+    and room above them for ``title`` (one text line per line of the title) and ``extra_top``
+    inches more (a legend).
 
     Returns:
         (figure, the used axes in reading order, the top of the panels as a figure fraction).
@@ -167,7 +190,7 @@ def _panel_grid(n_panels: int, max_columns: int, width: float, height: float, ti
     n = max(n_panels, 1)
     columns = min(max_columns, n)
     rows = math.ceil(n / columns)
-    title_height = 0.12 + 0.16 * (title.count("\n") + 1) if title else 0.0  # [inch]
+    title_height = (0.12 + 0.16 * (title.count("\n") + 1) if title else 0.0) + extra_top  # [inch]
     total_height = height * rows + title_height
     fig = Figure(figsize=(max(width * columns, 4.0), total_height), dpi=DPI)
     FigureCanvasAgg(fig)
@@ -179,13 +202,17 @@ def _panel_grid(n_panels: int, max_columns: int, width: float, height: float, ti
     return fig, axes[:n_panels], 1.0 - title_height / total_height
 
 
-def plot_metric_bars(summary: Mapping[str, Mapping[str, Any]], path: str | os.PathLike) -> Path:
+def plot_metric_bars(summary: Mapping[str, Mapping[str, Any]], path: str | os.PathLike, *, title: str = "") -> Path:
     """Draw bar charts of mean SEA, mean DTWD, mean vRMSE and median fit time per method.
+
+    One panel per quantity, titled and with its unit on the y axis; one bar per method
+    (named under it, the value above it).
 
     Args:
         summary: ``{method: {"sea", "dtwd", "vrmse", "median_fit_s", ...}}`` as in
             ``results.json``; missing or null values are drawn as absent bars.
         path: Output PNG file.
+        title: Figure title (default: "LASA benchmark: means over the motions per method").
 
     Returns:
         The path written.
@@ -197,10 +224,10 @@ def plot_metric_bars(summary: Mapping[str, Mapping[str, Any]], path: str | os.Pa
         ("sea", "mean SEA [mm²]"),
         ("dtwd", "mean DTWD [mm]"),
         ("vrmse", "mean vRMSE [mm/s]"),
-        ("median_fit_s", "median fit [s]"),
+        ("median_fit_s", "median fit time [s]"),
     )
     methods = list(summary)
-    fig = Figure(figsize=(2.4 * len(quantities), 2.4), dpi=DPI)
+    fig = Figure(figsize=(2.4 * len(quantities), 2.7), dpi=DPI)
     FigureCanvasAgg(fig)
     axes = fig.subplots(1, len(quantities), squeeze=False)[0]
     colors = [f"C{i}" for i in range(len(methods))]
@@ -219,8 +246,11 @@ def plot_metric_bars(summary: Mapping[str, Mapping[str, Any]], path: str | os.Pa
             )
         ax.set_xticks(range(len(methods)), methods, fontsize=7)
         ax.set_title(label, fontsize=8)
+        ax.set_ylabel(label, fontsize=7)
+        ax.set_xlabel("method", fontsize=7)
         ax.tick_params(axis="y", labelsize=6)
         ax.margins(y=0.15)
+    fig.suptitle(title or "LASA benchmark: means over the motions per method", fontsize=8)
     fig.tight_layout(pad=0.4)
     return _save(fig, path)
 
@@ -243,7 +273,10 @@ def plot_distance_grid(
     Returns:
         The path written.
     """
-    fig, axes, top = _panel_grid(len(panels), max_columns, 2.4, 2.0, title, title_size=7)
+    from matplotlib.lines import Line2D
+
+    legend_height = 0.25  # [inch]
+    fig, axes, top = _panel_grid(len(panels), max_columns, 2.4, 2.0, title, title_size=7, extra_top=legend_height)
     for ax, panel in zip(axes, panels):
         for t, euclid, general in zip(panel.t, panel.euclidean, panel.generalised):
             ax.plot(t, euclid / max(euclid[0], 1e-300), color="0.55", linewidth=0.7)
@@ -252,11 +285,19 @@ def plot_distance_grid(
         ax.set_title(panel.title, fontsize=7, pad=2)
         ax.tick_params(labelsize=5)
         ax.set_xlabel("t [s]", fontsize=5, labelpad=1)
+        ax.set_ylabel("distance² / start value [-]", fontsize=5, labelpad=1)
+    handles = [
+        Line2D([], [], color="0.55", linewidth=0.7, label="Euclidean |x - x*|²"),
+        Line2D([], [], color="C0", linewidth=0.8, label="generalised V = e^T M(x) e"),
+        Line2D([], [], color="k", linewidth=0.4, linestyle=":", label="start value (1)"),
+    ]
+    fig.legend(handles=handles, loc="upper center", ncol=len(handles), fontsize=7, frameon=False,
+               bbox_to_anchor=(0.5, top + legend_height / fig.get_figheight()))  # fmt: skip
     fig.tight_layout(pad=0.4, h_pad=0.5, w_pad=0.4, rect=(0.0, 0.0, 1.0, top))
     return _save(fig, path)
 
 
-def _draw_panel(ax: Any, panel: MotionPanel) -> None:
+def _draw_panel(ax: Any, panel: MotionPanel, unit: str = "mm") -> None:
     if panel.field is not None:
         field = panel.field
         speed = np.hypot(field.u, field.v)
@@ -286,9 +327,116 @@ def _draw_panel(ax: Any, panel: MotionPanel) -> None:
     ax.plot(panel.goal[0], panel.goal[1], "*", color="C2", markersize=6)
     label = panel.title if not panel.note else f"{panel.title}\n{panel.note}"
     ax.set_title(label, fontsize=7, color="C3" if panel.failed else "k", pad=2)
-    ax.set_xticks([])
-    ax.set_yticks([])
+    ax.tick_params(labelsize=5, length=2, pad=1)
+    ax.locator_params(nbins=4)
+    ax.set_xlabel(f"x [{unit}]", fontsize=6, labelpad=0)
+    ax.set_ylabel(f"y [{unit}]", fontsize=6, labelpad=0)
     ax.set_aspect("equal", adjustable="box")
+
+
+# --------------------------------------------------------------------------- redrawing
+
+
+class StoredRun:
+    """A finished benchmark run read back from its folder, read-only: what its figures need.
+
+    It answers ``has``, ``record``, ``records`` and ``arrays`` as the run's
+    :class:`~cdsp.bench.journal.Journal` did, from ``DIR/tasks/`` (only the task files of the
+    run in ``DIR/tasks/run.json``), and holds ``DIR/results.json`` as ``document``. Unlike a
+    journal it never writes, and it does not compare the run's identity with the current code:
+    figures can be redrawn after the plotting code changed.
+
+    Args:
+        folder: The run's output folder (``--out DIR`` of the benchmark).
+
+    Raises:
+        ParameterError: No readable ``results.json`` or ``tasks/run.json`` in ``folder``.
+    """
+
+    def __init__(self, folder: str | os.PathLike) -> None:
+        import json
+
+        from cdsp.exceptions import ParameterError
+
+        self.folder = Path(folder)
+        self.tasks_dir = self.folder / "tasks"
+        try:
+            self.document = json.loads((self.folder / "results.json").read_text(encoding="utf-8"))
+            manifest = json.loads((self.tasks_dir / "run.json").read_text(encoding="utf-8"))
+            self.identity, self.digest = manifest["identity"], manifest["digest"]
+            self.task_ids = list(manifest["tasks"])
+        except (OSError, ValueError, KeyError, TypeError) as exc:
+            raise ParameterError(f"{self.folder} holds no finished benchmark run to redraw "
+                                 f"(results.json and tasks/run.json): {exc}") from exc  # fmt: skip
+        self.benchmark = str(self.identity.get("benchmark"))
+        self.settings = dict(self.identity.get("settings") or {})
+        self._records: dict[str, dict[str, Any]] = {}
+        for task_id in self.task_ids:
+            try:
+                stored = json.loads((self.tasks_dir / f"{task_id}.json").read_text(encoding="utf-8"))
+            except (OSError, ValueError):
+                continue
+            if isinstance(stored, dict) and stored.get("task") == task_id and stored.get("run") == self.digest:
+                self._records[task_id] = stored["record"]
+
+    @property
+    def complete(self) -> bool:
+        """Whether the run finished (``results.json`` says so and every task file is there)."""
+        return bool(self.document.get("complete")) and len(self._records) == len(self.task_ids)
+
+    def has(self, task_id: str) -> bool:
+        """Whether the task's record is stored."""
+        return task_id in self._records
+
+    def record(self, task_id: str) -> dict[str, Any]:
+        """A stored task's record."""
+        return self._records[task_id]
+
+    def records(self) -> list[dict[str, Any]]:
+        """The stored records, in the run's task order."""
+        return [self._records[t] for t in self.task_ids if t in self._records]
+
+    def arrays(self, task_id: str) -> dict[str, np.ndarray] | None:
+        """A stored task's figure data, or None if it has none."""
+        path = self.tasks_dir / f"{task_id}.npz"
+        if not path.is_file():
+            return None
+        with np.load(path, allow_pickle=False) as data:
+            return {name: data[name] for name in data.files}
+
+
+def redraw_figures(folder: str | os.PathLike, out_dir: str | os.PathLike | None = None) -> list[Path]:
+    """Draw a finished run's figures again from its ``results.json`` and ``tasks/``, without re-running it.
+
+    Reads only; nothing of the run changes (its ``results.json`` and task files stay as they
+    are). The benchmark (lasa, orientation, robottasks, intent) is read from ``tasks/run.json``.
+
+    Args:
+        folder: The run's output folder.
+        out_dir: Where to write the figures (created if missing); default ``folder``, where the
+            benchmark wrote them.
+
+    Returns:
+        The figures written.
+
+    Raises:
+        ParameterError: ``folder`` holds no run, an unfinished run, or one of an unknown benchmark.
+    """
+    import importlib
+
+    from cdsp.exceptions import ParameterError
+
+    run = StoredRun(folder)
+    if not run.complete:
+        raise ParameterError(f"the run in {run.folder} is not complete ({len(run.records())} of "
+                             f"{len(run.task_ids)} tasks): finish it with --resume first")  # fmt: skip
+    suites = {"lasa": "cdsp.bench.lasa", "orientation": "cdsp.bench.orientation",
+              "robottasks": "cdsp.bench.robottasks", "intent": "cdsp.bench.intent"}  # fmt: skip
+    if run.benchmark not in suites:
+        raise ParameterError(f"cannot redraw a {run.benchmark!r} run: expected one of {sorted(suites)}")
+    out = Path(out_dir) if out_dir is not None else run.folder
+    out.mkdir(parents=True, exist_ok=True)
+    return importlib.import_module(suites[run.benchmark]).redraw(run, out)
 
 
 def _short(value: float) -> str:

@@ -49,7 +49,6 @@ from typing import Any
 
 import numpy as np
 
-from cdsp.bench.options import add_resume_option
 from cdsp.exceptions import CdspError, UsageError
 from cdsp.intent import calibration
 from cdsp.intent import simulator as sim
@@ -324,62 +323,79 @@ def run_intent_benchmark(out_dir=None, *, quick: bool = False, seed: int = 0, fi
     return document
 
 
+#: Line styles and markers cycled with the qualitative colours of ``tab10`` in :func:`plot_accuracy`.
+_LINESTYLES = ("-", "--", "-.", ":")
+_MARKERS = ("o", "s", "^", "D", "v", "P", "X", "*", "h", "<")
+
+
 def plot_accuracy(document: dict[str, Any], path: Path) -> Path:
-    """Correctness vs percentage of the reach observed, one panel per experiment (cf. seed Fig. 2.6.9)."""
+    """Correctness vs percentage of the reach observed, one panel per experiment (cf. seed Fig. 2.6.9).
+
+    Every method has its own colour (the qualitative ``tab10`` colormap), line style and
+    marker, the same in both panels; one legend right of the panels names them all.
+    """
+    from matplotlib import colormaps
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
+    from matplotlib.lines import Line2D
 
-    fig = Figure(figsize=(11, 4.2))
+    fig = Figure(figsize=(13, 4.6), layout="constrained")
     FigureCanvasAgg(fig)
-    percent = document["config"]["percent_observed"]
-    for i, name in enumerate(("exp1", "exp2")):
-        ax = fig.add_subplot(1, 2, i + 1)
+    percent = np.asarray(document["config"]["percent_observed"], dtype=float)
+    names = [name for name in ("exp1", "exp2") if name in document["results"]]
+    methods = list(dict.fromkeys(m for name in names for m in document["results"][name]))
+    colours = colormaps["tab10"].colors
+    styles = {m: (colours[i % len(colours)], _LINESTYLES[i % len(_LINESTYLES)], _MARKERS[i % len(_MARKERS)])
+              for i, m in enumerate(methods)}  # fmt: skip
+    axes = fig.subplots(1, len(names), squeeze=False, sharey=True)[0]
+    every = max(1, len(percent) // 10)
+    for ax, name in zip(axes, names):
         for method, entry in document["results"][name].items():
-            ax.plot(percent, 100 * np.asarray(entry["accuracy_vs_observed"]), label=method,
-                    linestyle="--" if method.startswith("gmmie") else "-")
-        ax.set_title(f"{'Experiment 1 (S1)' if name == 'exp1' else 'Experiment 2 (new subjects)'} [synthetic]")
-        ax.set_xlabel("percentage of reach observed")
+            colour, style, marker = styles[method]
+            ax.plot(percent, 100 * np.asarray(entry["accuracy_vs_observed"]), color=colour, linestyle=style,
+                    marker=marker, markersize=4, markevery=(methods.index(method) % every, every), linewidth=1.4)  # fmt: skip
+        subjects = "subject S1" if name == "exp1" else "new subjects S2-S5"
+        ax.set_title(f"Experiment {name[-1]} ({subjects}), synthetic reaches")
+        ax.set_xlabel("reach observed [%]")
         ax.set_ylabel("reaches with correct estimate [%]")
         ax.set_ylim(0, 102)
         ax.grid(alpha=0.3)
-    ax.legend(fontsize=7, loc="lower right")
-    fig.tight_layout()
+    handles = [Line2D([], [], color=c, linestyle=ls, marker=mk, markersize=4, linewidth=1.4,
+                      label=m + ("" if all(m in document["results"][n] for n in names) else " (exp. 2 only)"))
+               for m, (c, ls, mk) in styles.items()]  # fmt: skip
+    fig.legend(handles=handles, loc="outside right center", title="method (both panels)", fontsize=8)
+    fig.suptitle("Intention inference: share of reaches whose goal estimate is correct vs how much of the reach was observed")
     from cdsp.bench.figures import _save
 
     return _save(fig, path)
 
 
+def redraw(run: Any, out: Path) -> list[Path]:
+    """Draw a finished run's figure again into ``out`` from its results (:func:`cdsp.bench.figures.redraw_figures`)."""
+    return [plot_accuracy(run.document, out / "accuracy_vs_observed.png")]
+
+
 def format_table(document: dict[str, Any]) -> str:
-    """Text table: SC1 / SC2 / mean time of inference / median per-frame compute per method."""
-    lines = [f"{'experiment':<8} {'method':<20} {'n':>4} {'SC1':>5} {'SC2':>5} {'t_inf [s]':>9} {'frame [ms]':>10}"]
+    """Text table: SC1 / SC2 (reaches meeting each criterion) / mean time of inference [s] / median per-frame compute [ms] per method."""
+    lines = [(f"{'experiment':<18} {'method':<20} {'n [reaches]':>11} {'SC1 [reaches]':>13} {'SC2 [reaches]':>13} "
+              f"{'t_inf [s]':>9} {'frame [ms]':>10}")]  # fmt: skip
     lines.append("-" * len(lines[0]))
     for name in ("exp1", "exp2", "gradem_exp1_subset"):
         block = document["results"][name]
         entries = {"gradem": block} if name.startswith("gradem") else block
         for method, e in entries.items():
             ms = "-" if e.get("median_frame_ms") is None else f"{e['median_frame_ms']:.3f}"
-            lines.append(f"{name[:8]:<8} {method:<20} {e['n']:>4} {e['sc1']:>5} {e['sc2']:>5} "
+            lines.append(f"{name:<18} {method:<20} {e['n']:>11} {e['sc1']:>13} {e['sc2']:>13} "
                          f"{e['mean_inference_time_s']:>9.3f} {ms:>10}")
     return "\n".join(lines)
 
 
 def register(suites: Any) -> None:
-    """Add ``intent`` to the ``cdsp bench`` suites (an argparse subparsers object)."""
-    parser = suites.add_parser(
-        "intent", help="intention inference on synthetic reaches (ANIE, G-MMIE, baselines)",
-        description="Train on one synthetic subject, test on the same subject (experiment 1) and on new "
-        "subjects with online learning (experiment 2); write DIR/results.json and "
-        "DIR/accuracy_vs_observed.png. The reaches are synthetic (cdsp.intent.simulator).",
-    )
-    parser.add_argument("--out", type=Path, default=Path("bench_intent"), metavar="DIR",
-                        help="output folder (default: ./bench_intent)")
-    parser.add_argument("--quick", action="store_true", help="a few reaches only (smoke test)")
-    parser.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
-    parser.add_argument("--jobs", type=int, default=2, metavar="N", help="worker processes (default 2)")
-    parser.add_argument("--no-figures", action="store_true", help="write results.json only")
-    parser.add_argument("-q", "--quiet", action="store_true", help="no progress lines")
-    add_resume_option(parser)
-    parser.set_defaults(handler=run_from_args)
+    """Add ``cdsp bench intent`` to the bench suites: its options are in :mod:`cdsp.bench.commands`, apart
+    from this module, so that building the parser does not import it."""
+    from cdsp.bench.commands import register_intent
+
+    register_intent(suites)
 
 
 def run_from_args(args: argparse.Namespace) -> int:

@@ -1,6 +1,6 @@
 """The LASA handwriting benchmark: fit, reproduce and score every (motion, method) pair.
 
-Protocols (``shared/DESIGN.md`` section 5):
+Protocols (``docs/benchmarks.md#lasa-handwriting``):
 
 - ``"all"``: train on the 7 demonstrations, reproduce from each of their starts;
 - ``"holdout"``: train on demonstrations 1-4 (indices 0-3), reproduce demonstrations 5-7
@@ -29,13 +29,6 @@ from typing import Any
 
 import numpy as np
 
-from cdsp._argument_types import (
-    components,
-    method_list,
-    name_list,
-    positive_float,
-    positive_int,
-)
 from cdsp.bench.evaluation import (
     CONVERGENCE_HORIZON,
     CONVERGENCE_TOL,
@@ -44,7 +37,6 @@ from cdsp.bench.evaluation import (
     evaluate_region_starts,
 )
 from cdsp.bench.figures import DistancePanel, MotionPanel, bounding_box, sample_field
-from cdsp.bench.options import add_resume_option
 from cdsp.data.demonstration import Demonstration
 from cdsp.datasets.lasa import load_lasa, resolve_shapes
 from cdsp.exceptions import CdspError, ParameterError, RegionWarning
@@ -201,7 +193,7 @@ def run_task(
         reproductions=evaluation.reproductions,
         goal=np.asarray(primitive.goal),
         field=field,
-        note=f"SEA {evaluation.sea:.0f}" + ("" if evaluation.converged else "  not converged"),
+        note=panel_note(record),
         failed=not evaluation.converged,
     )
     distance = None
@@ -213,6 +205,13 @@ def run_task(
             generalised=tuple(np.asarray(primitive.generalised_squared_distance(d.x)) for d in test),
         )
     return TaskResult(record, panel, distance)
+
+
+def panel_note(record: Mapping[str, Any]) -> str:
+    """The line under a motion's title in its grid panel, e.g. ``"SEA 137 mm²"``."""
+    if not _finite(record.get("sea")):
+        return "evaluation failed" if record.get("error") else "SEA -"
+    return f"SEA {float(record['sea']):.0f} mm²" + ("" if record.get("converged") else "  not converged")
 
 
 def _region_record(primitive: Any, test: Sequence[Demonstration], info: Mapping[str, Any], caught) -> dict[str, Any]:
@@ -304,36 +303,11 @@ def run_lasa_benchmark(
 
 
 def register(suites: Any) -> None:
-    """Add ``cdsp bench lasa`` to the bench suites."""
-    lasa = suites.add_parser(
-        "lasa",
-        help="LASA handwriting benchmark",
-        description="Fit each method on each LASA motion, reproduce the test demonstrations "
-        "from their starts, and write DIR/results.json, DIR/grid_<method>.png and "
-        "DIR/metrics.png. Protocol 'all' trains and tests on the 7 demonstrations; "
-        "'holdout' trains on demonstrations 1-4 and tests on 5-7.",
-    )
-    lasa.add_argument("--shapes", type=name_list, default=None, metavar="S1,S2",
-                      help="comma-separated LASA motions (default: all 30)")
-    lasa.add_argument("--methods", type=method_list, default=["cdsp", "seds", "gmr"],
-                      metavar="M1,M2", help="comma-separated methods from "
-                      f"{','.join(NAMES)} (default: cdsp,seds,gmr)")
-    lasa.add_argument("--protocol", choices=PROTOCOLS, default="all",
-                      help="evaluation protocol (default: all)")
-    lasa.add_argument("--out", type=Path, default=Path("bench_lasa"), metavar="DIR",
-                      help="output folder (default: ./bench_lasa)")
-    lasa.add_argument("--jobs", type=positive_int, default=DEFAULT_JOBS, metavar="N",
-                      help=f"parallel worker processes (default {DEFAULT_JOBS})")
-    lasa.add_argument("--components", type=components, default=None, metavar="K|K1,K2|auto",
-                      help="Gaussian components, as for 'cdsp fit' (default: cdsp.fit's)")
-    lasa.add_argument("--gamma", type=positive_float, default=None, metavar="G",
-                      help="contraction rate (default: fit's default)")
-    lasa.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
-    lasa.add_argument("--no-figures", action="store_true", help="write results.json only")
-    lasa.add_argument("-q", "--quiet", action="store_true",
-                      help="no progress bar or per-task lines")
-    add_resume_option(lasa)
-    lasa.set_defaults(handler=_run_cli)  # fmt: skip
+    """Add ``cdsp bench lasa`` to the bench suites: its options are in :mod:`cdsp.bench.commands`, apart
+    from this module, so that building the parser does not import it."""
+    from cdsp.bench.commands import register_lasa
+
+    register_lasa(suites)
 
 
 def _run_cli(args: argparse.Namespace) -> int:
@@ -419,6 +393,8 @@ def summarize(records: Sequence[Mapping[str, Any]], methods: Sequence[str]) -> d
 def format_table(document: Mapping[str, Any]) -> str:
     """Format the per-method summary of a results document as a fixed-width text table.
 
+    Column headers carry the units (positions in mm, times in s); the values are bare numbers.
+
     Args:
         document: The dict returned by :func:`run_lasa_benchmark` (or read from
             ``results.json``).
@@ -427,16 +403,16 @@ def format_table(document: Mapping[str, Any]) -> str:
         The table, one line per method, without a trailing newline.
     """
     header = (
-        f"{'method':<7} {'mean SEA':>9} {'mean vRMSE':>10} {'mean DTWD':>10} "
-        f"{'median fit':>10} {'max fit':>8} {'converged':>9}"
+        f"{'method':<7} {'mean SEA [mm^2]':>15} {'mean vRMSE [mm/s]':>17} {'mean DTWD [mm]':>14} "
+        f"{'median fit [s]':>14} {'max fit [s]':>11} {'converged':>9}"
     )
     lines = [header, "-" * len(header)]
     for method, entry in document["summary"].items():
         failed = f"  ({entry['n_failed']} failed)" if entry.get("n_failed") else ""
         lines.append(
-            f"{method:<7} {_fmt(entry['sea'], '.1f'):>9} {_fmt(entry['vrmse'], '.2f'):>10} "
-            f"{_fmt(entry['dtwd'], '.1f'):>10} {_fmt(entry['median_fit_s'], '.2f', ' s'):>10} "
-            f"{_fmt(entry['max_fit_s'], '.2f', ' s'):>8} "
+            f"{method:<7} {_fmt(entry['sea'], '.1f'):>15} {_fmt(entry['vrmse'], '.2f'):>17} "
+            f"{_fmt(entry['dtwd'], '.1f'):>14} {_fmt(entry['median_fit_s'], '.2f'):>14} "
+            f"{_fmt(entry['max_fit_s'], '.2f'):>11} "
             f"{str(entry['n_converged']) + '/' + str(entry['n_motions']):>9}{failed}"
         )
     return "\n".join(lines)
@@ -502,10 +478,12 @@ def _finished(journal: Any, tasks: Sequence[tuple[str, str]]) -> dict[tuple[str,
         field = None
         if "field_u" in arrays:
             field = FieldSamples(arrays["field_xs"], arrays["field_ys"], arrays["field_u"], arrays["field_v"])
+        record = journal.record(name)
+        note = str(arrays.get("note", "")) if record.get("error") else panel_note(record)  # with its unit
         panel = MotionPanel(
             title=shape, demos=demos, reproductions=tuple(arrays[f"reproduction_{i}"] for i in range(count)),
             goal=arrays.get("goal", np.asarray(load_lasa(shape)[0].goal)), field=field,
-            note=str(arrays.get("note", "")), failed=bool(arrays.get("failed", True)),
+            note=note, failed=bool(arrays.get("failed", True)),
         )  # fmt: skip
         n_distance = sum(key.startswith("distance_t_") for key in arrays)
         distance = None
@@ -516,8 +494,16 @@ def _finished(journal: Any, tasks: Sequence[tuple[str, str]]) -> dict[tuple[str,
                 euclidean=tuple(arrays[f"distance_euclidean_{i}"] for i in range(n_distance)),
                 generalised=tuple(arrays[f"distance_generalised_{i}"] for i in range(n_distance)),
             )
-        out[(shape, method)] = TaskResult(journal.record(name), panel, distance)
+        out[(shape, method)] = TaskResult(record, panel, distance)
     return out
+
+
+def redraw(run: Any, out: Path) -> list[Path]:
+    """Draw a finished run's figures again into ``out`` from what it stored (:func:`cdsp.bench.figures.redraw_figures`)."""
+    settings = run.settings
+    shapes, methods, protocol = list(settings["shapes"]), list(settings["methods"]), settings["protocol"]
+    tasks = [(shape, method) for shape in shapes for method in methods]
+    return _write_figures(out, _finished(run, tasks), shapes, methods, run.document["summary"], protocol)
 
 
 def _guarded_task(
@@ -550,31 +536,34 @@ def _write_figures(
     methods: Sequence[str],
     summary: Mapping[str, Any],
     protocol: str,
-) -> None:
+) -> list[Path]:
     from cdsp.bench.figures import (
         plot_distance_grid,
         plot_metric_bars,
         plot_motion_grid,
     )
 
+    written = []
     for method in methods:
         panels = [finished[(shape, method)].panel for shape in shapes]
         entry = summary[method]
         title = (
-            f"LASA, {method}, protocol {protocol}: mean SEA {_fmt(entry['sea'], '.1f')} mm², "
-            f"converged {entry['n_converged']}/{entry['n_motions']}\n"
-            "black: demonstrations, red: reproductions, grey: learned field"
+            f"LASA, {method}, protocol {protocol}: reproductions of the test demonstrations from their starts\n"
+            f"mean SEA {_fmt(entry['sea'], '.1f')} mm², converged {entry['n_converged']}/{entry['n_motions']}; "
+            "positions x, y in mm"
         )
-        plot_motion_grid(panels, out / f"grid_{method}.png", title=title)
-    plot_metric_bars(summary, out / "metrics.png")
+        written.append(plot_motion_grid(panels, out / f"grid_{method}.png", title=title, unit="mm"))
+    written.append(plot_metric_bars(summary, out / "metrics.png", title=f"LASA, protocol {protocol}: "
+                                    f"means over {len(shapes)} motion(s) per method (fit time: median)"))  # fmt: skip
     for method in methods:
         distances = [finished[(shape, method)].distance for shape in shapes]
         if any(d is not None for d in distances):
-            plot_distance_grid(
+            written.append(plot_distance_grid(
                 [d for d in distances if d is not None], out / f"distance_{method}.png",
-                title=f"LASA, {method}: squared distance to the goal along the demonstrations,\n"
-                "Euclidean (grey) and generalised V = e^T M(x) e (blue), each over its start value",
-            )  # fmt: skip
+                title=f"LASA, {method}: squared distance to the goal along the test demonstrations, "
+                "each over its start value (dimensionless)",
+            ))  # fmt: skip
+    return written
 
 
 # --------------------------------------------------------------------------- helpers

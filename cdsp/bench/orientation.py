@@ -12,7 +12,7 @@ For each of the 50 fixed-seed motions of :mod:`cdsp.datasets.synthetic_orientati
 
 All reproduce each demonstration from its start on the demonstration's clock (the DMP and
 the time law are given its duration), and all start from 20 perturbed orientations (the mean
-start turned by 0.2-0.5 rad about a random axis), scored against the mean demonstration. Metrics (``shared/DESIGN.md`` section 3):
+start turned by 0.2-0.5 rad about a random axis), scored against the mean demonstration. Metrics (``docs/benchmarks.md#orientation``):
 mean log quaternion error ``2 |log(q1 conj(q2))|`` over the time-aligned samples, the final
 orientation error (cdsp: run until converged, and how long that took relative to the
 motion's duration; the DMP: after three times the duration), the largest ``| |q| - 1 |``,
@@ -36,7 +36,6 @@ from typing import Any
 
 import numpy as np
 
-from cdsp.bench.options import add_resume_option
 from cdsp.exceptions import ParameterError, UsageError
 from cdsp.metrics import orientation_path_error
 from cdsp.spaces import quaternion as quat
@@ -213,19 +212,21 @@ def summarize(records: Sequence[dict[str, Any]]) -> dict[str, Any]:
 
 
 def format_table(summary: dict[str, Any]) -> str:
-    """A plain-text table of the summary."""
-    lines = ["errors [rad]: time-aligned (path after time warping); peak speed from the perturbed starts "
-             "relative to the mean demonstration's (median)",
-             "method          demo err         perturbed err    peak speed  final max  |q|-1 max  fit s (median)  converged"]
+    """A plain-text table of the summary, the unit of each column in its header."""
+    lines = [("errors: mean angle, time-aligned (in brackets: path, after time warping); peak speed from the "
+              "perturbed starts relative to the mean demonstration's (median)"),
+             (f"{'method':<14}  {'demo err [rad]':<17}  {'perturbed err [rad]':<19}  {'peak speed [x]':>14}  "
+              f"{'final max [rad]':>15}  {'|q|-1 max [-]':>13}  {'median fit [s]':>14}  converged")]  # fmt: skip
     for method in METHODS:
         if method in summary:
             s = summary[method]
             final = max(s["demo_final_max"], s["perturbed_final_max"])
+            demo = f"{s['demo_err_mean']:.4f} ({s['demo_path_err_mean']:.4f})"
+            perturbed = f"{s['perturbed_err_mean']:.4f} ({s['perturbed_path_err_mean']:.4f})"
             lines.append(
-                f"{method:<14}  {s['demo_err_mean']:.4f} ({s['demo_path_err_mean']:.4f})  "
-                f"{s['perturbed_err_mean']:.4f} ({s['perturbed_path_err_mean']:.4f})  "
-                f"{s['perturbed_peak_speed_median']:9.2f}x  {final:9.2e}  "
-                f"{s['unit_norm_err_max']:9.1e}  {s['fit_s_median']:14.3f}  {s['converged']}/{s['n_motions']}"
+                f"{method:<14}  {demo:<17}  {perturbed:<19}  "
+                f"{s['perturbed_peak_speed_median']:13.2f}x  {final:15.2e}  "
+                f"{s['unit_norm_err_max']:13.1e}  {s['fit_s_median']:14.3f}  {s['converged']}/{s['n_motions']}"
             )
     for method in ("cdsp", "cdsp-uncoupled", "cdsp-untimed"):
         r = summary.get(f"ratios_{method.replace('-', '_')}_over_dmp")
@@ -317,24 +318,51 @@ def run_orientation_benchmark(
             f"perturbed {r['perturbed_err']:.4f}, fit {r['fit_s']:.2f} s",
         )  # fmt: skip
         if journal.out is not None and figures:
-            from cdsp.bench.pose_figures import (
-                plot_error_distributions,
-                plot_quaternion_panels,
-            )
-
-            figure_data = {}
-            for index, method in pairs:
-                arrays = journal.arrays(task_id(index, method))
-                if arrays is not None:
-                    n_demos = sum(key.startswith("demo_t_") for key in arrays)
-                    figure_data[(index, method)] = {
-                        "t": arrays["t"], "q": arrays["q"],
-                        "demos": [(arrays[f"demo_t_{k}"], arrays[f"demo_q_{k}"]) for k in range(n_demos)],
-                    }  # fmt: skip
-            plot_quaternion_panels(figure_data, journal.out / "quaternions.png")
-            plot_error_distributions(document["results"], ("demo_err", "demo_path_err", "perturbed_err", "perturbed_path_err"),
-                                     journal.out / "errors.png")  # fmt: skip
+            write_figures(document, journal, pairs, journal.out)
     return document
+
+
+#: The errors of ``errors.png``: key -> panel title (all in rad).
+ERROR_PANELS = {
+    "demo_err": "from the demonstrations' starts,\ntime-aligned",
+    "demo_path_err": "from the demonstrations' starts,\npath (after time warping)",
+    "perturbed_err": "from 20 perturbed starts,\ntime-aligned",
+    "perturbed_path_err": "from 20 perturbed starts,\npath (after time warping)",
+}
+
+
+def write_figures(document: dict[str, Any], journal: Any, pairs: Sequence[tuple[int, str]], out: Path) -> list[Path]:
+    """Draw ``quaternions.png`` and ``errors.png`` into ``out`` from the run's records and stored figure data."""
+    from cdsp.bench.pose_figures import (
+        plot_error_distributions,
+        plot_quaternion_panels,
+    )
+
+    figure_data = {}
+    for index, method in pairs:
+        arrays = journal.arrays(task_id(index, method))
+        if arrays is not None:
+            n_demos = sum(key.startswith("demo_t_") for key in arrays)
+            figure_data[(index, method)] = {
+                "t": arrays["t"], "q": arrays["q"],
+                "demos": [(arrays[f"demo_t_{k}"], arrays[f"demo_q_{k}"]) for k in range(n_demos)],
+            }  # fmt: skip
+    n_motions = len({index for index, _ in pairs})
+    return [
+        plot_quaternion_panels(figure_data, out / "quaternions.png"),
+        plot_error_distributions(
+            [r for r in document["results"] if "error" not in r], tuple(ERROR_PANELS), out / "errors.png",
+            labels=ERROR_PANELS, ylabel="mean angle error",
+            title=f"orientation benchmark: mean angle to the reference per motion ({n_motions} motion(s)), "
+            "one box per method",
+        ),
+    ]  # fmt: skip
+
+
+def redraw(run: Any, out: Path) -> list[Path]:
+    """Draw a finished run's figures again into ``out`` from what it stored (:func:`cdsp.bench.figures.redraw_figures`)."""
+    pairs = [(int(i), m) for i in run.settings["motions"] for m in run.settings["methods"]]
+    return write_figures(run.document, run, pairs, out)
 
 
 def task_id(index: int, method: str) -> str:
@@ -343,20 +371,11 @@ def task_id(index: int, method: str) -> str:
 
 
 def register(suites: Any) -> None:
-    """Add ``cdsp bench orientation`` to the bench suites."""
-    parser = suites.add_parser(
-        "orientation", help="synthetic orientation benchmark against the Cartesian DMP",
-        description="Learn 50 synthetic orientation motions with cdsp and the Cartesian quaternion DMP "
-        "(movement-primitives), reproduce from the demonstrations' starts and from 20 perturbed starts; "
-        "write DIR/results.json, DIR/quaternions.png and DIR/errors.png.",
-    )  # fmt: skip
-    parser.add_argument("--out", type=Path, default=Path("bench_orientation"), metavar="DIR", help="output folder")
-    parser.add_argument("--motions", type=int, default=None, metavar="N", help="run only the first N motions")
-    parser.add_argument("--jobs", type=int, default=2, metavar="N", help="worker processes (default 2)")
-    parser.add_argument("--no-figures", action="store_true", help="write results.json only")
-    parser.add_argument("-q", "--quiet", action="store_true", help="no progress output")
-    add_resume_option(parser)
-    parser.set_defaults(handler=_run_cli)
+    """Add ``cdsp bench orientation`` to the bench suites: its options are in :mod:`cdsp.bench.commands`, apart
+    from this module, so that building the parser does not import it."""
+    from cdsp.bench.commands import register_orientation
+
+    register_orientation(suites)
 
 
 def _run_cli(args: Any) -> int:

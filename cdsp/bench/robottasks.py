@@ -1,6 +1,6 @@
 """Pose primitives on the real recorded poses of robottasks, side by side with the Cartesian DMP.
 
-Protocols (``shared/ANCHORS.md``): ``all`` trains on the 9 demonstrations and reproduces each
+Protocols (``docs/benchmarks.md#recorded-poses-robottasks``): ``all`` trains on the 9 demonstrations and reproduces each
 from its start; ``holdout`` trains on demonstrations 0-5 and reproduces 6-8 from their starts.
 The demonstrations of a task end at one position but at orientations up to 0.4 rad apart, so
 cdsp learns each demonstration's orientation relative to its own final orientation
@@ -13,6 +13,11 @@ Metrics per reproduction, on the 1000-sample clock: position SEA (3-D, triangles
 position DTWD (every 10th sample) [cm], orientation error (mean over samples of
 ``2 arccos |<q1, q2>|``) [rad]; after five times the duration, the final distance to the goal
 position [cm] and angle to the goal orientation [rad]; fit time [s].
+
+The tasks are the recordings in the data folder: the public set's three (openbox, pouring,
+bottle2shelf) and any other ``<task>.npy`` of the same format
+(:func:`cdsp.datasets.robottasks.find_robottasks`); the SE(3) LPV-DS anchors exist for the
+three public tasks only, the others have none.
 """
 
 from __future__ import annotations
@@ -26,8 +31,7 @@ from typing import Any
 
 import numpy as np
 
-from cdsp.bench.options import add_resume_option
-from cdsp.exceptions import ParameterError, UsageError
+from cdsp.exceptions import DemonstrationError, ParameterError, UsageError
 from cdsp.spaces import quaternion as quat
 
 METHODS = ("cdsp", "dmp")
@@ -39,7 +43,7 @@ ANGLE_TOL = 1e-3  # [rad]
 #: Figures the benchmark writes in its output folder.
 FIGURES = ("errors.png",)
 
-#: Peers' scores measured on this kind of machine (shared/ANCHORS.md), not re-run here:
+#: Peers' scores measured on this kind of machine (docs/benchmarks.md#robottasks), not re-run here:
 #: (task, protocol) -> (pos SEA, pos DTWD, ori err, ori final, fit s) of SE(3) LPV-DS.
 LPVDS_ANCHORS = {
     ("openbox", "all"): (65.3, 91.6, 0.143, 0.123, 12.10),
@@ -113,7 +117,8 @@ def run_task(folder: str, task: str, protocol: str, method: str, fit_options: di
 def format_table(records: Sequence[dict[str, Any]]) -> str:
     """Markdown table of the records, with the SE(3) LPV-DS anchors beside them."""
     lines = [
-        "| task | method | protocol | pos SEA | pos DTWD | ori err | ori path err | pos final max | ori final max | fit s |",
+        ("| task | method | protocol | pos SEA [cm^2] | pos DTWD [cm] | ori err [rad] | ori path err [rad] "
+         "| pos final max [cm] | ori final max [rad] | fit [s] |"),
         "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for r in records:
@@ -126,7 +131,7 @@ def format_table(records: Sequence[dict[str, Any]]) -> str:
         )
         anchor = LPVDS_ANCHORS.get((r["task"], r["protocol"]))
         if r["method"] == "cdsp" and anchor:
-            lines.append(f"| {r['task']} | SE(3) LPV-DS (ANCHORS.md) | {r['protocol']} | {anchor[0]} | {anchor[1]} | {anchor[2]} | | | {anchor[3]} (ori final) | {anchor[4]} |")
+            lines.append(f"| {r['task']} | SE(3) LPV-DS (anchor) | {r['protocol']} | {anchor[0]} | {anchor[1]} | {anchor[2]} | | | {anchor[3]} (ori final) | {anchor[4]} |")
     return "\n".join(lines)
 
 
@@ -177,15 +182,21 @@ def run_robottasks_benchmark(
     """
     from cdsp.bench.journal import Journal, file_digest, run_identity, run_journaled
     from cdsp.bench.runner import stop_on_signals
-    from cdsp.datasets.robottasks import ROBOTTASKS, load_robottasks
+    from cdsp.datasets.robottasks import find_robottasks, load_robottasks
 
-    tasks = list(dict.fromkeys(ROBOTTASKS if tasks is None else tasks))
-    for task in tasks:
-        load_robottasks(folder, task)  # a missing or malformed file fails before any work
+    tasks = list(dict.fromkeys(find_robottasks(folder) if tasks is None else tasks))
+    if not tasks:
+        raise ParameterError("expected at least one task, got none")
     for name, given, known in (("method", methods, METHODS), ("protocol", protocols, PROTOCOLS)):
         unknown = [g for g in given if g not in known]
         if unknown:
             raise ParameterError(f"expected {name}s from {known}, got {unknown}")
+    for task in tasks:  # a missing or malformed file fails before any work
+        n_demos = len(load_robottasks(folder, task))
+        if "holdout" in protocols and n_demos <= HOLDOUT_TRAIN:
+            raise DemonstrationError(f"{Path(folder) / f'{task}.npy'}: protocol holdout trains on {HOLDOUT_TRAIN} "
+                                     f"demonstrations and tests on the others, but the file holds {n_demos}; "
+                                     "run protocol all only (protocols=('all',))")  # fmt: skip
     methods, protocols = list(dict.fromkeys(methods)), list(dict.fromkeys(protocols))
     options = dict(fit_options or {})
     triples = [(t, p, m) for t in tasks for p in protocols for m in methods]
@@ -220,36 +231,43 @@ def run_robottasks_benchmark(
             f"fit {r['fit_s']:.2f} s",
         )  # fmt: skip
         if journal.out is not None:
-            from cdsp.bench.pose_figures import plot_error_distributions
-
-            plot_error_distributions([r for r in document["results"] if "error" not in r], ("sea", "ori_err"),
-                                     journal.out / "errors.png", unit="cm^2 | rad")  # fmt: skip
+            write_figures(document, journal.out)
     return document
 
 
+def write_figures(document: dict[str, Any], out: Path) -> list[Path]:
+    """Draw ``errors.png`` into ``out``: position SEA [cm²] and orientation error [rad] per task, one row per protocol."""
+    from cdsp.bench.pose_figures import plot_protocol_bars
+
+    protocols = {"all": "protocol all (DMP fitted on each test demo)",
+                 "holdout": "protocol holdout (unseen test demos)"}  # fmt: skip
+    present = list(dict.fromkeys(r["protocol"] for r in document["results"]))
+    return [plot_protocol_bars(
+        document["results"], (("sea", "position SEA", "cm²"), ("ori_err", "orientation error", "rad")),
+        out / "errors.png", protocols={p: protocols.get(p, f"protocol {p}") for p in present},
+        title="robottasks: mean over each task's test demonstrations, per protocol (lower is better)",
+    )]  # fmt: skip
+
+
+def redraw(run: Any, out: Path) -> list[Path]:
+    """Draw a finished run's figures again into ``out`` from its results (:func:`cdsp.bench.figures.redraw_figures`)."""
+    return write_figures(run.document, out)
+
+
 def register(suites: Any) -> None:
-    """Add ``cdsp bench robottasks`` to the bench suites."""
-    parser = suites.add_parser(
-        "robottasks", help="pose primitives on the recorded robottasks poses, against the Cartesian DMP",
-        description="Learn pose primitives from the recorded poses in DATA (openbox.npy, pouring.npy, "
-        "bottle2shelf.npy), protocols all and holdout, side by side with the Cartesian DMP; write "
-        "DIR/results.json and DIR/errors.png.",
-    )  # fmt: skip
-    parser.add_argument("--data", type=Path, required=True, metavar="DIR", help="folder holding the robottasks .npy files")
-    parser.add_argument("--out", type=Path, default=Path("bench_robottasks"), metavar="DIR", help="output folder")
-    parser.add_argument("--tasks", default=None, metavar="T1,T2", help="comma-separated tasks (default: all three)")
-    parser.add_argument("--jobs", type=int, default=2, metavar="N", help="worker processes (default 2)")
-    parser.add_argument("-q", "--quiet", action="store_true", help="no progress output")
-    add_resume_option(parser)
-    parser.set_defaults(handler=_run_cli)
+    """Add ``cdsp bench robottasks`` to the bench suites: its options are in :mod:`cdsp.bench.commands`, apart
+    from this module, so that building the parser does not import it."""
+    from cdsp.bench.commands import register_robottasks
+
+    register_robottasks(suites)
 
 
 def _run_cli(args: Any) -> int:
     if args.jobs < 1:
         raise UsageError("--jobs must be positive")
-    tasks = None if args.tasks is None else [t.strip() for t in args.tasks.split(",") if t.strip()]
-    document = run_robottasks_benchmark(args.data, tasks=tasks, out_dir=args.out, jobs=args.jobs, progress=not args.quiet,
-                                        resume=args.resume)  # fmt: skip
+    document = run_robottasks_benchmark(args.data, tasks=args.tasks,
+                                        protocols=PROTOCOLS if args.protocols is None else args.protocols, out_dir=args.out,
+                                        jobs=args.jobs, progress=not args.quiet, resume=args.resume)  # fmt: skip
     print(f"robottasks benchmark, {document['wall_s']:.1f} s")
     print(format_table(document["results"]))
     print(f"wrote {args.out / 'results.json'}")

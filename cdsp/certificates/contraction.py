@@ -51,7 +51,7 @@ def is_positive_definite(metric: np.ndarray, *, tol: float = 0.0) -> bool:
     return bool(np.all(np.isfinite(sym)) and np.linalg.eigvalsh(sym).min() > tol)
 
 
-# --- state-dependent metric M(x) = sum_j w_j(x) M_j (DESIGN.md section 2) -------------------
+# --- state-dependent metric M(x) = sum_j w_j(x) M_j (docs/design.md#the-state-dependent-metric) ---
 #
 # The weights w_j are the responsibilities of a "metric mixture": the field's priors and
 # means with covariances Sigma_j + s^2 I (see cdsp.learn.state_dependent.training), so their gradients,

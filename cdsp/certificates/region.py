@@ -1,7 +1,8 @@
 """Workspace regions: the box a state-dependent contraction metric is enforced and verified on.
 
-A state-dependent metric's contraction condition is checked pointwise (DESIGN.md section 2),
-so its certificate only holds on the region where it was checked. :class:`Box` is that region
+A state-dependent metric's contraction condition is checked pointwise
+(docs/design.md#the-state-dependent-metric), so its certificate only holds on the region where
+it was checked. :class:`Box` is that region
 (axis-aligned, in data units); :class:`CertifiedRegion` is what a verified model records: the
 box, the sublevel ``{x in box : V(x - goal) <= level}`` of the generalised squared distance
 ``V(e) = e^T M(x) e`` that lies inside it, and the worst margin found by the dense check.

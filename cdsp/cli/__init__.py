@@ -34,6 +34,7 @@ from cdsp.cli._common import (
     _one_line,
     _version,
 )
+from cdsp.cli._flags import with_flags
 from cdsp.cli.fit import read_demonstration_file
 from cdsp.exceptions import CdspError, RegionWarning, UsageError
 
@@ -75,8 +76,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except UsageError as exc:
         print(f"cdsp {args.command}: error: {exc}", file=sys.stderr)
         return EXIT_ERROR
-    except CdspError as exc:
-        print(f"cdsp {args.command}: error: {_one_line(exc)}", file=sys.stderr)
+    except CdspError as exc:  # the library's message, with the options of this command that fix it
+        message = with_flags(_one_line(exc), _options(parser, args))
+        print(f"cdsp {args.command}: error: {message}", file=sys.stderr)
         return EXIT_ERROR
     except OSError as exc:
         # a two-path call (os.replace of a temporary file) names the user's destination second
@@ -103,14 +105,59 @@ def _one_line_warning(command: str) -> Any:
     return show
 
 
+class _Parser(argparse.ArgumentParser):
+    """An ``ArgumentParser`` that names an unknown command (``cdsp --bogus``) instead of saying
+    that COMMAND is required; its sub-parsers (``cdsp bench``, ``cdsp demo``) are of this class too."""
+
+    def parse_known_args(self, args: Sequence[str] | None = None, namespace: Any = None) -> Any:
+        self._words = list(sys.argv[1:] if args is None else args)
+        return super().parse_known_args(args, namespace)
+
+    def error(self, message: str) -> Any:
+        required = "the following arguments are required: "
+        choices = next((a for a in self._actions if isinstance(a, argparse._SubParsersAction)), None)
+        unknown = None
+        if choices is not None and message.startswith(required) and choices.metavar in message[len(required):].split(", "):
+            unknown = next((word for word in getattr(self, "_words", []) if not self._known_option(word)), None)
+        elif choices is not None and message.startswith(f"argument {choices.metavar}: invalid choice: "):
+            unknown = next((word for word in getattr(self, "_words", []) if not word.startswith("-")), None)
+        if unknown is not None:
+            message = (f"unknown {choices.metavar.lower()} {unknown!r}; expected one of: {', '.join(choices.choices)} "
+                       f"({self.prog} {choices.metavar} --help for each)")  # fmt: skip
+        return super().error(message)
+
+    def _known_option(self, word: str) -> bool:
+        name = word.split("=", 1)[0]
+        return word in ("-", "--") or (name.startswith("-") and any(option.startswith(name) for option in self._option_string_actions))
+
+
+class _LazyVersion(argparse._VersionAction):
+    """``--version``: the version is read from the package metadata when asked, not to build the parser."""
+
+    def __call__(self, parser: argparse.ArgumentParser, *args: Any, **kwargs: Any) -> None:
+        self.version = f"cdsp {_version()}"
+        super().__call__(parser, *args, **kwargs)
+
+
+def _options(parser: argparse.ArgumentParser, args: argparse.Namespace) -> set[str]:
+    """The option strings of the (sub)command that ``args`` ran, e.g. those of ``cdsp fit``."""
+    current = parser
+    while True:
+        choices = next((a for a in current._actions if isinstance(a, argparse._SubParsersAction)), None)
+        name = None if choices is None else getattr(args, choices.dest, None)
+        if name is None or name not in choices.choices:
+            return set(current._option_string_actions)
+        current = choices.choices[name]
+
+
 def build_parser() -> argparse.ArgumentParser:
     """Return the argument parser of the ``cdsp`` command and its subcommands."""
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="cdsp",
         description="Learn contracting dynamical-system movement primitives (CDSP) from "
         "demonstrations, roll them out, and benchmark them.",
     )
-    parser.add_argument("--version", action="version", version=f"cdsp {_version()}")
+    parser.add_argument("--version", action=_LazyVersion)
     commands = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     for name in COMMAND_MODULES:
         importlib.import_module(name).register(commands)

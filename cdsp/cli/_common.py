@@ -9,11 +9,14 @@ import sys
 import tempfile
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
-
-import numpy as np
+from typing import TYPE_CHECKING, Any
 
 from cdsp.exceptions import UsageError
+
+if TYPE_CHECKING:
+    import numpy as np
+
+# numpy is imported inside the helpers that need it: building the parser must not load it.
 
 EXIT_OK = 0
 EXIT_FAILED = 1  # ``cdsp play`` / ``cdsp demo``: the input was fine, a run did not converge within the limits
@@ -130,6 +133,8 @@ def _certified_margin(primitive: Any) -> float | None:
         value = primitive.certified_margin
     except (AttributeError, NotImplementedError):
         return None
+    import numpy as np
+
     if value is None or not np.isfinite(value):
         return None
     return float(value)
@@ -147,6 +152,8 @@ def _fmt(value: Any, spec: str) -> str:
 
 
 def _vec(x: np.ndarray) -> str:
+    import numpy as np
+
     return "(" + ", ".join(f"{value:.4g}" for value in np.asarray(x, dtype=float)) + ")"
 
 
@@ -160,6 +167,40 @@ def _goal_spread_rows(info: dict[str, Any]) -> list[tuple[str, str]]:
     if not parts:
         return []
     return [("goal spread", ", ".join(parts) + ("; aligned onto the mean goal" if info.get("aligned_goals") else ""))]
+
+
+def _stage_text(stage: dict[str, Any]) -> str:
+    """One solve of a fit (an entry of the model's ``info["stages"]``), named by its problem."""
+    name = str(stage.get("problem", "?"))
+    if stage.get("n_components") is not None:
+        name += f" K={stage['n_components']}"
+    text = f"{name}: {stage.get('status', '?')}"
+    if stage.get("iterations") is not None:
+        text += f" in {stage['iterations']} {'solves' if stage.get('problem') == 'convex sequential' else 'it'}"
+    if stage.get("polish_status") is not None:  # the joint problem is capped; the regression problem then restores the LMIs
+        text += f", then regression K={stage.get('n_components', '?')}: {stage['polish_status']}"
+        if stage.get("polish_iterations") is not None:
+            text += f" in {stage['polish_iterations']} it"
+    if stage.get("error"):
+        text += " (no candidate)"
+    return text
+
+
+def _solver_rows(prefix: str, info: dict[str, Any], status_keys: Sequence[str] = ("solver_status", "status")) -> list[tuple[str, str]]:
+    """``cdsp fit`` / ``cdsp info``: the selected candidate's final solver status, named by its stage,
+    and every stage of the fit with its own status (``info["stages"]``)."""
+    status = _first(info, *status_keys)
+    iterations = _first(info, "iterations", "iter_count", "n_iterations")
+    stages = [stage for stage in info.get("stages") or () if isinstance(stage, dict)]
+    text = status or "-"
+    if status is not None and info.get("selected") is not None:
+        text += f" (final solve of the selected candidate, {info['selected']})"
+    if iterations is not None:
+        text += f"; {iterations} iterations" + (f" over {len(stages)} stage(s)" if stages else "")
+    rows = [(f"{prefix}solver", text)]
+    if stages:
+        rows.append((f"{prefix}stages", "; ".join(_stage_text(stage) for stage in stages)))
+    return rows
 
 
 def _timing_row(label: str, part: Any) -> tuple[str, str]:

@@ -17,15 +17,16 @@ from typing import Any
 from cdsp.cli._common import EXIT_ERROR, check_destination
 from cdsp.exceptions import MissingExtraError
 
-#: Benchmark modules, in the order ``cdsp bench --help`` lists them: each has
-#: ``register(suites)``, which adds its sub-parser of ``cdsp bench`` and sets its ``handler``.
-SUITE_MODULES: tuple[str, ...] = ("cdsp.bench.lasa", "cdsp.bench.orientation", "cdsp.bench.robottasks", "cdsp.bench.intent")
+#: Benchmark suites, in the order ``cdsp bench --help`` lists them: :mod:`cdsp.bench.commands` has
+#: ``register_<suite>(suites)`` for each, which adds its sub-parser of ``cdsp bench`` and sets its
+#: ``handler`` (the suite's module, ``cdsp.bench.<suite>``, is imported when it runs).
+SUITES: tuple[str, ...] = ("lasa", "orientation", "robottasks", "intent")
 
 
 def register(commands: Any) -> None:
     """Add this subcommand to the ``cdsp`` sub-parsers."""
     try:
-        suite_modules = [importlib.import_module(name) for name in SUITE_MODULES]
+        commands_module = importlib.import_module("cdsp.bench.commands")
     except MissingExtraError as exc:  # cdsp.bench checks its extra on import
         missing = exc
         bench = commands.add_parser("bench", help="run a benchmark (needs the bench extra)",
@@ -43,8 +44,8 @@ def register(commands: Any) -> None:
         "bench", help="run a benchmark", description="Run a benchmark.",
     )
     suites = bench.add_subparsers(dest="suite", metavar="SUITE", required=True)
-    for module in suite_modules:
-        module.register(suites)
+    for name in SUITES:
+        getattr(commands_module, f"register_{name}")(suites)
     for suite in suites.choices.values():
         suite.set_defaults(handler=interruptible(suite.get_default("handler")))
     bench.epilog = EPILOG

@@ -9,20 +9,18 @@ import time
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from cdsp._argument_types import components, positive_float
 from cdsp.cli._common import (
     EXIT_OK,
     _certificate,
     _certified_margin,
     _components_text,
-    _first,
     _fmt,
     _goal_spread_rows,
     _print_rows,
     _progress,
     _region_rows,
+    _solver_rows,
     _timing_row,
     check_destination,
 )
@@ -250,6 +248,8 @@ def _fit(kind: str, demos: list[Any], verbose: bool, options: dict[str, Any]) ->
 
 
 def _summary(kind: str, primitive: Any, demos: list[Any], output: Path, fit_s: float) -> list[tuple[str, Any]]:
+    import numpy as np
+
     from cdsp.metrics import velocity_rmse
 
     info = dict(getattr(primitive, "info", {}) or {})
@@ -268,12 +268,10 @@ def _summary(kind: str, primitive: Any, demos: list[Any], output: Path, fit_s: f
     ]
     for prefix, part in parts.items():
         part_info = dict(getattr(part, "info", {}) or {})
-        status = _first(part_info, "solver_status", "status", "return_status") or "-"
-        iterations = _first(part_info, "iterations", "iter_count", "n_iterations")
         rows += [
             (f"{prefix}components", part.n_components),
             (f"{prefix}gamma", _fmt(getattr(part, "gamma", None), ".4g")),
-            (f"{prefix}solver", status if iterations is None else f"{status}, {iterations} iterations"),
+            *_solver_rows(prefix, part_info, ("solver_status", "status", "return_status")),
         ]
     rows.append(("fit time", f"{fit_s:.2f} s"))
     if kind == "position":

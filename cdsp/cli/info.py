@@ -7,16 +7,14 @@ import json
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from cdsp.cli._common import (
     EXIT_OK,
     _certified_margin,
-    _first,
     _fmt,
     _goal_spread_rows,
     _print_rows,
     _region_rows,
+    _solver_rows,
     _timing_row,
     _vec,
 )
@@ -105,13 +103,12 @@ def _position_rows(prefix: str, primitive: Any, unit: str, *, training: bool = T
                  + ("" if rate is None else f" (guaranteed rate {rate:.4g} 1/s)")))
     metric = getattr(primitive, "metric", None)
     if metric is not None:
+        import numpy as np
+
         eig = np.linalg.eigvalsh(np.asarray(metric))
         rows.append((f"{prefix}metric M", f"eigenvalues {_vec(eig)}, cond {eig[-1] / eig[0]:.4g}"))
     rows.append((f"{prefix}lmi_max_eig", _certificate_text(primitive)))
-    status = _first(info, "solver_status", "status")
-    iterations = info.get("iterations")
-    rows.append((f"{prefix}solver", (status or "-") + ("" if iterations is None else f", {iterations} iterations")
-                 + ("" if info.get("selected") is None else f"; selected {info['selected']}")))
+    rows += _solver_rows(prefix, info)
     if info.get("fit_s") is not None:
         rows.append((f"{prefix}fit time", f"{info['fit_s']:.2f} s"))
     hyper = info.get("hyper_parameters")

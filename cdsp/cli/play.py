@@ -9,9 +9,7 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
-from typing import Any
-
-import numpy as np
+from typing import TYPE_CHECKING, Any
 
 from cdsp._argument_types import positive_float
 from cdsp.cli._common import (
@@ -23,6 +21,9 @@ from cdsp.cli._common import (
     check_destination,
 )
 from cdsp.exceptions import UsageError
+
+if TYPE_CHECKING:
+    import numpy as np
 
 _ROBOTS = ("baxter",)
 
@@ -53,9 +54,10 @@ def register(commands: Any) -> None:
                       help="start orientation (default: the goal orientation)")
     play.add_argument("--event-time", type=positive_float, default=1.0, metavar="S",
                       help="time of the push and of the goal change [s] (default 1)")
-    play.add_argument("--push", type=_vector3, default=np.array([0.0, 0.0, 0.05]), metavar="DX,DY,DZ",
+    # text defaults, converted by the type when the option is not given: the parser loads no numpy
+    play.add_argument("--push", type=_vector3, default="0,0,0.05", metavar="DX,DY,DZ",
                       help="gripper push of the second run [m] (default 0,0,0.05)")
-    play.add_argument("--goal-shift", type=_vector3, default=np.array([0.0, 0.05, 0.0]), metavar="DX,DY,DZ",
+    play.add_argument("--goal-shift", type=_vector3, default="0,0.05,0", metavar="DX,DY,DZ",
                       help="goal change of the third run, relative to the goal [m] (default 0,0.05,0)")
     play.add_argument("--duration", type=_run_duration, default=20.0, metavar="S",
                       help=f"longest run [s] (default 20, at most {MAX_DURATION:g})")
@@ -74,6 +76,8 @@ def _vector3(text: str) -> np.ndarray:
 
 
 def _quaternion(text: str) -> np.ndarray:
+    import numpy as np
+
     q = _numbers(text, 4)
     if abs(np.linalg.norm(q) - 1.0) > 1e-3:
         raise argparse.ArgumentTypeError(f"expected a unit quaternion w,x,y,z, got norm {np.linalg.norm(q):.4g}")
@@ -81,6 +85,8 @@ def _quaternion(text: str) -> np.ndarray:
 
 
 def _numbers(text: str, size: int) -> np.ndarray:
+    import numpy as np
+
     try:
         values = np.array([float(part) for part in text.split(",") if part.strip()])
     except ValueError:
@@ -91,6 +97,8 @@ def _numbers(text: str, size: int) -> np.ndarray:
 
 
 def _run_play(args: argparse.Namespace) -> int:
+    import numpy as np
+
     from cdsp.io import load
 
     if args.event_time >= args.duration:

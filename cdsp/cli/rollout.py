@@ -4,9 +4,7 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
-from typing import Any
-
-import numpy as np
+from typing import TYPE_CHECKING, Any
 
 from cdsp._argument_types import positive_float, positive_int, vector
 from cdsp.cli._common import (
@@ -18,6 +16,9 @@ from cdsp.cli._common import (
     check_destination,
 )
 from cdsp.exceptions import UsageError
+
+if TYPE_CHECKING:
+    import numpy as np
 
 _DEFAULT_DT = 0.01  # [s] rollout step when neither --dt nor the model says otherwise
 
@@ -54,6 +55,8 @@ def register(commands: Any) -> None:
 
 
 def _run_rollout(args: argparse.Namespace) -> int:
+    import numpy as np
+
     from cdsp.io import load
     from cdsp.metrics import final_distance
 
@@ -121,6 +124,8 @@ def _run_rollout(args: argparse.Namespace) -> int:
 
 
 def _write_csv_atomic(path: Path, t: np.ndarray, x: np.ndarray) -> None:
+    import numpy as np
+
     from cdsp.io import replacing
 
     header = ",".join(["t"] + [f"x{i + 1}" for i in range(x.shape[1])])

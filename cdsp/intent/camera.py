@@ -20,6 +20,7 @@ import dataclasses
 import numpy as np
 
 from cdsp._arrays import readonly_copy
+from cdsp._keywords import check_keywords
 from cdsp.exceptions import ParameterError
 
 #: Default white-jerk spectral density of the pre-filter [m^2/s^5].
@@ -65,7 +66,12 @@ class Camera:
 
     @classmethod
     def looking_at(cls, position, target, **kwargs) -> Camera:
-        """A camera at ``position`` [m] (robot frame) whose optical axis points at ``target``."""
+        """A camera at ``position`` [m] (robot frame) whose optical axis points at ``target``.
+
+        ``kwargs`` are the other fields of the camera (its intrinsics).
+        """
+        intrinsics = [f.name for f in dataclasses.fields(cls) if f.init and f.name not in ("rotation", "translation")]
+        check_keywords("Camera.looking_at", kwargs, intrinsics)
         position = np.asarray(position, dtype=np.float64)
         forward = np.asarray(target, dtype=np.float64) - position
         forward /= np.linalg.norm(forward)

@@ -28,6 +28,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from cdsp._keywords import check_keywords, keyword_names
 from cdsp.data.demonstration import Demonstration
 from cdsp.exceptions import ParameterError
 from cdsp.intent.anie import check_goals, check_measurements
@@ -58,6 +59,7 @@ class ReachingModel:
         """
         from cdsp.learn import fit
 
+        check_keywords("ReachingModel.fit", fit_options, keyword_names(fit, exclude=("demos", "method", "align_goals")))
         if len(palm_paths) == 0:
             raise ParameterError("expected at least one training path, got none")
         demos = []

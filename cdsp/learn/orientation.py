@@ -11,6 +11,7 @@ from typing import Any
 
 import numpy as np
 
+from cdsp._keywords import check_keywords, keyword_names
 from cdsp.data.demonstration import Demonstration, orientation_alignment_problem
 from cdsp.data.pose_demonstration import PoseDemonstration
 from cdsp.exceptions import DemonstrationError, ParameterError
@@ -105,6 +106,7 @@ def fit_orientation(
             demonstrations that hold one orientation (use :func:`hold_orientation`).
         CertificateError, SolverError: as :func:`cdsp.fit`.
     """
+    check_keywords("fit_orientation", fit_options, keyword_names(fit_orientation, exclude=("demos",)) + forwarded_fit_keywords())
     demos = [demos] if isinstance(demos, PoseDemonstration) else list(demos)
     goal, goals = common_orientation(demos, align_goals, angle_tol, max_goal_angle)
     if holds_orientation(demos, goals):
@@ -165,3 +167,11 @@ def common_orientation(
             index=worst,
         )
     return finals[0], np.broadcast_to(finals[0], finals.shape)
+
+
+def forwarded_fit_keywords() -> tuple[str, ...]:
+    """The keywords of :func:`cdsp.fit` that :func:`fit_orientation` and :func:`~cdsp.fit_pose` pass on.
+
+    Not the demonstrations, nor the goal alignment and the output they take themselves.
+    """
+    return keyword_names(fit, exclude=("demos", "align_goals", "max_goal_spread", "verbose"))

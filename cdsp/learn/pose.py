@@ -8,6 +8,7 @@ from typing import Any
 
 import numpy as np
 
+from cdsp._keywords import check_keywords, keyword_names
 from cdsp.data.demonstration import check_common_goal, goal_spread
 from cdsp.data.pose_demonstration import PoseDemonstration
 from cdsp.exceptions import ParameterError
@@ -16,6 +17,7 @@ from cdsp.learn.orientation import (
     POSE_COMPONENTS,
     common_orientation,
     fit_orientation,
+    forwarded_fit_keywords,
     holds_orientation,
 )
 from cdsp.learn.time_law import fit_time_law, wants_time_law
@@ -66,6 +68,7 @@ def fit_pose(
     Returns:
         The pose primitive; both parts passed their contraction checks.
     """
+    check_keywords("fit_pose", fit_options, keyword_names(fit_pose, exclude=("demos",)) + forwarded_fit_keywords())
     demos = [demos] if isinstance(demos, PoseDemonstration) else list(demos)
     tic = time.perf_counter()
     goal, goals = common_orientation(demos, align_goals, angle_tol, max_goal_angle)

@@ -1,7 +1,7 @@
 """Position primitives certified by a state-dependent contraction metric (method ``cdsp-sd``).
 
 The field is a :class:`~cdsp.primitives.position.PositionPrimitive`'s, ``xdot = sum_k h_k(z) A_k z L / T``;
-the certificate is different (DESIGN.md section 2): with ``M(z) = sum_j w_j(z) M_j`` the
+the certificate is different (docs/design.md#the-state-dependent-metric): with ``M(z) = sum_j w_j(z) M_j`` the
 pointwise condition ``J^T M + M J + Mdot <= -gamma M`` was verified on a dense grid over a box,
 and ``V(x) = (x - x*)^T M(z) (x - x*)`` decays like ``exp(-gamma t / T)`` while the state stays
 in the box. The certified region is the sublevel ``{x in box : V(x) <= level}`` inside it

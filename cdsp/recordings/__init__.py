@@ -28,6 +28,7 @@ import os
 from collections.abc import Sequence
 from pathlib import Path
 
+from cdsp._keywords import check_keywords, keyword_names
 from cdsp.data.demonstration import Demonstration
 from cdsp.data.pose_demonstration import PoseDemonstration
 from cdsp.exceptions import RecordingError
@@ -155,7 +156,10 @@ def read_recordings(
 
     Raises:
         RecordingError: any reader, preprocessing or goal-check error.
+        ParameterError: a keyword that neither this function nor :func:`load_recordings`
+            takes (the error lists the valid ones).
     """
+    check_keywords("read_recordings", reader_options, keyword_names(read_recordings, exclude=("paths",)) + _reader_keywords())
     if not paths:
         raise RecordingError("expected at least one recording file, got none", path=None)
     recordings = [recording for path in paths for recording in load_recordings(path, **reader_options)]
@@ -179,4 +183,10 @@ def read_recording(
     path: str | os.PathLike, **options: object
 ) -> tuple[list[Demonstration | PoseDemonstration], ReadReport]:
     """:func:`read_recordings` of one file (which may hold several recordings)."""
+    check_keywords("read_recording", options, keyword_names(read_recordings, exclude=("paths",)) + _reader_keywords())
     return read_recordings([path], **options)
+
+
+def _reader_keywords() -> tuple[str, ...]:
+    """The keywords :func:`read_recordings` passes on to :func:`load_recordings`."""
+    return keyword_names(load_recordings, exclude=("path",))

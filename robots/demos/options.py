@@ -10,8 +10,17 @@ from pathlib import Path
 
 from cdsp.cli._common import PLAYBACK_EXIT_CODES as EXIT_CODES  # noqa: F401  (the demos' --help states them)
 from cdsp.cli._common import _one_line, check_destination
-from cdsp.datasets.lasa import LASA_SHAPES
 from cdsp.exceptions import CdspError
+
+
+def _lasa_shape(text: str) -> str:
+    """``--shape``: one of the LASA motions, checked against :mod:`cdsp.datasets.lasa` (which loads
+    SciPy) when the option is read, not when the parser is built (as ``choices`` would)."""
+    from cdsp.datasets.lasa import LASA_SHAPES
+
+    if text not in LASA_SHAPES:
+        raise argparse.ArgumentTypeError(f"invalid choice: {text!r} (choose from {', '.join(map(repr, LASA_SHAPES))})")
+    return text
 
 
 def add_common_arguments(parser: argparse.ArgumentParser) -> None:
@@ -38,7 +47,7 @@ def exit_code(run: Callable[[argparse.Namespace], int], args: argparse.Namespace
 
 def add_draw_arguments(parser: argparse.ArgumentParser) -> None:
     """The draw demo's options."""
-    parser.add_argument("--shape", default="Sshape", choices=LASA_SHAPES, metavar="SHAPE", help="LASA shape (default Sshape)")
+    parser.add_argument("--shape", default="Sshape", type=_lasa_shape, metavar="SHAPE", help="LASA shape (default Sshape)")
     parser.add_argument("--arm", default="right", choices=("left", "right"))
     parser.add_argument("--size", type=float, default=0.2, help="largest extent of the drawing [m] (default 0.2)")
     add_common_arguments(parser)

@@ -1,12 +1,15 @@
 """The robottasks benchmark on one task (skipped when the shared data folder is absent)."""
 
 import json
+import shutil
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from cdsp.bench.journal import without_timing
 from cdsp.bench.robottasks import format_table, run_robottasks_benchmark
+from cdsp.cli import main
 from cdsp.exceptions import DemonstrationError
 
 DATA = Path(__file__).resolve().parents[3] / "shared" / "data" / "robottasks"
@@ -28,9 +31,40 @@ def test_one_task_holdout_converges_and_is_recorded(tmp_path):
     assert (tmp_path / "errors.png").exists()
 
 
-def test_missing_data_folder_is_a_clear_error(tmp_path):
-    with pytest.raises(DemonstrationError, match="no such file"):
+def test_missing_or_empty_data_folder_is_a_clear_error(tmp_path):
+    with pytest.raises(DemonstrationError, match="no recordings"):
         run_robottasks_benchmark(tmp_path, progress=False)
+    with pytest.raises(DemonstrationError, match="no such folder"):
+        run_robottasks_benchmark(tmp_path / "missing", progress=False)
+    with pytest.raises(DemonstrationError, match="no such file"):
+        run_robottasks_benchmark(tmp_path, tasks=["pouring"], progress=False)
+
+
+@pytest.mark.skipif(not DATA.is_dir(), reason=f"robottasks data not found at {DATA}")
+def test_a_recording_under_another_name_is_a_task_without_anchors(tmp_path):
+    """A copy of openbox.npy named my_task: found by default, scored as openbox is, with no LPV-DS row."""
+    data = tmp_path / "data"
+    data.mkdir()
+    shutil.copy(DATA / "openbox.npy", data / "openbox.npy")
+    shutil.copy(DATA / "openbox.npy", data / "my_task.npy")
+    document = run_robottasks_benchmark(data, methods=["dmp"], protocols=["holdout"], jobs=1, progress=False)
+    assert document["config"]["tasks"] == ["openbox", "my_task"]
+    known, copy = document["results"]
+    assert {**copy, "task": "openbox", "fit_s": 0} == {**known, "fit_s": 0}
+    chosen = run_robottasks_benchmark(data, tasks=["my_task"], methods=["dmp"], protocols=["holdout"], jobs=1, progress=False)
+    assert [r["task"] for r in chosen["results"]] == ["my_task"]
+    table = format_table([{**copy, "method": "cdsp"}])
+    assert "my_task" in table and "LPV-DS" not in table
+
+
+def test_holdout_needs_more_demonstrations_than_it_trains_on(tmp_path, capsys):
+    rng = np.random.default_rng(0)
+    poses = np.concatenate([np.cumsum(rng.normal(size=(5, 20, 3)), axis=1), np.tile([1.0, 0, 0, 0], (5, 20, 1))], axis=2)
+    np.save(tmp_path / "five.npy", poses)
+    with pytest.raises(DemonstrationError, match="holds 5"):
+        run_robottasks_benchmark(tmp_path, progress=False)
+    assert main(["bench", "robottasks", "--data", str(tmp_path), "--out", str(tmp_path / "out")]) == 2
+    assert capsys.readouterr().err.rstrip().endswith("(fix with --protocols)")
 
 
 @pytest.mark.slow

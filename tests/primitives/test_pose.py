@@ -21,7 +21,8 @@ from cdsp.spaces import quaternion as quat
 POSITION_TOL = 1e-4
 ANGLE_TOL = 1e-3
 
-#: The real recordings (../shared/data relative to the project root; see its README).
+#: The real recordings (../shared/data relative to the project root, where developer and CI machines
+#: have them; the data set: docs/benchmarks.md#recorded-poses-robottasks).
 ROBOTTASKS = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "robottasks"
 ROBOTTASKS_CLOCK_S = 10.0  # no timestamps are stored: a uniform 10 s clock per demonstration
 ROBOTTASKS_POSITION_TOL = 0.1  # [cm]

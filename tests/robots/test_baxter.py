@@ -22,7 +22,7 @@ def test_urdf_and_meshes_found_in_installed_package():
 
 
 def test_arm_has_seven_joints_and_documented_limits(arm):
-    """The right arm has s0..w2 with the URDF limits measured in DESIGN.md."""
+    """The right arm has s0..w2 with the URDF limits listed in docs/design.md#the-baxter-control-tick."""
     assert arm.joint_names == tuple(f"right_{j}" for j in ARM_JOINTS)
     assert arm.model.nq == 7
     limits = arm.limits

@@ -38,7 +38,8 @@ def fit_constant_metric(data: TrainingData, options: FitOptions, record: FitReco
                        iterations=sum(int(s.get("iterations", 0)) for s in stages), solve_s=search.solve_s,
                        fit_s=fit_s, stages=stages, velocity_mse_scaled=chosen.mse,
                        reproduction_sea_scaled=chosen.reproduction_sea, lmi_max_eig=chosen.worst)  # fmt: skip
-    record.log(f"selected {chosen.label}: lmi max eig {chosen.worst:.3g}, fit {fit_s:.2f} s")
+    record.log(f"selected {chosen.label}: solver status {chosen.status} (its final solve, the regression problem), "
+               f"lmi max eig {chosen.worst:.3g}, fit {fit_s:.2f} s")
     return certified_primitive(mixture=chosen.mixture, a=chosen.a, metric=chosen.metric, gamma=options.solver.gamma,
                                method=options.method, info=record.info, **data.scales)  # fmt: skip
 

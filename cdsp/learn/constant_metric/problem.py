@@ -5,7 +5,7 @@ Both problems are posed in goal-centred, scaled coordinates ``z = (x - x*) / L``
 (``b_k = 0``) and the field is ``zdot = sum_k h_k(z) A_k z``.
 
 The matrix inequalities ``A_k^T M + M A_k + gamma M <= 0`` are made smooth with lower-triangular
-slack factors (DESIGN.md section 1)::
+slack factors (docs/design.md#learning-a-constant-metric-field)::
 
     -(A_k^T M + M A_k + gamma M) - margin * I  =  S_k S_k^T          (equalities)
 
@@ -13,17 +13,18 @@ and the metric is ``M = L L^T + eps I`` with ``trace(M) = d`` (the inequalities 
 homogeneous in M; fixing the trace removes that redundant direction). With
 ``metric="identity"`` M is the constant identity (SEDS).
 
-Two problems, solved one after the other (see :mod:`cdsp.learn.constant_metric.candidates`):
+Two problems, solved one after the other (see :mod:`cdsp.learn.constant_metric.search`):
 
-- :class:`RegressionProblem`: the mixture (hence every h_k) fixed at its EM value, decision
+- :func:`regression_problem`: the mixture (hence every h_k) fixed at its EM value, decision
   variables A_k, M and the slacks. The mean squared velocity error is then a quadratic form
   in the A_k whose Gram matrix is computed once from all samples, so the problem size does
   not grow with the data: it solves in tens of milliseconds and gives a feasible start.
-- :class:`JointProblem`: priors (softmax logits), means, covariances (Cholesky factors with a
+- :func:`joint_problem`: priors (softmax logits), means, covariances (Cholesky factors with a
   floored log-diagonal), A_k, M and slacks together, with the objective evaluated on a
   subsample of the data. Written with vectorised MX operations (one MX node per operation on
   all samples) so that the exact Hessian is built in a fraction of a second and is cheap to
-  evaluate; expressions mapped per sample take ~10 s to differentiate (DESIGN.md section 1).
+  evaluate; expressions mapped per sample take ~10 s to differentiate (measured; see
+  docs/design.md#learning-a-constant-metric-field).
 """
 
 from __future__ import annotations

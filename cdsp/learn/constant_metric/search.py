@@ -129,7 +129,9 @@ def _add_refined_candidate(search: CandidateSearch, data: TrainingData, options:
         if cand.certifiable and not cand.worse_than_baseline:
             search.feasible.append(cand)
     search.stages.append(entry)
-    record.log(f"joint problem from {base.label}: {entry['status']} in {entry['iterations']} it, polish "
-               f"{entry.get('polish_status', '-')} ({entry['seconds']:.2f} s), reproduction SEA "
+    polish = "" if "polish_status" not in entry else (f", then regression problem K={entry['n_components']} on the refined "
+                                                      f"mixture: {entry['polish_status']} in {entry.get('polish_iterations', '?')} it")
+    record.log(f"joint problem K={entry['n_components']} (from {base.label}, capped at {options.solver.refine_iterations} it): "
+               f"{entry['status']} in {entry['iterations']} it{polish} ({entry['seconds']:.2f} s), reproduction SEA "
                f"{entry.get('reproduction_sea_scaled', float('nan')):.4g}"
                + (f"; skipped: {entry['error']}" if "error" in entry else ""))  # fmt: skip

@@ -3,7 +3,7 @@
 The constant-metric fit (``cdsp``) gives candidates (mixture, A_k, M), each certified
 globally by K LMIs. This method keeps the best candidate's mixture (plus one broad background
 component at the goal), frees A_k and the matrices M_j, and enforces the condition of
-DESIGN.md section 2, ``J^T M + M J + Mdot + gamma M <= -margin I``, at training states: an
+docs/design.md#the-state-dependent-metric, ``J^T M + M J + Mdot + gamma M <= -margin I``, at training states: an
 even subsample of the demonstrations, a Sobol sample of the region box, and pool states that
 violated an earlier step.
 
@@ -44,7 +44,7 @@ A finite sample certifies only approximately, hence two checks after each step:
 2. the certified region: ``{x in box : V(x) <= level}`` with ``V(z) = z^T M(z) z`` and level
    the least V over the sampled face points where the field does not point strictly inwards
    (:func:`cdsp.certificates.contraction.face_exit_points`), shrunk by
-   :data:`~cdsp.learn.state_dependent.candidate.LEVEL_SAFETY` (DESIGN.md section 2: if V
+   :data:`~cdsp.learn.state_dependent.candidate.LEVEL_SAFETY` (docs/design.md#the-state-dependent-metric: if V
    falls inside the box and the field enters the box wherever the sublevel meets a face, that
    sublevel set is forward invariant).
 

@@ -1,8 +1,8 @@
 """One convex step of cdsp-sd in A_k and M_j together: the pointwise condition, linearised, as conic constraints (Clarabel).
 
 For a field ``f(z) = sum_k h_k(z) A_k z`` (virtual-system Jacobian ``J = sum_k h_k A_k``)
-and a metric ``M(z) = sum_j w_j(z) M_j`` with fixed weights w_j, the condition of DESIGN.md
-section 2 at a state z,
+and a metric ``M(z) = sum_j w_j(z) M_j`` with fixed weights w_j, the condition of
+docs/design.md#the-state-dependent-metric at a state z,
 
     Q(z) = J^T M + M J + Mdot + gamma M,   Mdot = sum_j (grad w_j . f) M_j,
 
