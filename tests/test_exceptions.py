@@ -218,6 +218,8 @@ def _raised_types(module: str, expr: ast.expr) -> list[type]:
         assert definitions, f"{module}: cannot tell what `raise {ast.unparse(expr)}` raises"
         types = []
         for where, returns in definitions:
+            if returns is not None and ast.unparse(returns) in ("NoReturn", "typing.NoReturn"):
+                continue  # a function that never returns (argparse's error exits) is no error factory
             assert returns is not None, f"{where}: the error factory {name} has no return annotation"
             types.append(_lookup(where, ast.unparse(returns)))
         return types

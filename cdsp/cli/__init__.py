@@ -24,7 +24,7 @@ import sys
 import traceback
 import warnings
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, NoReturn
 
 from cdsp.cli._common import (
     EXIT_BUG,
@@ -113,7 +113,7 @@ class _Parser(argparse.ArgumentParser):
         self._words = list(sys.argv[1:] if args is None else args)
         return super().parse_known_args(args, namespace)
 
-    def error(self, message: str) -> Any:
+    def error(self, message: str) -> NoReturn:  # argparse's error exits
         required = "the following arguments are required: "
         choices = next((a for a in self._actions if isinstance(a, argparse._SubParsersAction)), None)
         unknown = None
