@@ -24,7 +24,7 @@ from cdsp._argument_types import (
 from cdsp.bench.options import add_resume_option
 from cdsp.methods import NAMES
 
-#: ``cdsp bench lasa``: the protocols and the default number of workers (as in :mod:`cdsp.bench.lasa`).
+#: ``cdsp bench lasa``: the protocols and the default number of workers (:mod:`cdsp.bench.lasa` uses these).
 PROTOCOLS: tuple[str, ...] = ("all", "holdout")
 DEFAULT_JOBS = 2
 

@@ -29,6 +29,7 @@ from typing import Any
 
 import numpy as np
 
+from cdsp.bench.commands import DEFAULT_JOBS, PROTOCOLS  # declared with the CLI options
 from cdsp.bench.evaluation import (
     CONVERGENCE_HORIZON,
     CONVERGENCE_TOL,
@@ -42,14 +43,9 @@ from cdsp.datasets.lasa import load_lasa, resolve_shapes
 from cdsp.exceptions import CdspError, ParameterError, RegionWarning
 from cdsp.methods import NAMES
 
-PROTOCOLS: tuple[str, ...] = ("all", "holdout")
-"""Benchmark protocols."""
-
 HOLDOUT_TRAIN = 4
 """Under protocol ``"holdout"``, demonstrations ``[:4]`` train and the rest test."""
 
-DEFAULT_JOBS = 2
-"""Worker processes used by default."""
 
 #: Figures the benchmark writes in its output folder (glob patterns).
 FIGURES: tuple[str, ...] = ("grid_*.png", "distance_*.png", "metrics.png")
