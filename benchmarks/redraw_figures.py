@@ -33,6 +33,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, default=None, metavar="OUT",
                         help="write into OUT/<run folder name>/ instead of into each run folder")
     args = parser.parse_args(argv)
+    if args.all is not None and not args.all.is_dir():
+        parser.error(f"--all {args.all}: no such folder")
     runs = list(args.runs) + (runs_under(args.all) if args.all is not None else [])
     if not runs:
         parser.error("give run folders, or --all ROOT")
@@ -47,6 +49,10 @@ def main(argv: list[str] | None = None) -> int:
             written = redraw_figures(run, out)
         except CdspError as exc:
             print(f"{run}: {exc}", file=sys.stderr)
+            status = 2
+            continue
+        except (KeyError, ValueError) as exc:  # a results.json or run.json of another layout
+            print(f"{run}: not a finished run of this version ({type(exc).__name__}: {exc})", file=sys.stderr)
             status = 2
             continue
         print(f"{run}: wrote {', '.join(str(path) for path in written)}")

@@ -2,8 +2,8 @@
 ``cdsp`` parser (``cdsp bench SUITE --help``) loads none of the benchmarks' packages.
 
 Each ``register_<suite>(suites)`` adds ``cdsp bench <suite>`` to the bench sub-parsers; its
-handler imports the suite's module (``cdsp.bench.<suite>``) when the suite runs. Each suite
-module's ``register`` calls its function here.
+handler imports the suite's module (``cdsp.bench.<suite>``) when the suite runs;
+``cdsp/cli/bench.py`` calls them.
 """
 
 from __future__ import annotations
@@ -28,17 +28,17 @@ from cdsp.methods import NAMES
 PROTOCOLS: tuple[str, ...] = ("all", "holdout")
 DEFAULT_JOBS = 2
 
+#: ``cdsp bench robottasks``: its protocols (:mod:`cdsp.bench.robottasks` uses these).
+ROBOTTASKS_PROTOCOLS: tuple[str, ...] = ("all", "holdout")
+
 
 def _handler(module: str, name: str) -> Callable[[argparse.Namespace], int]:
     """The handler ``module.name``, imported when the suite runs (not to build the parser)."""
-
 
     def run(args: argparse.Namespace) -> int:
         handler: Callable[[argparse.Namespace], int] = getattr(importlib.import_module(module), name)
         return handler(args)
 
-    run.__name__ = run.__qualname__ = name
-    run.__module__ = module
     return run
 
 
@@ -118,9 +118,9 @@ def register_robottasks(suites: Any) -> None:
 def _protocols(text: str) -> tuple[str, ...]:
     """``cdsp bench robottasks --protocols``: protocols from all, holdout."""
     names = tuple(dict.fromkeys(name_list(text.lower())))
-    unknown = [name for name in names if name not in ("all", "holdout")]
+    unknown = [name for name in names if name not in ROBOTTASKS_PROTOCOLS]
     if unknown:
-        raise argparse.ArgumentTypeError(f"expected protocols from all,holdout, got {','.join(unknown)}")
+        raise argparse.ArgumentTypeError(f"expected protocols from {','.join(ROBOTTASKS_PROTOCOLS)}, got {','.join(unknown)}")
     return names
 
 

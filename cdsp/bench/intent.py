@@ -390,14 +390,6 @@ def format_table(document: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-def register(suites: Any) -> None:
-    """Add ``cdsp bench intent`` to the bench suites: its options are in :mod:`cdsp.bench.commands`, apart
-    from this module, so that building the parser does not import it."""
-    from cdsp.bench.commands import register_intent
-
-    register_intent(suites)
-
-
 def run_from_args(args: argparse.Namespace) -> int:
     """Handler of ``cdsp bench intent``: 0 on success, 2 on a cdsp error (one line on stderr)."""
     if args.jobs < 1:

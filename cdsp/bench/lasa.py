@@ -298,14 +298,6 @@ def run_lasa_benchmark(
     return document
 
 
-def register(suites: Any) -> None:
-    """Add ``cdsp bench lasa`` to the bench suites: its options are in :mod:`cdsp.bench.commands`, apart
-    from this module, so that building the parser does not import it."""
-    from cdsp.bench.commands import register_lasa
-
-    register_lasa(suites)
-
-
 def _run_cli(args: argparse.Namespace) -> int:
     options: dict[str, Any] = {"seed": args.seed}
     if args.components is not None:

@@ -370,14 +370,6 @@ def task_id(index: int, method: str) -> str:
     return f"motion_{index:02d}.{method}"
 
 
-def register(suites: Any) -> None:
-    """Add ``cdsp bench orientation`` to the bench suites: its options are in :mod:`cdsp.bench.commands`, apart
-    from this module, so that building the parser does not import it."""
-    from cdsp.bench.commands import register_orientation
-
-    register_orientation(suites)
-
-
 def _run_cli(args: Any) -> int:
     if args.jobs < 1 or (args.motions is not None and args.motions < 1):
         raise UsageError("--jobs and --motions must be positive")

@@ -184,7 +184,7 @@ def plot_protocol_bars(
             ax.set_xlabel("task")
             ax.margins(y=0.15)
     handles = [Patch(color=method_style(m, methods)[0], label=m) for m in methods]
-    fig.legend(handles=handles, loc="outside lower center", ncol=len(handles), frameon=False)
+    fig.legend(handles=handles, loc="outside lower center", ncol=max(len(handles), 1), frameon=False)
     if title:
         fig.suptitle(title)
     return _save(fig, path)

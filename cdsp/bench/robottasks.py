@@ -31,11 +31,11 @@ from typing import Any
 
 import numpy as np
 
+from cdsp.bench.commands import ROBOTTASKS_PROTOCOLS as PROTOCOLS
 from cdsp.exceptions import DemonstrationError, ParameterError, UsageError
 from cdsp.spaces import quaternion as quat
 
 METHODS = ("cdsp", "dmp")
-PROTOCOLS = ("all", "holdout")
 HOLDOUT_TRAIN = 6
 HORIZON = 5  # final errors after this many times the duration
 POSITION_TOL = 0.1  # [cm]
@@ -241,9 +241,12 @@ def write_figures(document: dict[str, Any], out: Path) -> list[Path]:
 
     protocols = {"all": "protocol all (DMP fitted on each test demo)",
                  "holdout": "protocol holdout (unseen test demos)"}  # fmt: skip
-    present = list(dict.fromkeys(r["protocol"] for r in document["results"]))
+    done = [r for r in document["results"] if "error" not in r]
+    if not done:
+        return []  # every fit failed: results.json says why, there is nothing to draw
+    present = list(dict.fromkeys(r["protocol"] for r in done))
     return [plot_protocol_bars(
-        document["results"], (("sea", "position SEA", "cm²"), ("ori_err", "orientation error", "rad")),
+        done, (("sea", "position SEA", "cm²"), ("ori_err", "orientation error", "rad")),
         out / "errors.png", protocols={p: protocols.get(p, f"protocol {p}") for p in present},
         title="robottasks: mean over each task's test demonstrations, per protocol (lower is better)",
     )]  # fmt: skip
@@ -252,14 +255,6 @@ def write_figures(document: dict[str, Any], out: Path) -> list[Path]:
 def redraw(run: Any, out: Path) -> list[Path]:
     """Draw a finished run's figures again into ``out`` from its results (:func:`cdsp.bench.figures.redraw_figures`)."""
     return write_figures(run.document, out)
-
-
-def register(suites: Any) -> None:
-    """Add ``cdsp bench robottasks`` to the bench suites: its options are in :mod:`cdsp.bench.commands`, apart
-    from this module, so that building the parser does not import it."""
-    from cdsp.bench.commands import register_robottasks
-
-    register_robottasks(suites)
 
 
 def _run_cli(args: Any) -> int:

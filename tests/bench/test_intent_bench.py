@@ -6,6 +6,7 @@ import json
 import pytest
 
 from cdsp.bench import intent
+from cdsp.bench.commands import register_intent
 from cdsp.bench.journal import without_timing
 from cdsp.exceptions import ParameterError
 
@@ -13,7 +14,7 @@ from cdsp.exceptions import ParameterError
 def test_quick_intent_benchmark_writes_results_and_figure(tmp_path, capsys):
     """The quick run exits 0, prints the table and writes results.json and the figure."""
     parser = argparse.ArgumentParser()
-    intent.register(parser.add_subparsers(dest="suite"))
+    register_intent(parser.add_subparsers(dest="suite"))
     args = parser.parse_args(["intent", "--quick", "--out", str(tmp_path), "-q"])
     assert args.handler(args) == 0
     document = json.loads((tmp_path / "results.json").read_text())

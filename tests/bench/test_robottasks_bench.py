@@ -77,3 +77,14 @@ def test_results_do_not_depend_on_the_machines_load(busy_cores):
     with busy_cores():
         busy = run_robottasks_benchmark(DATA, **run)
     assert without_timing(busy) == without_timing(idle)
+
+
+def test_a_run_whose_every_fit_failed_draws_no_figure(tmp_path):
+    """Failed records (with ``"error"``) are not drawn; when none succeeded there is no errors.png, and no crash."""
+    from cdsp.bench.robottasks import write_figures
+
+    failed = {"results": [{"task": "mine", "protocol": "all", "method": m, "error": "fit failed"} for m in ("cdsp", "dmp")]}
+    assert write_figures(failed, tmp_path) == []
+    assert not (tmp_path / "errors.png").exists()
+    one = {"task": "mine", "protocol": "holdout", "method": "cdsp", "sea": 1.0, "ori_err": 0.1}
+    assert write_figures({"results": [*failed["results"], one]}, tmp_path) == [tmp_path / "errors.png"]
