@@ -218,21 +218,22 @@ def summarize(folder: Path, protocol: str, gmr_results: Path | None) -> tuple[st
     if gmr_results is not None and gmr_results.is_file():
         gmr = {r["shape"]: r["sea"] for r in json.loads(gmr_results.read_text())["results"] if r["method"] == "gmr" and "sea" in r}
     best = {s: min((rows[v][s] for v in variants), key=lambda r: r["train_sea"]) for s in shapes}
+    anchors = EUCLIDEANIZING_FLOWS if protocol == "all" else {}  # its figures are of protocol all
     lines = ["| motion | " + " | ".join(variants) + " | best certified | GMR | Euclideanizing Flows |",
              "| --- " * (len(variants) + 4) + "|"]
     for s in shapes:
         cells = [f"{rows[v][s]['sea']:.0f}{'' if rows[v][s]['converged'] else '*'}" for v in variants]
-        ef = EUCLIDEANIZING_FLOWS.get(s)
+        ef = anchors.get(s)
         gmr_cell = f"{gmr[s]:.0f}" if s in gmr else "-"
         ef_cell = f"{ef:.0f}" if ef is not None else "-"
         lines.append(f"| {s} | {' | '.join(cells)} | {best[s]['sea']:.0f} ({best[s]['variant']}) | {gmr_cell} | {ef_cell} |")
     def stats(chosen: dict[str, dict]) -> dict:
-        ef = [s for s in EUCLIDEANIZING_FLOWS if s in chosen]
+        ef = [s for s in anchors if s in chosen]
         return {"mean_sea": statistics.mean(r["sea"] for r in chosen.values()),
                 "mean_dtwd": statistics.mean(r["dtwd"] for r in chosen.values()),
                 "converged": sum(r["converged"] for r in chosen.values()), "motions": len(chosen),
                 "mean_sea_ef12": statistics.mean(chosen[s]["sea"] for s in ef) if ef else None,
-                "below_ef": sorted(s for s in ef if chosen[s]["sea"] < EUCLIDEANIZING_FLOWS[s]),
+                "below_ef": sorted(s for s in ef if chosen[s]["sea"] < anchors[s]),
                 "median_fit_s": statistics.median(r["fit_s"] for r in chosen.values()),
                 "max_fit_s": max(r["fit_s"] for r in chosen.values())}  # fmt: skip
     summary = {v: stats({s: rows[v][s] for s in shapes}) for v in variants}
