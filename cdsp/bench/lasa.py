@@ -46,7 +46,6 @@ from cdsp.methods import NAMES
 HOLDOUT_TRAIN = 4
 """Under protocol ``"holdout"``, demonstrations ``[:4]`` train and the rest test."""
 
-
 #: Figures the benchmark writes in its output folder (glob patterns).
 FIGURES: tuple[str, ...] = ("grid_*.png", "distance_*.png", "metrics.png")
 
