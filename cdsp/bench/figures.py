@@ -356,6 +356,7 @@ class StoredRun:
     def __init__(self, folder: str | os.PathLike) -> None:
         import json
 
+        from cdsp.bench.journal import read_records
         from cdsp.exceptions import ParameterError
 
         self.folder = Path(folder)
@@ -370,14 +371,7 @@ class StoredRun:
                                  f"(results.json and tasks/run.json): {exc}") from exc  # fmt: skip
         self.benchmark = str(self.identity.get("benchmark"))
         self.settings = dict(self.identity.get("settings") or {})
-        self._records: dict[str, dict[str, Any]] = {}
-        for task_id in self.task_ids:
-            try:
-                stored = json.loads((self.tasks_dir / f"{task_id}.json").read_text(encoding="utf-8"))
-            except (OSError, ValueError):
-                continue
-            if isinstance(stored, dict) and stored.get("task") == task_id and stored.get("run") == self.digest:
-                self._records[task_id] = stored["record"]
+        self._records = read_records(self.tasks_dir, self.task_ids, self.digest)
 
     @property
     def complete(self) -> bool:
@@ -398,11 +392,9 @@ class StoredRun:
 
     def arrays(self, task_id: str) -> dict[str, np.ndarray] | None:
         """A stored task's figure data, or None if it has none."""
-        path = self.tasks_dir / f"{task_id}.npz"
-        if not path.is_file():
-            return None
-        with np.load(path, allow_pickle=False) as data:
-            return {name: data[name] for name in data.files}
+        from cdsp.bench.journal import read_arrays
+
+        return read_arrays(self.tasks_dir, task_id)
 
 
 def redraw_figures(folder: str | os.PathLike, out_dir: str | os.PathLike | None = None) -> list[Path]:

@@ -101,6 +101,29 @@ def file_digest(path: str | os.PathLike) -> str:
     return digest.hexdigest()[:16]
 
 
+def read_records(tasks_dir: Path, task_ids: Sequence[str], digest: str) -> dict[str, dict[str, Any]]:
+    """The records of the tasks of run ``digest`` stored in ``tasks_dir``; a missing, unreadable
+    or foreign task file (another run's) counts as not finished."""
+    records: dict[str, dict[str, Any]] = {}
+    for task_id in task_ids:
+        try:
+            stored = json.loads((tasks_dir / f"{task_id}.json").read_text(encoding="utf-8"))
+        except (OSError, ValueError):
+            continue
+        if isinstance(stored, dict) and stored.get("task") == task_id and stored.get("run") == digest:
+            records[task_id] = stored["record"]
+    return records
+
+
+def read_arrays(tasks_dir: Path, task_id: str) -> dict[str, np.ndarray] | None:
+    """A stored task's figure data (``tasks_dir/<task>.npz``), or None if it has none."""
+    path = tasks_dir / f"{task_id}.npz"
+    if not path.is_file():
+        return None
+    with np.load(path, allow_pickle=False) as data:
+        return {name: data[name] for name in data.files}
+
+
 class Journal:
     """The finished tasks of one benchmark run, in ``out_dir/tasks/`` (or in memory without ``out_dir``).
 
@@ -185,14 +208,7 @@ class Journal:
                 f"(the earlier one is then moved to {self.out / 'previous'})"
             )
         self.started, self.earlier_wall_s, self.resumed = started, wall_s, True
-        for task_id in self.task_ids:
-            path = self.tasks_dir / f"{task_id}.json"
-            try:
-                stored = json.loads(path.read_text(encoding="utf-8"))
-            except (OSError, ValueError):
-                continue  # not finished (or not readable): run it again
-            if isinstance(stored, dict) and stored.get("task") == task_id and stored.get("run") == self.digest:
-                self._records[task_id] = stored["record"]
+        self._records.update(read_records(self.tasks_dir, self.task_ids, self.digest))  # the others run again
 
     def _set_aside(self, outputs: Sequence[str], progress: bool) -> None:
         """Move an earlier run's results, tasks and figures to ``previous/``."""
@@ -243,11 +259,7 @@ class Journal:
         """A finished task's figure data, or None if it has none."""
         if self.out is None:
             return self._arrays.get(task_id)
-        path = self.tasks_dir / f"{task_id}.npz"
-        if not path.is_file():
-            return None
-        with np.load(path, allow_pickle=False) as data:
-            return {name: data[name] for name in data.files}
+        return read_arrays(self.tasks_dir, task_id)
 
     def save(self, task_id: str, record: Mapping[str, Any], arrays: Mapping[str, np.ndarray] | None = None) -> None:
         """Keep a finished task: its figure data, then its record (each file atomically)."""
