@@ -49,6 +49,7 @@ _REQUIRED_KEYS = ("format", "version", "kind", "model")
 _BUILTIN_KINDS: dict[str, tuple[str, str]] = {
     "position": ("cdsp.primitives.position", "PositionPrimitive"),
     "position-sd": ("cdsp.primitives.state_dependent", "StateDependentPrimitive"),
+    "position-warp": ("cdsp.primitives.warped", "WarpedPrimitive"),
     "orientation": ("cdsp.primitives.orientation", "OrientationPrimitive"),
     "pose": ("cdsp.primitives.pose", "PosePrimitive"),
 }

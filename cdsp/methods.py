@@ -20,7 +20,8 @@ class Method:
         name: the name used by :func:`cdsp.fit`, ``cdsp fit --method`` and the benchmarks.
         summary: one line for ``--help`` and the docs.
         metric: ``"constant"`` (LMIs in one metric M), ``"state-dependent"`` (a pointwise
-            condition on a region) or None (no certificate).
+            condition on a region), ``"warped"`` (LMIs in one metric M in learned coordinates,
+            through a diffeomorphism) or None (no certificate).
         kind: the kind of primitive its models are saved as (:mod:`cdsp.io`).
     """
 
@@ -45,6 +46,8 @@ METHODS: dict[str, Method] = {
     for method in (
         Method("cdsp", "learned constant contraction metric (the default)", "constant", "position"),
         Method("cdsp-sd", "learned state-dependent metric, certified on a region", "state-dependent", "position-sd"),
+        Method("cdsp-warp", "constant metric in learned coordinates (a diffeomorphism), certified everywhere",
+               "warped", "position-warp"),
         Method("seds", "SEDS baseline: identity metric", "constant", "position"),
         Method("gmr", "unconstrained regression, no guarantee", None, "position"),
     )

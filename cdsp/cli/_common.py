@@ -219,6 +219,20 @@ def _region_rows(prefix: str, part: Any) -> list[tuple[str, str]]:
     ]
 
 
+def _warp_rows(prefix: str, part: Any) -> list[tuple[str, str]]:
+    """``cdsp fit`` / ``cdsp info``: a cdsp-warp model's warp and what its certificate checked."""
+    certificate = part.certificate
+    info = part.info
+    chosen = info.get("selected")
+    return [
+        (f"{prefix}warp", f"{certificate.warp_steps} Gaussian-weighted translations (diffeomorphism of R^{part.dim}), "
+                          f"least invertibility margin {certificate.warp_margin:.3g} (> 0: invertible everywhere)"
+                          + ("" if chosen is None else f"; selected the {chosen} field by training SEA")),
+        (f"{prefix}certificate", "contraction of the latent field in M (the LMIs) and every warp step's margin, "
+                                 "re-checked on load: every start reaches the goal"),
+    ]  # fmt: skip
+
+
 def _print_rows(rows: Sequence[tuple[str, Any]]) -> None:
     width = max(len(name) for name, _ in rows)
     for name, value in rows:

@@ -22,6 +22,7 @@ from cdsp.cli._common import (
     _region_rows,
     _solver_rows,
     _timing_row,
+    _warp_rows,
     check_destination,
 )
 from cdsp.exceptions import UsageError
@@ -255,7 +256,7 @@ def _summary(kind: str, primitive: Any, demos: list[Any], output: Path, fit_s: f
     info = dict(getattr(primitive, "info", {}) or {})
     if kind == "position":
         parts = {"": primitive}
-        what = f"{'position-sd' if hasattr(primitive, 'certified_region') else 'position'}, d = {primitive.dim}"
+        what = f"{primitive.kind}, d = {primitive.dim}"
     elif kind == "orientation":
         parts = {"": primitive.field}
         what = "orientation"
@@ -290,6 +291,8 @@ def _summary(kind: str, primitive: Any, demos: list[Any], output: Path, fit_s: f
                                                                           "orientation": primitive.orientation}
         rows += [_timing_row(f"{name} timing", part) for name, part in timed.items()]
     rows += _goal_spread_rows(info)
+    if kind == "position" and primitive.kind == "position-warp":
+        rows += _warp_rows("", primitive)
     for prefix, part in parts.items():
         if hasattr(part, "certified_region"):  # cdsp-sd: a pointwise certificate on a region, not LMIs
             rows += _region_rows(prefix, part)

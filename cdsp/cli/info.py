@@ -17,6 +17,7 @@ from cdsp.cli._common import (
     _solver_rows,
     _timing_row,
     _vec,
+    _warp_rows,
 )
 from cdsp.methods import CERTIFIED
 
@@ -68,6 +69,8 @@ def _run_info(args: argparse.Namespace) -> int:
         rows += _position_rows("", primitive, "data units") + _goal_spread_rows(primitive.info)
         rows.append(("metric M(x)", f"{len(primitive.metrics)} SPD matrices mixed by smooth weights"))
         rows += _region_rows("", primitive)
+    elif kind == "position-warp":
+        rows += _position_rows("", primitive, "data units") + _goal_spread_rows(primitive.info) + _warp_rows("", primitive)
     elif kind == "orientation":
         rows.append(("goal quaternion", f"{_vec(primitive.goal)} (w, x, y, z)"))
         rows += _goal_spread_rows(primitive.info) + [_timing_row("orientation timing", primitive)]

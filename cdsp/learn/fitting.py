@@ -10,6 +10,8 @@ scaled by L = the largest distance of a sample to the goal and T = the mean dura
   (:mod:`cdsp.learn.constant_metric`);
 - ``cdsp-sd``: those candidates, then convex steps towards a state-dependent metric,
   every candidate verified on a dense grid of a region (:mod:`cdsp.learn.state_dependent`);
+- ``cdsp-warp``: a ``cdsp`` field, a diffeomorphism matched to straighten its errors, and a
+  ``cdsp`` field in those coordinates, certified everywhere (:mod:`cdsp.learn.warp`);
 - ``gmr``: plain Gaussian mixture regression, no guarantee (:mod:`cdsp.learn.gmr`).
 
 A candidate competes only if its final solve converged, it passes its certificate check and
@@ -21,6 +23,7 @@ returned. Solves are limited by iterations, wall time is a safety stop only (doc
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import numbers
 import time
@@ -47,16 +50,19 @@ from cdsp.learn.options import (
     EmOptions,
     FitOptions,
     StateDependentOptions,
+    WarpOptions,
 )
 from cdsp.learn.record import FitRecord, reporter
 from cdsp.learn.state_dependent.fit import fit_state_dependent
 from cdsp.learn.training_data import MAX_FIT_SAMPLES, TrainingData
+from cdsp.learn.warp.fit import fit_warped
 from cdsp.primitives.position import PositionPrimitive
 
 #: The function that fits each method of :mod:`cdsp.methods`: ``fitter(data, options, record)``.
 FITTERS: dict[str, Callable[[TrainingData, FitOptions, FitRecord], PositionPrimitive]] = {
     "cdsp": functools.partial(fit_constant_metric, learn_metric=True),
     "cdsp-sd": fit_state_dependent,
+    "cdsp-warp": fit_warped,
     "seds": functools.partial(fit_constant_metric, learn_metric=False),
     "gmr": fit_gmr,
 }
@@ -97,6 +103,7 @@ def fit(
     verbose: bool = False,
     region: Any = None,
     sd_options: Any = None,
+    warp_options: Any = None,
     progress: Callable[[str], None] | None = None,
 ) -> PositionPrimitive:
     """Learn a position primitive from demonstrations that share a goal.
@@ -126,10 +133,12 @@ def fit(
             ``[low, high]`` rows [data units]) the condition is certified on; None for the
             demonstrations' bounding box (goal included) enlarged by ``region_margin`` per side.
         sd_options: ``cdsp-sd`` only: a dict or :class:`~cdsp.learn.options.StateDependentOptions`.
+        warp_options: ``cdsp-warp`` only: a dict or :class:`~cdsp.learn.options.WarpOptions`.
 
     Returns:
         A :class:`~cdsp.primitives.position.PositionPrimitive` that has passed its check, for
-        ``cdsp-sd`` a :class:`~cdsp.primitives.state_dependent.StateDependentPrimitive`.
+        ``cdsp-sd`` a :class:`~cdsp.primitives.state_dependent.StateDependentPrimitive`, for
+        ``cdsp-warp`` a :class:`~cdsp.primitives.warped.WarpedPrimitive`.
 
     Raises:
         DemonstrationError: unusable demonstrations.
@@ -142,6 +151,8 @@ def fit(
                      max_iter, align_goals, verbose, progress)  # fmt: skip
     if methods.method(method).metric != "state-dependent" and (region is not None or sd_options is not None):
         raise ParameterError(f"region and sd_options apply to method 'cdsp-sd' only, not {method!r}")
+    if methods.method(method).metric != "warped" and warp_options is not None:
+        raise ParameterError(f"warp_options apply to method 'cdsp-warp' only, not {method!r}")
     options = FitOptions(method, EmOptions(_component_candidates(n_components), seed, em_samples),
                          ConstantMetricOptions(float(gamma), float(margin), float(ridge), max_iter, refine,
                                                refine_samples, refine_iterations))  # fmt: skip
@@ -150,6 +161,8 @@ def fit(
     data = TrainingData.from_demonstrations(demos)
     if methods.method(method).metric == "state-dependent":  # bad regions and options are refused before solving
         options = _with_region(options, sd_options, region, demos, data)
+    if methods.method(method).metric == "warped":
+        options = dataclasses.replace(options, warp=WarpOptions.from_value(warp_options))
     record.info.update(_info(demos, data, options, spread_info))
     record.log(f"{method} fit on {len(demos)} demonstrations, {record.info['n_samples']} samples ({len(data.z)} used, "
                f"at most {MAX_FIT_SAMPLES} per demonstration), candidates K "

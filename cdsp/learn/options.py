@@ -178,12 +178,98 @@ class StateDependentOptions:
         return out
 
 
-def _check_option(name: str, value: Any, accepted: str, *, integer: bool = False, ok=lambda x: True) -> None:
-    """ParameterError naming the state-dependent option unless ``value`` is a real (or integer) number passing ``ok``."""
+def _check_option(name: str, value: Any, accepted: str, *, integer: bool = False, ok=lambda x: True,
+                  group: str = "state-dependent") -> None:  # fmt: skip
+    """ParameterError naming the option (of ``group``) unless ``value`` is a real (or integer) number passing ``ok``."""
     kind = (int, np.integer) if integer else numbers.Real
     valid = isinstance(value, kind) and not isinstance(value, (bool, np.bool_)) and bool(np.isfinite(value))
     if not (valid and ok(value)):
-        raise ParameterError(f"state-dependent option {name} must be {accepted}, got {value!r}")
+        raise ParameterError(f"{group} option {name} must be {accepted}, got {value!r}")
+
+
+@dataclasses.dataclass(frozen=True)
+class WarpOptions:
+    """Hyper-parameters of the ``cdsp-warp`` stage (scaled units: the motion's size is 1).
+
+    The warp ``phi`` is built by greedy matching (:mod:`cdsp.learn.warp.matching`) of the
+    demonstrations' points onto targets; the latent ``cdsp`` field is then fitted in its coordinates.
+
+    Attributes:
+        target: what the demonstrations are matched onto: ``"reproduction"`` (the plain ``cdsp``
+            field's reproductions from the same starts: the latent field, fitted anew, then
+            retraces the demonstrations) or ``"lines"`` (straight lines to the goal at the same
+            fraction of arc length).
+        steps: at most this many warp steps (the matching stops earlier when no step helps).
+        top: the worst-matched points tried as a step's centre.
+        betas: fractions of a point's residual tried as a step's translation.
+        radii: radii tried per translation (geometric, from the invertibility bound to ``max_radius``).
+        max_radius: the largest radius tried.
+        margin: every step's invertibility margin is at least this (in (0, 1)).
+        sample_every: every this many-th point of each demonstration is matched (with the goal).
+        keep_plain: the plain ``cdsp`` field (no warp) competes too: the one whose reproductions of the
+            training demonstrations sweep the least error area is returned.
+    """
+
+    target: str = "reproduction"
+    steps: int = 50
+    top: int = 5
+    betas: tuple[float, ...] = (0.1, 0.25, 0.5, 0.8, 1.0)
+    radii: int = 16
+    max_radius: float = 2.0
+    margin: float = 0.1
+    sample_every: int = 10
+    keep_plain: bool = True
+
+    TARGETS = ("reproduction", "lines")
+
+    @classmethod
+    def from_value(cls, value: Any) -> WarpOptions:
+        """The options from None (the defaults), a dict of some of them, or the options themselves, checked.
+
+        Raises:
+            ParameterError: an unknown option name, another type, or a value out of range (naming it).
+        """
+        if value is None:
+            out = cls()
+        elif isinstance(value, cls):
+            out = value
+        elif isinstance(value, Mapping):
+            names = {f.name for f in dataclasses.fields(cls)}
+            unknown = sorted(set(value) - names)
+            if unknown:
+                raise ParameterError(f"unknown warp option(s) {unknown}; expected some of {sorted(names)}")
+            values = dict(value)
+            if "betas" in values:
+                try:
+                    values["betas"] = tuple(values["betas"])
+                except TypeError:
+                    raise ParameterError(f"warp option betas must be a sequence of numbers in (0, 1], got {value['betas']!r}") from None
+            out = cls(**values)
+        else:
+            raise ParameterError(f"expected warp options as a dict or WarpOptions, got {value!r}")
+        out._check()
+        return out
+
+    def _check(self) -> None:
+        if self.target not in self.TARGETS:
+            raise ParameterError(f"warp option target must be one of {', '.join(self.TARGETS)}, got {self.target!r}")
+        for name in ("steps", "sample_every"):
+            _check_option(name, getattr(self, name), "an integer >= 0" if name == "steps" else "a positive integer",
+                          integer=True, ok=(lambda x: x >= 0) if name == "steps" else (lambda x: x >= 1), group="warp")  # fmt: skip
+        for name in ("top", "radii"):
+            _check_option(name, getattr(self, name), "a positive integer", integer=True, ok=lambda x: x >= 1, group="warp")
+        _check_option("max_radius", self.max_radius, "a finite number > 0", ok=lambda x: x > 0, group="warp")
+        _check_option("margin", self.margin, "a number in (0, 1)", ok=lambda x: 0 < x < 1, group="warp")
+        if not self.betas:
+            raise ParameterError("warp option betas must be a non-empty sequence of numbers in (0, 1]")
+        for beta in self.betas:
+            _check_option("betas", beta, "a sequence of numbers in (0, 1]", ok=lambda x: 0 < x <= 1, group="warp")
+        if not isinstance(self.keep_plain, (bool, np.bool_)):
+            raise ParameterError(f"warp option keep_plain must be True or False, got {self.keep_plain!r}")
+
+    def to_dict(self) -> dict[str, Any]:
+        """The options as JSON-able values (the model's ``info["hyper_parameters"]["warp"]``)."""
+        return {f.name: (list(v) if isinstance(v := getattr(self, f.name), tuple) else v) for f in dataclasses.fields(self)}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -197,6 +283,7 @@ class FitOptions:
             records them only).
         state_dependent: ``cdsp-sd`` only, resolved for the dimension.
         region: ``cdsp-sd`` only: the box the condition is enforced and verified on [data units].
+        warp: ``cdsp-warp`` only, checked.
     """
 
     method: str
@@ -204,3 +291,4 @@ class FitOptions:
     solver: ConstantMetricOptions
     state_dependent: StateDependentOptions | None = None
     region: Box | None = None
+    warp: WarpOptions | None = None

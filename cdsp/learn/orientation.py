@@ -17,6 +17,7 @@ from cdsp.data.pose_demonstration import PoseDemonstration
 from cdsp.exceptions import DemonstrationError, ParameterError
 from cdsp.learn.fitting import fit
 from cdsp.learn.time_law import fit_time_law, wants_time_law
+from cdsp.methods import NAMES
 from cdsp.primitives.orientation import OrientationPrimitive
 from cdsp.spaces import quaternion as quat
 
@@ -114,6 +115,7 @@ def fit_orientation(
             f"the demonstrations hold one orientation (every sample within {STILL_ANGLE:g} rad of the goal): "
             "there is no orientation motion to learn; use cdsp.primitives.orientation.hold_orientation(goal) instead"
         )
+    check_tangent_method(fit_options.get("method", "cdsp"))
     fit_options.setdefault("n_components", POSE_COMPONENTS)
     timed = wants_time_law(timing, fit_options.get("method", "cdsp"))
     tangent = tangent_demonstrations(demos, goals)
@@ -167,6 +169,17 @@ def common_orientation(
             index=worst,
         )
     return finals[0], np.broadcast_to(finals[0], finals.shape)
+
+
+def check_tangent_method(method: object) -> None:
+    """Refuse, before fitting, a method whose models cannot be an orientation field (``cdsp-warp``: positions only).
+
+    Raises:
+        ParameterError: naming the methods that can.
+    """
+    if method == "cdsp-warp":
+        usable = ", ".join(name for name in NAMES if name != "cdsp-warp")
+        raise ParameterError(f"method 'cdsp-warp' learns position primitives only; orientation and pose fits take {usable}")
 
 
 def forwarded_fit_keywords() -> tuple[str, ...]:

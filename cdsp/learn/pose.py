@@ -15,6 +15,7 @@ from cdsp.exceptions import ParameterError
 from cdsp.learn.fitting import fit
 from cdsp.learn.orientation import (
     POSE_COMPONENTS,
+    check_tangent_method,
     common_orientation,
     fit_orientation,
     forwarded_fit_keywords,
@@ -77,6 +78,7 @@ def fit_pose(
     recorded = [d.position_demonstration() for d in demos]
     positions = check_common_goal(recorded, align=align_goals, max_goal_spread=max_goal_spread)
     position_spread, position_scale, _ = goal_spread(recorded)
+    check_tangent_method(fit_options.get("method", "cdsp"))
     fit_options.setdefault("n_components", POSE_COMPONENTS)
     timed = wants_time_law(timing, fit_options.get("method", "cdsp"))
     position = fit(positions, verbose=verbose, **fit_options)

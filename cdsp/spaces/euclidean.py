@@ -88,3 +88,7 @@ class EuclideanSpace:
     def field_goal(self, goal: np.ndarray) -> np.ndarray:
         """The goal in the field's coordinates: the goal itself."""
         return goal
+
+    def field_within(self, y: np.ndarray, anchor: np.ndarray, tol: float) -> bool:
+        """Whether every state, given in the field's coordinates, is within ``tol`` of the goal (``until_converged``)."""
+        return bool(np.linalg.norm(y - anchor, axis=-1).max() <= tol)

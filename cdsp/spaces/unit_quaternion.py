@@ -87,6 +87,10 @@ class UnitQuaternionSpace:
         """The goal in the field's coordinates: ``e = 0``, whatever the goal."""
         return ORIGIN
 
+    def field_within(self, e: np.ndarray, anchor: np.ndarray, tol: float) -> bool:
+        """Whether every tangent ``e`` is within ``tol`` [rad] of the goal (``|e|`` is the angle; ``until_converged``)."""
+        return bool(np.linalg.norm(e - anchor, axis=-1).max() <= tol)
+
 
 def _unit(value: Any, name: str) -> np.ndarray:
     try:

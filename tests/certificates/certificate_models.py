@@ -24,7 +24,10 @@ SD_FAST = dict(demo_points=40, region_points=32, spare_points=16, pool_points=25
 FAST = dict(n_components=2, refine_samples=100, refine_iterations=10)
 
 #: Kinds written by :func:`save_models`.
-KINDS = ("cdsp", "cdsp-timed", "seds", "gmr", "cdsp-sd", "orientation", "orientation-untimed", "pose", "pose-untimed")
+KINDS = ("cdsp", "cdsp-timed", "seds", "gmr", "cdsp-sd", "cdsp-warp", "orientation", "orientation-untimed", "pose",
+         "pose-untimed")  # fmt: skip
+#: cdsp-warp: the warped field always (on the spirals the plain field would win: no warp to tamper with).
+WARP_FAST = dict(keep_plain=False, steps=20)
 
 
 def save_models(directory: Path) -> dict[str, Path]:
@@ -37,6 +40,7 @@ def save_models(directory: Path) -> dict[str, Path]:
     models["seds"] = cdsp.fit(demos, method="seds", **FAST)
     models["gmr"] = cdsp.fit(demos, method="gmr", n_components=2)
     models["cdsp-sd"] = cdsp.fit(demos, method="cdsp-sd", sd_options=SD_FAST, **FAST)
+    models["cdsp-warp"] = cdsp.fit(demos, method="cdsp-warp", warp_options=WARP_FAST, **FAST)
     poses = pose_spiral_demonstrations(n_samples=120)
     models["orientation"] = fit_orientation(poses, n_components=2, refine_samples=100, refine_iterations=10)
     models["orientation-untimed"] = models["orientation"].without_time_law()

@@ -339,3 +339,43 @@ def test_saved_files_still_round_trip(files):
         again = cdsp.load(cdsp.save(model, path.with_name(f"again-{kind}.json")))
         assert json.loads(path.read_text())["model"] == json.loads(path.with_name(f"again-{kind}.json").read_text())["model"]
         assert again.certified == model.certified
+
+
+# --- cdsp-warp -------------------------------------------------------------------------------
+
+
+def widen_step(model):
+    """Step 0's translation made so long that its Jacobian can become singular."""
+    warp = model["warp"]
+    rho = warp["radii"][0]
+    v = np.asarray(warp["vectors"][0])
+    warp["vectors"][0] = (v / np.linalg.norm(v) * 1.2 * rho / np.sqrt(2.0) * np.exp(0.5)).tolist()
+
+
+@pytest.mark.parametrize("edit, match", [
+    (widen_step, r"warp invertibility"),
+    (lambda m: m["warp"]["radii"].__setitem__(1, -m["warp"]["radii"][1]), r"warp radii > 0"),
+    (lambda m: m["warp"]["radii"].__setitem__(2, 0.0), r"warp radii > 0"),
+    (lambda m: m["warp"]["centres"][0].__setitem__(0, float("nan")), r"warp steps finite"),
+    (lambda m: m["warp"]["vectors"][3].__setitem__(1, float("inf")), r"warp steps finite"),
+    (lambda m: m["info"].update(warp_margin=0.5), r"stated warp margin"),
+    (lambda m: negate_metric(m["latent"]), r"M positive definite"),
+    (lambda m: m["latent"].update(gamma=0.0), r"gamma > 0"),
+    (lambda m: m["latent"].update(a=(np.asarray(m["latent"]["a"]) + 50.0 * np.eye(2)).tolist()), r"A_k\^T M"),
+    (lambda m: m["latent"]["info"].update(lmi_max_eig=m["latent"]["info"]["lmi_max_eig"] * 10), r"stated margin"),
+    (lambda m: m["latent"].update(method="gmr"), r"latent field certified"),
+    (lambda m: m.update(method="cdsp"), r"method 'cdsp-warp'"),
+    (lambda m: m["warp"].update(radii=m["warp"]["radii"][:-1]), r"radii of shape"),
+], ids=["step too long", "negative radius", "zero radius", "NaN centre", "inf vector", "stated warp margin",
+        "negated latent M", "latent gamma = 0", "latent LMIs broken", "latent stated margin", "latent gmr",
+        "method", "missing radius"])  # fmt: skip
+def test_a_broken_warped_file_is_refused(files, tmp_path, edit, match):
+    assert_refused(broken(files, tmp_path, "cdsp-warp", edit), match)
+
+
+def test_a_warped_file_loads_certified_with_its_field_unchanged(files):
+    model = cdsp.load(files["cdsp-warp"])
+    assert model.certified and model.warp.n_steps > 0 and model.certificate.warp_margin >= 0.1 - 1e-12
+    again = cdsp.load(cdsp.save(model, files["cdsp-warp"].with_name("again.json")))
+    x = model.goal + model.length_scale * np.random.default_rng(0).uniform(-2, 2, size=(50, 2))
+    assert np.array_equal(again.velocity(x), model.velocity(x))

@@ -148,7 +148,13 @@ def mutated_text(document, rng):
 def assert_distance_decreases(field, states):
     """From each state, the generalised distance falls along the field (not computed by cdsp.certificates)."""
     f = field.velocity(states)
-    if getattr(field, "metric", None) is not None:
+    if hasattr(field, "warp"):  # warped: V(x) = |y - goal|_M^2 in the latent coordinates falls along the field
+        step = 1e-6 * field.time_scale
+        before = field.generalised_squared_distance(states)
+        after = field.generalised_squared_distance(states + step * f)
+        assert np.all(after < before)
+        assert_distance_decreases(field.latent, field.latent_coordinates(states))
+    elif getattr(field, "metric", None) is not None:
         metric = np.asarray(field.metric)
         assert np.linalg.eigvalsh(0.5 * (metric + metric.T)).min() > 0
         e = states - field.goal
@@ -232,7 +238,7 @@ def test_a_few_mutated_files_are_refused_or_converge(files, tmp_path, kind):
 @pytest.mark.slow
 @pytest.mark.parametrize("kind", KINDS)
 def test_many_mutated_files_are_refused_or_converge(files, tmp_path, kind):
-    outcomes = fuzz(files, tmp_path, kind, n=70, seed=1000)  # 9 kinds x 70 = 630 files
+    outcomes = fuzz(files, tmp_path, kind, n=70, seed=1000)  # 10 kinds x 70 = 700 files
     assert outcomes["refused"] > 0 and outcomes["loaded"] > 0, outcomes
 
 

@@ -1,0 +1,107 @@
+"""Cross-validation of ``cdsp-warp``'s hyper-parameters on training demonstrations only.
+
+For every LASA motion, the training demonstrations of the holdout protocol (the first 4 of 7;
+the 3 test demonstrations are never read) are split leave-one-out: each configuration is fitted
+on 3 and scored by the SEA of its reproduction of the 4th from its start (a reproduction that
+does not end within 0.1 mm of the goal after 5x its duration scores inf). The configuration
+with the least mean over motions of the mean leave-one-out SEA becomes the default of
+:class:`cdsp.learn.options.WarpOptions` (docs/certified_accuracy.md has the table).
+
+    python benchmarks/warp_selection.py --out benchmarks/results/warp_selection
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+import cdsp
+from cdsp.bench.evaluation import evaluate_primitive
+from cdsp.bench.lasa import HOLDOUT_TRAIN
+from cdsp.datasets.lasa import load_lasa, resolve_shapes
+from cdsp.exceptions import CdspError
+from cdsp.io import write_json_atomic
+
+#: name -> (method, warp options); "cdsp" is the plain constant-metric fit.
+CONFIGS: dict[str, tuple[str, dict | None]] = {
+    "cdsp": ("cdsp", None),
+    **{f"reproduction@{n}": ("cdsp-warp", {"target": "reproduction", "steps": n}) for n in (25, 50, 100, 200)},
+    "reproduction@50 no plain": ("cdsp-warp", {"target": "reproduction", "steps": 50, "keep_plain": False}),
+    "lines@100": ("cdsp-warp", {"target": "lines", "steps": 100}),
+}
+
+
+def run(shapes: list[str], configs: list[str], path: Path) -> None:
+    done = json.loads(path.read_text())["results"] if path.is_file() else []
+    have = {(r["shape"], r["config"]) for r in done}
+    rows = list(done)
+    for shape in shapes:
+        train = load_lasa(shape)[:HOLDOUT_TRAIN]
+        for name in configs:
+            if (shape, name) in have:
+                continue
+            method, options = CONFIGS[name]
+            seas, fits = [], []
+            for left in range(len(train)):
+                rest = [dm for i, dm in enumerate(train) if i != left]
+                tic = time.perf_counter()
+                try:
+                    model = cdsp.fit(rest, method=method, **({} if options is None else {"warp_options": options}))
+                except CdspError as exc:
+                    print(f"{shape:16s} {name:24s} fold {left} failed: {exc}", flush=True)
+                    seas.append(float("inf"))
+                    continue
+                fits.append(time.perf_counter() - tic)
+                ev = evaluate_primitive(model, [train[left]])
+                seas.append(ev.sea if ev.converged else float("inf"))
+            rows.append({"shape": shape, "config": name, "loo_sea": seas, "mean_loo_sea": float(np.mean(seas)), "fit_s": fits})
+            print(f"{shape:16s} {name:24s} leave-one-out SEA {np.mean(seas):8.1f} mm^2", flush=True)
+            write_json_atomic({"protocol": "LASA holdout training demonstrations (first 4), leave one out",
+                               "configs": {k: list(v) for k, v in CONFIGS.items()}, "results": rows}, path)  # fmt: skip
+
+
+def summarize(path: Path) -> dict:
+    rows = json.loads(path.read_text())["results"]
+    by_config: dict[str, dict[str, float]] = {}
+    for r in rows:
+        by_config.setdefault(r["config"], {})[r["shape"]] = r["mean_loo_sea"]
+    shapes = sorted(set.intersection(*(set(v) for v in by_config.values())))
+    out = {name: {"mean_loo_sea": statistics.mean(v[s] for s in shapes), "motions": len(shapes),
+                  "median_fit_s": statistics.median(f for r in rows if r["config"] == name for f in r["fit_s"]),
+                  "wins": sum(v[s] <= min(w[s] for w in by_config.values()) for s in shapes)}
+           for name, v in by_config.items()}  # fmt: skip
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--shapes", default=None, help="LASA motions, comma-separated (default all 30)")
+    parser.add_argument("--configs", default=",".join(CONFIGS), help=f"comma-separated, of {', '.join(CONFIGS)}")
+    parser.add_argument("--out", type=Path, default=Path("benchmarks/results/warp_selection"))
+    parser.add_argument("--summarize", action="store_true", help="fit nothing: print and write the summary of --out")
+    args = parser.parse_args(argv)
+    path = args.out / "loo.json"
+    if args.summarize:
+        summary = summarize(path)
+        for name, entry in sorted(summary.items(), key=lambda kv: kv[1]["mean_loo_sea"]):
+            print(f"{name:24s} mean LOO SEA {entry['mean_loo_sea']:8.1f}  best on {entry['wins']:2d}/{entry['motions']}  "
+                  f"median fit {entry['median_fit_s']:.2f} s")  # fmt: skip
+        write_json_atomic(summary, args.out / "summary.json")
+        return 0
+    configs = args.configs.split(",")
+    if unknown := sorted(set(configs) - set(CONFIGS)):
+        parser.error(f"unknown configuration(s) {unknown}; expected some of {', '.join(CONFIGS)}")
+    args.out.mkdir(parents=True, exist_ok=True)
+    run(resolve_shapes(args.shapes.split(",") if args.shapes else None), configs, path)
+    print(f"wrote {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

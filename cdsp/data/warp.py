@@ -1,0 +1,249 @@
+"""A diffeomorphism of R^d made of Gaussian-weighted translations: the learned coordinates of ``cdsp-warp``.
+
+``phi = step_m o ... o step_1`` with ``step_i(z) = z + k_i(z) v_i`` and
+``k_i(z) = exp(-|z - c_i|^2 / rho_i^2)``. The Jacobian of one step is ``I + v_i grad k_i^T``, whose
+determinant is ``1 + grad k_i . v_i``; since ``|grad k_i| <= sqrt(2) exp(-1/2) / rho_i``, a step with
+``|v_i| sqrt(2) exp(-1/2) / rho_i < 1`` has a Jacobian that is invertible everywhere. It is then
+also one-to-one (on every line along ``v_i`` the scalar map ``s -> s + k_i`` is strictly increasing)
+and onto (the displacement is bounded by ``|v_i|``): a diffeomorphism of R^d, and so is ``phi``.
+The invertibility margin of a step is ``1 - |v_i| sqrt(2) exp(-1/2) / rho_i``; the certificate
+(:mod:`cdsp.certificates.warp`) re-checks every step's margin from the stored numbers.
+
+The inverse of a step moves back along ``v_i``: ``z = y - s v_i`` with ``s`` the root of the
+scalar equation ``s = k_i(y - s v_i)``, whose derivative in ``s`` is at least the margin, so a
+safeguarded Newton iteration on ``[0, 1]`` finds it to rounding.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+from collections.abc import Mapping
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from cdsp._arrays import readonly_copy
+from cdsp.exceptions import ParameterError
+
+#: sqrt(2) exp(-1/2): the largest ``|grad exp(-|z|^2 / rho^2)|`` times rho.
+SLOPE = float(np.sqrt(2.0) * np.exp(-0.5))
+
+#: Safeguarded Newton iterations of one step's inverse, symbolic (fixed) and numeric (at most; it
+#: stops when converged). Newton converges in a few from the start used; bisection halves the bracket.
+_INVERSE_ITERATIONS = 8
+_MAX_INVERSE_ITERATIONS = 60
+#: Batches of at most this many states are evaluated by the warp's CasADi functions, larger ones by
+#: NumPy: per state CasADi's virtual machine took 16 us for a 50-step warp and its Jacobian, NumPy
+#: 1 us on 35000 states but 600 us on one (its per-call overhead, paid per step and operation).
+_FEW_STATES = 8
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class GaussianWarp:
+    """``phi``, the composition of the steps ``z -> z + exp(-|z - c_i|^2 / rho_i^2) v_i`` in order.
+
+    It acts on dimensionless coordinates (``cdsp-warp`` uses ``z = (x - goal) / L``).
+
+    Attributes:
+        centres: ``c_i``, shape (m, d).
+        vectors: ``v_i``, shape (m, d).
+        radii: ``rho_i`` > 0, shape (m,).
+    """
+
+    centres: np.ndarray
+    vectors: np.ndarray
+    radii: np.ndarray
+
+    def __post_init__(self) -> None:
+        centres, vectors = np.asarray(self.centres, dtype=np.float64), np.asarray(self.vectors, dtype=np.float64)
+        radii = np.asarray(self.radii, dtype=np.float64)
+        if centres.ndim != 2 or vectors.shape != centres.shape or radii.shape != (centres.shape[0],):
+            raise ParameterError(f"a warp needs centres and vectors of one shape (m, d) and radii of shape (m,), got "
+                                 f"{centres.shape}, {vectors.shape} and {radii.shape}")  # fmt: skip
+        object.__setattr__(self, "centres", readonly_copy(centres))
+        object.__setattr__(self, "vectors", readonly_copy(vectors))
+        object.__setattr__(self, "radii", readonly_copy(radii))
+
+    @classmethod
+    def identity(cls, dim: int) -> GaussianWarp:
+        """The warp with no steps."""
+        return cls(np.zeros((0, dim)), np.zeros((0, dim)), np.zeros(0))
+
+    @property
+    def dim(self) -> int:
+        return int(self.centres.shape[1])
+
+    @property
+    def n_steps(self) -> int:
+        return int(self.radii.shape[0])
+
+    def step_margins(self) -> np.ndarray:
+        """Each step's invertibility margin ``1 - |v_i| sqrt(2) exp(-1/2) / rho_i``, shape (m,)."""
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+            return 1.0 - np.linalg.norm(self.vectors, axis=1) * SLOPE / self.radii
+
+    def then(self, other: GaussianWarp) -> GaussianWarp:
+        """``other o self``: this warp's steps, then ``other``'s."""
+        return GaussianWarp(np.vstack([self.centres, other.centres]), np.vstack([self.vectors, other.vectors]),
+                            np.concatenate([self.radii, other.radii]))  # fmt: skip
+
+    def with_step(self, centre: np.ndarray, vector: np.ndarray, radius: float) -> GaussianWarp:
+        """This warp followed by one more step."""
+        return GaussianWarp(np.vstack([self.centres, centre]), np.vstack([self.vectors, vector]),
+                            np.append(self.radii, radius))  # fmt: skip
+
+    def __call__(self, z: np.ndarray) -> np.ndarray:
+        """``phi(z)`` for states of shape (n, d)."""
+        return self.with_jacobian(z)[0]
+
+    def with_jacobian(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``phi(z)`` and its Jacobian, shapes (n, d) and (n, d, d)."""
+        y = np.array(np.atleast_2d(z), dtype=np.float64)
+        if len(y) <= _FEW_STATES and self.n_steps:
+            out, jac = self._functions.forward(y.T)
+            # ca.vec stacks the Jacobian's columns: row-major (n, d, d) is the transpose of each
+            return out.T, np.swapaxes(jac.T.reshape(len(y), self.dim, self.dim), 1, 2)
+        jac = np.broadcast_to(np.eye(self.dim), (*y.shape, self.dim)).copy()
+        for c, v, rho in zip(self.centres, self.vectors, self.radii, strict=True):
+            k = np.exp(-np.sum((y - c) ** 2, axis=-1) / rho**2)
+            grad = (-2.0 / rho**2) * k[..., None] * (y - c)
+            # (I + v grad^T) J, without forming the product of two (d, d) matrices per state
+            jac = jac + v[:, None] * np.einsum("...i,...ij->...j", grad, jac)[..., None, :]
+            y = y + k[..., None] * v
+        return y, jac
+
+    def inverse(self, y: np.ndarray) -> np.ndarray:
+        """``phi^-1(y)`` for states of shape (n, d): each step undone, last first (safeguarded Newton on its amount).
+
+        Raises:
+            ParameterError: a step without invertibility margin (the warp is not a diffeomorphism).
+        """
+        if np.any(~(self.step_margins() > 0)):
+            raise ParameterError("this warp has a step without invertibility margin: it cannot be inverted")
+        z = np.array(np.atleast_2d(y), dtype=np.float64)
+        if len(z) <= _FEW_STATES and self.n_steps:
+            return self._functions.inverse(z.T)[0].T
+        for c, v, rho in zip(self.centres[::-1], self.vectors[::-1], self.radii[::-1], strict=True):
+            z = z - _step_amount(z, c, v, rho)[..., None] * v
+        return z
+
+    @functools.cached_property
+    def _functions(self) -> _Functions:
+        return _Functions.of(self)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"centres": self.centres.tolist(), "vectors": self.vectors.tolist(), "radii": self.radii.tolist()}
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any], dim: int) -> GaussianWarp:
+        """Inverse of :meth:`to_dict` for a warp of dimension ``dim`` (an empty list of steps is the identity)."""
+        centres, vectors = np.asarray(data["centres"], dtype=np.float64), np.asarray(data["vectors"], dtype=np.float64)
+        radii = np.asarray(data["radii"], dtype=np.float64)
+        if radii.size == 0 and centres.size == 0 and vectors.size == 0:
+            return cls.identity(dim)
+        if centres.ndim != 2 or centres.shape[1] != dim:
+            raise ParameterError(f"warp centres must have shape (m, {dim}), got {centres.shape}")
+        return cls(centres, vectors, radii)
+
+
+@dataclasses.dataclass(frozen=True)
+class _Functions:
+    """The warp's CasADi functions for a few states, evaluated column-wise on (d, n) arrays (built once per warp).
+
+    A rollout step or a control tick evaluates the warp at one or a few states: NumPy's per-call
+    overhead on such small arrays is paid per step and operation, CasADi's once per call.
+    """
+
+    forward: _Batched
+    inverse: _Batched
+
+    @classmethod
+    def of(cls, warp: GaussianWarp) -> _Functions:
+        d = warp.dim
+        z = ca.SX.sym("z", d)
+        y, jac = z, ca.SX.eye(d)
+        for c, v, rho in zip(warp.centres, warp.vectors, warp.radii, strict=True):
+            diff = y - ca.DM(c)
+            k = ca.exp(-ca.dot(diff, diff) / rho**2)
+            grad = (-2.0 / rho**2) * k * diff
+            jac = jac + ca.mtimes(ca.DM(v), ca.mtimes(grad.T, jac))  # (I + v grad^T) J
+            y = y + k * ca.DM(v)
+        w = ca.SX.sym("w", d)
+        x = w
+        for c, v, rho in zip(warp.centres[::-1], warp.vectors[::-1], warp.radii[::-1], strict=True):
+            x = x - _symbolic_step_amount(x, c, v, float(rho)) * ca.DM(v)
+        # column-wise maps over a batch of states ("serial": one thread, as every fit runs)
+        return cls(_Batched(ca.Function("phi", [z], [y, ca.vec(jac)])), _Batched(ca.Function("phi_inverse", [w], [x])))
+
+
+class _Batched:
+    """A CasADi function of one state (a column), called on a (d, n) matrix of n states.
+
+    Batches go through maps of ``function`` over a power-of-two number of columns (cached, at most
+    :data:`_FEW_STATES`), the last one padded with copies of a state: CasADi would otherwise build a
+    new map at every call of another width.
+    """
+
+    def __init__(self, function: ca.Function) -> None:
+        self._function = function
+        self._maps: dict[int, ca.Function] = {}
+
+    def __call__(self, columns: np.ndarray) -> list[np.ndarray]:
+        n = columns.shape[1]
+        outputs: list[list[np.ndarray]] = [[] for _ in range(self._function.n_out())]
+        for start in range(0, n, _FEW_STATES):
+            chunk = columns[:, start:start + _FEW_STATES]
+            width = 1 << max(0, int(np.ceil(np.log2(chunk.shape[1]))))
+            padded = chunk if width == chunk.shape[1] else np.pad(chunk, ((0, 0), (0, width - chunk.shape[1])), mode="edge")
+            if width not in self._maps:
+                self._maps[width] = self._function.map(width, "serial")
+            values = self._maps[width](padded)
+            values = values if isinstance(values, (list, tuple)) else [values]  # one output comes bare
+            for out, value in zip(outputs, values, strict=True):
+                out.append(np.asarray(value)[:, : chunk.shape[1]])
+        return [np.concatenate(out, axis=1) for out in outputs]
+
+
+def _step_amount(y: np.ndarray, c: np.ndarray, v: np.ndarray, rho: float) -> np.ndarray:
+    """The ``s`` in [0, 1] with ``s = exp(-|y - s v - c|^2 / rho^2)``, for states y of shape (n, d).
+
+    ``g(s) = s - k(y - s v)`` is increasing (``g' = 1 + grad k . v >= margin > 0``), negative at 0
+    and non-negative at 1: a Newton step that leaves the bracket is replaced by bisection. It stops
+    when no state's amount changes any more.
+    """
+    a = y - c
+    av, vv = np.sum(a * v, axis=-1), float(v @ v)
+    aa = np.sum(a * a, axis=-1)
+    low, high = np.zeros(aa.shape), np.ones(aa.shape)
+    s = np.exp(-aa / rho**2)  # the amount at y itself: a good start
+    for _ in range(_MAX_INVERSE_ITERATIONS):
+        k = np.exp(-(aa - 2.0 * s * av + s * s * vv) / rho**2)
+        g = s - k
+        low, high = np.where(g < 0, s, low), np.where(g >= 0, s, high)
+        newton = s - g / (1.0 + k * (2.0 / rho**2) * (s * vv - av))
+        step = np.where((newton >= low) & (newton <= high), newton, 0.5 * (low + high))
+        if np.all(np.abs(step - s) <= 4e-16):
+            return step
+        s = step
+    return s
+
+
+def _symbolic_step_amount(y: ca.SX, c: np.ndarray, v: np.ndarray, rho: float) -> ca.SX:
+    """:func:`_step_amount` for one symbolic state, with a fixed :data:`_INVERSE_ITERATIONS` iterations.
+
+    They reach rounding for the margins the certificate accepts (tests/data/test_warp.py checks
+    ``phi(phi^-1(y)) = y`` and agreement with :func:`_step_amount`).
+    """
+    a = y - ca.DM(c)
+    av, vv, aa = ca.dot(a, ca.DM(v)), float(v @ v), ca.dot(a, a)
+    low, high = ca.SX(0.0), ca.SX(1.0)
+    s = ca.exp(-aa / rho**2)  # the amount at y itself: a good start
+    for _ in range(_INVERSE_ITERATIONS):
+        k = ca.exp(-(aa - 2.0 * s * av + s * s * vv) / rho**2)
+        g = s - k
+        low, high = ca.if_else(g < 0, s, low), ca.if_else(g >= 0, s, high)
+        newton = s - g / (1.0 + k * (2.0 / rho**2) * (s * vv - av))
+        s = ca.if_else(ca.logic_and(newton >= low, newton <= high), newton, 0.5 * (low + high))
+    return s

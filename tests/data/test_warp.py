@@ -1,0 +1,76 @@
+"""Tests of cdsp.data.warp: the Gaussian-translation diffeomorphism, its Jacobian and its inverse."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from cdsp.data import warp as warp_module
+from cdsp.data.warp import SLOPE, GaussianWarp
+from cdsp.exceptions import ParameterError
+
+
+def random_warp(dim: int, steps: int, margin: float, seed: int = 0) -> GaussianWarp:
+    """Steps at random centres, each translation as long as ``margin`` allows."""
+    rng = np.random.default_rng(seed)
+    centres = rng.uniform(-1, 1, size=(steps, dim))
+    radii = rng.uniform(0.1, 1.0, size=steps)
+    directions = rng.normal(size=(steps, dim))
+    directions /= np.linalg.norm(directions, axis=1, keepdims=True)
+    vectors = directions * ((1.0 - margin) * radii / SLOPE)[:, None]
+    return GaussianWarp(centres, vectors, radii)
+
+
+@pytest.mark.parametrize("dim, margin", [(2, 0.1), (3, 0.1), (2, 1e-3)])
+def test_the_inverse_undoes_the_warp_for_few_and_many_states(dim, margin):
+    warp = random_warp(dim, 40, margin)
+    assert np.allclose(warp.step_margins(), margin)
+    z = np.random.default_rng(1).uniform(-2, 2, size=(500, dim))
+    y = warp(z)
+    assert np.abs(warp.inverse(y) - z).max() < 1e-11  # NumPy, many states
+    for chunk in (y[:1], y[:5], y[:8]):  # CasADi, few states
+        assert np.abs(warp.inverse(chunk) - z[: len(chunk)]).max() < 1e-11
+
+
+def test_few_and_many_states_give_the_same_warp_and_jacobian():
+    warp = random_warp(2, 30, 0.1)
+    z = np.random.default_rng(2).normal(size=(40, 2))
+    y_many, jac_many = warp.with_jacobian(z)
+    few = [warp.with_jacobian(z[i : i + 4]) for i in range(0, 40, 4)]
+    assert len(z) > warp_module._FEW_STATES
+    assert np.abs(np.concatenate([f[0] for f in few]) - y_many).max() < 1e-13
+    assert np.abs(np.concatenate([f[1] for f in few]) - jac_many).max() < 1e-12
+
+
+def test_the_jacobian_is_the_derivative():
+    warp = random_warp(3, 20, 0.1)
+    z = np.random.default_rng(3).normal(size=(20, 3))
+    _, jac = warp.with_jacobian(z)
+    h = 1e-6
+    numeric = np.stack([(warp(z + h * e) - warp(z - h * e)) / (2 * h) for e in np.eye(3)], axis=-1)
+    assert np.abs(numeric - jac).max() < 1e-7
+    # invertible everywhere: det >= prod of the step margins
+    assert np.linalg.det(jac).min() >= 0.1**20 * (1 - 1e-9)
+
+
+def test_the_identity_and_the_round_trip():
+    identity = GaussianWarp.identity(2)
+    z = np.array([[0.3, -0.4], [2.0, 1.0]])
+    assert identity.n_steps == 0 and np.array_equal(identity(z), z) and np.array_equal(identity.inverse(z), z)
+    warp = random_warp(2, 5, 0.2)
+    again = GaussianWarp.from_dict(warp.to_dict(), 2)
+    assert np.array_equal(again(z), warp(z))
+    assert GaussianWarp.from_dict(identity.to_dict(), 2).n_steps == 0
+    both = warp.then(random_warp(2, 3, 0.2, seed=5))
+    assert both.n_steps == 8 and np.allclose(both(z), random_warp(2, 3, 0.2, seed=5)(warp(z)))
+
+
+def test_malformed_warps_are_refused():
+    with pytest.raises(ParameterError, match="shape"):
+        GaussianWarp(np.zeros((2, 2)), np.zeros((3, 2)), np.ones(2))
+    with pytest.raises(ParameterError, match="shape"):
+        GaussianWarp.from_dict({"centres": [[0.0, 0.0, 0.0]], "vectors": [[0.0, 0.0, 0.0]], "radii": [1.0]}, 2)
+    too_long = GaussianWarp(np.zeros((1, 2)), np.array([[2.0, 0.0]]), np.array([1.0]))
+    assert too_long.step_margins()[0] < 0
+    with pytest.raises(ParameterError, match="invertibility margin"):
+        too_long.inverse(np.zeros((1, 2)))

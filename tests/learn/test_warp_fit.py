@@ -1,0 +1,87 @@
+"""Tests of cdsp.learn.warp.fit (method cdsp-warp) and its options."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import cdsp
+from cdsp.exceptions import ParameterError
+from cdsp.learn.options import WarpOptions
+from cdsp.primitives.warped import WarpedPrimitive
+from tests.conftest import spiral_demonstrations
+
+FAST = dict(n_components=2, refine_samples=100, refine_iterations=10)
+
+
+def bent_demonstrations():
+    """Demonstrations that curl on the way: a constant-metric field alone reproduces them poorly."""
+    t = np.linspace(0.0, 2.0, 150)
+    demos = []
+    for i, scale in enumerate((1.0, 0.9, 1.1)):
+        s = t / t[-1]
+        x = np.column_stack([100 * scale * (1 - s) * np.cos(3 * s), 100 * scale * (1 - s) * np.sin(3 * s)])
+        demos.append(cdsp.Demonstration.from_positions(t, x, goal=np.zeros(2), label=f"curl[{i}]"))
+    return demos
+
+
+@pytest.fixture(scope="module")
+def angle():
+    from cdsp.datasets.lasa import load_lasa
+
+    return load_lasa("Angle")
+
+
+def test_the_warp_lowers_the_training_error_of_a_lasa_motion(angle):
+    demos = angle
+    model = cdsp.fit(demos, method="cdsp-warp")
+    assert isinstance(model, WarpedPrimitive) and model.certified and model.method == "cdsp-warp"
+    info = model.info
+    assert info["selected"] == "warped" and info["warp_steps"] > 0 and info["warp_margin"] >= 0.1 - 1e-12
+    assert info["warped_reproduction_sea_scaled"] < info["plain_reproduction_sea_scaled"]
+    assert info["hyper_parameters"]["warp"]["target"] == "reproduction"
+    for demo in demos:
+        assert model.rollout(demo.x[0], demo.mean_dt, 5 * demo.n_samples).final_distance < 0.1  # [mm]
+
+
+def test_the_plain_field_is_kept_when_the_warp_does_not_help():
+    model = cdsp.fit(spiral_demonstrations(2, n_samples=120), method="cdsp-warp", **FAST)
+    info = model.info
+    assert info["selected"] == "plain" and model.warp.n_steps == 0
+    assert info["plain_reproduction_sea_scaled"] <= info["warped_reproduction_sea_scaled"]
+    assert info["reproduction_sea_scaled"] == info["plain_reproduction_sea_scaled"]
+
+
+def test_lines_as_targets():
+    model = cdsp.fit(bent_demonstrations(), method="cdsp-warp", warp_options={"target": "lines", "keep_plain": False},
+                     **FAST)  # fmt: skip
+    assert model.warp.n_steps > 0 and model.info["warp_target"] == "lines"
+
+
+@pytest.mark.parametrize("options, match", [
+    ({"steps_": 3}, r"unknown warp option"),
+    ({"target": "circles"}, r"target must be one of reproduction, lines"),
+    ({"margin": 1.0}, r"warp option margin must be a number in \(0, 1\)"),
+    ({"margin": 0}, r"warp option margin"),
+    ({"steps": -1}, r"warp option steps must be an integer >= 0"),
+    ({"steps": 2.5}, r"warp option steps"),
+    ({"betas": []}, r"betas must be a non-empty"),
+    ({"betas": [0.5, 2.0]}, r"betas must be a sequence of numbers in \(0, 1\]"),
+    ({"betas": 3}, r"betas must be a sequence"),
+    ({"keep_plain": "yes"}, r"keep_plain must be True or False"),
+    ("fast", r"expected warp options as a dict"),
+])  # fmt: skip
+def test_bad_warp_options_are_refused_before_fitting(options, match):
+    with pytest.raises(ParameterError, match=match):
+        cdsp.fit(spiral_demonstrations(2, n_samples=60), method="cdsp-warp", warp_options=options)
+
+
+def test_warp_options_apply_to_cdsp_warp_only():
+    with pytest.raises(ParameterError, match="warp_options apply to method 'cdsp-warp' only"):
+        cdsp.fit(spiral_demonstrations(2, n_samples=60), method="cdsp", warp_options={"steps": 3})
+
+
+def test_the_options_round_trip_as_json_values():
+    options = WarpOptions.from_value({"steps": 7, "betas": (0.5, 1.0)})
+    assert options.to_dict()["betas"] == [0.5, 1.0]
+    assert WarpOptions.from_value(options.to_dict()) == options
