@@ -71,11 +71,17 @@ def summarize(path: Path) -> dict:
     by_config: dict[str, dict[str, float]] = {}
     for r in rows:
         by_config.setdefault(r["config"], {})[r["shape"]] = r["mean_loo_sea"]
-    shapes = sorted(set.intersection(*(set(v) for v in by_config.values())))
-    out = {name: {"mean_loo_sea": statistics.mean(v[s] for s in shapes), "motions": len(shapes),
-                  "median_fit_s": statistics.median(f for r in rows if r["config"] == name for f in r["fit_s"]),
-                  "wins": sum(v[s] <= min(w[s] for w in by_config.values()) for s in shapes)}
-           for name, v in by_config.items()}  # fmt: skip
+    # configurations compared on the motions they all have (one dropped early is reported on its own motions)
+    most = max(len(v) for v in by_config.values())
+    full = {name: v for name, v in by_config.items() if len(v) == most}
+    shapes = sorted(set.intersection(*(set(v) for v in full.values())))
+    out = {}
+    for name, v in by_config.items():
+        mine = shapes if name in full else sorted(v)
+        out[name] = {"mean_loo_sea": statistics.mean(v[s] for s in mine), "motions": len(mine),
+                     "median_fit_s": statistics.median(f for r in rows if r["config"] == name for f in r["fit_s"]),
+                     "wins": sum(v[s] <= min(w[s] for w in full.values()) for s in mine) if name in full else None,
+                     "median_loo_sea": statistics.median(v[s] for s in mine)}  # fmt: skip
     return out
 
 
@@ -90,8 +96,9 @@ def main(argv: list[str] | None = None) -> int:
     if args.summarize:
         summary = summarize(path)
         for name, entry in sorted(summary.items(), key=lambda kv: kv[1]["mean_loo_sea"]):
-            print(f"{name:24s} mean LOO SEA {entry['mean_loo_sea']:8.1f}  best on {entry['wins']:2d}/{entry['motions']}  "
-                  f"median fit {entry['median_fit_s']:.2f} s")  # fmt: skip
+            wins = "-" if entry["wins"] is None else entry["wins"]
+            print(f"{name:24s} mean LOO SEA {entry['mean_loo_sea']:8.1f}  median {entry['median_loo_sea']:7.1f}  "
+                  f"best on {wins}/{entry['motions']}  median fit {entry['median_fit_s']:.2f} s")  # fmt: skip
         write_json_atomic(summary, args.out / "summary.json")
         return 0
     configs = args.configs.split(",")

@@ -59,6 +59,7 @@ class MotionPanel:
         field: Learned field for the streamlines, or None.
         note: Short text under the title (e.g. "SEA 123"), or "".
         failed: The fit failed; the panel shows the demonstrations and ``note`` only.
+        comparison: Another method's reproductions, drawn dashed beside ``reproductions`` (may be empty).
     """
 
     title: str
@@ -68,6 +69,7 @@ class MotionPanel:
     field: FieldSamples | None = None
     note: str = ""
     failed: bool = False
+    comparison: tuple[np.ndarray, ...] = ()
 
 
 @dataclasses.dataclass(frozen=True)
@@ -138,6 +140,7 @@ def plot_motion_grid(
     title: str = "",
     max_columns: int = 6,
     unit: str = "mm",
+    labels: tuple[str, str] = ("reproductions", "comparison"),
 ) -> Path:
     """Draw one panel per motion (streamlines, demonstrations, reproductions) to a PNG.
 
@@ -151,6 +154,7 @@ def plot_motion_grid(
         title: Figure title.
         max_columns: Panels per row.
         unit: Unit of the positions (LASA: mm).
+        labels: The legend's names of the reproductions and of the panels' comparison reproductions.
 
     Returns:
         The path written.
@@ -163,7 +167,9 @@ def plot_motion_grid(
         _draw_panel(ax, panel, unit)
     handles = [
         Line2D([], [], color="k", linewidth=0.7, alpha=0.6, label="demonstrations"),
-        Line2D([], [], color="C3", linewidth=0.9, label="reproductions"),
+        Line2D([], [], color="C3", linewidth=0.9, label=labels[0]),
+        *([Line2D([], [], color="C0", linewidth=0.9, linestyle="--", label=labels[1])]
+          if any(panel.comparison for panel in panels) else []),
         Line2D([], [], color="C3", marker="o", markersize=3, linestyle="none", label="reproduction starts"),
         Line2D([], [], color="C2", marker="*", markersize=7, linestyle="none", label="goal"),
         Line2D([], [], color="0.6", linewidth=0.5, label="learned field (streamlines)"),
@@ -255,6 +261,48 @@ def plot_metric_bars(summary: Mapping[str, Mapping[str, Any]], path: str | os.Pa
     return _save(fig, path)
 
 
+def plot_sea_per_motion(
+    sea: Mapping[str, Mapping[str, float]], path: str | os.PathLike, *, title: str = "", unit: str = "mm²"
+) -> Path:
+    """Draw the SEA of every method (and anchor) per motion as grouped bars, on a log scale.
+
+    Args:
+        sea: ``{name: {motion: SEA}}`` in drawing order; a method missing a motion (or with a
+            non-finite value there) has no bar for it. The motions are those of the first entry.
+        path: Output PNG file.
+        title: Figure title.
+        unit: Unit of the SEA.
+
+    Returns:
+        The path written.
+    """
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    names = list(sea)
+    motions = list(next(iter(sea.values()), {}))
+    fig = Figure(figsize=(max(6.0, 0.42 * len(motions) + 1.5), 3.4), dpi=DPI)
+    FigureCanvasAgg(fig)
+    ax = fig.subplots()
+    width = 0.8 / max(len(names), 1)
+    for j, name in enumerate(names):
+        values = [_number(sea[name].get(m)) for m in motions]
+        xs = [i + (j - (len(names) - 1) / 2) * width for i in range(len(motions))]
+        kept = [(x, v) for x, v in zip(xs, values) if math.isfinite(v) and v > 0]
+        if kept:
+            ax.bar([x for x, _ in kept], [v for _, v in kept], width=width, color=f"C{j}", label=name)
+    ax.set_yscale("log")
+    ax.set_xticks(range(len(motions)), motions, rotation=70, fontsize=6, ha="right")
+    ax.set_ylabel(f"SEA [{unit}] (log scale)", fontsize=7)
+    ax.set_xlabel("motion", fontsize=7)
+    ax.tick_params(axis="y", which="both", labelsize=6)
+    ax.legend(fontsize=6, ncol=min(len(names), 6), frameon=False, loc="upper center", bbox_to_anchor=(0.5, 1.13))
+    if title:
+        fig.suptitle(title, fontsize=8, y=0.995, va="top")
+    fig.tight_layout(pad=0.4, rect=(0.0, 0.0, 1.0, 0.9))
+    return _save(fig, path)
+
+
 def plot_distance_grid(
     panels: Sequence[DistancePanel], path: str | os.PathLike, *, title: str = "", max_columns: int = 6
 ) -> Path:
@@ -320,6 +368,9 @@ def _draw_panel(ax: Any, panel: MotionPanel, unit: str = "mm") -> None:
         ax.set_ylim(*box[1])
     for demo in panel.demos:
         ax.plot(demo[:, 0], demo[:, 1], color="k", linewidth=0.7, alpha=0.6)
+    for repro in panel.comparison:
+        finite = np.all(np.isfinite(repro), axis=1)
+        ax.plot(repro[finite, 0], repro[finite, 1], color="C0", linewidth=0.9, linestyle="--")
     for repro in panel.reproductions:
         finite = np.all(np.isfinite(repro), axis=1)
         ax.plot(repro[finite, 0], repro[finite, 1], color="C3", linewidth=0.9)

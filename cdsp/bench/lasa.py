@@ -29,6 +29,7 @@ from typing import Any
 
 import numpy as np
 
+from cdsp.bench.anchors import LASA_ALL_ANCHORS
 from cdsp.bench.commands import DEFAULT_JOBS, PROTOCOLS  # declared with the CLI options
 from cdsp.bench.evaluation import (
     CONVERGENCE_HORIZON,
@@ -41,7 +42,7 @@ from cdsp.bench.figures import DistancePanel, MotionPanel, bounding_box, sample_
 from cdsp.data.demonstration import Demonstration
 from cdsp.datasets.lasa import load_lasa, resolve_shapes
 from cdsp.exceptions import CdspError, ParameterError, RegionWarning
-from cdsp.methods import NAMES
+from cdsp.methods import CERTIFIED, NAMES
 
 HOLDOUT_TRAIN = 4
 """Under protocol ``"holdout"``, demonstrations ``[:4]`` train and the rest test."""
@@ -322,7 +323,9 @@ def _run_cli(args: argparse.Namespace) -> int:
     print(format_table(document))
     written = ["results.json"]
     if not args.no_figures:
-        written += [f"grid_{method}.png" for method in args.methods] + ["metrics.png"]
+        written += [f"grid_{method}.png" for method in args.methods] + ["metrics.png", "sea_per_motion.png"]
+        if "gmr" in args.methods and any(method in CERTIFIED for method in args.methods):
+            written.append("grid_best_certified_vs_gmr.png")
     print(f"wrote {', '.join(str(args.out / name) for name in written)}")
     return 0
 
@@ -390,14 +393,14 @@ def format_table(document: Mapping[str, Any]) -> str:
         The table, one line per method, without a trailing newline.
     """
     header = (
-        f"{'method':<7} {'mean SEA [mm^2]':>15} {'mean vRMSE [mm/s]':>17} {'mean DTWD [mm]':>14} "
+        f"{'method':<9} {'mean SEA [mm^2]':>15} {'mean vRMSE [mm/s]':>17} {'mean DTWD [mm]':>14} "
         f"{'median fit [s]':>14} {'max fit [s]':>11} {'converged':>9}"
     )
     lines = [header, "-" * len(header)]
     for method, entry in document["summary"].items():
         failed = f"  ({entry['n_failed']} failed)" if entry.get("n_failed") else ""
         lines.append(
-            f"{method:<7} {_fmt(entry['sea'], '.1f'):>15} {_fmt(entry['vrmse'], '.2f'):>17} "
+            f"{method:<9} {_fmt(entry['sea'], '.1f'):>15} {_fmt(entry['vrmse'], '.2f'):>17} "
             f"{_fmt(entry['dtwd'], '.1f'):>14} {_fmt(entry['median_fit_s'], '.2f'):>14} "
             f"{_fmt(entry['max_fit_s'], '.2f'):>11} "
             f"{str(entry['n_converged']) + '/' + str(entry['n_motions']):>9}{failed}"
@@ -407,7 +410,7 @@ def format_table(document: Mapping[str, Any]) -> str:
 
 def format_task_line(record: Mapping[str, Any]) -> str:
     """One line describing a finished task, for the progress output."""
-    head = f"{record['shape']:<16} {record['method']:<7}"
+    head = f"{record['shape']:<16} {record['method']:<9}"
     if record.get("error"):
         return f"{head} FAILED after {_fmt(record.get('fit_s'), '.2f', ' s')}: {record['error']}"
     return (
@@ -528,6 +531,7 @@ def _write_figures(
         plot_distance_grid,
         plot_metric_bars,
         plot_motion_grid,
+        plot_sea_per_motion,
     )
 
     written = []
@@ -542,6 +546,22 @@ def _write_figures(
         written.append(plot_motion_grid(panels, out / f"grid_{method}.png", title=title, unit="mm"))
     written.append(plot_metric_bars(summary, out / "metrics.png", title=f"LASA, protocol {protocol}: "
                                     f"means over {len(shapes)} motion(s) per method (fit time: median)"))  # fmt: skip
+    best = _best_certified(methods, summary)
+    if best is not None and "gmr" in methods:
+        panels = [dataclasses.replace(finished[(shape, best)].panel, comparison=finished[(shape, "gmr")].panel.reproductions)
+                  for shape in shapes]  # fmt: skip
+        title = (f"LASA, protocol {protocol}: the best certified method of the run ({best}, mean SEA "
+                 f"{_fmt(summary[best]['sea'], '.1f')} mm²) beside unconstrained GMR (mean SEA "
+                 f"{_fmt(summary['gmr']['sea'], '.1f')} mm², no guarantee); positions x, y in mm")  # fmt: skip
+        written.append(plot_motion_grid(panels, out / "grid_best_certified_vs_gmr.png", title=title, unit="mm",
+                                        labels=(f"{best} reproductions", "gmr reproductions")))  # fmt: skip
+    sea = {method: {shape: finished[(shape, method)].record.get("sea") for shape in shapes} for method in methods}
+    if protocol == "all":
+        sea.update({name: {shape: scores.get(shape) for shape in shapes} for name, scores in LASA_ALL_ANCHORS.items()})
+    written.append(plot_sea_per_motion(sea, out / "sea_per_motion.png",
+                                       title=f"LASA, protocol {protocol}: SEA per motion"
+                                       + (" (LPV-DS and Euclideanizing Flows: measured by an independent evaluator)"
+                                          if protocol == "all" else "")))  # fmt: skip
     for method in methods:
         distances = [finished[(shape, method)].distance for shape in shapes]
         if any(d is not None for d in distances):
@@ -554,6 +574,12 @@ def _write_figures(
 
 
 # --------------------------------------------------------------------------- helpers
+
+
+def _best_certified(methods: Sequence[str], summary: Mapping[str, Any]) -> str | None:
+    """The certified method of the run with the least mean SEA (None without a scored one)."""
+    scored = [m for m in methods if m in CERTIFIED and _finite(summary.get(m, {}).get("sea"))]
+    return min(scored, key=lambda m: float(summary[m]["sea"])) if scored else None
 
 
 def _check_methods(methods: Sequence[str]) -> list[str]:

@@ -377,3 +377,31 @@ def test_results_do_not_depend_on_the_machines_load(busy_cores):
         busy = run_lasa_benchmark(["Line"], ["cdsp-sd"], jobs=1, fit_options=options, progress=False)
     assert idle["results"][0]["error"] is None
     assert without_timing(busy) == without_timing(idle)
+
+
+def test_a_run_with_gmr_and_certified_methods_draws_the_comparison_figures(tmp_path):
+    """The best certified method's reproductions beside GMR's, and the SEA per motion with the anchors."""
+    document = run_lasa_benchmark(["Line"], ["cdsp", "cdsp-warp", "gmr"], protocol="all", out_dir=tmp_path, jobs=1,
+                                  fit_options={"n_components": 2}, progress=False)  # fmt: skip
+    warp = next(r for r in document["results"] if r["method"] == "cdsp-warp")
+    assert warp["error"] is None and warp["converged"] and warp["lmi_max_eig"] < 0
+    assert warp["info"]["selected"] in ("plain", "warped")
+    for name in ("grid_best_certified_vs_gmr.png", "sea_per_motion.png", "grid_cdsp-warp.png"):
+        assert (tmp_path / name).read_bytes()[:4] == b"\x89PNG"
+
+
+def test_the_sea_chart_names_every_method_and_anchor(tmp_path, monkeypatch):
+    from cdsp.bench import figures
+    from cdsp.bench.anchors import LASA_ALL_ANCHORS
+
+    kept = []
+    save = figures._save
+    monkeypatch.setattr(figures, "_save", lambda fig, path: kept.append(fig) or save(fig, path))
+    sea = {"cdsp": {"Angle": 140.0, "CShape": 245.0}, "gmr": {"Angle": 130.0, "CShape": None}}
+    sea.update({name: {s: scores.get(s) for s in ("Angle", "CShape")} for name, scores in LASA_ALL_ANCHORS.items()})
+    figures.plot_sea_per_motion(sea, tmp_path / "sea.png", title="test")
+    (fig,) = kept
+    (ax,) = fig.axes
+    assert "[mm²]" in ax.get_ylabel() and ax.get_xlabel() == "motion"
+    assert [t.get_text() for t in ax.get_legend().get_texts()] == ["cdsp", "gmr", "LPV-DS", "Euclideanizing Flows"]
+    assert len(ax.patches) == 2 + 1 + 2 + 2  # no bar for a missing value
