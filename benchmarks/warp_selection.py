@@ -81,7 +81,10 @@ def summarize(path: Path) -> dict:
         out[name] = {"mean_loo_sea": statistics.mean(v[s] for s in mine), "motions": len(mine),
                      "median_fit_s": statistics.median(f for r in rows if r["config"] == name for f in r["fit_s"]),
                      "wins": sum(v[s] <= min(w[s] for w in full.values()) for s in mine) if name in full else None,
-                     "median_loo_sea": statistics.median(v[s] for s in mine)}  # fmt: skip
+                     "median_loo_sea": statistics.median(v[s] for s in mine),
+                     # folds whose reproduction did not end within 0.1 mm after 5x (scored inf)
+                     "unconverged_folds": sum(sum(not np.isfinite(x) for x in r["loo_sea"]) for r in rows
+                                              if r["config"] == name and r["shape"] in mine)}  # fmt: skip
     return out
 
 
@@ -98,7 +101,8 @@ def main(argv: list[str] | None = None) -> int:
         for name, entry in sorted(summary.items(), key=lambda kv: kv[1]["mean_loo_sea"]):
             wins = "-" if entry["wins"] is None else entry["wins"]
             print(f"{name:24s} mean LOO SEA {entry['mean_loo_sea']:8.1f}  median {entry['median_loo_sea']:7.1f}  "
-                  f"best on {wins}/{entry['motions']}  median fit {entry['median_fit_s']:.2f} s")  # fmt: skip
+                  f"best on {wins}/{entry['motions']}  unconverged folds {entry['unconverged_folds']}  "
+                  f"median fit {entry['median_fit_s']:.2f} s")  # fmt: skip
         write_json_atomic(summary, args.out / "summary.json")
         return 0
     configs = args.configs.split(",")

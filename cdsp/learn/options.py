@@ -199,7 +199,9 @@ class WarpOptions:
             field's reproductions from the same starts: the latent field, fitted anew, then
             retraces the demonstrations) or ``"lines"`` (straight lines to the goal at the same
             fraction of arc length).
-        steps: at most this many warp steps (the matching stops earlier when no step helps).
+        steps: at most this many warp steps (the matching stops earlier when no step helps); 100 was
+            chosen over 25, 50 and 200 by leave-one-demonstration-out on the LASA holdout protocol's
+            training demonstrations (``benchmarks/warp_selection.py``, docs/certified_accuracy.md).
         top: the worst-matched points tried as a step's centre.
         betas: fractions of a point's residual tried as a step's translation.
         radii: radii tried per translation (geometric, from the invertibility bound to ``max_radius``).
@@ -211,7 +213,7 @@ class WarpOptions:
     """
 
     target: str = "reproduction"
-    steps: int = 50
+    steps: int = 100
     top: int = 5
     betas: tuple[float, ...] = (0.1, 0.25, 0.5, 0.8, 1.0)
     radii: int = 16
