@@ -75,6 +75,7 @@ nav:
       - Robots: guide/robots.md
       - Intention inference: guide/intent.md
       - Benchmarks: guide/benchmarks.md
+      - Deploying without Python (C export): export.md
   - Tutorials:
       - Position primitives: notebooks/01_position_primitives.ipynb
       - State-dependent metric: notebooks/02_state_dependent_metric.ipynb
@@ -101,3 +102,4 @@ nav:
       - Recordings: api/recordings.md
       - Intention inference: api/intent.md
       - Robots: api/robots.md
+      - C export: api/export.md

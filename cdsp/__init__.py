@@ -10,8 +10,10 @@ _EXPORTS = {
     "Demonstration": "cdsp.data.demonstration", "check_common_goal": "cdsp.data.demonstration",
     "PoseDemonstration": "cdsp.data.pose_demonstration",
     **{name: "cdsp.exceptions" for name in (
-        "CdspError", "CertificateError", "DemonstrationError", "FitError", "MetricInputError", "ModelFileError",
-        "ParameterError", "QuaternionError", "RecordingError", "RegionWarning", "SolverError")},
+        "CdspError", "CertificateError", "CompilerError", "DemonstrationError", "ExportError", "FitError",
+        "MetricInputError", "ModelFileError", "ParameterError", "QuaternionError", "RecordingError", "RegionWarning",
+        "SolverError")},
+    "export_c": "cdsp.export.exporter",
     "load": "cdsp.io", "save": "cdsp.io",
     "fit": "cdsp.learn",
     "fit_orientation": "cdsp.learn.orientation",
@@ -29,7 +31,9 @@ if _TYPE_CHECKING:  # what static tools (type checkers, the API reference) read
     from cdsp.exceptions import (
         CdspError,
         CertificateError,
+        CompilerError,
         DemonstrationError,
+        ExportError,
         FitError,
         MetricInputError,
         ModelFileError,
@@ -39,6 +43,7 @@ if _TYPE_CHECKING:  # what static tools (type checkers, the API reference) read
         RegionWarning,
         SolverError,
     )
+    from cdsp.export.exporter import export_c
     from cdsp.io import load, save
     from cdsp.learn import fit
     from cdsp.learn.orientation import fit_orientation
@@ -54,8 +59,10 @@ __all__ = [
     "Box",
     "CdspError",
     "CertificateError",
+    "CompilerError",
     "Demonstration",
     "DemonstrationError",
+    "ExportError",
     "FitError",
     "MetricInputError",
     "ModelFileError",
@@ -71,6 +78,7 @@ __all__ = [
     "SolverError",
     "StateDependentPrimitive",
     "check_common_goal",
+    "export_c",
     "fit",
     "fit_orientation",
     "fit_pose",

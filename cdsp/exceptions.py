@@ -176,6 +176,38 @@ class MissingExtraError(CdspError, ImportError):
         self.modules = modules
 
 
+class ExportError(CdspError):
+    """A primitive cannot be exported as C code, or an export cannot be used.
+
+    Raised by :mod:`cdsp.export` for an uncertified model (unless asked for explicitly), an
+    output folder that holds something else than an export, and an export whose files do not
+    match (a library built from another model, a changed model file).
+
+    Attributes:
+        path: The file or folder at fault, or ``None``.
+    """
+
+    def __init__(self, message: str, *, path: str | os.PathLike[str] | None = None) -> None:
+        super().__init__(message)
+        self.path = path
+
+
+class CompilerError(ExportError):
+    """The generated C code cannot be compiled: no C compiler was found, or it failed.
+
+    Attributes:
+        path: The folder the code was being built in, or ``None``.
+        compiler: The compiler tried (``None`` when none was found).
+        output: What the compiler printed (empty when none was found).
+    """
+
+    def __init__(self, message: str, *, path: str | os.PathLike[str] | None = None, compiler: str | None = None,
+                 output: str = "") -> None:  # fmt: skip
+        super().__init__(message, path=path)
+        self.compiler = compiler
+        self.output = output
+
+
 class RegionWarning(UserWarning):
     """A state-dependent primitive's state left the region where its certificate was verified.
 

@@ -16,7 +16,7 @@ OPTIONAL = ("pinocchio", "example_robot_data", "qpsolvers", "daqp", "toppra", "m
 #: The learning core: what `pip install cdsp` (no extra) must be able to import and run.
 CORE = ("cdsp/__init__.py", "cdsp/exceptions.py", "cdsp/io.py", "cdsp/methods.py", "cdsp/metrics.py",
         "cdsp/data", "cdsp/spaces", "cdsp/certificates", "cdsp/timing", "cdsp/primitives", "cdsp/learn",
-        "cdsp/datasets", "cdsp/recordings")  # fmt: skip
+        "cdsp/datasets", "cdsp/recordings", "cdsp/export")  # fmt: skip
 
 
 def _modules(*parts: str) -> list[Path]:
@@ -59,8 +59,11 @@ def _offenders(paths: list[Path], forbidden: tuple[str, ...], *, top_level_only:
           "cdsp/methods.py", "cdsp/exceptions.py"), ("cdsp.learn", "cdsp.bench", "cdsp.cli", "robots")),  # fmt: skip
         (("cdsp/learn",), ("cdsp.bench", "cdsp.cli", "robots")),
         (("cdsp/bench",), ("cdsp.cli", "robots")),
+        # the C export needs the models, never how they are learned, benchmarked or run from a shell
+        (("cdsp/export",), ("cdsp.learn", "cdsp.bench", "cdsp.cli", "cdsp.intent", "cdsp.recordings", "robots")),
         # the library never imports the robots package (only the command line does)
-        (("cdsp/data", "cdsp/learn", "cdsp/intent", "cdsp/recordings", "cdsp/datasets", "cdsp/bench"), ("robots",)),
+        (("cdsp/data", "cdsp/learn", "cdsp/intent", "cdsp/recordings", "cdsp/datasets", "cdsp/bench", "cdsp/export"),
+         ("robots",)),
     ],
 )
 def test_a_layer_never_imports_the_layers_above_it(layer, forbidden):

@@ -46,6 +46,7 @@ COMMAND_MODULES = (
     "cdsp.cli.fit",
     "cdsp.cli.info",
     "cdsp.cli.rollout",
+    "cdsp.cli.export",
     "cdsp.cli.play",
     "cdsp.cli.demo",
     "cdsp.cli.bench",

@@ -61,6 +61,9 @@ def register(commands: Any) -> None:
                       help="goal change of the third run, relative to the goal [m] (default 0,0.05,0)")
     play.add_argument("--duration", type=_run_duration, default=20.0, metavar="S",
                       help=f"longest run [s] (default 20, at most {MAX_DURATION:g})")
+    play.add_argument("--compiled", action="store_true",
+                      help="evaluate the field in the control tick through its generated C code (cdsp export, "
+                           "built with the system C compiler) instead of Python")
     play.set_defaults(handler=_run_play)  # fmt: skip
 
 
@@ -106,6 +109,10 @@ def _run_play(args: argparse.Namespace) -> int:
                          "the push and the goal change would never happen")  # fmt: skip
     if args.html is not None:
         check_destination(args.html, "--html", example="play.html")
+    if args.compiled:  # no C compiler: one line, before any work
+        from cdsp.export.compiler import find_compiler
+
+        find_compiler()
     primitive = load(args.model)
     # Without the robots extra, importing robots raises MissingExtraError (exit 2, one line).
     from cdsp.primitives.pose import PosePrimitive
@@ -115,7 +122,6 @@ def _run_play(args: argparse.Namespace) -> int:
     from robots.scenarios import run_demo, summary
 
     if isinstance(primitive, PosePrimitive):
-        field = primitive
         goal_p, goal_q = primitive.goal_position, primitive.goal_quaternion
     elif isinstance(primitive, PositionPrimitive) and primitive.dim == 3:
         goal_p, goal_q = primitive.goal, None
@@ -124,11 +130,14 @@ def _run_play(args: argparse.Namespace) -> int:
         raise UsageError(
             f"{args.model}: cdsp play plays pose models and 3-D position models (in metres), got a {what} model"
         )
+    # --compiled: the tick evaluates the generated C code (the same field, to rounding) instead of NumPy
+    library = _compiled(primitive) if args.compiled else None
+    field = primitive if library is None else _compiled_field(library)
     arm = BaxterArm(args.arm)
     start_p = goal_p + np.array([0.0, -0.1, 0.1]) if args.start is None else args.start
     if goal_q is None:  # a position model: hold the orientation the gripper starts with
         goal_q = args.start_quaternion if args.start_quaternion is not None else arm.forward_kinematics(arm.neutral)[1]
-        field = HeldOrientation(primitive, goal_q)
+        field = HeldOrientation(field, goal_q)
     start_q = goal_q if args.start_quaternion is None else args.start_quaternion
     _progress(f"playing {args.model} on Baxter's {args.arm} arm from {_vec(start_p)} m: plain, push "
               f"{_vec(args.push)} m and goal change at {args.event_time:g} s ...")
@@ -137,4 +146,24 @@ def _run_play(args: argparse.Namespace) -> int:
         new_goal_position=goal_p + args.goal_shift, html=args.html, duration=args.duration,
     )
     print(summary(result))
+    if library is not None:
+        print(f"  field evaluated by the compiled C library {library.name} (CasADi-generated, cdsp export)")
     return EXIT_OK if result.ok else EXIT_FAILED
+
+
+def _compiled(primitive: Any) -> Any:
+    """The primitive's field exported and built in a temporary folder (``--compiled``), loaded."""
+    import time
+
+    from cdsp.export import compile_primitive
+
+    tic = time.perf_counter()
+    library = compile_primitive(primitive, name="played")
+    _progress(f"compiled the field to C ({', '.join(library.functions)}) in {time.perf_counter() - tic:.1f} s")
+    return library
+
+
+def _compiled_field(library: Any) -> Any:
+    from cdsp.export import compiled_field
+
+    return compiled_field(library)

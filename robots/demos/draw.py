@@ -27,9 +27,12 @@ import numpy as np
 
 import cdsp
 from cdsp.datasets.lasa import load_lasa
+from cdsp.export import position_field
 from cdsp.spaces import quaternion as quat
 from robots.baxter import BaxterArm
 from robots.demos import options
+from robots.demos.compiled import check_compiler, compiled_library
+from robots.demos.compiled import describe as describe_compiled
 from robots.fields import HeldOrientation, PlanarField
 from robots.scenarios import run_demo, summary
 
@@ -61,6 +64,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"error: --size must be within [0.02, 0.4] m, got {args.size}", file=sys.stderr)
         return 2
     options.check_out(args)
+    check_compiler(args)
     tic = time.perf_counter()
     demos = load_lasa(args.shape)
     fit_options = {"n_components": (8,), "refine": False} if args.fast else {}
@@ -75,7 +79,8 @@ def run(args: argparse.Namespace) -> int:
     axes = np.array(TABLE_AXES) * np.array([[1.0], [side], [1.0]])
     center = np.array(TABLE_CENTER) * np.array([1.0, side, 1.0])
     origin = center - scale * axes @ ((low + high) / 2.0)
-    plane = PlanarField(primitive, origin, axes, scale=scale)
+    compiled = None if not args.compiled else compiled_library(primitive)
+    plane = PlanarField(primitive if compiled is None else position_field(compiled[0]), origin, axes, scale=scale)
     pen = pen_quaternion(arm)
     field = HeldOrientation(plane, pen)
 
@@ -90,6 +95,8 @@ def run(args: argparse.Namespace) -> int:
     )  # fmt: skip
     print(f"learned {primitive!r} from {len(demos)} LASA {args.shape} demonstrations in {fit_seconds:.1f} s")
     print(summary(result))
+    if compiled is not None:
+        print(describe_compiled(*compiled))
     return 0 if result.ok else 1
 
 

@@ -28,6 +28,9 @@ def add_common_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", default="demo_out", help="folder for the HTML file (default demo_out)")
     parser.add_argument("--no-html", action="store_true", help="do not write the HTML file")
     parser.add_argument("--fast", action="store_true", help="quick fit (one K, no refinement) and coarse meshes: for tests")
+    parser.add_argument("--compiled", action="store_true",
+                        help="evaluate the learned field in the control tick through its generated C code "
+                             "(cdsp export, built with the system C compiler) instead of Python")
 
 
 def check_out(args: argparse.Namespace) -> None:

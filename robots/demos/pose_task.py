@@ -29,11 +29,14 @@ import numpy as np
 
 from cdsp.data.pose_demonstration import PoseDemonstration
 from cdsp.exceptions import CdspError, ParameterError
+from cdsp.export import CompiledPoseField
 from cdsp.learn.pose import fit_pose
 from cdsp.recordings import UniformClock, read_recordings
 from cdsp.spaces import quaternion as quat
 from robots.baxter import BaxterArm
 from robots.demos import options
+from robots.demos.compiled import check_compiler, compiled_library
+from robots.demos.compiled import describe as describe_compiled
 from robots.playback import reach
 from robots.scenarios import run_demo, summary
 from robots.synthetic_tasks import COLUMNS, TASKS
@@ -135,6 +138,7 @@ def run_task(task_name: str, args: argparse.Namespace) -> int:
         return 2
     options.check_out(args)
     try:
+        check_compiler(args)
         demos = read_demonstrations(path, args.columns, args.duration, align_goals=args.data is not None)
     except CdspError as error:
         print(f"error: {error}", file=sys.stderr)
@@ -157,8 +161,10 @@ def run_task(task_name: str, args: argparse.Namespace) -> int:
     new_goal = primitive.goal_position + GOAL_SHIFT * inwards / np.linalg.norm(inwards)
     html = None if args.no_html else Path(args.out) / f"{task_name}.html"
     try:
+        compiled = None if not args.compiled else compiled_library(primitive)
+        field = primitive if compiled is None else CompiledPoseField(compiled[0])
         result = run_demo(
-            f"{task_name} ({task.description})", arm, primitive, demos[0].start_position, demos[0].start_quaternion,
+            f"{task_name} ({task.description})", arm, field, demos[0].start_position, demos[0].start_quaternion,
             event_time=0.35 * demos[0].duration, push=np.array(PUSH),
             new_goal_position=new_goal, new_goal_quaternion=turned,
             html=html, demonstrations=[d.position for d in demos], max_faces=800 if args.fast else 3000,
@@ -170,6 +176,8 @@ def run_task(task_name: str, args: argparse.Namespace) -> int:
     print(f"learned a pose primitive from {len(demos)} demonstrations of {source} in {fit_seconds:.1f} s"
           f" (placed in Baxter's workspace: {placement}, scale {scale:.3g})")  # fmt: skip
     print(summary(result))
+    if compiled is not None:
+        print(describe_compiled(*compiled))
     return 0 if result.ok else 1
 
 

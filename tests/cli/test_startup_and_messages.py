@@ -25,7 +25,7 @@ def test_building_every_parser_imports_no_heavy_package():
         "import sys, contextlib, io\n"
         "import cdsp.cli\n"
         "parser = cdsp.cli.build_parser()\n"
-        "for words in ([], ['fit'], ['info'], ['rollout'], ['play'], ['demo'], ['demo', 'draw'], ['demo', 'pour'],\n"
+        "for words in ([], ['fit'], ['info'], ['rollout'], ['export'], ['play'], ['demo'], ['demo', 'draw'], ['demo', 'pour'],\n"
         "              ['bench'], ['bench', 'lasa'], ['bench', 'orientation'], ['bench', 'robottasks'], ['bench', 'intent']):\n"
         "    with contextlib.redirect_stdout(io.StringIO()), contextlib.suppress(SystemExit):\n"
         "        parser.parse_args([*words, '--help'])\n"
@@ -38,8 +38,8 @@ def test_building_every_parser_imports_no_heavy_package():
 @pytest.mark.parametrize(
     ("argv", "expected"),
     [
-        (["--bogus"], "cdsp: error: unknown command '--bogus'; expected one of: fit, info, rollout, play, demo, bench"),
-        (["bogus"], "cdsp: error: unknown command 'bogus'; expected one of: fit, info, rollout, play, demo, bench"),
+        (["--bogus"], "cdsp: error: unknown command '--bogus'; expected one of: fit, info, rollout, export, play, demo, bench"),
+        (["bogus"], "cdsp: error: unknown command 'bogus'; expected one of: fit, info, rollout, export, play, demo, bench"),
         (["bench", "--bogus"], "cdsp bench: error: unknown suite '--bogus'; expected one of: lasa, orientation, robottasks, intent"),
         (["demo", "juggle"], "cdsp demo: error: unknown demo 'juggle'; expected one of: draw, pour, pick_and_place, insert_wire"),
     ],
