@@ -117,16 +117,18 @@ def _run_play(args: argparse.Namespace) -> int:
     # Without the robots extra, importing robots raises MissingExtraError (exit 2, one line).
     from cdsp.primitives.pose import PosePrimitive
     from cdsp.primitives.position import PositionPrimitive
+    from cdsp.primitives.warped import WarpedPrimitive
     from robots.baxter import BaxterArm
     from robots.fields import HeldOrientation
     from robots.scenarios import run_demo, summary
 
+    position = isinstance(primitive, (PositionPrimitive, WarpedPrimitive))
     if isinstance(primitive, PosePrimitive):
         goal_p, goal_q = primitive.goal_position, primitive.goal_quaternion
-    elif isinstance(primitive, PositionPrimitive) and primitive.dim == 3:
+    elif position and primitive.dim == 3:
         goal_p, goal_q = primitive.goal, None
     else:
-        what = f"{primitive.dim}-D position" if isinstance(primitive, PositionPrimitive) else type(primitive).__name__
+        what = f"{primitive.dim}-D position" if position else type(primitive).__name__
         raise UsageError(
             f"{args.model}: cdsp play plays pose models and 3-D position models (in metres), got a {what} model"
         )

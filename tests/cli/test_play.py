@@ -128,3 +128,13 @@ def test_a_duration_beyond_the_cap_is_refused(models, capsys):
     """--duration 1e9 would record ticks for days: a usage error (exit 2) instead."""
     code, out, err = play(capsys, models["plain"], "--duration", "1e9")
     assert code == 2 and "--duration: expected at most 600 s" in err
+
+
+def test_a_warped_position_model_plays(tmp_path, capsys):
+    """A cdsp-warp 3-D model is played like any position model (its velocity is J^-1 f in the tick)."""
+    model = cdsp.fit(reach_demonstrations(), method="cdsp-warp", n_components=2,
+                     warp_options={"keep_plain": False, "steps": 10})  # fmt: skip
+    assert model.warp.n_steps > 0
+    code, out, err = play(capsys, cdsp.save(model, tmp_path / "reach_warp.json"))
+    assert code == 0, out + err
+    assert ": OK" in out and "Traceback" not in err
