@@ -207,6 +207,10 @@ class WarpOptions:
         radii: radii tried per translation (geometric, from the invertibility bound to ``max_radius``).
         max_radius: the largest radius tried.
         margin: every step's invertibility margin is at least this (in (0, 1)).
+        min_singular_value: the warp's Jacobian at every matched point keeps a smallest singular
+            value of at least this (a lower bound of it, :func:`cdsp.learn.warp.matching.match`):
+            the x field ``J^-1 f`` is then at most this many times faster than the latent field
+            there (0: no bound).
         sample_every: every this many-th point of each demonstration is matched (with the goal).
         keep_plain: the plain ``cdsp`` field (no warp) competes too: the one whose reproductions of the
             training demonstrations sweep the least error area is returned.
@@ -219,6 +223,7 @@ class WarpOptions:
     radii: int = 16
     max_radius: float = 2.0
     margin: float = 0.1
+    min_singular_value: float = 0.1
     sample_every: int = 10
     keep_plain: bool = True
 
@@ -262,6 +267,8 @@ class WarpOptions:
             _check_option(name, getattr(self, name), "a positive integer", integer=True, ok=lambda x: x >= 1, group="warp")
         _check_option("max_radius", self.max_radius, "a finite number > 0", ok=lambda x: x > 0, group="warp")
         _check_option("margin", self.margin, "a number in (0, 1)", ok=lambda x: 0 < x < 1, group="warp")
+        _check_option("min_singular_value", self.min_singular_value, "a number in [0, 1)", ok=lambda x: 0 <= x < 1,
+                      group="warp")  # fmt: skip
         if not self.betas:
             raise ParameterError("warp option betas must be a non-empty sequence of numbers in (0, 1]")
         for beta in self.betas:

@@ -52,13 +52,12 @@ def velocity_mse(field: MixtureField, z: np.ndarray, v: np.ndarray) -> float:
     return float(np.mean(np.sum((field.velocity(z) - v) ** 2, axis=1)))
 
 
-def reproduction_sea(field: MixtureField, paths, dts) -> float:
-    """Mean swept error area (scaled units) of Euler reproductions from each path's start.
+def reproductions(field: MixtureField, paths, dts) -> list[np.ndarray] | None:
+    """Euler reproductions (scaled units) from each path's start, as many points as it has; None if one diverges.
 
-    All starts are integrated together, each with its own dt, for as many steps as its path
-    has points: the protocol the benchmarks score, applied to the training demonstrations as
-    :class:`cdsp.learn.training_data.TrainingData` gives them (at most ``SCORING_POINTS``
-    steps, whatever the sample rate). A run that diverges scores inf.
+    All starts are integrated together, each with its own dt: the protocol the benchmarks score,
+    applied to the training demonstrations as :class:`cdsp.learn.training_data.TrainingData`
+    gives them (at most ``SCORING_POINTS`` steps, whatever the sample rate).
     """
     n_max = max(len(zd) for zd in paths)
     state = np.array([zd[0] for zd in paths])
@@ -68,9 +67,17 @@ def reproduction_sea(field: MixtureField, paths, dts) -> float:
     for i in range(1, n_max):
         state = state + dts * field.velocity(state)
         if not np.all(np.isfinite(state)) or np.abs(state).max() > 1e6:
-            return np.inf
+            return None
         path[i] = state
-    return float(np.mean([swept_error_area(zd, path[: len(zd), j]) for j, zd in enumerate(paths)]))
+    return [path[: len(zd), j] for j, zd in enumerate(paths)]
+
+
+def reproduction_sea(field: MixtureField, paths, dts) -> float:
+    """Mean swept error area (scaled units) of :func:`reproductions` against the paths; inf if one diverges."""
+    repros = reproductions(field, paths, dts)
+    if repros is None:
+        return np.inf
+    return float(np.mean([swept_error_area(zd, r) for zd, r in zip(paths, repros, strict=True)]))
 
 
 def worse_than_baseline(method: str, mse: float, baseline: float) -> FitError:

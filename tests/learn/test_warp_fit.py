@@ -69,6 +69,8 @@ def test_lines_as_targets():
     ({"betas": [0.5, 2.0]}, r"betas must be a sequence of numbers in \(0, 1\]"),
     ({"betas": 3}, r"betas must be a sequence"),
     ({"keep_plain": "yes"}, r"keep_plain must be True or False"),
+    ({"min_singular_value": 1.0}, r"min_singular_value must be a number in \[0, 1\)"),
+    ({"min_singular_value": -0.1}, r"min_singular_value"),
     ("fast", r"expected warp options as a dict"),
 ])  # fmt: skip
 def test_bad_warp_options_are_refused_before_fitting(options, match):

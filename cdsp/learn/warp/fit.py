@@ -21,10 +21,11 @@ import time
 import numpy as np
 
 from cdsp.data.warp import GaussianWarp
+from cdsp.exceptions import FitError
 from cdsp.learn.constant_metric.fit import fit_constant_metric
 from cdsp.learn.options import FitOptions
 from cdsp.learn.record import FitRecord
-from cdsp.learn.scoring import baseline_velocity_mse
+from cdsp.learn.scoring import MixtureField, baseline_velocity_mse, reproductions
 from cdsp.learn.training_data import TrainingData
 from cdsp.learn.warp.matching import match
 from cdsp.metrics import swept_error_area
@@ -88,12 +89,19 @@ def warped_data(data: TrainingData, warp: GaussianWarp) -> TrainingData:
 
 
 def _reproductions(model: PositionPrimitive | WarpedPrimitive, data: TrainingData) -> list[np.ndarray]:
-    """The model's Euler reproductions of the training paths from their starts (scaled units)."""
-    out = []
-    for path, dt in zip(data.paths, data.dts, strict=True):
-        run = model.rollout(data.goal + data.length * path[0], dt * data.duration, len(path) - 1)
-        out.append((np.asarray(run.x) - data.goal) / data.length)
-    return out
+    """The model's Euler reproductions of the training paths from their starts (scaled units), all at once.
+
+    The field is run as candidates are scored (:func:`cdsp.learn.scoring.reproductions`), in the
+    latent coordinates for a warped model, whose states are then mapped back by ``phi^-1``.
+    """
+    latent = model.latent if isinstance(model, WarpedPrimitive) else model
+    warp = model.warp if isinstance(model, WarpedPrimitive) else GaussianWarp.identity(data.dim)
+    origin = warp(np.zeros((1, data.dim)))[0]
+    field = MixtureField(latent.mixture, latent.a)
+    repros = reproductions(field, [warp(path) - origin for path in data.paths], data.dts)
+    if repros is None:  # a certified field cannot diverge: a numerical accident, say it plainly
+        raise FitError("the cdsp-warp fit is refused: a reproduction of the training demonstrations diverged")
+    return [warp.inverse(r + origin) for r in repros]
 
 
 def _reproduction_sea(model: PositionPrimitive | WarpedPrimitive, data: TrainingData) -> float:
