@@ -85,7 +85,7 @@ nav:
   - Background:
       - Design (the mathematics): design.md
       - Fitting: fitting.md
-      - Certified accuracy (experiments): certified_accuracy.md
+      - Certified accuracy (cdsp-warp): certified_accuracy.md
       - Certificates: certificate.md
       - Orientation timing: orientation_timing.md
       - Recordings (reference): recordings.md
