@@ -29,12 +29,17 @@ from cdsp.exceptions import CdspError
 from cdsp.io import write_json_atomic
 
 #: name -> (method, warp options); "cdsp" is the plain constant-metric fit.
+#: The first round had no bound on the warp's compression (min_singular_value 0); the second varies it.
 CONFIGS: dict[str, tuple[str, dict | None]] = {
     "cdsp": ("cdsp", None),
-    **{f"reproduction@{n}": ("cdsp-warp", {"target": "reproduction", "steps": n}) for n in (25, 50, 100, 200)},
-    "reproduction@50 no plain": ("cdsp-warp", {"target": "reproduction", "steps": 50, "keep_plain": False}),
-    "lines@100": ("cdsp-warp", {"target": "lines", "steps": 100}),
-}
+    **{f"reproduction@{n}": ("cdsp-warp", {"target": "reproduction", "steps": n, "min_singular_value": 0.0})
+       for n in (25, 50, 100, 200)},
+    "reproduction@50 no plain": ("cdsp-warp", {"target": "reproduction", "steps": 50, "keep_plain": False,
+                                               "min_singular_value": 0.0}),
+    "lines@100": ("cdsp-warp", {"target": "lines", "steps": 100, "min_singular_value": 0.0}),
+    **{f"reproduction@100 sigma>={f:g}": ("cdsp-warp", {"target": "reproduction", "steps": 100, "min_singular_value": f})
+       for f in (0.1, 0.3)},
+}  # fmt: skip
 
 
 def run(shapes: list[str], configs: list[str], path: Path) -> None:
