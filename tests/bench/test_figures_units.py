@@ -186,7 +186,7 @@ def test_a_finished_run_is_redrawn_from_its_files_without_changing_them(tmp_path
                             progress=False)  # fmt: skip
     stored = {p.relative_to(run): p.read_bytes() for p in run.rglob("*") if p.is_file() and p.suffix != ".png"}
     written = redraw_figures(run, tmp_path / "again")
-    assert sorted(p.name for p in written) == ["grid_gmr.png", "metrics.png"]
+    assert sorted(p.name for p in written) == ["grid_gmr.png", "metrics.png", "sea_per_motion.png"]
     assert all(p.read_bytes()[:4] == b"\x89PNG" for p in written)
     assert stored == {p.relative_to(run): p.read_bytes() for p in run.rglob("*") if p.is_file() and p.suffix != ".png"}
 
