@@ -57,9 +57,10 @@ from cdsp.learn.state_dependent.fit import fit_state_dependent
 from cdsp.learn.training_data import MAX_FIT_SAMPLES, TrainingData
 from cdsp.learn.warp.fit import fit_warped
 from cdsp.primitives.position import PositionPrimitive
+from cdsp.primitives.warped import WarpedPrimitive
 
 #: The function that fits each method of :mod:`cdsp.methods`: ``fitter(data, options, record)``.
-FITTERS: dict[str, Callable[[TrainingData, FitOptions, FitRecord], PositionPrimitive]] = {
+FITTERS: dict[str, Callable[[TrainingData, FitOptions, FitRecord], PositionPrimitive | WarpedPrimitive]] = {
     "cdsp": functools.partial(fit_constant_metric, learn_metric=True),
     "cdsp-sd": fit_state_dependent,
     "cdsp-warp": fit_warped,
@@ -105,7 +106,7 @@ def fit(
     sd_options: Any = None,
     warp_options: Any = None,
     progress: Callable[[str], None] | None = None,
-) -> PositionPrimitive:
+) -> PositionPrimitive | WarpedPrimitive:
     """Learn a position primitive from demonstrations that share a goal.
 
     Of the candidates (one per K, plus the joint refinement of the best) that converged, pass

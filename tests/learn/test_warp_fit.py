@@ -87,3 +87,12 @@ def test_the_options_round_trip_as_json_values():
     options = WarpOptions.from_value({"steps": 7, "betas": (0.5, 1.0)})
     assert options.to_dict()["betas"] == [0.5, 1.0]
     assert WarpOptions.from_value(options.to_dict()) == options
+
+
+def test_orientation_and_pose_fits_refuse_cdsp_warp_before_fitting(pose_demos):
+    from cdsp.learn.orientation import fit_orientation
+    from cdsp.learn.pose import fit_pose
+
+    for fitter in (fit_orientation, fit_pose):
+        with pytest.raises(ParameterError, match="'cdsp-warp' learns position primitives only"):
+            fitter(pose_demos, method="cdsp-warp")
