@@ -135,7 +135,10 @@ def register_intent(suites: Any) -> None:
     parser.add_argument("--out", type=Path, default=Path("bench_intent"), metavar="DIR",
                         help="output folder (default: ./bench_intent)")
     parser.add_argument("--quick", action="store_true", help="a few reaches only (smoke test)")
-    parser.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    parser.add_argument("--seed", type=int, default=0, metavar="S",
+                        help="first simulator seed (default 0); the run uses S, S+1, ..., S+N-1")
+    parser.add_argument("--seeds", type=int, default=5, metavar="N",
+                        help="number of simulator seeds; every score is reported as mean and sd over them (default 5)")
     parser.add_argument("--jobs", type=int, default=2, metavar="N", help="worker processes (default 2)")
     parser.add_argument("--no-figures", action="store_true", help="write results.json only")
     parser.add_argument("-q", "--quiet", action="store_true", help="no progress lines")

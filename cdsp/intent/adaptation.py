@@ -1,12 +1,9 @@
 """Online adaptation of the motion model to a new person, reach by reach (our alternative to
 the seed's per-frame RISE weight laws, :mod:`cdsp.intent.rise`).
 
-Measured on the synthetic reaches, the seed's laws (eq. 2.5.3, seed gains) *raise* the
-network's one-step prediction error on a new subject's later reaches (velocity residual RMS
-0.116 -> 0.175 m/s over 4 validation subjects, learning with the true goals) and lower ANIE's accuracy: the updates are
-driven by the identification error ``x~`` of a 30 Hz loop on measurements whose velocity noise
-(~0.15 m/s) is larger than the model error, and by the intention estimate while it is still
-wrong. Here instead:
+The seed's laws are driven by the identification error ``x~`` of a 30 Hz loop on measurements
+whose noise is of the size of the model error, and by the intention estimate while it is still
+wrong (``cdsp bench intent`` compares both on new subjects, with a gain sweep). Here instead:
 
 - after each reach, the reach becomes a demonstration labelled by the estimator's own final
   intention estimate (no ground truth: by the end of a reach the hand is at the goal and the
@@ -17,9 +14,8 @@ wrong. Here instead:
   prior_weight |W - W_0|^2``. The hidden layer U stays (it carries the goal-relative
   structure); the problem is linear in W, so the recursion is exact (sufficient statistics).
 
-``prior_weight`` is in units of samples (a reach has ~25 moving frames): 30 was chosen on 4
-validation subjects (20 reaches each) separate from the benchmark's (SC1 of 80 reaches:
-offline 47, prior weight 3 / 10 / 30 / 100: 47 / 48 / 49 / 51; the seed's RISE laws: 35).
+``prior_weight`` is in units of samples: 30 was chosen on 4 validation subjects (20 reaches
+each) separate from the benchmark's, with the earlier, shorter simulated reaches.
 """
 
 from __future__ import annotations

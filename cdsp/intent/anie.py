@@ -11,9 +11,9 @@ Every frame:
    - ``"gradem"``: a few Newton iterations over g in R^3 (GradEM, eq. 2.4.16) with the
      analytic gradient and a Hessian by central differences of it, from the previous estimate.
 3. Online model update (optional): the RISE identifier's weight laws
-   (:mod:`cdsp.intent.rise`, per frame, with g_hat from the M-step), or the reach-by-reach
-   output-layer adaptation (:mod:`cdsp.intent.adaptation`) that the benchmark uses because
-   the seed's laws, measured, made the model worse on new subjects.
+   (:mod:`cdsp.intent.rise`: integrated over each frame in sub-steps, in normalised units,
+   with g_hat from the M-step), or the reach-by-reach output-layer refit by least squares
+   (:mod:`cdsp.intent.adaptation`), our alternative.
 
 Constructor defaults are the seed's: P0 = 0.2 I, Q = 0.1 I, Sigma_z = 0.2 I, Ts = 1/30 s;
 ``cdsp bench intent`` passes calibrated levels instead (:mod:`cdsp.intent.calibration`: with
@@ -29,16 +29,14 @@ floored) and the step clipped to ``max_step`` metres, so a non-concave Q never s
 
 E-step per candidate (``e_step="per_goal"``, the default with ``"direct"``): the seed runs
 one EKF under the previous estimate g_hat and evaluates ``Q(g, g_hat)`` for every g with
-those states. Measured on the synthetic reaches, that locks onto the first guess: the filtered
-states lean towards g_hat's predictions, and the expansion's first-order and covariance terms
-reward the same goal (seed noise levels: SC1 21/120 on experiment 1 against 53 for the
-nearest goal; calibrated noise and goal-relative inputs: 35/120 shared against 80/120 per
-candidate). Over a
-finite candidate set the direct M-step can instead evaluate each candidate under its own
-E-step: one EKF per candidate g_k, and ``Q(g_k, g_k)``. This is still the seed's approximate
-E-M (the same Q function, eq. 2.4.14, the same direct evaluation, eq. 2.4.17); the
-measurement terms of eq. 2.4.14 now differ between candidates and are included. The shared
-E-step (``e_step="shared"``) is kept for comparison and is what GradEM uses (g continuous).
+those states. On the synthetic reaches that locks onto the first guess: the filtered states
+lean towards g_hat's predictions, and the expansion's first-order and covariance terms reward
+the same goal (``cdsp bench intent`` measures both, see its ablation). Over a finite candidate
+set the direct M-step can instead evaluate each candidate under its own E-step: one EKF per
+candidate g_k, and ``Q(g_k, g_k)``. This is still the seed's approximate E-M (the same Q
+function, eq. 2.4.14, the same direct evaluation, eq. 2.4.17); the measurement terms of eq.
+2.4.14 now differ between candidates and are included. The shared E-step
+(``e_step="shared"``) is the seed's and is what GradEM uses (g continuous).
 
 ``forgetting`` (our addition, default 1 = the seed's plain sum) discounts old frames
 (``cost_t = lambda cost_{t-1} + c_t``), so that a change of mind mid-reach can be followed.
@@ -64,7 +62,7 @@ from cdsp.intent.q_function import (
     expected_transition_cost,
     stack_statistics,
 )
-from cdsp.intent.rise import RiseGains, RiseIdentifier
+from cdsp.intent.rise import DEFAULT_SUBSTEPS, Normalisation, RiseGains, RiseIdentifier
 
 M_STEPS = ("direct", "gradem")
 E_STEPS = ("per_goal", "shared")
@@ -109,6 +107,9 @@ class AnieResult:
             (``"direct"`` only; NaN for ``"gradem"``).
         states: EKF state estimates, shape (T, n).
         frame_seconds: compute time of each frame's update, shape (T,) [s].
+        identifier_error: with RISE, the RMS over components of the identifier's error
+            ``x~`` (normalised units) at each frame, shape (T,) (0 at the first frame);
+            otherwise None.
     """
 
     indices: np.ndarray
@@ -116,6 +117,7 @@ class AnieResult:
     costs: np.ndarray
     states: np.ndarray
     frame_seconds: np.ndarray
+    identifier_error: np.ndarray | None = None
 
 
 class Anie:
@@ -132,6 +134,9 @@ class Anie:
         newton_iterations: GradEM iterations per frame (seed: 5).
         max_step: GradEM step limit [m].
         online: RISE gains to adapt the network online, or None for the offline model.
+        online_substeps: the RISE laws' internal Euler steps per frame.
+        online_normalisation: the units the RISE laws run in
+            (:class:`~cdsp.intent.rise.Normalisation`; default physical units).
         q_terms: ``"full"`` (eq. 2.4.14 with the E-step's means, covariances and
             cross-covariance) or ``"point"`` (only ``V_t(xbar_t, xbar_{t-1}, g)``, the
             expansion's zeroth-order term). See the module docstring for why both exist.
@@ -156,6 +161,8 @@ class Anie:
         newton_iterations: int = 5,
         max_step: float = 0.1,
         online: RiseGains | None = None,
+        online_substeps: int = DEFAULT_SUBSTEPS,
+        online_normalisation: Normalisation | None = None,
         q_terms: str = "full",
         e_step: str | None = None,
         forgetting: float = 1.0,
@@ -193,11 +200,15 @@ class Anie:
         self.max_step = float(max_step)
         self.offline_network = network
         self.online = online
-        self.identifier = RiseIdentifier(network, self.ts, online) if online is not None else None
+        self._rise_options = {"substeps": online_substeps, "normalisation": online_normalisation}
+        self.identifier = self._new_identifier(network)
         if adaptation is not None and adaptation.offline is not network:
             raise ParameterError("the adaptation must start from the same network as the estimator")
         self.adaptation = adaptation
         self._model = TransitionModel(network, self.q, self.ts)
+
+    def _new_identifier(self, network: SigmoidNetwork) -> RiseIdentifier | None:
+        return None if self.online is None else RiseIdentifier(network, self.ts, self.online, **self._rise_options)
 
     @staticmethod
     def _matrix(name: str, value, n: int) -> np.ndarray:
@@ -215,8 +226,7 @@ class Anie:
 
     def reset_adaptation(self) -> None:
         """Forget what online learning adapted: back to the offline network."""
-        if self.online is not None:
-            self.identifier = RiseIdentifier(self.offline_network, self.ts, self.online)
+        self.identifier = self._new_identifier(self.offline_network)
         if self.adaptation is not None:
             self.adaptation.reset()
         self._model = TransitionModel(self.offline_network, self.q, self.ts)
@@ -291,8 +301,10 @@ class Anie:
             state = step.x
         self.xbar_prev = xbar
         if self.identifier is not None:
-            self.identifier.step(state, self.g_hat)
-            self._model = TransitionModel(self.identifier.network, self.q, self.ts)
+            error = self.identifier.step(state, self.g_hat)
+            self.identifier_error = float(np.sqrt(np.mean(error**2)))
+            if self.identifier.adapting:
+                self._model = TransitionModel(self.identifier.network, self.q, self.ts)
         return self.g_hat
 
     def _newton(self, stats: StepStatistics, g: np.ndarray) -> np.ndarray:
@@ -328,6 +340,7 @@ class Anie:
         costs = np.full((n, k), np.nan)
         states = np.empty((n, self.h.shape[1]))
         seconds = np.zeros(n)
+        id_error = None if self.identifier is None else np.zeros(n)
         indices[0], estimates[0], states[0] = self.nearest_candidate(self.g_hat), self.g_hat, self.filter.x
         costs[0] = self.cost if self.m_step == "direct" else np.nan
         for i in range(1, n):
@@ -337,7 +350,10 @@ class Anie:
             indices[i], estimates[i], states[i] = self.nearest_candidate(g), g, self.filter.x
             if self.m_step == "direct":
                 costs[i] = self.cost
+            if id_error is not None:
+                id_error[i] = self.identifier_error
         if self.adaptation is not None:
             self.adaptation.add_reach(z @ self.h_pinv.T, self.goals[indices[-1]])
             self._model = TransitionModel(self.adaptation.network, self.q, self.ts)
-        return AnieResult(indices=indices, goals=estimates, costs=costs, states=states, frame_seconds=seconds)
+        return AnieResult(indices=indices, goals=estimates, costs=costs, states=states, frame_seconds=seconds,
+                          identifier_error=id_error)

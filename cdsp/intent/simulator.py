@@ -15,7 +15,25 @@ features the seed's experiments depend on, and is deterministic for a given seed
 - Scenes of 4 objects on a table, either spread out or cluttered (objects a few cm apart).
 - A camera on the robot's head at 30 Hz with joint-position noise larger along the optical
   axis (as a depth camera's) and occasional tracking glitches, then the causal pre-filter of
-  :mod:`cdsp.intent.camera`.
+  :mod:`cdsp.intent.camera`. The noise model, against what is published for the seed's sensor
+  (Kinect): a structured-light depth camera's random depth error grows with the square of the
+  range, from a few millimetres at 1 m to about 4 cm at 5 m (Khoshelham & Elberink, Sensors
+  2012), and lateral errors are smaller; a skeleton tracker's joint estimates add their own
+  frame-to-frame jitter of the order of a centimetre and occasional outliers (Wang et al.,
+  "Evaluation of pose tracking accuracy in the first and second generations of Microsoft
+  Kinect", 2015, fit a mixture of a Gaussian and a uniform outlier distribution). Here, at
+  the 0.8-1.3 m of the simulated arm from the camera: white noise of 8 mm across and 12 mm
+  along the optical axis (:data:`NOISE_LATERAL`, :data:`NOISE_DEPTH`), constant over the
+  range (the arm spans too little depth for the quadratic growth to matter), independent
+  between joints and frames, plus glitches (:data:`GLITCH_RATE` per joint and frame, of
+  :data:`GLITCH_SIZE`) for the outliers. Not modelled: occlusion, the tracker's bias on a
+  joint (a systematic offset), and the correlation of errors between neighbouring joints.
+- Reach durations as the seed's recordings (its experiment 1: "roughly 100 to 125 frames" at
+  30 Hz): 20-30 frames at rest before the onset, the movement (its time grows with the
+  distance and the subject's tempo, :data:`DURATION_BASE`), 10 frames held at the goal; the
+  nominal subject's reaches without a change of mind last 100-125 frames in the benchmark's
+  experiment 1 (5 seeds; up to 126 in other sessions), a change of mind
+  makes a reach longer.
 - A gaze heat map per reach (at its first frame), informative most of the time (centred on the
   object the person first looks at: the first target) and misleading sometimes (centred on
   another object).
@@ -48,8 +66,14 @@ GLITCH_SIZE = 0.03
 #: Gaze heat-map resolution (the 640 x 480 image divided by this factor).
 GAZE_DOWNSAMPLE = 8
 #: Frames of rest before onset (range) and of hold after arrival.
-REST_FRAMES = (4, 10)
-HOLD_FRAMES = 6
+REST_FRAMES = (20, 30)
+HOLD_FRAMES = 10
+#: Movement time of a reach, ``tempo * (DURATION_BASE + DURATION_PER_METRE * distance)`` [s]
+#: times a factor drawn in ``1 +- DURATION_JITTER``: with the rest and hold frames, a reach of
+#: the nominal subject is recorded in 100-125 frames at 30 Hz, as the seed's were.
+DURATION_BASE = 2.1
+DURATION_PER_METRE = 1.3
+DURATION_JITTER = 0.05
 
 
 @dataclasses.dataclass(frozen=True)
@@ -176,13 +200,22 @@ def make_scene(rng: np.random.Generator, subject: Subject, *, cluttered: bool, n
     """Object locations on the table within the subject's reach, shape (n_goals, 3) [m]."""
     shoulder = np.array(subject.shoulder)
     limit = 0.92 * (subject.reach + subject.lean)
+    # The table region of the nominal subject, moved with the subject's shoulder and shrunk about
+    # it for a subject of shorter reach (so that every subject's scenes can be reached).
+    nominal = make_subject("nominal", 0, nominal=True)
+    scale = min(1.0, (subject.reach + subject.lean) / (nominal.reach + nominal.lean))
+    origin = np.array(nominal.shoulder[:2])
+
+    def placed(xy: np.ndarray) -> np.ndarray:
+        return shoulder[:2] + scale * (xy - origin)
+
     for _ in range(10_000):
         if cluttered:
             centre = np.array([rng.uniform(0.55, 0.72), rng.uniform(-0.42, 0.05)])
-            xy = centre + rng.uniform(-0.1, 0.1, size=(n_goals, 2))
+            xy = placed(centre) + rng.uniform(-0.1, 0.1, size=(n_goals, 2))
             min_gap = 0.06
         else:
-            xy = np.column_stack([rng.uniform(0.5, 0.78, n_goals), rng.uniform(-0.5, 0.12, n_goals)])
+            xy = placed(np.column_stack([rng.uniform(0.5, 0.78, n_goals), rng.uniform(-0.5, 0.12, n_goals)]))
             min_gap = 0.15
         goals = np.column_stack([xy, rng.uniform(0.03, 0.1, n_goals)])
         gaps = np.linalg.norm(goals[:, None, :2] - goals[None, :, :2], axis=2) + np.eye(n_goals)
@@ -205,7 +238,8 @@ def _smooth_noise(rng: np.random.Generator, n: int, amplitude: float) -> np.ndar
 
 
 def _duration(subject: Subject, distance: float, rng: np.random.Generator) -> float:
-    return subject.tempo * (0.55 + 0.9 * distance) * rng.uniform(0.9, 1.1)
+    jitter = rng.uniform(1.0 - DURATION_JITTER, 1.0 + DURATION_JITTER)
+    return subject.tempo * (DURATION_BASE + DURATION_PER_METRE * distance) * jitter
 
 
 def _arm_from_palm(subject: Subject, palm: np.ndarray, progress: np.ndarray, goal: np.ndarray) -> np.ndarray:

@@ -134,14 +134,15 @@ def test_intent_accuracy_has_distinct_styles_and_one_legend_for_both_panels(draw
     percent = [0, 50, 100]
     exp1 = {m: {"accuracy_vs_observed": [0.2, 0.5, 1.0]} for m in intent._methods("exp1")}
     exp2 = {m: {"accuracy_vs_observed": [0.3, 0.6, 0.9]} for m in intent._methods("exp2")}
-    document = {"config": {"percent_observed": percent}, "results": {"exp1": exp1, "exp2": exp2}}
+    document = {"config": {"percent_observed": percent, "seeds": [0, 1]}, "results": {"exp1": exp1, "exp2": exp2}}
     intent.plot_accuracy(document, tmp_path / "a.png")
     (fig,) = drawn
     _check_labelled(fig)
     assert len(fig.legends) == 1 and all(ax.get_legend() is None for ax in fig.axes)
-    assert len(_legend_texts(fig)) == len(exp2)
+    drawn_methods = [m for m in intent.FIGURE_METHODS if m in exp2]  # the figure's selection; results.json has all
+    assert len(_legend_texts(fig)) == len(drawn_methods)
     styles = [(line.get_color(), line.get_linestyle(), line.get_marker()) for line in fig.axes[1].get_lines()]
-    assert len(styles) == len(exp2) and len({s[0] for s in styles}) == len(styles)
+    assert len(styles) == len(drawn_methods) and len({s[0] for s in styles}) == len(styles)
 
 
 # --------------------------------------------------------------------- tables
@@ -170,9 +171,11 @@ def test_pose_and_intent_table_headers_carry_units():
     header = robottasks.format_table([]).splitlines()[0]
     for label in ("pos SEA [cm^2]", "pos DTWD [cm]", "ori err [rad]", "pos final max [cm]", "fit [s]"):
         assert label in header
-    block = {"n": 3, "sc1": 2, "sc2": 1, "mean_inference_time_s": 0.4, "median_frame_ms": 2.5}
-    table = intent.format_table({"results": {"exp1": {"gmm": block}, "exp2": {}, "gradem_exp1_subset": block}})
+    spread = {"mean": 2.0, "sd": 0.5, "per_seed": [1.5, 2.5]}
+    block = {"n": 3, "sc1": spread, "sc2": spread, "mean_inference_time_s": spread, "median_frame_ms": 2.5}
+    table = intent.format_table({"results": {"exp1": {"gmm": block}, "exp2": {}, "gradem_exp1_subset": {"gradem": block}}})
     header, _, row, gradem = table.splitlines()
+    assert "2.0 +- 0.5" in row
     assert "t_inf [s]" in header and "frame [ms]" in header and "SC1 [reaches]" in header
     assert len(row) == len(header) == len(gradem) and gradem.startswith("gradem_exp1_subset")
 

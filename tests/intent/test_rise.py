@@ -1,20 +1,26 @@
-"""The RISE state identifier on a known model."""
+"""The RISE state identifier: convergence on a model-matched system, sub-steps, normalised units."""
 
 import numpy as np
 import pytest
 
 from cdsp.exceptions import ParameterError
+from cdsp.intent.anie import Anie
 from cdsp.intent.network import SigmoidNetwork
-from cdsp.intent.rise import RiseGains, RiseIdentifier, project
+from cdsp.intent.rise import Normalisation, RiseGains, RiseIdentifier, project
+
+
+def _matched(seed=0, n=4, h=8):
+    rng = np.random.default_rng(seed)
+    true = SigmoidNetwork(u=rng.normal(size=(n + 4, h)), w=0.5 * rng.normal(size=(h, n)), n_x=n)
+    return rng, true
 
 
 def test_identification_error_shrinks_on_a_known_model():
-    """Tracking a trajectory of a known network from perturbed weights, |x - xhat_id| shrinks."""
-    rng = np.random.default_rng(0)
-    n, h, ts = 4, 8, 1.0 / 30.0
-    true = SigmoidNetwork(u=rng.normal(size=(n + 4, h)), w=0.5 * rng.normal(size=(h, n)), n_x=n)
+    """Once per frame: tracking a trajectory of a known network from perturbed weights, |x - xhat_id| shrinks."""
+    rng, true = _matched()
+    n, ts = 4, 1.0 / 30.0
     start = true.with_weights(w=true.w + 0.3 * rng.normal(size=true.w.shape))
-    identifier = RiseIdentifier(start, ts)
+    identifier = RiseIdentifier(start, ts, substeps=1)
     g = np.array([0.3, -0.2, 0.1])
     x = np.zeros(n)
     identifier.reset(x + 0.2, g)  # the identifier starts away from the system
@@ -23,6 +29,86 @@ def test_identification_error_shrinks_on_a_known_model():
         x = x + ts * (true(x, g) - 0.5 * x)  # the system (the identifier knows only the network part)
         errors.append(np.linalg.norm(identifier.step(x, g)))
     assert np.mean(errors[-50:]) < 0.1 * np.mean(errors[:10])
+
+
+def _reaching_network(rng, c=4.0, k=0.6, extra=4):
+    """A network whose own dynamics reach the goal, ``x' ~ -k tanh(c (x - g) / 2)`` plus random bounded terms."""
+    n = 3
+    u = np.zeros((2 * n + 1, 2 * n + extra))
+    w = np.zeros((2 * n + extra, n))
+    for i in range(n):
+        u[i, 2 * i], u[n + i, 2 * i], w[2 * i, i] = c, -c, -k
+        u[i, 2 * i + 1], u[n + i, 2 * i + 1], w[2 * i + 1, i] = -c, c, k
+    u[:, 2 * n :] = rng.normal(size=(2 * n + 1, extra))
+    w[2 * n :] = 0.05 * rng.normal(size=(extra, n))
+    return SigmoidNetwork(u=u, w=w, n_x=n)
+
+
+def test_state_error_decays_on_a_model_matched_simulation_with_sub_steps_and_scales():
+    """The seed's claim (appendix D): on a system that is exactly a network of the model class (here one
+    that reaches its goal), the sub-stepped identifier in normalised units drives x~ to zero, from a wrong
+    start and with wrong weights. Tolerance: from 3 s on the RMS error stays below 1 % of its value over
+    the first 0.1 s and below 2e-3 (normalised units), and it keeps decreasing; the weights stay bounded."""
+    rng = np.random.default_rng(1)
+    true = _reaching_network(rng)
+    ts = 1.0 / 30.0
+    scales = Normalisation(np.array([0.1, 0.2, 0.05]), np.array([0.1, 0.2, 0.02]))
+    start = true.with_weights(w=true.w + 0.1 * rng.normal(size=true.w.shape))
+    identifier = RiseIdentifier(start, ts, RiseGains(), substeps=20, normalisation=scales)
+    g = np.array([0.3, -0.2, 0.1])
+    x = np.array([0.8, 0.3, 0.0])
+    identifier.reset(x + 0.1 * scales.state, g)
+    errors = []
+    for _ in range(150):  # 5 s; the system integrated finely too (20 Euler steps per frame)
+        for _ in range(20):
+            x = x + ts / 20 * true(x, g)
+        errors.append(float(np.sqrt(np.mean(identifier.step(x, g) ** 2))))
+    errors = np.array(errors)
+    assert np.all(np.isfinite(errors))
+    assert errors[90:].max() < 0.01 * errors[:3].mean() and errors[90:].max() < 2e-3
+    assert errors[120:].mean() < errors[90:120].mean()
+    assert identifier.weight_change() < 2.0  # the projection keeps the weights in their ball
+
+
+def test_normalised_weights_fold_back_exactly_and_sub_steps_change_the_integration():
+    """Without adaptation the folded-back network is the offline one; one sub-step is the once-per-frame Euler step."""
+    _, true = _matched(2)
+    scales = Normalisation(np.array([0.1, 0.2, 0.05, 0.3]), np.array([0.1, 0.2, 0.02]))
+    idle = RiseIdentifier(true, 1 / 30, RiseGains().scaled(0.0), normalisation=scales)
+    assert not idle.adapting and idle.network is true
+    moving = RiseIdentifier(true, 1 / 30, RiseGains(), normalisation=scales)
+    folded = moving._fold_back()
+    np.testing.assert_allclose(folded.u, true.u, rtol=1e-13, atol=1e-15)
+    np.testing.assert_allclose(folded.w, true.w, rtol=1e-13, atol=1e-15)
+    g = np.zeros(3)
+    runs = {}
+    for substeps in (1, 10):
+        identifier = RiseIdentifier(true, 1 / 30, RiseGains(), substeps=substeps)
+        identifier.reset(np.zeros(4), g)
+        runs[substeps] = identifier.step(0.1 * np.ones(4), g)
+    # One Euler step of length Ts towards the target: x~ = (1 - k Ts) x~(0) - Ts f(0) exactly.
+    expected = (1 - 20 / 30) * 0.1 * np.ones(4) - true(np.zeros(4), g) / 30
+    np.testing.assert_allclose(runs[1], expected, rtol=1e-12)
+    assert not np.allclose(runs[10], runs[1])
+
+
+def test_sub_stepped_rise_with_zero_gains_equals_the_offline_model(network, camera, test_trials, subjects):
+    """ANIE with RISE at zero adaptation gains (sub-stepped, normalised) gives exactly the offline estimates."""
+    from cdsp.intent import simulator as sim
+
+    h = camera.state_measurement_matrix()
+    x, g, _ = sim.training_arrays(test_trials, camera)
+    scales = Normalisation.from_training(x, g)
+    offline = Anie(network, h, forgetting=0.97)
+    zero = Anie(network, h, forgetting=0.97, online=RiseGains().scaled(0.0), online_substeps=20,
+                online_normalisation=scales)
+    for trial in test_trials[:2]:
+        a = offline.infer(trial.z, trial.goals)
+        b = zero.infer(trial.z, trial.goals)
+        np.testing.assert_array_equal(a.indices, b.indices)
+        np.testing.assert_array_equal(a.costs, b.costs)
+        assert b.identifier_error is not None and np.all(np.isfinite(b.identifier_error))
+    assert zero.network is network
 
 
 def test_projection_removes_the_outward_part_on_the_boundary():
@@ -34,10 +120,20 @@ def test_projection_removes_the_outward_part_on_the_boundary():
     np.testing.assert_array_equal(project(theta, update, 10.0), update)
 
 
-def test_bad_gains_and_states_are_refused():
-    """Non-positive gains and wrongly sized states raise ParameterError."""
+def test_bad_gains_scales_and_states_are_refused():
+    """Non-positive feedback gains, negative adaptation gains, bad scales and wrongly sized states raise ParameterError."""
     with pytest.raises(ParameterError, match="gamma_w"):
-        RiseGains(gamma_w=0.0)
+        RiseGains(gamma_w=-0.1)
+    with pytest.raises(ParameterError, match=" k "):
+        RiseGains(k=0.0)
+    with pytest.raises(ParameterError, match="factor"):
+        RiseGains().scaled(-1.0)
+    with pytest.raises(ParameterError, match="state scales"):
+        Normalisation(np.array([1.0, 0.0]), np.ones(3))
     net = SigmoidNetwork(u=np.zeros((8, 2)), w=np.zeros((2, 4)), n_x=4)
     with pytest.raises(ParameterError, match=r"shape \(4,\)"):
         RiseIdentifier(net, 0.1).reset(np.zeros(3), np.zeros(3))
+    with pytest.raises(ParameterError, match="substeps"):
+        RiseIdentifier(net, 0.1, substeps=0)
+    with pytest.raises(ParameterError, match="normalisation"):
+        RiseIdentifier(net, 0.1, normalisation=Normalisation(np.ones(3), np.ones(3)))

@@ -41,3 +41,17 @@ def test_sessions_contain_clutter_changes_of_mind_and_misleading_gaze(subjects):
     assert any(not t.gaze_informative for t in trials) and sum(t.gaze_informative for t in trials) > 30
     for t in trials:
         np.testing.assert_allclose(t.gaze_map.sum(), 1.0)
+
+
+def test_reaches_last_as_long_as_the_seeds_and_every_subject_can_reach_its_scenes():
+    """The nominal subject's reaches without a change of mind last roughly 100-125 frames at 30 Hz (the
+    seed's recordings; tolerance 95-130); a short-armed, high-shouldered subject (seed 200's S5) still gets reachable scenes."""
+    nominal = sim.default_subjects(1, seed=0)[0]
+    lengths = [t.n_frames for t in sim.simulate_session(nominal, 12, seed=3, switch_fraction=0.0)]
+    assert min(lengths) >= 95 and max(lengths) <= 130
+    short = sim.default_subjects(4, seed=200)[4]
+    assert short.reach < nominal.reach
+    rng = np.random.default_rng(1)
+    for k in range(40):
+        goals = sim.make_scene(rng, short, cluttered=k % 3 == 0)
+        assert np.all(np.linalg.norm(goals - np.array(short.shoulder), axis=1) < 0.92 * (short.reach + short.lean))
