@@ -96,3 +96,25 @@ def test_orientation_and_pose_fits_refuse_cdsp_warp_before_fitting(pose_demos):
     for fitter in (fit_orientation, fit_pose):
         with pytest.raises(ParameterError, match="'cdsp-warp' learns position primitives only"):
             fitter(pose_demos, method="cdsp-warp")
+
+
+def test_a_failed_latent_fit_keeps_the_plain_field(monkeypatch):
+    from cdsp.exceptions import SolverError
+    from cdsp.learn.warp import fit as warp_fit
+
+    calls = []
+    real = warp_fit.fit_constant_metric
+
+    def second_fails(*args, **kwargs):
+        calls.append(1)
+        if len(calls) == 2:
+            raise SolverError("IPOPT did not converge (forced by the test)", status="forced", iterations=0)
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(warp_fit, "fit_constant_metric", second_fails)
+    demos = spiral_demonstrations(2, n_samples=60)
+    model = cdsp.fit(demos, method="cdsp-warp", warp_options={"keep_plain": True}, **FAST)
+    assert model.info["selected"] == "plain" and "forced by the test" in model.info["latent_fit_error"]
+    calls.clear()
+    with pytest.raises(SolverError, match="forced"):
+        cdsp.fit(demos, method="cdsp-warp", warp_options={"keep_plain": False}, **FAST)

@@ -21,7 +21,7 @@ import time
 import numpy as np
 
 from cdsp.data.warp import GaussianWarp
-from cdsp.exceptions import FitError
+from cdsp.exceptions import CertificateError, FitError, SolverError
 from cdsp.learn.constant_metric.fit import fit_constant_metric
 from cdsp.learn.options import FitOptions
 from cdsp.learn.record import FitRecord
@@ -37,7 +37,9 @@ def fit_warped(data: TrainingData, options: FitOptions, record: FitRecord) -> Wa
     """A ``cdsp-warp`` primitive (steps 1-5 of the module docstring).
 
     Raises:
-        SolverError, FitError, CertificateError: as the ``cdsp`` fit, for the plain or the latent field.
+        SolverError, FitError, CertificateError: as the ``cdsp`` fit, for the plain field, or for the
+            latent field without ``keep_plain`` (with it, the plain field is returned and
+            ``info["latent_fit_error"]`` says why).
     """
     warp_options = options.warp
     cdsp_options = dataclasses.replace(options, method="cdsp", warp=None)
@@ -51,9 +53,18 @@ def fit_warped(data: TrainingData, options: FitOptions, record: FitRecord) -> Wa
     record.log(f"cdsp-warp 2/3: warp of {warp.n_steps} steps matched in {match_s:.2f} s "
                f"(least invertibility margin {warp.step_margins().min(initial=1.0):.3g})")  # fmt: skip
     record.log("cdsp-warp 3/3: the latent cdsp field in the warped coordinates")
-    latent = fit_constant_metric(warped_data(data, warp), cdsp_options, _sub_record(record), learn_metric=True)
+    try:
+        latent = fit_constant_metric(warped_data(data, warp), cdsp_options, _sub_record(record), learn_metric=True)
+    except (SolverError, FitError, CertificateError) as exc:
+        if not warp_options.keep_plain:
+            raise
+        # the plain field is certified and competes anyway: a failed latent fit loses nothing
+        record.log(f"the latent fit failed ({exc}); keeping the plain field")
+        record.info["latent_fit_error"] = str(exc)
+        latent = plain
+        warp = GaussianWarp.identity(data.dim)
     warped = WarpedPrimitive(latent=latent, warp=warp)
-    warped_sea = _reproduction_sea(warped, data)
+    warped_sea = _reproduction_sea(warped, data) if warp.n_steps else plain_sea
     chosen = warped
     if warp_options.keep_plain and plain_sea <= warped_sea:
         chosen = WarpedPrimitive(latent=plain, warp=GaussianWarp.identity(data.dim))
