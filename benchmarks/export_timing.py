@@ -37,6 +37,7 @@ from typing import Any
 
 import numpy as np
 from threadpoolctl import threadpool_limits
+from tick_timing import tick_record
 
 import cdsp
 from cdsp.datasets.lasa import load_lasa
@@ -55,7 +56,7 @@ from robots.demos.draw import TABLE_AXES, TABLE_CENTER, pen_quaternion
 from robots.demos.pose_task import DATA_DIR, read_demonstrations
 from robots.fields import HeldOrientation, PlanarField
 from robots.ik import DifferentialIK
-from robots.playback import play, reach
+from robots.playback import reach
 
 TARGETS = {"compiled_field_us_per_state": 2.0, "batched_states_per_s_per_core": 5e6, "whole_tick_median_us": 50.0}
 
@@ -71,18 +72,6 @@ def _block_us(function: Callable[[], object], calls: int, blocks: int) -> float:
             function()
         times.append((time.perf_counter() - start) / calls)
     return float(np.median(times) * 1e6)
-
-
-def _loop_us(function: Callable[[], object], repeats: int) -> tuple[float, float]:
-    """Median and 90th percentile of one call's wall time [us] (``benchmarks/tick_timing.py``'s rule)."""
-    for _ in range(min(100, repeats)):
-        function()
-    times = np.empty(repeats)
-    for i in range(repeats):
-        start = time.perf_counter()
-        function()
-        times[i] = time.perf_counter() - start
-    return float(np.median(times) * 1e6), float(np.percentile(times, 90) * 1e6)
 
 
 def _throughput(function: Callable[[], object], n: int, repeats: int) -> float:
@@ -216,42 +205,17 @@ def _tick_fields(models: dict[str, Any], libraries: dict[str, Any], arm: BaxterA
 
 
 def _tick_rows(models: dict[str, Any], libraries: dict[str, Any], repeats: int) -> dict[str, Any]:
+    """The whole tick with the Python and the compiled field, measured as ``benchmarks/tick_timing.py`` does."""
     arm = BaxterArm("right")
     ik = DifferentialIK(arm, dt=0.01)
     rows = {}
     for name, fields in _tick_fields(models, libraries, arm).items():
-        start = reach(arm, *fields["start"])
+        start_q = reach(arm, *fields["start"]).q[-1]
         row: dict[str, Any] = {}
         for which in ("python", "compiled"):
-            field = fields[which]
-            report = play(arm, field, start.q[-1], stop_when_converged=False, duration=10.0)
-            ticks = report.tick_seconds * 1e6
-            q = report.q[len(report.q) // 4]  # a configuration from mid-motion
-            p, o, jacobian = arm.pose_and_jacobian(q)
-            v, w = field.twist(p, o)
-            twist = np.concatenate([v, w])
-            problem = ik.build(q, jacobian, twist)
-
-            def whole_tick(q: np.ndarray = q, field: Any = field) -> object:
-                pp, oo, jj = arm.pose_and_jacobian(q)
-                vv, ww = field.twist(pp, oo)
-                return ik.step(q, np.concatenate([vv, ww]), jj)
-
-            parts = {
-                "kinematics (FK + Jacobian)": _loop_us(lambda q=q: arm.pose_and_jacobian(q), repeats),
-                "field twist": _loop_us(lambda f=field, p=p, o=o: f.twist(p, o), repeats),
-                "IK build": _loop_us(lambda q=q, j=jacobian, t=twist: ik.build(q, j, t), repeats),
-                "IK solve": _loop_us(lambda problem=problem: ik.solve(problem), repeats),
-                "whole tick (loop)": _loop_us(whole_tick, repeats),
-            }
-            row[which] = {
-                "playback_status": report.status,
-                "playback_final_position_error_m": report.final_position_error,
-                "playback_ticks": int(ticks.size),
-                "playback_tick_median_us": float(np.median(ticks)),
-                "playback_tick_p90_us": float(np.percentile(ticks, 90)),
-                "parts_median_p90_us": {k: {"median": m, "p90": p90} for k, (m, p90) in parts.items()},
-            }
+            report, record = tick_record(arm, ik, fields[which], start_q, repeats)
+            row[which] = {"playback_status": report.status, "playback_final_position_error_m": report.final_position_error,
+                          **record}  # fmt: skip
         python, compiled = row["python"], row["compiled"]
         row["whole_tick_ratio_python_over_compiled"] = (python["parts_median_p90_us"]["whole tick (loop)"]["median"]
                                                         / compiled["parts_median_p90_us"]["whole tick (loop)"]["median"])

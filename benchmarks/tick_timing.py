@@ -70,42 +70,55 @@ def _fields(arm: BaxterArm) -> dict[str, tuple[object, np.ndarray, np.ndarray]]:
     }
 
 
+def tick_record(arm: BaxterArm, ik: DifferentialIK, field: object, start_q: np.ndarray, repeats: int,
+                extra_parts: Callable[..., dict[str, tuple[float, float]]] | None = None) -> tuple[object, dict]:  # fmt: skip
+    """One field's tick: a 10 s closed-loop playback from ``start_q`` (its ticks' wall times), then each part
+    of a tick from mid-motion timed in a tight loop (:func:`_loop_us`).
+
+    ``extra_parts(q, jacobian, twist, problem)`` may time more parts. Returns the playback's report and
+    the record (``benchmarks/export_timing.py`` times its compiled fields with it too).
+    """
+    report = play(arm, field, start_q, stop_when_converged=False, duration=10.0)
+    ticks = report.tick_seconds * 1e6
+    q = report.q[len(report.q) // 4]  # a configuration from mid-motion
+    p, o, jacobian = arm.pose_and_jacobian(q)
+    v, w = field.twist(p, o)
+    twist = np.concatenate([v, w])
+    problem = ik.build(q, jacobian, twist)
+
+    def whole_tick() -> object:
+        pp, oo, jj = arm.pose_and_jacobian(q)
+        vv, ww = field.twist(pp, oo)
+        return ik.step(q, np.concatenate([vv, ww]), jj)
+
+    parts = {
+        "kinematics (FK + Jacobian)": _loop_us(lambda: arm.pose_and_jacobian(q), repeats),
+        "field twist": _loop_us(lambda: field.twist(p, o), repeats),
+        "IK build": _loop_us(lambda: ik.build(q, jacobian, twist), repeats),
+        "IK solve": _loop_us(lambda: ik.solve(problem), repeats),
+        **(extra_parts(q, jacobian, twist, problem) if extra_parts is not None else {}),
+        "whole tick (loop)": _loop_us(whole_tick, repeats),
+    }
+    return report, {
+        "playback_ticks": int(ticks.size),
+        "playback_tick_median_us": float(np.median(ticks)),
+        "playback_tick_p90_us": float(np.percentile(ticks, 90)),
+        "parts_median_p90_us": {k: {"median": m, "p90": p90} for k, (m, p90) in parts.items()},
+    }
+
+
 def measure(repeats: int) -> dict:
     """All timings, as a JSON-able dict."""
     arm = BaxterArm("right")
     ik = DifferentialIK(arm, dt=0.01)
+
+    def daqp(q, jacobian, twist, problem) -> dict[str, tuple[float, float]]:
+        solve = lambda: qpsolvers.solve_qp(problem.P, problem.c, lb=problem.lower, ub=problem.upper, solver="daqp")  # noqa: E731
+        return {"DAQP on the same problem": _loop_us(solve, repeats)}
+
     results = {}
     for name, (field, position, quaternion) in _fields(arm).items():
-        start = reach(arm, position, quaternion)
-        report = play(arm, field, start.q[-1], stop_when_converged=False, duration=10.0)
-        ticks = report.tick_seconds * 1e6
-        q = report.q[len(report.q) // 4]  # a configuration from mid-motion
-        p, o, jacobian = arm.pose_and_jacobian(q)
-        v, w = field.twist(p, o)
-        twist = np.concatenate([v, w])
-        problem = ik.build(q, jacobian, twist)
-
-        def whole_tick(q=q, field=field) -> object:
-            pp, oo, jj = arm.pose_and_jacobian(q)
-            vv, ww = field.twist(pp, oo)
-            return ik.step(q, np.concatenate([vv, ww]), jj)
-
-        parts = {
-            "kinematics (FK + Jacobian)": _loop_us(lambda q=q: arm.pose_and_jacobian(q), repeats),
-            "field twist": _loop_us(lambda f=field, p=p, o=o: f.twist(p, o), repeats),
-            "IK build": _loop_us(lambda: ik.build(q, jacobian, twist), repeats),
-            "IK solve": _loop_us(lambda: ik.solve(problem), repeats),
-            "DAQP on the same problem": _loop_us(
-                lambda: qpsolvers.solve_qp(problem.P, problem.c, lb=problem.lower, ub=problem.upper, solver="daqp"), repeats
-            ),
-            "whole tick (loop)": _loop_us(whole_tick, repeats),
-        }
-        results[name] = {
-            "playback_ticks": int(ticks.size),
-            "playback_tick_median_us": float(np.median(ticks)),
-            "playback_tick_p90_us": float(np.percentile(ticks, 90)),
-            "parts_median_p90_us": {k: {"median": m, "p90": p90} for k, (m, p90) in parts.items()},
-        }
+        _, results[name] = tick_record(arm, ik, field, reach(arm, position, quaternion).q[-1], repeats, daqp)
     return {
         "target_median_us": TARGET_US,
         "control_rate_hz": 100.0,
