@@ -142,17 +142,7 @@ class StateDependentOptions:
         Raises:
             ParameterError: an unknown option name, or another type.
         """
-        if value is None:
-            return cls()
-        if isinstance(value, cls):
-            return value
-        if isinstance(value, Mapping):
-            names = {f.name for f in dataclasses.fields(cls)}
-            unknown = sorted(set(value) - names)
-            if unknown:
-                raise ParameterError(f"unknown state-dependent option(s) {unknown}; expected some of {sorted(names)}")
-            return cls(**value)
-        raise ParameterError(f"expected state-dependent options as a dict or StateDependentOptions, got {value!r}")
+        return _options_from(cls, value, "state-dependent", {})
 
     def resolved(self, dim: int) -> StateDependentOptions:
         """Defaults that depend on the dimension filled in, and every value checked.
@@ -176,6 +166,34 @@ class StateDependentOptions:
                      "field_ridge", "field_margin", "step_weight", "background_prior", "background_scale"):  # fmt: skip
             _check_option(name, getattr(out, name), "a finite number >= 0", ok=lambda x: x >= 0)
         return out
+
+
+def _options_from(cls: type, value: Any, group: str, converters: Mapping[str, Any]) -> Any:
+    """Options of type ``cls`` from None (the defaults), a dict of some of them (each value passed
+    through ``converters[name]`` if there is one), or the options themselves.
+
+    Raises:
+        ParameterError: an unknown option name, or another type (naming the ``group``).
+    """
+    if value is None:
+        return cls()
+    if isinstance(value, cls):
+        return value
+    if isinstance(value, Mapping):
+        names = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(value) - names)
+        if unknown:
+            raise ParameterError(f"unknown {group} option(s) {unknown}; expected some of {sorted(names)}")
+        return cls(**{name: converters[name](v) if name in converters else v for name, v in value.items()})
+    raise ParameterError(f"expected {group} options as a dict or {cls.__name__}, got {value!r}")
+
+
+def _betas(value: Any) -> tuple:
+    """The warp option betas as a tuple (a list from JSON, say)."""
+    try:
+        return tuple(value)
+    except TypeError:
+        raise ParameterError(f"warp option betas must be a sequence of numbers in (0, 1], got {value!r}") from None
 
 
 def _check_option(name: str, value: Any, accepted: str, *, integer: bool = False, ok=lambda x: True,
@@ -236,24 +254,7 @@ class WarpOptions:
         Raises:
             ParameterError: an unknown option name, another type, or a value out of range (naming it).
         """
-        if value is None:
-            out = cls()
-        elif isinstance(value, cls):
-            out = value
-        elif isinstance(value, Mapping):
-            names = {f.name for f in dataclasses.fields(cls)}
-            unknown = sorted(set(value) - names)
-            if unknown:
-                raise ParameterError(f"unknown warp option(s) {unknown}; expected some of {sorted(names)}")
-            values = dict(value)
-            if "betas" in values:
-                try:
-                    values["betas"] = tuple(values["betas"])
-                except TypeError:
-                    raise ParameterError(f"warp option betas must be a sequence of numbers in (0, 1], got {value['betas']!r}") from None
-            out = cls(**values)
-        else:
-            raise ParameterError(f"expected warp options as a dict or WarpOptions, got {value!r}")
+        out = _options_from(cls, value, "warp", {"betas": _betas})
         out._check()
         return out
 
