@@ -7,6 +7,8 @@ import pytest
 from scipy.linalg import expm
 
 from cdsp import Demonstration
+from cdsp.exceptions import CompilerError
+from cdsp.export.compiler import find_compiler
 
 
 def spiral_demonstrations(dim: int = 2, n_demos: int = 3, n_samples: int = 200, goal=None, seed: int = 0):
@@ -73,3 +75,12 @@ def pose_spiral_demonstrations(
 @pytest.fixture(scope="session")
 def pose_demos():
     return pose_spiral_demonstrations()
+
+
+@pytest.fixture(scope="session")
+def c_compiler() -> list[str]:
+    """The system C compiler, or a skip saying that there is none."""
+    try:
+        return find_compiler()
+    except CompilerError as error:
+        pytest.skip(f"no C compiler: {error}")

@@ -13,16 +13,6 @@ import pytest
 
 import cdsp
 from cdsp.cli import main
-from cdsp.exceptions import CompilerError
-from cdsp.export.compiler import find_compiler
-
-
-@pytest.fixture(scope="module")
-def compiler():
-    try:
-        return find_compiler()
-    except CompilerError as error:
-        pytest.skip(f"no C compiler: {error}")
 
 
 @pytest.fixture(scope="module")
@@ -40,7 +30,7 @@ def export(capsys, *argv):
     return code, captured.out, captured.err
 
 
-def test_export_writes_builds_and_rolls_out(saved, compiler, tmp_path, capsys):
+def test_export_writes_builds_and_rolls_out(saved, c_compiler, tmp_path, capsys):
     code, out, err = export(capsys, saved["cdsp"], "--to", "c", tmp_path / "out")
     assert code == 0, out + err
     assert (tmp_path / "out" / "spiral.h").is_file() and (tmp_path / "out" / "libspiral.so").is_file()
@@ -90,7 +80,7 @@ def test_bad_input_exits_2_with_one_line(case, expected, saved, tmp_path, capsys
     assert not target.exists() or [p.name for p in target.iterdir()] == ["keep.txt"]
 
 
-def test_an_uncertified_model_with_allow_uncertified(saved, compiler, tmp_path, capsys):
+def test_an_uncertified_model_with_allow_uncertified(saved, c_compiler, tmp_path, capsys):
     code, _, err = export(capsys, saved["gmr"], tmp_path / "gmr", "--allow-uncertified")
     assert code == 0, err
     assert "certificate: NONE" in (tmp_path / "gmr" / "spiral_gmr.h").read_text()
@@ -125,7 +115,7 @@ def _run_lines(out: str) -> list[str]:
     return [line for line in out.splitlines() if line.strip().startswith(("playback", "push", "goal_change"))]
 
 
-def test_play_compiled_gives_the_python_runs(compiler, tmp_path, capsys):
+def test_play_compiled_gives_the_python_runs(c_compiler, tmp_path, capsys):
     """The compiled field in the control tick: the same three runs and final errors as the Python field."""
     pytest.importorskip("pinocchio")
     model = cdsp.save(cdsp.fit(_reach_demonstrations(), n_components=2, refine=False), tmp_path / "reach.json")
@@ -137,7 +127,7 @@ def test_play_compiled_gives_the_python_runs(compiler, tmp_path, capsys):
     assert _run_lines(compiled.out) == _run_lines(python.out) and len(_run_lines(python.out)) == 3
 
 
-def test_demo_draw_compiled(compiler, tmp_path, capsys):
+def test_demo_draw_compiled(c_compiler, tmp_path, capsys):
     pytest.importorskip("pinocchio")
     assert main(["demo", "draw", "--fast", "--no-html", "--compiled", "--out", str(tmp_path)]) == 0
     out = capsys.readouterr().out
@@ -145,7 +135,7 @@ def test_demo_draw_compiled(compiler, tmp_path, capsys):
 
 
 @pytest.mark.slow
-def test_demo_pick_and_place_compiled(compiler, tmp_path, capsys):
+def test_demo_pick_and_place_compiled(c_compiler, tmp_path, capsys):
     pytest.importorskip("pinocchio")
     assert main(["demo", "pick_and_place", "--fast", "--no-html", "--compiled", "--out", str(tmp_path)]) == 0
     out = capsys.readouterr().out

@@ -11,21 +11,10 @@ from pathlib import Path
 import pytest
 
 import cdsp
-from cdsp.exceptions import CompilerError
 from cdsp.export import CompiledLibrary, export_c
-from cdsp.export.compiler import find_compiler
 
 #: cdsp-sd on a small problem: a few convex solves, a 40 x 40 check grid (tests/learn/state_dependent).
 SD_FAST = dict(demo_points=40, region_points=32, spare_points=16, pool_points=1024, check_per_axis=40, max_solves=6)
-
-
-@pytest.fixture(scope="session")
-def c_compiler() -> list[str]:
-    """The system C compiler, or a skip saying that there is none."""
-    try:
-        return find_compiler()
-    except CompilerError as error:
-        pytest.skip(f"no C compiler: {error}")
 
 
 @pytest.fixture(scope="session")

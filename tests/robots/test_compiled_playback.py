@@ -10,9 +10,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from cdsp.exceptions import CompilerError
 from cdsp.export import CompiledPoseField, compile_primitive, position_field
-from cdsp.export.compiler import find_compiler
 from cdsp.learn.pose import fit_pose
 from cdsp.spaces import quaternion as quat
 from robots.demos.pose_task import DATA_DIR, read_demonstrations
@@ -26,15 +24,7 @@ from robots.playback import GoalChange, Push, play, reach
 
 
 @pytest.fixture(scope="module")
-def compiler():
-    try:
-        return find_compiler()
-    except CompilerError as error:
-        pytest.skip(f"no C compiler: {error}")
-
-
-@pytest.fixture(scope="module")
-def pick_and_place(fast_fit, compiler):
+def pick_and_place(fast_fit, c_compiler):
     demos = read_demonstrations(DATA_DIR / "pick_and_place.npy", None, 10.0)
     primitive = fit_pose(demos, **fast_fit)
     return demos, primitive, CompiledPoseField(compile_primitive(primitive))
@@ -63,7 +53,7 @@ def test_playback_on_the_compiled_pose_field_takes_the_python_path(arm, pick_and
     assert fast.limit_violations(atol=0.0) == []
 
 
-def test_the_draw_field_on_a_compiled_primitive(arm, sshape_demos, fast_fit, compiler):
+def test_the_draw_field_on_a_compiled_primitive(arm, sshape_demos, fast_fit, c_compiler):
     import cdsp
 
     primitive = cdsp.fit(sshape_demos, **fast_fit)
