@@ -20,8 +20,9 @@ from cdsp.exceptions import MissingExtraError
 #: example-robot-data has no module: :func:`robots.baxter.baxter_urdf_path` looks for its files.
 EXTRAS: dict[str, tuple[str, ...]] = {
     "robots": ("pinocchio", "qpsolvers", "daqp", "toppra", "meshcat", "fast_simplification"),
-    "bench": ("movement_primitives", "pytransform3d", "dtw", "matplotlib", "tqdm"),
+    "bench": ("movement_primitives", "pytransform3d", "dtw", "matplotlib", "tqdm", "pebble"),
     "recordings": ("rosbags",),
+    "ray": ("ray",),
 }
 
 

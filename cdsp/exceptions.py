@@ -208,6 +208,22 @@ class CompilerError(ExportError):
         self.output = output
 
 
+class LibraryError(CdspError):
+    """A skill library folder cannot be used: not a library, an unreadable or edited index, a model that fails its check.
+
+    Raised by :mod:`cdsp.skills` (``cdsp library``, ``cdsp tune``); the message names the
+    folder or file and what was expected.
+    """
+
+
+class WorkerLostError(CdspError):
+    """A task's worker process died twice while running it (killed, out of memory, a crash in C code).
+
+    Returned as the task's result by :func:`cdsp.bench.runner.run_tasks` (the other tasks are
+    kept); the task was run twice, each time in a fresh worker.
+    """
+
+
 class RegionWarning(UserWarning):
     """A state-dependent primitive's state left the region where its certificate was verified.
 

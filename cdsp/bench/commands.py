@@ -22,6 +22,7 @@ from cdsp._argument_types import (
     positive_int,
 )
 from cdsp.bench.options import add_resume_option
+from cdsp.executor import add_executor_option
 from cdsp.methods import NAMES
 
 #: ``cdsp bench lasa``: the protocols and the default number of workers (:mod:`cdsp.bench.lasa` uses these).
@@ -72,6 +73,7 @@ def register_lasa(suites: Any) -> None:
     lasa.add_argument("-q", "--quiet", action="store_true",
                       help="no progress bar or per-task lines")
     add_resume_option(lasa)
+    add_executor_option(lasa)
     lasa.set_defaults(handler=_handler("cdsp.bench.lasa", "_run_cli"))  # fmt: skip
 
 
@@ -89,6 +91,7 @@ def register_orientation(suites: Any) -> None:
     parser.add_argument("--no-figures", action="store_true", help="write results.json only")
     parser.add_argument("-q", "--quiet", action="store_true", help="no progress output")
     add_resume_option(parser)
+    add_executor_option(parser)
     parser.set_defaults(handler=_handler("cdsp.bench.orientation", "_run_cli"))
 
 
@@ -112,6 +115,7 @@ def register_robottasks(suites: Any) -> None:
     parser.add_argument("--jobs", type=int, default=2, metavar="N", help="worker processes (default 2)")
     parser.add_argument("-q", "--quiet", action="store_true", help="no progress output")
     add_resume_option(parser)
+    add_executor_option(parser)
     parser.set_defaults(handler=_handler("cdsp.bench.robottasks", "_run_cli"))
 
 
@@ -143,4 +147,5 @@ def register_intent(suites: Any) -> None:
     parser.add_argument("--no-figures", action="store_true", help="write results.json only")
     parser.add_argument("-q", "--quiet", action="store_true", help="no progress lines")
     add_resume_option(parser)
+    add_executor_option(parser)
     parser.set_defaults(handler=_handler("cdsp.bench.intent", "run_from_args"))

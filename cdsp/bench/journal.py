@@ -310,6 +310,7 @@ def run_journaled(
     progress: bool,
     desc: str,
     describe: Callable[[Any], str] | None = None,
+    executor: Any = None,
 ) -> dict[str, Any]:
     """Run the journal's unfinished tasks and return the results document (also written to results.json).
 
@@ -321,7 +322,7 @@ def run_journaled(
             ``complete``, ``missing`` and ``wall_s``, which are added here.
         store: ``(task id, result)`` -> ``(record, figure arrays or None)``; ``result`` may
             be the exception the task raised.
-        jobs, progress, desc, describe: As for :func:`~cdsp.bench.runner.run_tasks`.
+        jobs, progress, desc, describe, executor: As for :func:`~cdsp.bench.runner.run_tasks`.
 
     Raises:
         BenchmarkInterrupted: On SIGINT / SIGTERM, after ``results.json`` has been written
@@ -351,7 +352,7 @@ def run_journaled(
 
         try:
             run_tasks(function, [args for _, args in pending], jobs=jobs, progress=progress, desc=desc,
-                      describe=describe, on_result=keep, reused=journal.n_reused)  # fmt: skip
+                      describe=describe, on_result=keep, reused=journal.n_reused, executor=executor)  # fmt: skip
         except BaseException as exc:
             if stop is not None:
                 stop.acknowledge()  # a second Ctrl-C must not cut the partial results.json

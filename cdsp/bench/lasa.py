@@ -238,6 +238,7 @@ def run_lasa_benchmark(
     figures: bool = True,
     progress: bool = True,
     resume: bool = False,
+    executor: Any = None,
 ) -> dict[str, Any]:
     """Run the LASA benchmark and (optionally) write its results and figures.
 
@@ -253,6 +254,8 @@ def run_lasa_benchmark(
         progress: Show a progress bar and one line per finished task on stderr.
         resume: Reuse the finished tasks in ``out_dir/tasks/`` of a stopped run of the same
             configuration (:class:`~cdsp.bench.journal.Journal`).
+        executor: Where the tasks run: ``"pool"`` (default), ``"ray"`` or a Ray address
+            (:mod:`cdsp.executor`); the results do not depend on it.
 
     Returns:
         The results document: ``{"protocol", "config", "results", "summary", "complete",
@@ -291,7 +294,7 @@ def run_lasa_benchmark(
         document = run_journaled(
             journal, _guarded_task, [(shape, method, protocol, fit_options) for shape, method in tasks], build,
             store=_stored, jobs=jobs, progress=progress, desc=f"lasa/{protocol}",
-            describe=lambda result: format_task_line(result.record),
+            describe=lambda result: format_task_line(result.record), executor=executor,
         )  # fmt: skip
         if journal.out is not None and figures:
             _write_figures(journal.out, _finished(journal, tasks), shapes, methods, document["summary"], protocol)
@@ -314,6 +317,7 @@ def _run_cli(args: argparse.Namespace) -> int:
         figures=not args.no_figures,
         progress=not args.quiet,
         resume=args.resume,
+        executor=args.executor,
     )
     n_shapes = len(document["config"]["shapes"])
     print(

@@ -247,6 +247,7 @@ def run_orientation_benchmark(
     figures: bool = True,
     progress: bool = True,
     resume: bool = False,
+    executor: Any = None,
 ) -> dict[str, Any]:
     """Run the benchmark; with ``out_dir`` keep each finished task in ``tasks/`` and write results.json, quaternions.png and errors.png.
 
@@ -260,6 +261,7 @@ def run_orientation_benchmark(
         progress: progress bar on stderr.
         resume: reuse the finished tasks of a stopped run of the same configuration in
             ``out_dir`` (:class:`~cdsp.bench.journal.Journal`).
+        executor: where the tasks run (:mod:`cdsp.executor`; default the pool).
 
     Raises:
         ParameterError: ``resume`` and ``out_dir`` holds a run of another configuration.
@@ -313,7 +315,7 @@ def run_orientation_benchmark(
     with stop_on_signals():
         document = run_journaled(
             journal, run_task, [(i, m, options) for i, m in pairs], build, store=stored, jobs=jobs,
-            progress=progress, desc="orientation",
+            progress=progress, desc="orientation", executor=executor,
             describe=lambda r: f"{r['motion']} {r['method']}: demo err {r['demo_err']:.4f}, "
             f"perturbed {r['perturbed_err']:.4f}, fit {r['fit_s']:.2f} s",
         )  # fmt: skip
@@ -375,7 +377,7 @@ def _run_cli(args: Any) -> int:
         raise UsageError("--jobs and --motions must be positive")
     motions = None if args.motions is None else range(min(args.motions, 50))
     document = run_orientation_benchmark(motions=motions, out_dir=args.out, jobs=args.jobs, figures=not args.no_figures,
-                                         progress=not args.quiet, resume=args.resume)  # fmt: skip
+                                         progress=not args.quiet, resume=args.resume, executor=args.executor)  # fmt: skip
     print(f"orientation benchmark, {len(document['config']['motions'])} motion(s), {document['wall_s']:.1f} s")
     print(format_table(document["summary"]))
     print(f"wrote {args.out / 'results.json'}")

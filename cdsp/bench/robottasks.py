@@ -169,11 +169,13 @@ def run_robottasks_benchmark(
     fit_options: dict[str, Any] | None = None,
     progress: bool = True,
     resume: bool = False,
+    executor: Any = None,
 ) -> dict[str, Any]:
     """Run the benchmark; with ``out_dir`` keep each finished task in ``tasks/`` and write ``results.json`` and ``errors.png``.
 
     ``resume`` reuses the finished tasks of a stopped run of the same configuration (the same
-    data files by content, wherever they are) in ``out_dir`` (:class:`~cdsp.bench.journal.Journal`).
+    data files by content, wherever they are) in ``out_dir`` (:class:`~cdsp.bench.journal.Journal`);
+    ``executor`` says where the tasks run (:mod:`cdsp.executor`; default the pool).
 
     Raises:
         DemonstrationError: a missing or malformed data file (before any work).
@@ -226,7 +228,7 @@ def run_robottasks_benchmark(
     with stop_on_signals():
         document = run_journaled(
             journal, run_task, [(str(folder), t, p, m, options) for t, p, m in triples], build, store=stored,
-            jobs=jobs, progress=progress, desc="robottasks",
+            jobs=jobs, progress=progress, desc="robottasks", executor=executor,
             describe=lambda r: f"{r['task']} {r['protocol']} {r['method']}: SEA {r['sea']:.1f}, ori {r['ori_err']:.3f}, "
             f"fit {r['fit_s']:.2f} s",
         )  # fmt: skip
@@ -262,7 +264,8 @@ def _run_cli(args: Any) -> int:
         raise UsageError("--jobs must be positive")
     document = run_robottasks_benchmark(args.data, tasks=args.tasks,
                                         protocols=PROTOCOLS if args.protocols is None else args.protocols, out_dir=args.out,
-                                        jobs=args.jobs, progress=not args.quiet, resume=args.resume)  # fmt: skip
+                                        jobs=args.jobs, progress=not args.quiet, resume=args.resume,
+                                        executor=args.executor)  # fmt: skip
     print(f"robottasks benchmark, {document['wall_s']:.1f} s")
     print(format_table(document["results"]))
     print(f"wrote {args.out / 'results.json'}")

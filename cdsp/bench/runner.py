@@ -4,7 +4,12 @@ Each worker is a spawned process pinned to one BLAS / OpenMP thread, so two work
 two cores of the reference machine do not fight over threads (OpenBLAS threads made small
 solves 100x slower on a busy machine); with ``jobs=1`` the tasks run in the calling process,
 also on one BLAS thread, so a result never depends on the thread count. A task that raises is
-returned as its exception, so one broken task does not lose a long run.
+returned as its exception, so one broken task does not lose a long run. A task whose worker
+dies (killed, out of memory, a crash in C code) is run once more in a fresh worker; if that one
+dies too, the task's result is a :class:`~cdsp.exceptions.WorkerLostError` and the other tasks
+carry on. The pool is pebble's (``concurrent.futures``' pool cannot tell which task killed a
+worker: one death breaks the whole pool). ``executor`` runs the same tasks on Ray instead
+(:mod:`cdsp.bench.ray_tasks`, :mod:`cdsp.executor`).
 
 SIGINT and SIGTERM (:func:`stop_on_signals`) stop a run at once: the workers are terminated
 (a solve in C code does not wait to finish) and :class:`BenchmarkInterrupted` is raised in
@@ -25,7 +30,8 @@ import threading
 from collections.abc import Callable, Iterator, Sequence
 from typing import Any
 
-from cdsp.exceptions import ParameterError
+from cdsp.exceptions import ParameterError, WorkerLostError
+from cdsp.executor import Executor, parse_executor
 
 THREAD_VARIABLES = (
     "OMP_NUM_THREADS",
@@ -167,6 +173,7 @@ def run_tasks(
     describe: Callable[[Any], str] | None = None,
     on_result: Callable[[int, Any], None] | None = None,
     reused: int = 0,
+    executor: str | Executor | None = None,
 ) -> list[Any]:
     """``[function(*task) for task in tasks]``, in ``jobs`` worker processes.
 
@@ -180,19 +187,25 @@ def run_tasks(
         on_result: ``(index, result)`` -> None, called in this process as each task finishes
             (in completion order), before the next signal can stop the run.
         reused: tasks of the run finished earlier (the bar starts there).
+        executor: ``"pool"`` (default), ``"ray"``, a Ray address, or an
+            :class:`~cdsp.executor.Executor`; with ``"pool"`` and ``jobs=1`` the tasks
+            run in this process.
 
     Returns:
-        Results in the order of ``tasks``; a task that raised gives its exception object.
+        Results in the order of ``tasks``; a task that raised gives its exception object, a
+        task whose worker died twice a :class:`~cdsp.exceptions.WorkerLostError`.
 
     Raises:
         BenchmarkInterrupted: SIGINT or SIGTERM arrived; the workers are terminated, the
             results handed to ``on_result`` so far are the finished tasks.
-        concurrent.futures.process.BrokenProcessPool: a worker died (killed, out of memory).
+        ParameterError: ``jobs < 1``, an unknown executor, or Ray cannot start / connect.
+        MissingExtraError: ``executor`` is Ray and the ``ray`` extra is not installed.
     """
     from tqdm import tqdm
 
     if jobs < 1:
         raise ParameterError(f"expected jobs >= 1, got {jobs}")
+    executor = parse_executor(executor)
     results: list[Any] = [None] * len(tasks)
     bar = tqdm(total=len(tasks) + reused, initial=reused, desc=desc, unit="task", file=sys.stderr,
                disable=not progress, dynamic_ncols=True)  # fmt: skip
@@ -209,7 +222,12 @@ def run_tasks(
                 bar.write(describe(result), file=sys.stderr)
             bar.update(1)
 
-        if jobs == 1:
+        if executor.kind == "ray":
+            from cdsp.bench.ray_tasks import run_on_ray
+
+            if tasks:
+                run_on_ray(function, tasks, executor, jobs, done, stop.check if stop is not None else lambda: None)
+        elif jobs == 1:
             with single_blas_thread():
                 for index, task in enumerate(tasks):
                     with stop.running_here() if stop is not None else contextlib.nullcontext():
@@ -222,39 +240,50 @@ def run_tasks(
     return results
 
 
+#: How often a task is started in a fresh worker when its worker dies.
+ATTEMPTS = 2
+
+
 def _run_in_workers(function: Callable[..., Any], tasks: Sequence[tuple[Any, ...]], jobs: int,
                     done: Callable[[int, Any], None], stop: _Stop | None) -> None:
-    pool = concurrent.futures.ProcessPoolExecutor(
-        max_workers=jobs, mp_context=multiprocessing.get_context("spawn"), initializer=init_worker
-    )
+    from pebble import ProcessExpired, ProcessPool
+
+    with single_threaded_children():  # workers spawned now read the thread variables (replacements: init_worker)
+        pool = ProcessPool(max_workers=jobs, initializer=init_worker, context=multiprocessing.get_context("spawn"))
+    attempts = dict.fromkeys(range(len(tasks)), 0)
+
+    def submit(index: int) -> concurrent.futures.Future:
+        attempts[index] += 1
+        return pool.schedule(_guarded, args=(function, tasks[index]))
+
     try:
-        with single_threaded_children():  # the workers start on the first submissions
-            futures = {pool.submit(_guarded, function, task): index for index, task in enumerate(tasks)}
-        for future in concurrent.futures.as_completed(futures):
-            done(futures[future], future.result())
+        running = {submit(index): index for index in range(len(tasks))}
+        while running:
+            finished, _ = concurrent.futures.wait(running, return_when=concurrent.futures.FIRST_COMPLETED)
+            for future in finished:
+                index = running.pop(future)
+                try:
+                    result = future.result()
+                except concurrent.futures.BrokenExecutor as exc:  # pebble: the workers die as they start
+                    raise WorkerLostError(f"the worker processes die as they start ({exc}): is the calling script's "
+                                          "work under 'if __name__ == \"__main__\":'? (workers are spawned)") from exc
+                except ProcessExpired as exc:  # the worker died with this task: once more in a fresh one
+                    if attempts[index] < ATTEMPTS:
+                        running[submit(index)] = index
+                        continue
+                    result = WorkerLostError(f"the worker died {attempts[index]} times while running this task "
+                                             f"(last exit code {exc.exitcode}: killed, out of memory?)")  # fmt: skip
+                done(index, result)
     except BaseException as exc:
-        _terminate_workers(pool)
+        pool.stop()  # terminates the workers, whatever they are computing
         if stop is not None and stop.signum is not None and not isinstance(exc, BenchmarkInterrupted):
             # a signal to the whole process group also ended the workers: report the signal
             raise BenchmarkInterrupted(stop.signum) from exc
         raise
     finally:
-        pool.shutdown(wait=True, cancel_futures=True)
-
-
-def _terminate_workers(pool: concurrent.futures.ProcessPoolExecutor) -> None:
-    """Stop the pool's worker processes now, whatever they are computing."""
-    terminate = getattr(pool, "terminate_workers", None)  # Python >= 3.14
-    if terminate is not None:
-        terminate()
-        return
-    processes = list((getattr(pool, "_processes", None) or {}).values())
-    for process in processes:
-        process.terminate()
-    for process in processes:
-        process.join(timeout=2.0)
-        if process.is_alive():
-            process.kill()
+        pool.close()
+        with contextlib.suppress(TimeoutError):
+            pool.join(timeout=10.0)
 
 
 def _guarded(function: Callable[..., Any], task: tuple[Any, ...]) -> Any:

@@ -50,6 +50,8 @@ COMMAND_MODULES = (
     "cdsp.cli.play",
     "cdsp.cli.demo",
     "cdsp.cli.bench",
+    "cdsp.cli.library",
+    "cdsp.cli.tune",
 )
 
 

@@ -14,7 +14,7 @@ import sys
 from collections.abc import Callable
 from typing import Any
 
-from cdsp.cli._common import EXIT_ERROR, check_destination
+from cdsp.cli._common import check_destination
 from cdsp.exceptions import MissingExtraError
 
 #: Benchmark suites, in the order ``cdsp bench --help`` lists them: :mod:`cdsp.bench.commands` has
@@ -58,18 +58,11 @@ def interruptible(handler: Callable[[argparse.Namespace], int]) -> Callable[[arg
 
     @functools.wraps(handler)
     def run(args: argparse.Namespace) -> int:
-        from concurrent.futures.process import BrokenProcessPool
-
         from cdsp.bench.runner import BenchmarkInterrupted
 
         check_destination(args.out, "--out", folder=True)  # every suite writes into a folder: refuse it before the work
         try:
             return handler(args)
-        except BrokenProcessPool:
-            print(f"cdsp bench {args.suite}: error: a worker process died while running a task (killed, or out of "
-                  f"memory?); the finished tasks are kept in {args.out / 'tasks'}: run the same command with --resume "
-                  "to continue (fewer --jobs use less memory)", file=sys.stderr, flush=True)  # fmt: skip
-            return EXIT_ERROR
         except BenchmarkInterrupted as exc:
             kept = ""
             if exc.done is not None:

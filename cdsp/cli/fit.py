@@ -101,7 +101,13 @@ def register(commands: Any) -> None:
                      "instead of the demonstrations' time law (cdsp.timing.time_law)")
     fit.add_argument("-v", "--verbose", action="store_true", help="show the solver's output")
 
-    reading = fit.add_argument_group("reading the recordings")
+    add_reading_options(fit)
+    fit.set_defaults(handler=_run_fit)  # fmt: skip
+
+
+def add_reading_options(parser: argparse.ArgumentParser) -> None:
+    """The options that say how recordings are read and cleaned (``cdsp fit``, ``cdsp library fit``, ``cdsp tune``)."""
+    reading = parser.add_argument_group("reading the recordings")
     reading.add_argument("--columns", metavar="NAMES",
                          help="declared columns, e.g. t,px,py,pz,qw,qx,qy,qz ('_' skips a "
                          "column); replaces a CSV header's names")
@@ -119,7 +125,7 @@ def register(commands: Any) -> None:
                          help="bag time: message header stamps, or receive times (default: "
                          "header stamps unless they are all zero)")
 
-    steps = fit.add_argument_group("preprocessing (each step is reported)")
+    steps = parser.add_argument_group("preprocessing (each step is reported)")
     steps.add_argument("--convert-units", type=_unit_conversion, default=None, metavar="FROM:TO",
                        help="convert positions, e.g. cm:m (units m, cm, mm)")
     steps.add_argument("--resample", choices=("auto", "always", "never"), default="auto",
@@ -132,8 +138,25 @@ def register(commands: Any) -> None:
     steps.add_argument("--smooth", type=positive_float, default=None, metavar="HZ",
                        help="Kalman/RTS smoothing with this cutoff frequency, e.g. 2")
     steps.add_argument("--normalize-quaternions", action="store_true",
-                       help="divide quaternions by their norm instead of refusing non-unit ones")
-    fit.set_defaults(handler=_run_fit)  # fmt: skip
+                       help="divide quaternions by their norm instead of refusing non-unit ones")  # fmt: skip
+
+
+def reading_keywords(args: argparse.Namespace) -> dict[str, Any]:
+    """Keyword arguments of :func:`cdsp.recordings.read_recordings` from :func:`add_reading_options`' options."""
+    from cdsp.recordings import Preprocessing, UniformClock
+
+    clock = None
+    if args.rate is not None:
+        clock = UniformClock(rate_hz=args.rate)
+    elif args.duration is not None:
+        clock = UniformClock(duration_s=args.duration)
+    preprocessing = Preprocessing(
+        position_scale=1.0 if args.convert_units is None else args.convert_units,
+        resample=args.resample, dt=args.dt, normalize_quaternions=args.normalize_quaternions,
+        trim=args.trim, smooth_hz=args.smooth,
+    )
+    return dict(preprocessing=preprocessing, columns=args.columns, quaternion_order=args.quaternion_order,
+                time_unit=args.time_unit, clock=clock, topic=args.topic, bag_clock=args.bag_clock)  # fmt: skip
 
 
 def _threshold(text: str) -> float:
@@ -211,24 +234,11 @@ def _run_fit(args: argparse.Namespace) -> int:
 
 
 def _read(args: argparse.Namespace) -> tuple[list[Any], Any]:
-    from cdsp.recordings import Preprocessing, UniformClock, read_recordings
+    from cdsp.recordings import read_recordings
 
-    clock = None
-    if args.rate is not None:
-        clock = UniformClock(rate_hz=args.rate)
-    elif args.duration is not None:
-        clock = UniformClock(duration_s=args.duration)
-    preprocessing = Preprocessing(
-        position_scale=1.0 if args.convert_units is None else args.convert_units,
-        resample=args.resample, dt=args.dt, normalize_quaternions=args.normalize_quaternions,
-        trim=args.trim, smooth_hz=args.smooth,
-    )
     return read_recordings(
-        args.demo_files, kind=args.kind, preprocessing=preprocessing,
-        align_goals=args.align_goals, max_goal_spread=args.max_goal_spread, move_goals=False,
-        max_goal_angle=args.max_goal_angle, columns=args.columns,
-        quaternion_order=args.quaternion_order, time_unit=args.time_unit, clock=clock,
-        topic=args.topic, bag_clock=args.bag_clock,
+        args.demo_files, kind=args.kind, align_goals=args.align_goals, max_goal_spread=args.max_goal_spread,
+        move_goals=False, max_goal_angle=args.max_goal_angle, **reading_keywords(args),
     )
 
 

@@ -106,18 +106,28 @@ def die(code):
     os._exit(code)
 
 
-def test_a_worker_that_dies_is_an_error_not_a_result():
-    """A worker killed (out of memory, say) is not a finished task; the command line says what to do."""
-    import argparse
-    from concurrent.futures.process import BrokenProcessPool
+def die_once(flag):
+    """Kill the worker the first time (no flag file yet), return the flag's path the second."""
     from pathlib import Path
 
-    from cdsp.cli.bench import interruptible
+    if not Path(flag).exists():
+        Path(flag).write_text("died once")
+        os._exit(9)
+    return flag
 
-    with pytest.raises(BrokenProcessPool):
-        run_tasks(die, [(3,)], jobs=2, progress=False, on_result=lambda index, result: pytest.fail("handed over"))
 
-    def handler(args):
-        run_tasks(die, [(3,)], jobs=2, progress=False)
+def test_a_task_whose_worker_dies_is_run_again_and_then_reported_without_losing_the_others(tmp_path):
+    """A worker killed (out of memory, say) costs one retry, then the task's result is the error; the rest finish."""
+    from cdsp.exceptions import WorkerLostError
 
-    assert interruptible(handler)(argparse.Namespace(suite="lasa", out=Path("runs"))) == 2
+    kept = {}
+    flag = str(tmp_path / "flag")
+    results = run_tasks(_dispatch, [("die", 3), ("square", 4), ("die_once", flag), ("square", 5)], jobs=2,
+                        progress=False, on_result=kept.__setitem__)  # fmt: skip
+    assert isinstance(results[0], WorkerLostError) and "died 2 times" in str(results[0])
+    assert results[1:] == [16, flag, 25]
+    assert sorted(kept) == [0, 1, 2, 3]
+
+
+def _dispatch(what, value):
+    return {"die": die, "die_once": die_once, "square": lambda v: v * v}[what](value)
