@@ -43,6 +43,13 @@ class Executor:
             return "pool"
         return "ray" if self.address is None else self.address
 
+    def check_installed(self) -> None:
+        """Raise :class:`~cdsp.exceptions.MissingExtraError` now, before any work, when Ray is needed and missing."""
+        if self.kind == "ray":
+            from cdsp._extras import require_extra
+
+            require_extra("ray", "--executor ray (Ray)")
+
     @property
     def is_local(self) -> bool:
         """True when the tasks run on this machine with ``jobs`` workers."""

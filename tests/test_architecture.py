@@ -16,7 +16,7 @@ OPTIONAL = ("pinocchio", "example_robot_data", "qpsolvers", "daqp", "toppra", "m
 #: The learning core: what `pip install cdsp` (no extra) must be able to import and run.
 CORE = ("cdsp/__init__.py", "cdsp/exceptions.py", "cdsp/io.py", "cdsp/methods.py", "cdsp/metrics.py",
         "cdsp/data", "cdsp/spaces", "cdsp/certificates", "cdsp/timing", "cdsp/primitives", "cdsp/learn",
-        "cdsp/datasets", "cdsp/recordings", "cdsp/export")  # fmt: skip
+        "cdsp/datasets", "cdsp/recordings", "cdsp/export", "cdsp/executor.py")  # fmt: skip
 
 
 def _modules(*parts: str) -> list[Path]:
@@ -59,6 +59,8 @@ def _offenders(paths: list[Path], forbidden: tuple[str, ...], *, top_level_only:
           "cdsp/methods.py", "cdsp/exceptions.py"), ("cdsp.learn", "cdsp.bench", "cdsp.cli", "robots")),  # fmt: skip
         (("cdsp/learn",), ("cdsp.bench", "cdsp.cli", "robots")),
         (("cdsp/bench",), ("cdsp.cli", "robots")),
+        # skill libraries run on the benchmarks' runner, never on the command line or a robot
+        (("cdsp/skills", "cdsp/executor.py"), ("cdsp.cli", "robots")),
         # the C export needs the models, never how they are learned, benchmarked or run from a shell
         (("cdsp/export",), ("cdsp.learn", "cdsp.bench", "cdsp.cli", "cdsp.intent", "cdsp.recordings", "robots")),
         # the library never imports the robots package (only the command line does)

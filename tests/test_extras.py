@@ -97,3 +97,19 @@ def test_missing_extra_error_is_a_cdsp_error_and_an_import_error(monkeypatch):
     assert isinstance(error.value, CdspError) and isinstance(error.value, ImportError)
     assert error.value.modules == ("toppra",)
     assert require("numpy", "bench", "numbers") is np
+
+
+def test_executor_ray_without_ray_names_the_ray_extra(tmp_path):
+    """`--executor ray` without Ray: exit 2, one line naming the ray extra, before any fit."""
+    result = _cdsp_without(["ray"], "library", "fit", "--lasa", "Line", "--out", str(tmp_path / "lib"), "--executor", "ray")
+    _one_line_naming(result, "library", "ray")
+    assert not (tmp_path / "lib").exists()
+    result = _cdsp_without(["ray"], "bench", "lasa", "--shapes", "Line", "--out", str(tmp_path / "b"), "--executor", "ray")
+    _one_line_naming(result, "bench", "ray")
+    assert not (tmp_path / "b").exists()
+
+
+def test_library_without_the_bench_extra_names_it(tmp_path):
+    result = _cdsp_without(["tqdm"], "library", "fit", "--lasa", "Line", "--out", str(tmp_path / "lib"))
+    _one_line_naming(result, "library", "bench")
+    assert not (tmp_path / "lib").exists()

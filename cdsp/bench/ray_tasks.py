@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import signal
 from collections.abc import Callable, Iterator, Sequence
 from typing import Any
 
@@ -62,7 +63,11 @@ def run_on_ray(
         try:
             while pending:
                 check_stop()
-                ready, pending = ray.wait(pending, num_returns=1, timeout=_WAIT_S)
+                try:
+                    ready, pending = ray.wait(pending, num_returns=1, timeout=_WAIT_S)
+                except KeyboardInterrupt:  # Ray turns the stop raised in its wait into a plain KeyboardInterrupt
+                    check_stop()
+                    raise
                 for ref in ready:
                     done(refs[ref], _result(ray, ref))
         finally:
@@ -86,6 +91,8 @@ def _result(ray: Any, ref: Any) -> Any:
 @contextlib.contextmanager
 def _ray_session(ray: Any, executor: Executor, jobs: int, env_vars: dict[str, str]) -> Iterator[None]:
     """``ray.init`` for the run, unless Ray is already initialised in this process (then it is used as it is)."""
+    from cdsp.bench.runner import STOP_SIGNALS
+
     if ray.is_initialized():
         yield
         return
@@ -97,13 +104,17 @@ def _ray_session(ray: Any, executor: Executor, jobs: int, env_vars: dict[str, st
         options.update(num_cpus=jobs, object_store_memory=LOCAL_OBJECT_STORE_BYTES)
     else:
         options.update(address=executor.address)
-    # Ray prints its start-up banner through its own loggers; a local run needs no address shown
-    os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
+    os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")  # a library run sends no usage statistics anywhere
+    handlers = {signum: signal.getsignal(signum) for signum in STOP_SIGNALS}
     try:
         ray.init(**options)
     except Exception as exc:  # noqa: BLE001 -- ConnectionError, RuntimeError, ...: reported as one line
         where = "start a local Ray" if executor.is_local else f"connect to the Ray cluster at {executor.address}"
         raise ParameterError(f"could not {where}: {type(exc).__name__}: {exc} (--executor pool runs without Ray)") from exc
+    finally:
+        for signum, handler in handlers.items():  # ray.init installs its own SIGINT handler: the run's stop comes first
+            if handler is not None:
+                signal.signal(signum, handler)
     try:
         yield
     finally:

@@ -206,6 +206,7 @@ def run_tasks(
     if jobs < 1:
         raise ParameterError(f"expected jobs >= 1, got {jobs}")
     executor = parse_executor(executor)
+    executor.check_installed()
     results: list[Any] = [None] * len(tasks)
     bar = tqdm(total=len(tasks) + reused, initial=reused, desc=desc, unit="task", file=sys.stderr,
                disable=not progress, dynamic_ncols=True)  # fmt: skip

@@ -61,6 +61,7 @@ def interruptible(handler: Callable[[argparse.Namespace], int]) -> Callable[[arg
         from cdsp.bench.runner import BenchmarkInterrupted
 
         check_destination(args.out, "--out", folder=True)  # every suite writes into a folder: refuse it before the work
+        args.executor.check_installed()
         try:
             return handler(args)
         except BenchmarkInterrupted as exc:

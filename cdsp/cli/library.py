@@ -85,10 +85,13 @@ def add_skill_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def add_run_arguments(parser: argparse.ArgumentParser) -> None:
-    """--jobs, --executor, --quiet."""
+    """--jobs, --executor, --resume, --quiet."""
     parser.add_argument("--jobs", type=positive_int, default=2, metavar="N",
                         help="worker processes of the pool, or CPUs of a local Ray (default 2)")
     add_executor_option(parser)
+    parser.add_argument("--resume", action="store_true",
+                        help="continue a stopped run: keep the skills (and tune folds) already finished from the same "
+                        "data and options instead of fitting them again")
     parser.add_argument("-q", "--quiet", action="store_true", help="no progress bar or per-skill lines")
 
 
@@ -96,6 +99,7 @@ def skills_from_args(args: argparse.Namespace) -> list[Any]:
     """The skills the command names, read (and goal-checked) before any fit."""
     from cdsp.skills import lasa_skills, recording_skills
 
+    args.executor.check_installed()  # before reading anything
     if not args.recordings and not args.lasa:
         raise UsageError("expected RECORDING files or folders, or --lasa NAMES, got neither")
     if not args.align_goals and (args.max_goal_spread is not None or args.max_goal_angle is not None):
@@ -117,8 +121,11 @@ def interrupted(command: str, folder: Path, exc: Any) -> int:
         n = sum(1 for entry in read_library(folder)["skills"].values() if entry.get("status") == "ok")
     except Exception:  # noqa: BLE001 -- nothing was written yet
         n = 0
-    print(f"cdsp {command}: {exc}: the library {folder} keeps {n} fitted skill(s); run the same command again to "
-          "continue (finished skills are refitted)", file=sys.stderr, flush=True)  # fmt: skip
+    folds = ""
+    if exc.done is not None and exc.folder is not None:  # stopped among the tune's folds
+        folds = f"{exc.done} of {exc.total} fold(s) finished, kept in {exc.folder}; "
+    print(f"cdsp {command}: {exc}: {folds}the library {folder} holds {n} fitted skill(s); run the same command with "
+          "--resume to continue", file=sys.stderr, flush=True)  # fmt: skip
     return exc.exit_code
 
 
@@ -135,7 +142,7 @@ def _run_fit(args: argparse.Namespace) -> int:
     print(f"fitting {len(skills)} skill(s) with {args.method} into {args.out} ({_where(args)})", file=sys.stderr)
     try:
         document = fit_library(skills, args.out, options=options, executor=args.executor, jobs=args.jobs,
-                               progress=not args.quiet)  # fmt: skip
+                               progress=not args.quiet, resume=args.resume)  # fmt: skip
     except BenchmarkInterrupted as exc:
         return interrupted("library fit", args.out, exc)
     names = {skill.name for skill in skills}

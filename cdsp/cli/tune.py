@@ -81,7 +81,8 @@ def _run_tune(args: argparse.Namespace) -> int:
           f"fits, then one refit per skill ({_where(args)})", file=sys.stderr)  # fmt: skip
     try:
         document = tune_library(skills, args.out, candidates=candidates, score=args.score, seed=args.seed,
-                                executor=args.executor, jobs=args.jobs, progress=not args.quiet)  # fmt: skip
+                                executor=args.executor, jobs=args.jobs, progress=not args.quiet,
+                                resume=args.resume)  # fmt: skip
     except BenchmarkInterrupted as exc:
         return interrupted("tune", args.out, exc)
     names = [skill.name for skill in skills]

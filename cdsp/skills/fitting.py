@@ -57,7 +57,7 @@ def fit_skill(skill: Skill, options: Mapping[str, Any]) -> dict[str, Any]:
     options = {**skill.fit_options, **options}
     record: dict[str, Any] = {"name": skill.name, "kind": skill.kind, "source": skill.source,
                               "options": to_jsonable(dict(options)), "n_demos": len(skill.demos),
-                              "n_samples": skill.n_samples}  # fmt: skip
+                              "n_samples": skill.n_samples, "data_sha256": skill.digest()}  # fmt: skip
     tic = time.perf_counter()
     try:
         primitive = fit_primitive(skill.kind, skill.demos, options)

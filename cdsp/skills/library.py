@@ -18,11 +18,13 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import sys
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 from cdsp.exceptions import CdspError, LibraryError
+from cdsp.executor import parse_executor
 from cdsp.skills.skill import NAME, Skill, check_unique
 
 INDEX = "index.json"
@@ -97,6 +99,7 @@ def fit_library(
     executor: Any = None,
     jobs: int = 2,
     progress: bool = True,
+    resume: bool = False,
 ) -> dict[str, Any]:
     """Fit every skill (one task each) into the library ``out``; returns the index document.
 
@@ -107,6 +110,8 @@ def fit_library(
         per_skill: Options of particular skills, over ``options``.
         notes: Entries to add to a skill's index entry (``{"tuning": ...}``).
         executor, jobs, progress: As for :func:`cdsp.bench.runner.run_tasks`.
+        resume: Keep, without refitting, each skill the library already holds fitted from the
+            same data (``data_sha256``) with the same options (a stopped run continues).
 
     Raises:
         LibraryError: ``out`` holds files but is not a library, or its index is unreadable.
@@ -116,9 +121,21 @@ def fit_library(
     from cdsp.skills.fitting import fit_skill
 
     skills = check_unique(skills)
+    parse_executor(executor).check_installed()  # before the library folder is touched
     folder, document = open_for_writing(out)
     options, per_skill, notes = dict(options or {}), dict(per_skill or {}), dict(notes or {})
     tasks = [(skill, {**options, **per_skill.get(skill.name, {})}) for skill in skills]
+    if resume:
+        done = [i for i, (skill, task_options) in enumerate(tasks) if _fitted_already(document, skill, task_options)]
+        if progress and done:
+            print(f"library: {len(done)} of {len(tasks)} skill(s) already fitted from the same data and options in "
+                  f"{folder}: kept", file=sys.stderr)  # fmt: skip
+        for i in done:  # the tuning notes of this run still apply to the kept model
+            name = skills[i].name
+            document["skills"][name] = {**document["skills"][name], **notes.get(name, {})}
+        _write_index(folder, document)
+        skills = [skill for i, skill in enumerate(skills) if i not in done]
+        tasks = [task for i, task in enumerate(tasks) if i not in done]
 
     def keep(index: int, result: Any) -> None:
         skill = skills[index]
@@ -128,6 +145,15 @@ def fit_library(
     run_tasks(fit_skill, tasks, jobs=jobs, progress=progress, desc="library", executor=executor,
               describe=describe_entry, on_result=keep)  # fmt: skip
     return document
+
+
+def _fitted_already(document: Mapping[str, Any], skill: Skill, options: Mapping[str, Any]) -> bool:
+    from cdsp.io import to_jsonable
+
+    entry = document["skills"].get(skill.name)
+    return (entry is not None and entry.get("status") == "ok" and "last_attempt" not in entry
+            and entry.get("data_sha256") == skill.digest()
+            and entry.get("options") == to_jsonable({**skill.fit_options, **options}))  # fmt: skip
 
 
 def open_for_writing(out: str | os.PathLike) -> tuple[Path, dict[str, Any]]:
@@ -175,8 +201,9 @@ def add_entry(folder: Path, document: dict[str, Any], record: dict[str, Any]) ->
 def _failed(skill: Skill, options: Mapping[str, Any], error: BaseException) -> dict[str, Any]:
     from cdsp.io import to_jsonable
 
-    return {"name": skill.name, "kind": skill.kind, "source": skill.source, "options": to_jsonable(dict(options)),
-            "n_demos": len(skill.demos), "n_samples": skill.n_samples, "status": "failed",
+    return {"name": skill.name, "kind": skill.kind, "source": skill.source,
+            "options": to_jsonable({**skill.fit_options, **options}), "n_demos": len(skill.demos),
+            "n_samples": skill.n_samples, "data_sha256": skill.digest(), "status": "failed",
             "error": f"{type(error).__name__}: {error}"}  # fmt: skip
 
 

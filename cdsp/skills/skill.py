@@ -56,6 +56,20 @@ class Skill:
     def n_samples(self) -> int:
         return int(sum(demo.n_samples for demo in self.demos))
 
+    def digest(self) -> str:
+        """SHA-256 (16 hex digits) of the kind and the demonstrations' samples: the skill's data, wherever it was read."""
+        import hashlib
+
+        import numpy as np
+
+        digest = hashlib.sha256(self.kind.encode())
+        for demo in self.demos:
+            for name in ("t", "x", "position", "quaternion"):
+                value = getattr(demo, name, None)
+                if value is not None:
+                    digest.update(name.encode() + np.ascontiguousarray(value, dtype=float).tobytes())
+        return digest.hexdigest()[:16]
+
 
 def check_unique(skills: Sequence[Skill]) -> list[Skill]:
     """The skills, refusing two of the same name (their models would overwrite each other)."""

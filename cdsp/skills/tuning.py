@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 
 from cdsp.exceptions import CdspError, ParameterError
+from cdsp.executor import parse_executor
 from cdsp.skills.skill import Skill, check_unique
 
 #: The default grid: K and gamma around cdsp.fit's defaults (6-10 components, gamma 1).
@@ -118,6 +119,7 @@ def tune_library(
     executor: Any = None,
     jobs: int = 2,
     progress: bool = True,
+    resume: bool = False,
 ) -> dict[str, Any]:
     """Tune every skill over ``candidates`` and refit the chosen ones into the library ``out``.
 
@@ -129,38 +131,60 @@ def tune_library(
         seed: The fits' random seed.
         executor, jobs, progress: As for :func:`cdsp.bench.runner.run_tasks`; every fold of every
             candidate of every skill is one task, then every refit.
+        resume: Reuse the folds finished by a stopped tune of the same skills, grid, score and seed
+            (kept in ``out/tuning/`` as each finishes: :class:`~cdsp.bench.journal.Journal`), and
+            keep the refits already in the library.
 
     Returns:
         The library's index document; each tuned skill's entry has ``tuning``:
-        ``{"score", "folds", "candidates": [rows], "chosen"}``.
+        ``{"score", "folds", "candidates": [rows], "chosen", "chosen_complete"}``. Every fold's
+        record is in ``out/tuning/results.json``.
 
     Raises:
-        ParameterError: A bad grid or score.
+        ParameterError: A bad grid or score; ``resume`` with a stopped tune of another configuration.
         LibraryError: ``out`` is not a library.
-        BenchmarkInterrupted: SIGINT / SIGTERM (the skills refitted so far are in the library).
+        BenchmarkInterrupted: SIGINT / SIGTERM: the finished folds are kept in ``out/tuning/``,
+            the skills refitted so far in the library.
     """
-    from cdsp.bench.runner import run_tasks
-    from cdsp.skills.library import add_entry, fit_library, open_for_writing
+    from cdsp.bench.journal import Journal, run_identity, run_journaled
+    from cdsp.skills.library import add_entry, fit_library, open_for_writing, read_library
 
     skills = check_unique(skills)
     candidates = list(candidates) if candidates is not None else candidate_grid()
     if score is not None and score not in SCORES:
         raise ParameterError(f"expected a tune score from {', '.join(SCORES)}, got {score!r}")
+    parse_executor(executor).check_installed()
     folder, document = open_for_writing(out)  # refused before the work
     tunable = [s for s in skills if len(s.demos) >= 2]
     for skill in skills:
         if len(skill.demos) < 2:
             add_entry(folder, document, {"name": skill.name, "kind": skill.kind, "source": skill.source,
-                                         "n_demos": len(skill.demos), "status": "failed",
+                                         "n_demos": len(skill.demos), "data_sha256": skill.digest(), "status": "failed",
                                          "error": "tuning needs at least 2 demonstrations (each fold holds one out); "
                                                   "fit it with 'cdsp library fit'"})  # fmt: skip
     scores = {s.name: score or default_score(s.kind) for s in tunable}
     keys = [(s, c, f) for s, skill in enumerate(tunable) for c in range(len(candidates)) for f in range(len(skill.demos))]
+    task_ids = [f"{tunable[s].name}.{candidates[c].method}.K{candidates[c].n_components}.g{candidates[c].gamma:g}.f{f}"
+                for s, c, f in keys]  # fmt: skip
+    settings = {"skills": {s.name: s.digest() for s in tunable}, "fit_options": {s.name: s.fit_options for s in tunable},
+                "candidates": [c.label() for c in candidates], "scores": scores, "seed": seed}  # fmt: skip
+    journal = Journal(folder / "tuning", run_identity("tune", settings), task_ids, resume=resume, progress=progress)
+
+    def store(task_id: str, result: Any) -> tuple[dict[str, Any], None]:
+        s, c, f = keys[task_ids.index(task_id)]
+        record = result if isinstance(result, dict) else {"fold": f, "error": f"{type(result).__name__}: {result}"}
+        return {"task": task_id, "skill": tunable[s].name, "candidate": candidates[c].label(), **record}, None
+
+    def build(records: list[dict[str, Any]]) -> dict[str, Any]:
+        return {"benchmark": "tune", "settings": settings, "folds": records}
+
     tasks = [(tunable[s], candidates[c], f, scores[tunable[s].name], seed) for s, c, f in keys]
-    results = run_tasks(fold_task, tasks, jobs=jobs, progress=progress, desc="tune (folds)", executor=executor)
+    folds_document = run_journaled(journal, fold_task, tasks, build, store=store, jobs=jobs, progress=progress,
+                                   desc="tune (folds)", executor=executor)  # fmt: skip
+    by_task = {record["task"]: record for record in folds_document["folds"]}
     per_skill, notes = {}, {}
     for s, skill in enumerate(tunable):
-        folds = {(c, f): results[i] for i, (k, c, f) in enumerate(keys) if k == s}
+        folds = {(c, f): by_task[task_ids[i]] for i, (k, c, f) in enumerate(keys) if k == s}
         table = candidate_table(candidates, folds, len(skill.demos))
         best = min(table, key=lambda row: row["rank"])
         per_skill[skill.name] = {"method": best["method"], "n_components": best["n_components"], "gamma": best["gamma"],
@@ -169,7 +193,6 @@ def tune_library(
                                         "chosen": best["label"],
                                         "chosen_complete": best["failed_folds"] + best["unconverged_folds"] == 0}}  # fmt: skip
     if tunable:
-        fit_library(tunable, folder, per_skill=per_skill, notes=notes, executor=executor, jobs=jobs, progress=progress)
-    from cdsp.skills.library import read_library
-
+        fit_library(tunable, folder, per_skill=per_skill, notes=notes, executor=executor, jobs=jobs, progress=progress,
+                    resume=resume)  # fmt: skip
     return read_library(folder)
