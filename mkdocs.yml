@@ -76,6 +76,7 @@ nav:
       - Intention inference: guide/intent.md
       - Benchmarks: guide/benchmarks.md
       - Deploying without Python (C export): export.md
+      - Skill libraries, tuning and Ray: scale.md
   - Tutorials:
       - Position primitives: notebooks/01_position_primitives.ipynb
       - State-dependent metric: notebooks/02_state_dependent_metric.ipynb
@@ -103,3 +104,4 @@ nav:
       - Intention inference: api/intent.md
       - Robots: api/robots.md
       - C export: api/export.md
+      - Skill libraries: api/skills.md

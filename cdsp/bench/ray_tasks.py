@@ -58,7 +58,8 @@ def run_on_ray(
     env_vars = {name: "1" for name in THREAD_VARIABLES}
     with _ray_session(ray, executor, jobs, env_vars):
         remote = ray.remote(num_cpus=1, max_retries=1, retry_exceptions=False)(_single_threaded_task)
-        refs = {remote.remote(function, task): index for index, task in enumerate(tasks)}
+        shared = _SharedArguments(ray)
+        refs = {remote.remote(function, *shared.of(task)): index for index, task in enumerate(tasks)}
         pending = list(refs)
         try:
             while pending:
@@ -74,6 +75,26 @@ def run_on_ray(
             for ref in pending:  # stopped, or a handler failed: nothing more may run
                 with contextlib.suppress(Exception):
                     ray.cancel(ref, force=True)
+
+
+class _SharedArguments:
+    """An argument object that several tasks share (a skill's demonstrations, sent with each of its folds) goes
+    to the object store once; the tasks get a reference, which Ray resolves to the value in the worker."""
+
+    _PLAIN = (bool, int, float, str, bytes, type(None))
+
+    def __init__(self, ray: Any) -> None:
+        self._ray = ray
+        self._refs: dict[int, tuple[Any, Any]] = {}  # id -> (the object, kept alive; its reference)
+
+    def of(self, task: tuple[Any, ...]) -> list[Any]:
+        return [argument if isinstance(argument, self._PLAIN) else self._ref(argument) for argument in task]
+
+    def _ref(self, argument: Any) -> Any:
+        key = id(argument)
+        if key not in self._refs:
+            self._refs[key] = (argument, self._ray.put(argument))
+        return self._refs[key][1]
 
 
 def _result(ray: Any, ref: Any) -> Any:
@@ -121,7 +142,7 @@ def _ray_session(ray: Any, executor: Executor, jobs: int, env_vars: dict[str, st
         ray.shutdown()
 
 
-def _single_threaded_task(function: Callable[..., Any], task: tuple[Any, ...]) -> Any:
+def _single_threaded_task(function: Callable[..., Any], *task: Any) -> Any:
     """``function(*task)`` in a Ray worker, on one BLAS thread; an exception is the result."""
     from threadpoolctl import threadpool_limits
 

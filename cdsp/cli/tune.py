@@ -36,8 +36,8 @@ def register(commands: Any) -> None:
     add_skill_arguments(tune)
     tune.add_argument("--methods", type=method_list, default=["cdsp"], metavar="M1,M2",
                       help="candidate methods (default cdsp)")
-    tune.add_argument("--components", type=_integers, default=[4, 6, 8], metavar="K1,K2",
-                      help="candidate numbers of Gaussian components (default 4,6,8)")
+    tune.add_argument("--components", type=_integers, default=[6, 8, 10], metavar="K1,K2",
+                      help="candidate numbers of Gaussian components (default 6,8,10: cdsp fit's candidates)")
     tune.add_argument("--gammas", type=_numbers, default=[0.5, 1.0, 2.0], metavar="G1,G2",
                       help="candidate contraction rates (default 0.5,1,2)")
     tune.add_argument("--score", choices=("dtwd", "sea", "ori_err"), default=None,

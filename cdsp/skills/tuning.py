@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import math
 import os
+import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -26,8 +27,8 @@ from cdsp.exceptions import CdspError, ParameterError
 from cdsp.executor import parse_executor
 from cdsp.skills.skill import Skill, check_unique
 
-#: The default grid: K and gamma around cdsp.fit's defaults (6-10 components, gamma 1).
-DEFAULT_COMPONENTS = (4, 6, 8)
+#: The default grid: cdsp.fit's candidate K (6, 8, 10) and gamma around its default 1.
+DEFAULT_COMPONENTS = (6, 8, 10)
 DEFAULT_GAMMAS = (0.5, 1.0, 2.0)
 DEFAULT_METHODS = ("cdsp",)
 
@@ -75,17 +76,18 @@ def fold_task(skill: Skill, candidate: Candidate, fold: int, score_name: str, se
 
     train = [demo for i, demo in enumerate(skill.demos) if i != fold]
     held_out = skill.demos[fold]
+    tic = time.perf_counter()
     try:
         primitive = fit_primitive(skill.kind, train, {**skill.fit_options, **candidate.options(), "seed": seed})
         if skill.kind == "position":
             primitive = primitive.with_goal(held_out.x[-1])
         scores = score(skill.kind, primitive, [held_out])
     except CdspError as exc:
-        return {"fold": fold, "error": f"{type(exc).__name__}: {exc}"}
+        return {"fold": fold, "error": f"{type(exc).__name__}: {exc}", "seconds": time.perf_counter() - tic}
     value = scores["reproduction_error"].get(score_name)
     if value is None:
         return {"fold": fold, "error": f"the score {score_name!r} does not apply to a {skill.kind} skill"}
-    return {"fold": fold, "score": float(value), "converged": bool(scores["converged"])}
+    return {"fold": fold, "score": float(value), "converged": bool(scores["converged"]), "seconds": time.perf_counter() - tic}
 
 
 def candidate_table(candidates: Sequence[Candidate], folds: Mapping[tuple[int, int], Any], n_folds: int) -> list[dict[str, Any]]:
@@ -126,7 +128,7 @@ def tune_library(
     Args:
         skills: The skills; each needs at least 2 demonstrations (one is held out per fold).
         out: The library folder (as for :func:`~cdsp.skills.library.fit_library`).
-        candidates: The grid (default :func:`candidate_grid`'s: cdsp, K 4/6/8, gamma 0.5/1/2).
+        candidates: The grid (default :func:`candidate_grid`'s: cdsp, K 6/8/10, gamma 0.5/1/2).
         score: ``"dtwd"``, ``"sea"`` or ``"ori_err"``; default ``dtwd`` (``ori_err`` for orientations).
         seed: The fits' random seed.
         executor, jobs, progress: As for :func:`cdsp.bench.runner.run_tasks`; every fold of every

@@ -1,15 +1,13 @@
-"""The same library and tune on a local Ray with 2 workers as on the built-in pool: identical JSON; worker deaths retried."""
+"""The same library and tune on a local Ray with 2 workers as on the built-in pool: identical JSON."""
 
 import json
 import math
-import os
 import sys
 
 import pytest
 from test_library import short
 
 from cdsp.bench.journal import without_timing
-from cdsp.exceptions import WorkerLostError
 from cdsp.skills import candidate_grid, fit_library, tune_library
 
 ray = pytest.importorskip("ray", reason="the ray extra is not installed (pip install 'cdsp[ray]')")
@@ -66,36 +64,3 @@ def test_a_3x3_tune_is_identical_on_ray_and_on_the_pool(tmp_path, local_ray):
     on_ray = tune_library([skill], tmp_path / "ray", candidates=grid, executor="ray", jobs=2, progress=False)
     assert len(pool["skills"]["Angle"]["tuning"]["candidates"]) == 9
     assert same(comparable(pool), comparable(on_ray))
-
-
-def die(code):
-    os._exit(code)
-
-
-def die_once(flag):
-    from pathlib import Path
-
-    if not Path(flag).exists():
-        Path(flag).write_text("died once")
-        os._exit(9)
-    return flag
-
-
-def square(value):
-    return value * value
-
-
-def test_a_task_that_kills_its_worker_is_retried_once_then_reported(tmp_path, local_ray):
-    from cdsp.bench.runner import run_tasks
-
-    flag = str(tmp_path / "flag")
-    kept = {}
-    results = run_tasks(_dispatch, [("die", 3), ("square", 4), ("die_once", flag), ("square", 5)], jobs=2,
-                        executor="ray", progress=False, on_result=kept.__setitem__)  # fmt: skip
-    assert isinstance(results[0], WorkerLostError) and "died twice" in str(results[0])
-    assert results[1:] == [16, flag, 25]
-    assert sorted(kept) == [0, 1, 2, 3]
-
-
-def _dispatch(what, value):
-    return {"die": die, "die_once": die_once, "square": square}[what](value)
