@@ -35,7 +35,14 @@ from cdsp.bench.evaluation import evaluate_primitive
 from cdsp.bench.journal import without_timing
 from cdsp.bench.lasa import HOLDOUT_TRAIN
 from cdsp.io import write_json_atomic
-from cdsp.skills import Skill, candidate_grid, fit_library, lasa_skills, load_skill, tune_library
+from cdsp.skills import (
+    Skill,
+    candidate_grid,
+    fit_library,
+    lasa_skills,
+    load_skill,
+    tune_library,
+)
 
 
 def comparable(index: dict[str, Any]) -> dict[str, Any]:
@@ -53,7 +60,7 @@ def largest_difference(a: Any, b: Any) -> float:
     if isinstance(a, list):
         if not isinstance(b, list) or len(a) != len(b):
             return math.inf
-        return max([largest_difference(x, y) for x, y in zip(a, b)], default=0.0)
+        return max([largest_difference(x, y) for x, y in zip(a, b, strict=True)], default=0.0)
     if isinstance(a, (int, float)) and isinstance(b, (int, float)) and not isinstance(a, bool):
         if a == b:
             return 0.0
@@ -143,7 +150,7 @@ def holdout(skills: list[Skill], work: Path, args: argparse.Namespace) -> dict[s
     tuned = tune_library(train, work / "holdout_tuned", candidates=candidate_grid(["cdsp"], args.components, args.gammas),
                          score=args.score, jobs=args.jobs, progress=not args.quiet)  # fmt: skip
     tune_s = time.perf_counter() - tic
-    default = fit_library(train, work / "holdout_default", jobs=args.jobs, progress=not args.quiet)
+    fit_library(train, work / "holdout_default", jobs=args.jobs, progress=not args.quiet)
     rows = {}
     for skill in skills:
         test = list(skill.demos[HOLDOUT_TRAIN:])

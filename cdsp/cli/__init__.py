@@ -8,7 +8,8 @@ Examples::
     cdsp bench lasa --shapes Angle,Sine --out results/lasa
 
 Exit codes: 0 on success; 1 when ``cdsp play`` or ``cdsp demo`` ran but a run did not
-converge within the joint limits; 2 on a usage error or a cdsp error (bad demonstrations,
+converge within the joint limits, or ``cdsp library fit`` / ``cdsp tune`` ran but a skill's fit
+failed; 2 on a usage error or a cdsp error (bad demonstrations,
 a failed fit, an unreadable model file, an output path that cannot be written, ...), which
 is reported on stderr as one line, without a traceback; 130 when interrupted. Warnings
 (a cdsp-sd state leaving its certified region) are printed on stderr as one line each.

@@ -12,7 +12,7 @@ from pathlib import Path
 from typing import Any
 
 from cdsp._argument_types import components, positive_float, positive_int
-from cdsp.cli._common import EXIT_ERROR, EXIT_OK, check_destination
+from cdsp.cli._common import EXIT_ERROR, EXIT_FAILED, EXIT_OK, check_destination
 from cdsp.cli.fit import _threshold, add_reading_options, reading_keywords
 from cdsp.exceptions import UsageError
 from cdsp.executor import add_executor_option
@@ -95,9 +95,10 @@ def add_run_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("-q", "--quiet", action="store_true", help="no progress bar or per-skill lines")
 
 
-def skills_from_args(args: argparse.Namespace) -> list[Any]:
-    """The skills the command names, read (and goal-checked) before any fit."""
-    from cdsp.skills import lasa_skills, recording_skills
+def skills_from_args(args: argparse.Namespace) -> tuple[list[Any], list[dict[str, Any]]]:
+    """The skills the command names, read (and goal-checked) before any fit, and those whose recordings were refused."""
+    from cdsp.skills import lasa_skills
+    from cdsp.skills.skill import read_skills
 
     args.executor.check_installed()  # before reading anything
     if not args.recordings and not args.lasa:
@@ -105,12 +106,15 @@ def skills_from_args(args: argparse.Namespace) -> list[Any]:
     if not args.align_goals and (args.max_goal_spread is not None or args.max_goal_angle is not None):
         raise UsageError("--max-goal-spread and --max-goal-angle apply with --align-goals only")
     check_destination(args.out, "--out", folder=True)
-    skills = lasa_skills(args.lasa) if args.lasa else []
+    skills, failures = lasa_skills(args.lasa) if args.lasa else [], []
     if args.recordings:
-        skills += recording_skills(args.recordings, kind=args.kind, align_goals=args.align_goals,
-                                   max_goal_spread=args.max_goal_spread, max_goal_angle=args.max_goal_angle,
-                                   **reading_keywords(args))  # fmt: skip
-    return skills
+        read, failures = read_skills(args.recordings, kind=args.kind, align_goals=args.align_goals,
+                                     max_goal_spread=args.max_goal_spread, max_goal_angle=args.max_goal_angle,
+                                     **reading_keywords(args))  # fmt: skip
+        skills += read
+    for failure in failures:
+        print(f"skill {failure['name']} ({failure['source']}) cannot be used: {failure['error']}", file=sys.stderr)
+    return skills, failures
 
 
 def interrupted(command: str, folder: Path, exc: Any) -> int:
@@ -133,7 +137,7 @@ def _run_fit(args: argparse.Namespace) -> int:
     from cdsp.bench.runner import BenchmarkInterrupted
     from cdsp.skills import fit_library
 
-    skills = skills_from_args(args)
+    skills, failures = skills_from_args(args)
     options: dict[str, Any] = {"method": args.method, "seed": args.seed}
     if args.components is not None:
         options["n_components"] = args.components
@@ -141,16 +145,16 @@ def _run_fit(args: argparse.Namespace) -> int:
         options["gamma"] = args.gamma
     print(f"fitting {len(skills)} skill(s) with {args.method} into {args.out} ({_where(args)})", file=sys.stderr)
     try:
-        document = fit_library(skills, args.out, options=options, executor=args.executor, jobs=args.jobs,
-                               progress=not args.quiet, resume=args.resume)  # fmt: skip
+        document = fit_library(skills, args.out, options=options, failures=failures, executor=args.executor,
+                               jobs=args.jobs, progress=not args.quiet, resume=args.resume)  # fmt: skip
     except BenchmarkInterrupted as exc:
         return interrupted("library fit", args.out, exc)
-    names = {skill.name for skill in skills}
+    names = {skill.name for skill in skills} | {failure["name"] for failure in failures}
     print_table({name: entry for name, entry in document["skills"].items() if name in names})
     failed = [name for name in names if document["skills"][name].get("status") != "ok" or "last_attempt" in document["skills"][name]]
     print(f"library {args.out}: {len(names) - len(failed)} of {len(names)} skill(s) fitted" +
           (f"; failed: {', '.join(sorted(failed))}" if failed else ""))  # fmt: skip
-    return EXIT_OK if not failed else EXIT_ERROR
+    return EXIT_OK if not failed else EXIT_FAILED
 
 
 def _where(args: argparse.Namespace) -> str:

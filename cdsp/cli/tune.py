@@ -11,7 +11,7 @@ import sys
 from typing import Any
 
 from cdsp._argument_types import method_list, name_list
-from cdsp.cli._common import EXIT_ERROR, EXIT_OK
+from cdsp.cli._common import EXIT_FAILED, EXIT_OK
 from cdsp.cli.library import (
     _SKILLS_HELP,
     _where,
@@ -19,8 +19,8 @@ from cdsp.cli.library import (
     add_skill_arguments,
     interrupted,
     print_table,
+    skills_from_args,
 )
-from cdsp.exceptions import UsageError
 
 
 def register(commands: Any) -> None:
@@ -75,17 +75,17 @@ def _run_tune(args: argparse.Namespace) -> int:
     from cdsp.skills import candidate_grid, tune_library
 
     candidates = candidate_grid(args.methods, args.components, args.gammas)
-    skills = skills_or_error(args)
+    skills, failures = skills_from_args(args)
     folds = sum(len(skill.demos) for skill in skills if len(skill.demos) >= 2)
     print(f"tuning {len(skills)} skill(s): {len(candidates)} candidates x {folds} fold(s) = {len(candidates) * folds} "
           f"fits, then one refit per skill ({_where(args)})", file=sys.stderr)  # fmt: skip
     try:
-        document = tune_library(skills, args.out, candidates=candidates, score=args.score, seed=args.seed,
+        document = tune_library(skills, args.out, candidates=candidates, score=args.score, seed=args.seed, failures=failures,
                                 executor=args.executor, jobs=args.jobs, progress=not args.quiet,
                                 resume=args.resume)  # fmt: skip
     except BenchmarkInterrupted as exc:
         return interrupted("tune", args.out, exc)
-    names = [skill.name for skill in skills]
+    names = [skill.name for skill in skills] + [failure["name"] for failure in failures]
     for name in names:
         tuning = document["skills"][name].get("tuning")
         if tuning:
@@ -96,16 +96,7 @@ def _run_tune(args: argparse.Namespace) -> int:
     failed = [n for n in names if document["skills"][n].get("status") != "ok" or "last_attempt" in document["skills"][n]]
     print(f"library {args.out}: {len(names) - len(failed)} of {len(names)} skill(s) tuned and saved" +
           (f"; failed: {', '.join(failed)}" if failed else ""))  # fmt: skip
-    return EXIT_OK if not failed else EXIT_ERROR
-
-
-def skills_or_error(args: argparse.Namespace) -> list[Any]:
-    from cdsp.cli.library import skills_from_args
-
-    skills = skills_from_args(args)
-    if not skills:
-        raise UsageError("no skill to tune")
-    return skills
+    return EXIT_OK if not failed else EXIT_FAILED
 
 
 def candidate_lines(rows: list[dict[str, Any]]) -> str:

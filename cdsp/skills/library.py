@@ -96,6 +96,7 @@ def fit_library(
     options: Mapping[str, Any] | None = None,
     per_skill: Mapping[str, Mapping[str, Any]] | None = None,
     notes: Mapping[str, Mapping[str, Any]] | None = None,
+    failures: Sequence[Mapping[str, Any]] = (),
     executor: Any = None,
     jobs: int = 2,
     progress: bool = True,
@@ -109,6 +110,7 @@ def fit_library(
         options: Fit options for every skill (method, n_components, gamma, seed, ...).
         per_skill: Options of particular skills, over ``options``.
         notes: Entries to add to a skill's index entry (``{"tuning": ...}``).
+        failures: Skills that could not be read (:func:`~cdsp.skills.skill.read_skills`), listed as failed.
         executor, jobs, progress: As for :func:`cdsp.bench.runner.run_tasks`.
         resume: Keep, without refitting, each skill the library already holds fitted from the
             same data (``data_sha256``) with the same options (a stopped run continues).
@@ -120,9 +122,11 @@ def fit_library(
     from cdsp.bench.runner import run_tasks
     from cdsp.skills.fitting import fit_skill
 
-    skills = check_unique(skills)
+    skills = check_unique(skills) if skills or not failures else []
     parse_executor(executor).check_installed()  # before the library folder is touched
     folder, document = open_for_writing(out)
+    for failure in failures:
+        add_entry(folder, document, dict(failure))
     options, per_skill, notes = dict(options or {}), dict(per_skill or {}), dict(notes or {})
     tasks = [(skill, {**options, **per_skill.get(skill.name, {})}) for skill in skills]
     if resume:

@@ -94,33 +94,56 @@ def lasa_skills(names: Sequence[str] | str | None = None) -> list[Skill]:
 
 
 def recording_skills(paths: Sequence[str | os.PathLike], *, align_goals: bool = False, **read_options: Any) -> list[Skill]:
+    """One skill per path (see :func:`read_skills`); the first recording that cannot be used raises."""
+    skills, failures = read_skills(paths, align_goals=align_goals, keep_going=False, **read_options)
+    return skills
+
+
+def read_skills(paths: Sequence[str | os.PathLike], *, align_goals: bool = False, keep_going: bool = True,
+                **read_options: Any) -> tuple[list[Skill], list[dict[str, Any]]]:  # fmt: skip
     """One skill per path: a recording file (several demonstrations), a folder of recordings, or a ROS 2 bag folder.
 
     Args:
         paths: The skills' recordings; a skill is named after its file's stem or its folder.
         align_goals: Let each fit move the demonstrations onto their mean goal (checked here
             against the thresholds of ``read_options``), as ``cdsp fit --align-goals``.
+        keep_going: A skill whose recordings are refused (unreadable, goals too far apart, ...)
+            becomes a failure entry ``{"name", "source", "status": "failed", "error"}`` and the
+            others are read; False raises instead.
         **read_options: Keyword arguments of :func:`cdsp.recordings.read_recordings`
             (``kind``, ``preprocessing``, ``columns``, ``clock``, ``max_goal_spread``, ...).
 
+    Returns:
+        ``(skills, failures)``.
+
     Raises:
-        RecordingError: A path is missing, holds no recording, or a recording cannot be read.
+        RecordingError: A path is missing or holds no recording (always), or, without
+            ``keep_going``, a recording cannot be used.
     """
     from cdsp.exceptions import RecordingError
     from cdsp.recordings import read_recordings
 
-    skills = []
-    for raw in paths:
+    skills, failures = [], []
+    located = []
+    for raw in paths:  # every path exists and holds recordings, before any is read
         path = Path(raw)
         if not path.exists():
             raise RecordingError(f"no such file or folder: {path}", path=path)
-        files = _recording_files(path)
-        demos, report = read_recordings(files, align_goals=align_goals, move_goals=False, **read_options)
+        located.append((path, _recording_files(path)))
+    for path, files in located:
+        try:
+            demos, report = read_recordings(files, align_goals=align_goals, move_goals=False, **read_options)
+        except RecordingError as exc:
+            if not keep_going:
+                raise
+            failures.append({"name": _name_of(path), "source": str(path), "status": "failed",
+                             "error": f"{type(exc).__name__}: {exc}"})  # fmt: skip
+            continue
         options = {"align_goals": True} if align_goals else {}
         if align_goals and read_options.get("max_goal_spread") is not None and report.kind != "orientation":
             options["max_goal_spread"] = read_options["max_goal_spread"]
         skills.append(Skill(_name_of(path), report.kind, tuple(demos), str(path), options))
-    return skills
+    return skills, failures
 
 
 def _recording_files(path: Path) -> list[Path]:

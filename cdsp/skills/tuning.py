@@ -122,6 +122,7 @@ def tune_library(
     jobs: int = 2,
     progress: bool = True,
     resume: bool = False,
+    failures: Sequence[Mapping[str, Any]] = (),
 ) -> dict[str, Any]:
     """Tune every skill over ``candidates`` and refit the chosen ones into the library ``out``.
 
@@ -136,6 +137,7 @@ def tune_library(
         resume: Reuse the folds finished by a stopped tune of the same skills, grid, score and seed
             (kept in ``out/tuning/`` as each finishes: :class:`~cdsp.bench.journal.Journal`), and
             keep the refits already in the library.
+        failures: Skills that could not be read (:func:`~cdsp.skills.skill.read_skills`), listed as failed.
 
     Returns:
         The library's index document; each tuned skill's entry has ``tuning``:
@@ -149,14 +151,21 @@ def tune_library(
             the skills refitted so far in the library.
     """
     from cdsp.bench.journal import Journal, run_identity, run_journaled
-    from cdsp.skills.library import add_entry, fit_library, open_for_writing, read_library
+    from cdsp.skills.library import (
+        add_entry,
+        fit_library,
+        open_for_writing,
+        read_library,
+    )
 
-    skills = check_unique(skills)
+    skills = check_unique(skills) if skills or not failures else []
     candidates = list(candidates) if candidates is not None else candidate_grid()
     if score is not None and score not in SCORES:
         raise ParameterError(f"expected a tune score from {', '.join(SCORES)}, got {score!r}")
     parse_executor(executor).check_installed()
     folder, document = open_for_writing(out)  # refused before the work
+    for failure in failures:
+        add_entry(folder, document, dict(failure))
     tunable = [s for s in skills if len(s.demos) >= 2]
     for skill in skills:
         if len(skill.demos) < 2:

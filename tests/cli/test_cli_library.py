@@ -112,3 +112,16 @@ def test_ctrl_c_keeps_the_finished_skills_and_resume_completes_the_library(tmp_p
     code, out, err = run(capsys, "library", "fit", "--lasa", names, "--out", lib, "--jobs", "2", "--resume")
     assert code == 0 and f"{len(kept)} of 10 skill(s) already fitted" in err, err
     assert len(json.loads((lib / "index.json").read_text())["skills"]) == 10
+
+
+def test_a_skill_that_fails_is_listed_and_the_command_exits_1(recordings, tmp_path, capsys):
+    bad = tmp_path / "bad.npy"
+    demos = np.load(recordings / "reach.npy")
+    demos[1, :, 1:] += np.linspace(0.0, 30.0, demos.shape[1])[:, None]  # ends 30 mm away from the others
+    np.save(bad, demos)
+    code, out, err = run(capsys, "library", "fit", bad, recordings / "wipe", "--components", "3", "--out",
+                         tmp_path / "lib", "--jobs", "1", "-q")  # fmt: skip
+    assert code == 1, err
+    assert "1 of 2 skill(s) fitted; failed: bad" in out and "FAILED: RecordingError" in out
+    assert "skill bad" in err and "end at different goals" in err
+    assert json.loads((tmp_path / "lib" / "index.json").read_text())["skills"]["wipe"]["status"] == "ok"

@@ -38,8 +38,8 @@ def test_building_every_parser_imports_no_heavy_package():
 @pytest.mark.parametrize(
     ("argv", "expected"),
     [
-        (["--bogus"], "cdsp: error: unknown command '--bogus'; expected one of: fit, info, rollout, export, play, demo, bench"),
-        (["bogus"], "cdsp: error: unknown command 'bogus'; expected one of: fit, info, rollout, export, play, demo, bench"),
+        (["--bogus"], "cdsp: error: unknown command '--bogus'; expected one of: fit, info, rollout, export, play, demo, bench, library, tune"),
+        (["bogus"], "cdsp: error: unknown command 'bogus'; expected one of: fit, info, rollout, export, play, demo, bench, library, tune"),
         (["bench", "--bogus"], "cdsp bench: error: unknown suite '--bogus'; expected one of: lasa, orientation, robottasks, intent"),
         (["demo", "juggle"], "cdsp demo: error: unknown demo 'juggle'; expected one of: draw, pour, pick_and_place, insert_wire"),
     ],

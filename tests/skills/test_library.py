@@ -8,7 +8,14 @@ import pytest
 from cdsp import Demonstration
 from cdsp.exceptions import LibraryError, ParameterError, RecordingError
 from cdsp.io import load
-from cdsp.skills import Skill, fit_library, lasa_skills, load_skill, read_library, recording_skills
+from cdsp.skills import (
+    Skill,
+    fit_library,
+    lasa_skills,
+    load_skill,
+    read_library,
+    recording_skills,
+)
 
 FAST = {"n_components": 3}  # one K candidate: a fit of a short LASA skill takes well under a second
 
