@@ -1,23 +1,33 @@
-"""Control-tick timing on Baxter: primitive evaluation + kinematics + IK step, median per tick.
+"""Control-tick timing on Baxter: primitive step + kinematics + IK step, median per tick.
 
 The target is a median under 0.5 ms, so that 1 kHz control is possible. Two fields are
-timed, each during a real closed-loop playback (the ticks' wall times that
+timed, each during real closed-loop playbacks (the ticks' wall times that
 ``robots.playback.play`` records) and part by part in tight loops:
 
-- ``draw``: the draw demo's field (a 2-D LASA primitive on a plane + a held orientation);
+- ``draw``: the draw demo's field (a 2-D LASA primitive on a plane + a held orientation; the
+  LASA primitive has no time law);
 - ``pose``: a pose primitive (``cdsp.learn.pose.fit_pose``) learned from the shipped
-  pick_and_place recordings.
+  pick_and_place recordings, both parts with their time laws (the orientation's coupled).
+
+Each field is played twice for 10 s: timed (the default tick: the primitive's rollout step,
+time law and coupling on the tick's clock, ``robots.fields.tick_stepper``) and with the
+untimed field (``timed=False``, its twist). The timed step is also timed alone, replayed over
+the timed playback's poses (its cost changes along the motion: ``ceil(rho)`` sub-steps while
+the law runs, the field alone afterwards).
 
     python benchmarks/tick_timing.py --out benchmarks/results/tick_timing.json
 
-Writes a JSON file with the medians (and 90th percentiles) in microseconds and prints a
-table. Wall times depend on the machine and its load: run it on an idle machine.
+Writes a JSON file with the medians (and 90th percentiles) in microseconds and what else was
+running (load averages before and after, the busiest processes), and prints a table. Wall
+times depend on the machine and its load: run it on an idle machine.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import platform
+import subprocess
 import sys
 import time
 from collections.abc import Callable, Sequence
@@ -33,7 +43,7 @@ from cdsp.learn.pose import fit_pose
 from robots.baxter import BaxterArm
 from robots.demos.draw import TABLE_AXES, TABLE_CENTER, pen_quaternion
 from robots.demos.pose_task import DATA_DIR, read_demonstrations
-from robots.fields import HeldOrientation, PlanarField
+from robots.fields import HeldOrientation, PlanarField, tick_stepper
 from robots.ik import DifferentialIK
 from robots.playback import play, reach
 
@@ -71,14 +81,18 @@ def _fields(arm: BaxterArm) -> dict[str, tuple[object, np.ndarray, np.ndarray]]:
 
 
 def tick_record(arm: BaxterArm, ik: DifferentialIK, field: object, start_q: np.ndarray, repeats: int,
-                extra_parts: Callable[..., dict[str, tuple[float, float]]] | None = None) -> tuple[object, dict]:  # fmt: skip
+                extra_parts: Callable[..., dict[str, tuple[float, float]]] | None = None, *,
+                timed: bool = False) -> tuple[object, dict]:  # fmt: skip
     """One field's tick: a 10 s closed-loop playback from ``start_q`` (its ticks' wall times), then each part
     of a tick from mid-motion timed in a tight loop (:func:`_loop_us`).
 
-    ``extra_parts(q, jacobian, twist, problem)`` may time more parts. Returns the playback's report and
-    the record (``benchmarks/export_timing.py`` times its compiled fields with it too).
+    ``timed``: the playback's tick steps the primitive's rollout (``play(timed=True)``, the
+    default of ``robots.playback.play``); the parts in the tight loops time the untimed twist,
+    whose cost does not depend on the clock. ``extra_parts(q, jacobian, twist, problem)`` may time
+    more parts. Returns the playback's report and the record (``benchmarks/export_timing.py``
+    times its Python and compiled fields with it, untimed).
     """
-    report = play(arm, field, start_q, stop_when_converged=False, duration=10.0)
+    report = play(arm, field, start_q, stop_when_converged=False, duration=10.0, timed=timed)
     ticks = report.tick_seconds * 1e6
     q = report.q[len(report.q) // 4]  # a configuration from mid-motion
     p, o, jacobian = arm.pose_and_jacobian(q)
@@ -100,6 +114,7 @@ def tick_record(arm: BaxterArm, ik: DifferentialIK, field: object, start_q: np.n
         "whole tick (loop)": _loop_us(whole_tick, repeats),
     }
     return report, {
+        "playback_timed": bool(report.timed),
         "playback_ticks": int(ticks.size),
         "playback_tick_median_us": float(np.median(ticks)),
         "playback_tick_p90_us": float(np.percentile(ticks, 90)),
@@ -107,8 +122,35 @@ def tick_record(arm: BaxterArm, ik: DifferentialIK, field: object, start_q: np.n
     }
 
 
+def replayed_step_us(arm: BaxterArm, field: object, report: object) -> dict[str, float]:
+    """The timed step alone: a fresh stepper fed a timed playback's poses (its events replayed), each call timed [us]."""
+    stepper = tick_stepper(field, report.position[0], report.quaternion[0], report.dt)
+    times = np.empty(len(report.t))
+    for k in range(len(report.t)):
+        if k in report.push_ticks:
+            stepper.push(report.position[k], report.quaternion[k])
+        start = time.perf_counter()
+        stepper.twist(report.position[k], report.quaternion[k])
+        times[k] = time.perf_counter() - start
+    times *= 1e6
+    return {"median": float(np.median(times)), "p90": float(np.percentile(times, 90)), "max": float(times.max())}
+
+
+def _busiest_processes(count: int = 8) -> list[str]:
+    """What else was running: the processes using the most CPU (``ps``), this one excluded."""
+    try:
+        done = subprocess.run(["ps", "-eo", "pcpu,pid,args", "--sort=-pcpu"], capture_output=True, text=True, timeout=10,
+                              check=False)  # fmt: skip
+    except (OSError, subprocess.SubprocessError):
+        return []
+    rows = [line.strip()[:140] for line in done.stdout.splitlines()[1:] if line.strip()]
+    return [row for row in rows if row.split()[1] != str(os.getpid())][:count]
+
+
 def measure(repeats: int) -> dict:
     """All timings, as a JSON-able dict."""
+    load_before, busy_before = os.getloadavg(), _busiest_processes()
+    started = time.strftime("%Y-%m-%d %H:%M:%S")
     arm = BaxterArm("right")
     ik = DifferentialIK(arm, dt=0.01)
 
@@ -118,12 +160,24 @@ def measure(repeats: int) -> dict:
 
     results = {}
     for name, (field, position, quaternion) in _fields(arm).items():
-        _, results[name] = tick_record(arm, ik, field, reach(arm, position, quaternion).q[-1], repeats, daqp)
+        start_q = reach(arm, position, quaternion).q[-1]
+        report, record = tick_record(arm, ik, field, start_q, repeats, daqp, timed=True)
+        untimed = play(arm, field, start_q, stop_when_converged=False, duration=10.0, timed=False).tick_seconds * 1e6
+        record["untimed_field_playback"] = {"playback_tick_median_us": float(np.median(untimed)),
+                                            "playback_tick_p90_us": float(np.percentile(untimed, 90))}  # fmt: skip
+        record["timed_step_replayed_us"] = replayed_step_us(arm, field, report)
+        results[name] = record
     return {
+        "started": started,
         "target_median_us": TARGET_US,
         "control_rate_hz": 100.0,
-        "machine": {"python": platform.python_version(), "processor": platform.processor() or platform.machine()},
-        "fields": results,
+        "machine": {"python": platform.python_version(), "processor": platform.processor() or platform.machine(),
+                    "cpus": os.cpu_count()},  # fmt: skip
+        "what_else_was_running": {"load_average_1_5_15_min_before": list(load_before),
+                                  "load_average_1_5_15_min_after": list(os.getloadavg()),
+                                  "busiest_processes_before": busy_before,
+                                  "busiest_processes_after": _busiest_processes()},  # fmt: skip
+        "arms": {"baxter_right": results},
     }
 
 
@@ -134,13 +188,21 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--repeats", type=int, default=3000, help="calls per timed part")
     args = parser.parse_args(argv)
     data = measure(args.repeats)
-    for name, result in data["fields"].items():
-        print(f"{name}: playback tick median {result['playback_tick_median_us']:.0f} us "
-              f"(p90 {result['playback_tick_p90_us']:.0f} us, {result['playback_ticks']} ticks)")  # fmt: skip
-        for part, values in result["parts_median_p90_us"].items():
-            print(f"    {part:<28} median {values['median']:7.1f} us   p90 {values['p90']:7.1f} us")
-    worst = max(r["playback_tick_median_us"] for r in data["fields"].values())
+    for arm_name, fields in data["arms"].items():
+        for name, result in fields.items():
+            untimed = result["untimed_field_playback"]
+            step = result["timed_step_replayed_us"]
+            print(f"{arm_name} {name}: playback tick median {result['playback_tick_median_us']:.0f} us timed "
+                  f"(p90 {result['playback_tick_p90_us']:.0f} us, {result['playback_ticks']} ticks), "
+                  f"{untimed['playback_tick_median_us']:.0f} us with the untimed field; "
+                  f"timed step alone median {step['median']:.0f} us (p90 {step['p90']:.0f})")  # fmt: skip
+            for part, values in result["parts_median_p90_us"].items():
+                print(f"    {part:<28} median {values['median']:7.1f} us   p90 {values['p90']:7.1f} us")
+    worst = max(r["playback_tick_median_us"] for fields in data["arms"].values() for r in fields.values())
     print(f"worst median tick {worst:.0f} us: {'within' if worst < TARGET_US else 'ABOVE'} the {TARGET_US:.0f} us target")
+    running = data["what_else_was_running"]
+    print(f"load average before {running['load_average_1_5_15_min_before'][0]:.2f}, "
+          f"after {running['load_average_1_5_15_min_after'][0]:.2f} (1 min)")
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     write_json_atomic(data, out)

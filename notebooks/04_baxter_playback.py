@@ -23,7 +23,8 @@
 # 3. the control loop at 100 Hz: kinematics, field, IK step (a small QP within the limits);
 # 4. a 10 cm push and a goal change during playback, with no re-planning;
 # 5. offline execution: the joint path time-parameterised by toppra;
-# 6. a pose primitive learned from recorded gripper poses, played the same way;
+# 6. a pose primitive learned from recorded gripper poses, played the same way: the tick runs
+#    its timed rollout, which the gripper follows;
 # 7. the meshcat scene saved as one HTML file that plays in a browser without a server.
 #
 # Units: metres, radians, seconds. Every claim is an `assert`.
@@ -148,6 +149,24 @@ pose_run = play(arm, pose_primitive, pose_start.q[-1], events=[GoalChange(1.5, q
 print(pose_run.summary())
 assert pose_run.converged and pose_run.limit_violations(atol=0.0) == []
 assert pose_run.final_orientation_error < 0.02
+
+# %% [markdown]
+# The tick runs the same timed primitive as `rollout`: it asks for the twist that takes the
+# measured pose to where the rollout goes in one step from it (the time law's phase moves with
+# the tick; a push or a goal change restarts it as in a rollout). Against the offline rollout
+# from the same start, with the same goal change, the gripper stays within a few millimetres;
+# the untimed field (`timed=False`, `--untimed-field`) takes its own course.
+
+# %%
+offline = pose_primitive.rollout(pose_run.position[0], pose_run.quaternion[0], pose_run.dt, len(pose_run.t) - 1,
+                                 goal_changes={150: (None, turned)})  # fmt: skip
+untimed = play(arm, pose_primitive, pose_start.q[-1], events=[GoalChange(1.5, quaternion=turned)], timed=False)
+m = min(len(untimed.t), len(offline.t))
+gap = np.linalg.norm(pose_run.position - offline.position, axis=1).max()
+gap_untimed = np.linalg.norm(untimed.position[:m] - offline.position[:m], axis=1).max()
+angle = np.max(quat.distance(pose_run.quaternion, offline.quaternion))
+print(f"timed tick: {1e3 * gap:.1f} mm and {angle:.4f} rad from the rollout; untimed field: {1e3 * gap_untimed:.0f} mm")
+assert pose_run.timed and not untimed.timed and gap < 5e-3 < gap_untimed
 
 # %% [markdown]
 # ## 7. The scene as one HTML file

@@ -6,10 +6,12 @@ packages are cdsp's ``robots`` extra (``pip install 'cdsp[robots]'``). The piece
 - :mod:`robots.baxter`: the Baxter model from example-robot-data, one arm at a time
   (:class:`BaxterArm`), its gripper frames and joint limits.
 - :mod:`robots.fields`: the task-space velocity field protocol the controller plays
-  (cdsp's ``PosePrimitive`` is one) and adapters for position-only primitives.
+  (cdsp's ``PosePrimitive`` is one), adapters for position-only primitives, and
+  :func:`tick_stepper`: the primitive's rollout step the control tick runs (its time law).
 - :mod:`robots.ik`: the differential-IK step (a small QP within the joint limits).
 - :mod:`robots.playback`: the closed-loop control at 100 Hz, pushes and goal changes.
-- :mod:`robots.retiming`: toppra time-parameterisation of a joint path.
+- :mod:`robots.retiming`: toppra time-parameterisation of a joint path (a pushed run piece by piece).
+- :mod:`robots.trajectories`: the runs' joint trajectories as CSV or npz (``--save-trajectory``).
 - :mod:`robots.viewer`: meshcat scenes, saved as standalone HTML (imported on demand: it
   pulls in meshcat).
 - :mod:`robots.demos`: the demos behind ``cdsp demo ...``.
@@ -29,11 +31,14 @@ require_extra("robots", "the robots package (Baxter playback: cdsp demo, cdsp pl
 _EXPORTS = {
     "ARMS": "robots.baxter", "BaxterArm": "robots.baxter", "JointLimits": "robots.baxter",
     "HeldOrientation": "robots.fields", "PlanarField": "robots.fields", "PointAttractor": "robots.fields",
-    "PositionField": "robots.fields", "TaskSpaceField": "robots.fields",
+    "PositionField": "robots.fields", "TaskSpaceField": "robots.fields", "TickStepper": "robots.fields",
+    "tick_stepper": "robots.fields",
     "DifferentialIK": "robots.ik", "IkProblem": "robots.ik", "IkStep": "robots.ik",
     "GoalChange": "robots.playback", "PlaybackReport": "robots.playback", "Push": "robots.playback",
     "play": "robots.playback", "reach": "robots.playback",
-    "RetimedPath": "robots.retiming", "retime": "robots.retiming",
+    "RetimedPath": "robots.retiming", "retime": "robots.retiming", "retime_run": "robots.retiming",
+    "JointTrajectory": "robots.trajectories", "read_trajectories": "robots.trajectories",
+    "write_trajectories": "robots.trajectories",
 }  # fmt: skip
 
 
@@ -54,6 +59,7 @@ __all__ = [
     "IkProblem",
     "IkStep",
     "JointLimits",
+    "JointTrajectory",
     "PlanarField",
     "PlaybackReport",
     "PointAttractor",
@@ -61,7 +67,12 @@ __all__ = [
     "Push",
     "RetimedPath",
     "TaskSpaceField",
+    "TickStepper",
     "play",
     "reach",
+    "read_trajectories",
     "retime",
+    "retime_run",
+    "tick_stepper",
+    "write_trajectories",
 ]

@@ -13,6 +13,14 @@ is. The adapters here make one from a *position* field when the orientation is n
 
 Both proportional terms are exponentially stable and decoupled from the learned part, so
 the composite field keeps the learned primitive's convergence to the goal.
+
+**One primitive, one clock.** ``twist`` is the untimed field. What a primitive's rollout does
+(its time law, its coupling, its Euler sub-steps) needs a clock: :func:`tick_stepper` gives the
+:class:`TickStepper` the control tick runs, one rollout step per tick from the measured pose,
+restarted by pushes and goal changes as a rollout's events restart it. cdsp's
+``PosePrimitive.stepper`` is one; the adapters here make one from their learned part's
+``stepper`` (the proportional terms need no clock). A field without a stepper (the
+:class:`PointAttractor`, a compiled field, a ``cdsp-warp`` primitive) plays its twist.
 """
 
 from __future__ import annotations
@@ -43,6 +51,40 @@ class TaskSpaceField(Protocol):
     def twist(self, position: np.ndarray, quaternion: np.ndarray) -> tuple[np.ndarray, np.ndarray]: ...
 
     def with_goal(self, position: Any | None = None, quaternion: Any | None = None) -> TaskSpaceField: ...
+
+
+class TickStepper(Protocol):
+    """A primitive's rollout taken one step per control tick (cdsp's ``PoseStepper`` is one).
+
+    ``twist`` is the world-frame twist that takes the measured pose to the rollout's next pose
+    in one tick (and moves the clock one step); ``push`` and ``change_goal`` are a push and a
+    goal change at the current step, as a rollout applies them.
+    """
+
+    def twist(self, position: np.ndarray, quaternion: np.ndarray) -> tuple[np.ndarray, np.ndarray]: ...
+
+    def push(self, position: Any, quaternion: Any) -> None: ...
+
+    def change_goal(self, position: Any, quaternion: Any, goal_position: Any | None = None,
+                    goal_quaternion: Any | None = None) -> None: ...  # fmt: skip
+
+
+class PositionStepper(Protocol):
+    """A position primitive's rollout one step per call (:class:`cdsp.primitives.rollout.Stepper`)."""
+
+    def advance(self, state: np.ndarray) -> np.ndarray: ...
+
+    def restart(self, state: np.ndarray, goal: np.ndarray | None = None) -> None: ...
+
+
+def tick_stepper(field: Any, position: Any, quaternion: Any, dt: float) -> TickStepper | None:
+    """The rollout the control tick runs for ``field`` from a start pose, one step of ``dt`` [s] per tick.
+
+    None when the field has no rollout clock (its ``twist`` is all it has: the
+    :class:`PointAttractor`, a compiled field, a ``cdsp-warp`` or gmr position part).
+    """
+    make = getattr(field, "stepper", None)
+    return None if make is None else make(position, quaternion, dt)
 
 
 @runtime_checkable
@@ -138,6 +180,15 @@ class PlanarField:
         v = self._scale * self._axes @ self._primitive.velocity(u)
         return v - self._normal_gain * self._normal * (self._normal @ offset)
 
+    def stepper(self, x0: Any, dt: float) -> PlanarStepper | None:
+        """The drawing's rollout from ``x0`` (3,) [m], one step of ``dt`` [s] per call (None: the 2-D part has none).
+
+        The 2-D primitive's own stepper in plane coordinates (its time law and sub-steps), the
+        normal pull as in :meth:`velocity` (one Euler step).
+        """
+        make = getattr(self._primitive, "stepper", None)
+        return None if make is None else PlanarStepper(self, make(self.to_plane(_vector(x0, 3, "x0")), dt), dt)
+
     def with_goal(self, goal: Any) -> PlanarField:
         """The same drawing with its goal moved to ``goal`` (3,) [m].
 
@@ -150,6 +201,39 @@ class PlanarField:
         return PlanarField(
             self._primitive.with_goal(moved.to_plane(goal)), origin, self._axes, scale=self._scale, normal_gain=self._normal_gain
         )
+
+
+class PlanarStepper:
+    """A :class:`PlanarField`'s rollout one step per call: the 2-D primitive's stepper on the plane.
+
+    ``advance(x) = x + s A (u+ - u) - dt k_n n n^T (x - o)`` with ``u = A^T (x - o) / s`` and
+    ``u+`` the 2-D stepper's next state; a goal change moves the plane as :meth:`PlanarField.with_goal`.
+    """
+
+    def __init__(self, plane: PlanarField, inner: PositionStepper, dt: float) -> None:
+        self._plane, self._inner, self._dt = plane, inner, float(dt)
+
+    @property
+    def goal(self) -> np.ndarray:
+        """shape (3,) [m], the goal in force."""
+        return self._plane.goal
+
+    def advance(self, x: np.ndarray) -> np.ndarray:
+        """The position (3,) [m] one step later from ``x`` (3,); moves the clock one step."""
+        plane = self._plane
+        offset = np.asarray(x, dtype=np.float64) - plane._origin
+        u = offset @ plane._axes / plane._scale
+        u_next = self._inner.advance(u)
+        normal = plane._normal
+        return x + plane._scale * plane._axes @ (u_next - u) - self._dt * plane._normal_gain * normal * (normal @ offset)
+
+    def restart(self, x: np.ndarray, goal: np.ndarray | None = None) -> None:
+        """A push (the gripper at ``x``) or a goal change (``goal`` (3,) [m]) at the current step."""
+        if goal is None:
+            self._inner.restart(self._plane.to_plane(x))
+            return
+        self._plane = self._plane.with_goal(goal)
+        self._inner.restart(self._plane.to_plane(x), self._plane.primitive.goal)
 
 
 class HeldOrientation:
@@ -198,16 +282,52 @@ class HeldOrientation:
         """shape (4,) wxyz."""
         return self._quaternion.copy()
 
-    def twist(self, position: np.ndarray, quaternion: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """``(v (3,) [m/s], omega (3,) [rad/s])`` at a gripper pose, world frame."""
+    def angular_velocity(self, quaternion: np.ndarray) -> np.ndarray:
+        """``omega (3,) [rad/s]``, world frame: the proportional term towards the held orientation."""
         error = quat.to_rotation_vector(quat.multiply(quaternion, quat.conjugate(self._quaternion)))
-        return self._position_field.velocity(position), -self._gain * error
+        return -self._gain * error
+
+    def twist(self, position: np.ndarray, quaternion: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(v (3,) [m/s], omega (3,) [rad/s])`` at a gripper pose, world frame (the untimed field)."""
+        return self._position_field.velocity(position), self.angular_velocity(quaternion)
+
+    def stepper(self, position: Any, quaternion: Any, dt: float) -> HeldStepper | None:
+        """The rollout the control tick runs (:class:`HeldStepper`); None when the position part has no stepper."""
+        make = getattr(self._position_field, "stepper", None)
+        return None if make is None else HeldStepper(make(position, dt), self, dt)
 
     def with_goal(self, position: Any | None = None, quaternion: Any | None = None) -> HeldOrientation:
         """The same field with a new goal position and/or held orientation."""
         field = self._position_field if position is None else self._position_field.with_goal(_vector(position, 3, "goal position"))
         held = self._quaternion if quaternion is None else quaternion
         return HeldOrientation(field, held, gain=self._gain)
+
+
+class HeldStepper:
+    """A :class:`HeldOrientation`'s tick: its position part's rollout step, the held orientation's proportional term.
+
+    ``v = (x+ - x) / dt`` with ``x+`` the position stepper's next state; ``omega`` is
+    :meth:`HeldOrientation.angular_velocity` (a proportional term has no clock).
+    """
+
+    def __init__(self, position: PositionStepper, held: HeldOrientation, dt: float) -> None:
+        self._position, self._held, self._dt = position, held, float(dt)
+
+    def twist(self, position: np.ndarray, quaternion: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The tick's twist ``(v (3,) [m/s], omega (3,) [rad/s])``; moves the clock one step."""
+        return (self._position.advance(position) - position) / self._dt, self._held.angular_velocity(quaternion)
+
+    def push(self, position: Any, quaternion: Any) -> None:
+        """The gripper was pushed to ``position`` at the current step."""
+        self._position.restart(_vector(position, 3, "pushed position"))
+
+    def change_goal(self, position: Any, quaternion: Any, goal_position: Any | None = None,
+                    goal_quaternion: Any | None = None) -> None:  # fmt: skip
+        """The goal moved at the current step (position part restarted when ``goal_position`` is given)."""
+        if goal_position is not None:
+            self._position.restart(_vector(position, 3, "position"), _vector(goal_position, 3, "goal position"))
+        if goal_quaternion is not None:
+            self._held = self._held.with_goal(quaternion=goal_quaternion)
 
 
 class PointAttractor:

@@ -3,13 +3,24 @@
 Each control tick (default 100 Hz):
 
 1. forward kinematics: the gripper pose ``(p, q)`` and Jacobian at the joint angles;
-2. the field: ``(v, omega) = field.twist(p, q)``;
+2. the primitive: ``(v, omega) = stepper.twist(p, q)``, the twist that takes the gripper to
+   where the primitive's offline ``rollout`` goes in one step from ``(p, q)``: its time law
+   (phase advanced by the tick), its coupling and Euler sub-steps included
+   (:func:`robots.fields.tick_stepper`; cdsp's ``PosePrimitive.stepper``). With
+   ``timed=False``, or for a field without a stepper (:class:`robots.fields.PointAttractor`, a
+   compiled field), the untimed field ``field.twist(p, q)`` instead;
 3. the IK step (:class:`robots.ik.DifferentialIK`): joint velocities within the limits;
 4. explicit Euler: ``q_joints += dt * qdot``.
 
-Because the field is evaluated at the measured pose every tick, a push (a sudden joint
-displacement, :class:`Push`) or a goal change (:class:`GoalChange`) needs no re-planning:
-the next tick simply starts from where the arm is, towards the goal in force.
+One primitive, one clock: a push restarts the stepper from the pushed pose and a goal change
+restarts the parts whose goal moved, exactly as a rollout's events do, so the gripper follows
+the rollout of the same primitive from the same start (same ``dt``, the same events) up to
+the IK's tracking error and what the primitive makes of it: the tick does not pull the arm
+back onto the rollout's path (tests/robots/test_timed_playback.py measures both).
+
+Because each tick starts from the measured pose, a push (a sudden joint displacement,
+:class:`Push`) or a goal change (:class:`GoalChange`) needs no re-planning: the next tick
+simply starts from where the arm is, towards the goal in force.
 
 The run ends when the gripper is within tolerance of the goal (after the last event), when
 it stalls away from the goal (``"unreachable"``, or ``"singular"`` when the Jacobian is
@@ -41,6 +52,7 @@ from robots.fields import (
     TaskSpaceField,
     certified_region_mask,
     not_a_task_space_field,
+    tick_stepper,
 )
 from robots.ik import DifferentialIK
 
@@ -129,6 +141,9 @@ class PlaybackReport:
         outside_certified_region: shape (n,) bool, the ticks at which the gripper was outside
             the certified region of a ``cdsp-sd`` position part (all False for a field
             certified everywhere).
+        timed: whether the tick stepped the primitive's rollout (its time law, when it has
+            one: :func:`robots.fields.tick_stepper`); False: it evaluated the untimed field.
+        push_ticks: the ticks at which a push moved the arm (``q`` jumps there).
     """
 
     arm: str
@@ -152,6 +167,8 @@ class PlaybackReport:
     final_orientation_error: float
     limits: JointLimits
     outside_certified_region: np.ndarray
+    timed: bool = False
+    push_ticks: tuple[int, ...] = ()
 
     @property
     def converged(self) -> bool:
@@ -242,6 +259,7 @@ def play(
     stop_when_converged: bool = True,
     stall_speed: float = 1e-3,
     stall_time: float = 1.0,
+    timed: bool = True,
 ) -> PlaybackReport:
     """Play ``field`` on ``arm`` in closed loop from ``q0`` (see the module docstring).
 
@@ -260,6 +278,10 @@ def play(
         stall_time: [s] blocked away from the goal (the field asks for more than twice
             ``stall_speed``, the arm produces less than half of it and moves slower than
             ``stall_speed``) before the run ends as unreachable or singular.
+        timed: step the primitive's rollout in the tick (its time law and coupling, the
+            rollout's clock; see the module docstring), when the field has a stepper
+            (:func:`robots.fields.tick_stepper`). False: evaluate the untimed field
+            ``field.twist(p, q)`` at each tick (what ``--untimed-field`` plays).
 
     Returns:
         The :class:`PlaybackReport`.
@@ -299,6 +321,9 @@ def play(
     status, stalled_since = "timeout", None
     segments = [(0, field)]  # (first tick, field in force): a goal change moves a cdsp-sd region
     event_ticks: list[int] = []  # the tick of each entry of log
+    push_ticks: list[int] = []
+    # The primitive's rollout from the start pose, one step per tick (None: the untimed field).
+    stepper = tick_stepper(field, *arm.forward_kinematics(q), dt) if timed else None
     step = None
     pos_err = ori_err = np.inf
     for i in range(n_max):
@@ -312,16 +337,22 @@ def play(
                     q = np.clip(q + event.joint_displacement, arm.limits.lower, arm.limits.upper)
                 else:
                     q = resolve_gripper_push(arm, q, event.gripper_displacement)
-                after, _ = arm.forward_kinematics(q)
+                after, turned = arm.forward_kinematics(q)
+                push_ticks.append(i)
+                if stepper is not None:  # the rollout goes on from the pushed pose
+                    stepper.push(after, turned)
                 log.append(f"t={t:.2f} s: push, gripper moved {np.linalg.norm(after - before):.3f} m")
             else:
                 field = field.with_goal(position=event.position, quaternion=event.quaternion)
                 goal_p, goal_q = field.goal_position, field.goal_quaternion
+                if stepper is not None:  # the parts whose goal moved restart, as in a rollout
+                    stepper.change_goal(*arm.forward_kinematics(q), goal_position=event.position,
+                                        goal_quaternion=event.quaternion)  # fmt: skip
                 segments.append((i, field))
                 log.append(f"t={t:.2f} s: goal moved to {np.round(goal_p, 3).tolist()} m")
         start = time.perf_counter()
         position, orientation, jacobian = arm.pose_and_jacobian(q)
-        v, omega = field.twist(position, orientation)
+        v, omega = field.twist(position, orientation) if stepper is None else stepper.twist(position, orientation)
         twist = np.concatenate([v, omega])
         step = ik.step(q, twist, jacobian)
         ticks.append(time.perf_counter() - start)
@@ -369,7 +400,7 @@ def play(
     outside = _outside_certified_region(segments, positions)
     if np.any(outside):
         first = int(np.flatnonzero(outside)[0])
-        happened = [entry for entry, tick in zip(log, event_ticks) if tick <= first]
+        happened = [entry for entry, tick in zip(log, event_ticks, strict=True) if tick <= first]
         when = "starts" if first == 0 else f"left it at t={first * dt:.2f} s" + (f" ({happened[-1]})" if happened else "")
         warnings.warn(
             f"the gripper is outside the certified region of the cdsp-sd position primitive: it {when}, at "
@@ -387,7 +418,7 @@ def play(
         achieved_twist=stack("achieved", 6), sigma_min=vector(sigmas), tick_seconds=vector(ticks),
         events=tuple(log), status=status, message=message,
         final_position_error=pos_err, final_orientation_error=ori_err, limits=arm.limits,
-        outside_certified_region=outside,
+        outside_certified_region=outside, timed=stepper is not None, push_ticks=tuple(push_ticks),
     )  # fmt: skip
 
 
@@ -395,7 +426,7 @@ def _outside_certified_region(segments: list[tuple[int, Any]], positions: np.nda
     """Per tick, whether the gripper was outside the certified region of the field in force then."""
     outside = np.zeros(len(positions), dtype=bool)
     bounds = [first for first, _ in segments[1:]] + [len(positions)]
-    for (first, field), end in zip(segments, bounds):
+    for (first, field), end in zip(segments, bounds, strict=True):
         inside = certified_region_mask(field, positions[first:end]) if end > first else None
         if inside is not None:
             outside[first:end] = ~inside

@@ -174,3 +174,48 @@ def retime(
         duration=duration, t=t, q=arrays[0], qdot=arrays[1], qddot=arrays[2], waypoints=waypoints, compute_seconds=elapsed,
         limit_scale=scale,
     )
+
+
+def retime_run(report: Any, limits: JointLimits | None = None, *, sample_dt: float = 0.01) -> RetimedPath:
+    """toppra's trajectory of a playback's joint path (a :class:`robots.playback.PlaybackReport`), push by push.
+
+    A push is an external displacement, not a commanded motion: the path is retimed before and
+    after each push (``report.push_ticks``) and the pieces follow one another in time, each from
+    rest to rest; ``q`` jumps where the push moved the arm. A piece that barely moves (less than
+    1 mrad) is kept as one sample at rest.
+
+    Args:
+        report: the playback.
+        limits: default the report's.
+        sample_dt: [s] step of the returned samples.
+
+    Raises:
+        SolverError: toppra found no parameterisation of a piece.
+    """
+    limits = report.limits if limits is None else limits
+    bounds = [0, *(k for k in report.push_ticks if 0 < k < len(report.q)), len(report.q)]
+    pieces, offset = [], 0.0
+    for first, end in zip(bounds[:-1], bounds[1:], strict=True):
+        path = np.asarray(report.q[first:end])
+        try:
+            piece = retime(path, limits, sample_dt=sample_dt)
+        except ParameterError:  # a piece that does not move: it rests
+            rest = np.zeros((1, path.shape[1]))
+            piece = RetimedPath(duration=0.0, t=np.zeros(1), q=path[:1].copy(), qdot=rest, qddot=rest, waypoints=path[:1].copy(),
+                                compute_seconds=0.0, limit_scale=1.0)  # fmt: skip
+        pieces.append((offset, piece))
+        offset += piece.duration
+    if len(pieces) == 1:
+        return pieces[0][1]
+
+    def joined(name: str) -> np.ndarray:
+        out = np.concatenate([getattr(piece, name) for _, piece in pieces])
+        out.setflags(write=False)
+        return out
+
+    t = np.concatenate([start + piece.t for start, piece in pieces])
+    t.setflags(write=False)
+    return RetimedPath(
+        duration=offset, t=t, q=joined("q"), qdot=joined("qdot"), qddot=joined("qddot"), waypoints=joined("waypoints"),
+        compute_seconds=sum(piece.compute_seconds for _, piece in pieces), limit_scale=min(piece.limit_scale for _, piece in pieces),
+    )  # fmt: skip

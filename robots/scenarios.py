@@ -3,9 +3,12 @@
 Each run starts from the same joint configuration (the gripper at the reproduction's start)
 and plays the same field in closed loop; the push run displaces the gripper by
 ``push`` [m] at ``event_time``, the goal-change run moves the goal there. None of them
-re-plans. :func:`write_scene` puts all three in one meshcat HTML file (the robot animated
-through them in turn, the demonstrations and the three gripper paths as lines, the goal
-frame), and :func:`summary` prints what happened.
+re-plans. Each tick runs the primitive's rollout step (its time law on the tick's clock,
+restarted by the push and the goal change as in ``rollout``), or with ``timed=False`` the
+untimed field (:func:`robots.playback.play`). :func:`write_scene` puts all three in one
+meshcat HTML file (the robot animated through them in turn, the demonstrations and the three
+gripper paths as lines, the goal frame), :func:`summary` prints what happened and
+:func:`save_trajectories` writes the runs' joint trajectories (:mod:`robots.trajectories`).
 """
 
 from __future__ import annotations
@@ -22,7 +25,8 @@ from cdsp.exceptions import ParameterError, RegionWarning
 from robots.baxter import BaxterArm
 from robots.fields import TaskSpaceField
 from robots.playback import GoalChange, PlaybackReport, Push, play, reach
-from robots.retiming import RetimedPath, retime
+from robots.retiming import RetimedPath, retime, retime_run
+from robots.trajectories import run_trajectories, write_trajectories
 from robots.viewer import COLORS, PlaybackScene
 
 #: Run names, in the order they are played and animated.
@@ -79,8 +83,9 @@ def run_three(
     new_goal_quaternion: Any | None = None,
     dt: float = 0.01,
     duration: float = 30.0,
+    timed: bool = True,
 ) -> dict[str, PlaybackReport]:
-    """Play ``field`` from ``q_start`` three times: plain, pushed, with a goal change."""
+    """Play ``field`` from ``q_start`` three times: plain, pushed, with a goal change (``timed``: see :func:`play`)."""
     events = {
         "playback": [],
         "push": [Push(event_time, gripper_displacement=push)],
@@ -90,7 +95,7 @@ def run_three(
     for name in RUNS:
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always", RegionWarning)
-            reports[name] = play(arm, field, q_start, dt=dt, duration=duration, events=events[name])
+            reports[name] = play(arm, field, q_start, dt=dt, duration=duration, events=events[name], timed=timed)
         for warning in caught:  # say which run it was
             message = f"{name} run: {warning.message}" if issubclass(warning.category, RegionWarning) else warning.message
             warnings.warn(message, warning.category, stacklevel=2)
@@ -152,7 +157,8 @@ def summary(result: DemoResult) -> str:
             lines.append(f"    outside the cdsp-sd model's certified region at {int(outside.sum())} of {outside.size} "
                          "ticks: the contraction certificate does not cover this run")  # fmt: skip
     ticks = np.concatenate([r.tick_seconds for r in result.reports.values()])
-    lines.append(f"  control tick (FK + field + IK): median {1e6 * np.median(ticks):.0f} us over {ticks.size} ticks")
+    what = "timed primitive" if all(r.timed for r in result.reports.values()) else "untimed field"
+    lines.append(f"  control tick (FK + {what} + IK): median {1e6 * np.median(ticks):.0f} us over {ticks.size} ticks")
     lines.append(
         f"  toppra: the playback's joint path takes {result.retimed.duration:.2f} s under the velocity and "
         f"acceleration limits (closed loop took {result.reports['playback'].duration:.2f} s)"
@@ -160,6 +166,24 @@ def summary(result: DemoResult) -> str:
     if result.html is not None:
         lines.append(f"  HTML: {result.html} ({result.html_bytes / 1e6:.1f} MB), open it in a browser")
     return "\n".join(lines)
+
+
+def save_trajectories(result: DemoResult, path: str | Path) -> Path:
+    """Write each run's joint trajectory, closed loop and toppra-retimed, to ``path`` (.csv or .npz, :mod:`robots.trajectories`).
+
+    The plain playback's retimed trajectory is ``result.retimed``; the pushed and goal-changed
+    runs are retimed here (:func:`robots.retiming.retime_run`: a pushed run piece by piece).
+
+    Raises:
+        ParameterError: a bad suffix.
+        SolverError: toppra found no parameterisation of a run.
+    """
+    runs = {}
+    for name, report in result.reports.items():
+        retimed = result.retimed if name == RUNS[0] else retime_run(report)
+        runs[name] = run_trajectories(report, retimed)
+    first = result.reports[RUNS[0]]
+    return write_trajectories(path, runs, first.limits.names, arm=first.arm, frame=first.frame)
 
 
 def run_demo(
@@ -179,13 +203,14 @@ def run_demo(
     dt: float = 0.01,
     duration: float = 30.0,
     max_faces: int = 3000,
+    timed: bool = True,
 ) -> DemoResult:
-    """Reach the start, run the three runs, retime the playback, write the HTML file."""
+    """Reach the start, run the three runs, retime the playback, write the HTML file (``timed``: see :func:`play`)."""
     approach = start_configuration(arm, start_position, start_quaternion, dt=dt)
     q_start = approach.q[-1]
     reports = run_three(
         arm, field, q_start, event_time=event_time, push=push, new_goal_position=new_goal_position,
-        new_goal_quaternion=new_goal_quaternion, dt=dt, duration=duration,
+        new_goal_quaternion=new_goal_quaternion, dt=dt, duration=duration, timed=timed,
     )  # fmt: skip
     retimed = retime(reports["playback"].q, arm.limits)
     path = None

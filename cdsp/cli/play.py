@@ -39,7 +39,8 @@ def register(commands: Any) -> None:
         help="play a saved pose primitive on a simulated robot and write an HTML animation",
         description="Play a saved model in closed loop on a simulated Baxter arm three times "
         "(plain, pushed, with a goal change at --event-time) and write a standalone meshcat "
-        "HTML animation. Pose models play as learned; a 3-D position model (in metres) holds "
+        "HTML animation. Pose models play as learned (each tick takes the step the model's rollout takes, "
+        "time law included; --untimed-field for the field alone); a 3-D position model (in metres) holds "
         "the start orientation. A cdsp-sd model is certified on a region only: a start or a push "
         "that takes the gripper out of it prints a warning, and that run counts as failed.",
         epilog=f"{PLAYBACK_EXIT_CODES} Negative vector values work with '=': --start=-0.1,0.5,0.3.",
@@ -63,8 +64,28 @@ def register(commands: Any) -> None:
                       help=f"longest run [s] (default 20, at most {MAX_DURATION:g})")
     play.add_argument("--compiled", action="store_true",
                       help="evaluate the field in the control tick through its generated C code (cdsp export, "
-                           "built with the system C compiler) instead of Python")
+                           "built with the system C compiler) instead of Python; the time law stays in Python "
+                           "around it (with --untimed-field: the compiled field alone)")
+    add_tick_arguments(play)
     play.set_defaults(handler=_run_play)  # fmt: skip
+
+
+def add_tick_arguments(parser: argparse.ArgumentParser) -> None:
+    """``--untimed-field`` and ``--save-trajectory``: the options ``cdsp play`` and every ``cdsp demo`` share."""
+    parser.add_argument("--untimed-field", action="store_true",
+                        help="evaluate the untimed field (its twist, without the time law) in the control tick "
+                             "instead of the primitive's rollout step: not what 'cdsp rollout' and the benchmarks run")
+    parser.add_argument("--save-trajectory", type=trajectory_file, default=None, metavar="FILE",
+                        help="write each run's joint trajectory (t, q, qdot), closed loop and toppra-retimed, to "
+                             "FILE: one CSV file with a run column (.csv) or NumPy arrays (.npz)")  # fmt: skip
+
+
+def trajectory_file(text: str) -> Path:
+    """``--save-trajectory``: a file name ending in .csv or .npz (the format)."""
+    path = Path(text)
+    if path.suffix.lower() not in (".csv", ".npz"):
+        raise argparse.ArgumentTypeError(f"expected a file name ending in .csv or .npz (the format), got {text!r}")
+    return path
 
 
 def _run_duration(text: str) -> float:
@@ -109,6 +130,8 @@ def _run_play(args: argparse.Namespace) -> int:
                          "the push and the goal change would never happen")  # fmt: skip
     if args.html is not None:
         check_destination(args.html, "--html", example="play.html")
+    if args.save_trajectory is not None:
+        check_destination(args.save_trajectory, "--save-trajectory", example="runs.csv")
     if args.compiled:  # no C compiler: one line, before any work
         from cdsp.export.compiler import find_compiler
 
@@ -120,7 +143,7 @@ def _run_play(args: argparse.Namespace) -> int:
     from cdsp.primitives.warped import WarpedPrimitive
     from robots.baxter import BaxterArm
     from robots.fields import HeldOrientation
-    from robots.scenarios import run_demo, summary
+    from robots.scenarios import run_demo, save_trajectories, summary
 
     position = isinstance(primitive, (PositionPrimitive, WarpedPrimitive))
     if isinstance(primitive, PosePrimitive):
@@ -132,9 +155,10 @@ def _run_play(args: argparse.Namespace) -> int:
         raise UsageError(
             f"{args.model}: cdsp play plays pose models and 3-D position models (in metres), got a {what} model"
         )
-    # --compiled: the tick evaluates the generated C code (the same field, to rounding) instead of NumPy
+    # --compiled: the tick evaluates the generated C code (the same field, to rounding) instead of NumPy;
+    # the time law (plain Python arithmetic on the field's values) runs around it unless --untimed-field
     library = _compiled(primitive) if args.compiled else None
-    field = primitive if library is None else _compiled_field(library)
+    field = primitive if library is None else _compiled_field(library, primitive, timed=not args.untimed_field)
     arm = BaxterArm(args.arm)
     start_p = goal_p + np.array([0.0, -0.1, 0.1]) if args.start is None else args.start
     if goal_q is None:  # a position model: hold the orientation the gripper starts with
@@ -146,10 +170,16 @@ def _run_play(args: argparse.Namespace) -> int:
     result = run_demo(
         args.model.stem, arm, field, start_p, start_q, event_time=args.event_time, push=args.push,
         new_goal_position=goal_p + args.goal_shift, html=args.html, duration=args.duration,
+        timed=not args.untimed_field,
     )
     print(summary(result))
     if library is not None:
-        print(f"  field evaluated by the compiled C library {library.name} (CasADi-generated, cdsp export)")
+        around = ("the untimed field alone" if args.untimed_field else
+                  "the time law and the rollout step in Python around it (cdsp.export.compiled_primitive)")
+        print(f"  field evaluated by the compiled C library {library.name} (CasADi-generated, cdsp export): {around}")
+    if args.save_trajectory is not None:
+        written = save_trajectories(result, args.save_trajectory)
+        print(f"  trajectories: {written} (t, q, qdot of each run, closed loop and toppra-retimed)")
     return EXIT_OK if result.ok else EXIT_FAILED
 
 
@@ -165,7 +195,13 @@ def _compiled(primitive: Any) -> Any:
     return library
 
 
-def _compiled_field(library: Any) -> Any:
-    from cdsp.export import compiled_field
+def _compiled_field(library: Any, primitive: Any, *, timed: bool) -> Any:
+    """What the tick plays with ``--compiled``: the primitive on the compiled field (its time law in Python), or the field alone.
 
-    return compiled_field(library)
+    The time law scales the field's velocity by a factor computed from the field's values and its
+    metric (and pulls towards reproductions of the same field): evaluating the field in C and
+    the law in Python is the timed primitive itself, to rounding (tests/robots/test_compiled_playback.py).
+    """
+    from cdsp.export import compiled_field, compiled_primitive
+
+    return compiled_primitive(library, primitive) if timed else compiled_field(library)

@@ -166,6 +166,6 @@ def _time_law_lines(primitive: Any) -> list[str]:
     return [
         "",
         "Timing: in Python, this model's rollouts follow a learned time law (the demonstrations' speed along",
-        "the field's paths). The exported functions are the fields themselves, what the robot's closed loop",
-        "evaluates at every tick (cdsp's twist); NAME_rollout.c rolls out the field at its own speed.",
+        "the field's paths). The exported functions are the fields themselves (cdsp's twist, untimed);",
+        "NAME_rollout.c rolls out the field at its own speed; cdsp play --compiled runs the law in Python around them.",
     ]

@@ -26,7 +26,15 @@ from cdsp._arrays import readonly_copy
 from cdsp.certificates.checker import FieldCertificate
 from cdsp.exceptions import ParameterError
 from cdsp.primitives.position import PositionPrimitive
-from cdsp.primitives.rollout import Schedule, Track, check_schedule, checked_events, run
+from cdsp.primitives.rollout import (
+    Schedule,
+    Stepper,
+    Track,
+    check_schedule,
+    checked_events,
+    run,
+    step_schedule,
+)
 from cdsp.primitives.timed import TimeLawHolder, checked_time_law
 from cdsp.spaces import quaternion as quat
 from cdsp.spaces.quaternion import left_jacobian
@@ -185,17 +193,7 @@ class OrientationPrimitive(TimeLawHolder):
         norm = math.sqrt(w * w + x * x + y * y + z * z)
         if not math.isfinite(norm) or abs(norm - 1.0) > quat.UNIT_TOL:
             raise ParameterError(f"q is not unit: norm {norm:.6g} (cdsp expects a finite unit quaternion w, x, y, z)")
-        gw, gx, gy, gz = self._goal_tuple
-        # r = conj(q*) q, on the shortest arc
-        rw = gw * w + gx * x + gy * y + gz * z
-        rx = gw * x - gx * w - gy * z + gz * y
-        ry = gw * y + gx * z - gy * w - gz * x
-        rz = gw * z - gx * y + gy * x - gz * w
-        if rw < 0.0:
-            rw, rx, ry, rz = -rw, -rx, -ry, -rz
-        s = math.sqrt(rx * rx + ry * ry + rz * rz)
-        scale = 2.0 / max(rw, 1e-12) if s < 1e-8 else 2.0 * math.atan2(s, rw) / s
-        e = (scale * rx, scale * ry, scale * rz)
+        e = tangent_one((w, x, y, z), self._goal_tuple)
         vx, vy, vz = (float(value) for value in self._field.field_velocity(np.array([e]), self._field.goal)[0])
         # J(e) v = v + c1 (e x v) + c2 (e x (e x v))
         ex, ey, ez = e
@@ -262,6 +260,18 @@ class OrientationPrimitive(TimeLawHolder):
         run([track], schedule)
         return self._result(track)
 
+    def stepper(self, q0: Any, dt: float, *, duration: float | None = None) -> Stepper:
+        """This primitive's rollout from ``q0`` (4,), one step per call: what a robot's control tick runs.
+
+        ``stepper.advance(q)`` is the rollout's step from a measured orientation (a unit
+        quaternion; time law, coupling and sub-steps included), ``stepper.restart(q, goal)`` a
+        push or a goal change (:class:`cdsp.primitives.rollout.Stepper`).
+
+        Raises:
+            ParameterError: bad ``q0``, ``dt`` or ``duration``.
+        """
+        return Stepper(self._track(q0, "q0", step_schedule(dt, duration), DEFAULT_TOL, None, None))
+
     def _track(self, starts: Any, name: str, schedule: Schedule, tol: float, goal_changes: Mapping[int, Any] | None,
                pushes: Mapping[int, Any] | None) -> Track:  # fmt: skip
         """The rollout loop's track from ``starts`` (called ``name`` in messages); checks them and the events."""
@@ -313,6 +323,59 @@ class OrientationPrimitive(TimeLawHolder):
     def __repr__(self) -> str:
         timing = "" if self._time_law is None else f", time_law={self._time_law!r}"
         return f"OrientationPrimitive(goal={np.round(self._goal, 4).tolist()}, field={self._field!r}{timing})"
+
+
+def tangent_one(q: tuple[float, float, float, float], goal: tuple[float, float, float, float]) -> tuple[float, float, float]:
+    """``e = 2 log(conj(q*) q)`` on the shortest arc for one quaternion, in scalar arithmetic (the control tick's).
+
+    :meth:`cdsp.spaces.unit_quaternion.UnitQuaternionSpace.to_tangent` to rounding; numpy's per-call
+    overhead on (4,) arrays costs ~50 us a call, this ~1 us.
+    """
+    w, x, y, z = q
+    gw, gx, gy, gz = goal
+    # r = conj(q*) q, on the shortest arc
+    rw = gw * w + gx * x + gy * y + gz * z
+    rx = gw * x - gx * w - gy * z + gz * y
+    ry = gw * y + gx * z - gy * w - gz * x
+    rz = gw * z - gx * y + gy * x - gz * w
+    if rw < 0.0:
+        rw, rx, ry, rz = -rw, -rx, -ry, -rz
+    s = math.sqrt(rx * rx + ry * ry + rz * rz)
+    scale = 2.0 / max(rw, 1e-12) if s < 1e-8 else 2.0 * math.atan2(s, rw) / s
+    return (scale * rx, scale * ry, scale * rz)
+
+
+def _half_exp(e: tuple[float, float, float]) -> tuple[float, float, float, float]:
+    """``exp(e / 2)``, the unit quaternion of the rotation vector ``e``."""
+    ex, ey, ez = e
+    theta = math.sqrt(ex * ex + ey * ey + ez * ez)
+    scale = 0.5 - theta * theta / 48.0 if theta < 1e-8 else math.sin(0.5 * theta) / theta
+    return (math.cos(0.5 * theta), scale * ex, scale * ey, scale * ez)
+
+
+def turn_one(e_from: tuple[float, float, float], e_to: tuple[float, float, float],
+             goal_matrix: list[list[float]]) -> tuple[float, float, float]:  # fmt: skip
+    """The world-frame rotation vector from ``q* exp(e_from / 2)`` to ``q* exp(e_to / 2)``, scalar arithmetic.
+
+    ``2 log(q_to conj(q_from)) = R(q*) 2 log(exp(e_to / 2) exp(-e_from / 2))`` (shortest arc);
+    ``goal_matrix`` is ``R(q*)`` as nested lists.
+    """
+    aw, ax, ay, az = _half_exp(e_to)
+    bw, bx, by, bz = _half_exp(e_from)
+    # r = a conj(b)
+    rw = aw * bw + ax * bx + ay * by + az * bz
+    rx = -aw * bx + ax * bw - ay * bz + az * by
+    ry = -aw * by + ax * bz + ay * bw - az * bx
+    rz = -aw * bz - ax * by + ay * bx + az * bw
+    if rw < 0.0:
+        rw, rx, ry, rz = -rw, -rx, -ry, -rz
+    s = math.sqrt(rx * rx + ry * ry + rz * rz)
+    scale = 2.0 / max(rw, 1e-12) if s < 1e-8 else 2.0 * math.atan2(s, rw) / s
+    vx, vy, vz = scale * rx, scale * ry, scale * rz
+    r = goal_matrix
+    return (r[0][0] * vx + r[0][1] * vy + r[0][2] * vz,
+            r[1][0] * vx + r[1][1] * vy + r[1][2] * vz,
+            r[2][0] * vx + r[2][1] * vy + r[2][2] * vz)  # fmt: skip
 
 
 def hold_orientation(goal: Any, rate: float = 2.0) -> OrientationPrimitive:

@@ -11,10 +11,20 @@ import numpy as np
 from cdsp._arrays import readonly_copy
 from cdsp.certificates.product import ProductCertificate
 from cdsp.exceptions import ParameterError
-from cdsp.primitives.orientation import DEFAULT_TOL, OrientationPrimitive
+from cdsp.primitives.orientation import (
+    DEFAULT_TOL,
+    OrientationPrimitive,
+    tangent_one,
+    turn_one,
+)
 from cdsp.primitives.position import PositionPrimitive
-from cdsp.primitives.rollout import check_schedule, run
+from cdsp.primitives.rollout import Stepper, check_schedule, run, step_schedule
 from cdsp.spaces import quaternion as quat
+from cdsp.spaces.euclidean import EuclideanSpace
+from cdsp.spaces.unit_quaternion import UnitQuaternionSpace
+
+_POSITIONS = EuclideanSpace(3)
+_QUATERNIONS = UnitQuaternionSpace()
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -133,8 +143,32 @@ class PosePrimitive:
         """The same primitive whose parts move at their fields' own speeds."""
         return PosePrimitive(self._position.without_time_law(), self._orientation.without_time_law(), self._info)
 
+    def stepper(self, position0: Any, quaternion0: Any, dt: float, *, duration: float | None = None) -> PoseStepper:
+        """This primitive's rollout from a start pose, one step per call: what a robot's control tick runs.
+
+        The :class:`PoseStepper` takes :meth:`rollout`'s steps (both parts on one clock, their
+        time laws and couplings included) from the poses it is given, restarted by pushes and
+        goal changes as a rollout's events restart it. :meth:`twist` is the untimed field.
+
+        Args:
+            position0: shape (3,), where the rollout starts.
+            quaternion0: shape (4,), unit.
+            dt: step [s] (the control period).
+            duration: the time laws' duration [s] (default the demonstrations' mean), as in :meth:`rollout`.
+
+        Raises:
+            ParameterError: bad start, ``dt`` or ``duration``.
+        """
+        schedule = step_schedule(dt, duration)
+        moving = Stepper(self._position._track(position0, "position0", schedule, None, None, None))
+        turning = Stepper(self._orientation._track(quaternion0, "quaternion0", schedule, DEFAULT_TOL, None, None))
+        return PoseStepper(moving, turning)
+
     def twist(self, position: Any, quaternion: Any) -> tuple[np.ndarray, np.ndarray]:
-        """Desired linear and world-frame angular velocity at a pose.
+        """Desired linear and world-frame angular velocity at a pose: the untimed field.
+
+        Both parts' fields themselves, without their time laws (a rollout follows those: see
+        :meth:`stepper` for the step a rollout takes from a pose).
 
         Args:
             position: shape (3,) [data units].
@@ -232,6 +266,101 @@ class PosePrimitive:
         return f"PosePrimitive(position={self._position!r}, orientation={self._orientation!r})"
 
 
+class PoseStepper:
+    """A pose primitive's rollout taken one step per call from measured poses (:meth:`PosePrimitive.stepper`).
+
+    Both parts are :class:`cdsp.primitives.rollout.Stepper` objects on one clock: each
+    :meth:`advance` or :meth:`twist` moves the clock one step, a :meth:`push` restarts both
+    parts from the pose given (as a rollout's push of both parts), a :meth:`change_goal` the
+    parts whose goal it changes (as a rollout's goal change). Fed its own poses it takes
+    :meth:`PosePrimitive.rollout`'s steps.
+    """
+
+    def __init__(self, position: Stepper, orientation: Stepper) -> None:
+        self._position = position
+        self._orientation = orientation
+        self._dt = position.dt
+        self._turned_to(orientation.goal)
+
+    def _turned_to(self, goal: np.ndarray) -> None:
+        """Cache the goal orientation for the scalar conversions of a tick."""
+        self._goal_tuple = tuple(float(value) for value in goal)
+        self._goal_matrix = quat.to_matrix(goal).tolist()
+
+    @property
+    def dt(self) -> float:
+        """The step [s]."""
+        return self._dt
+
+    @property
+    def steps(self) -> int:
+        """Steps taken so far."""
+        return self._position.steps
+
+    @property
+    def timed(self) -> bool:
+        """Whether a part follows a time law (while it runs)."""
+        return self._position.timed or self._orientation.timed
+
+    @property
+    def goal_position(self) -> np.ndarray:
+        """shape (3,), the goal in force."""
+        return self._position.goal
+
+    @property
+    def goal_quaternion(self) -> np.ndarray:
+        """shape (4,), the goal orientation in force."""
+        return self._orientation.goal
+
+    def _tangent_step(self, quaternion: np.ndarray) -> tuple[tuple[float, ...], np.ndarray]:
+        """The tangent at the goal of a quaternion and after the orientation part's step (moves its clock)."""
+        e = tangent_one(tuple(float(value) for value in quaternion), self._goal_tuple)
+        return e, self._orientation.advance_field(np.array(e))
+
+    def advance(self, position: np.ndarray, quaternion: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The rollout's next pose from a pose (3,), unit (4,) (unchecked); moves the clock one step."""
+        x_next = self._position.advance(position)
+        _, e_next = self._tangent_step(quaternion)
+        return x_next, _QUATERNIONS.from_tangent(e_next, self.goal_quaternion)
+
+    def twist(self, position: np.ndarray, quaternion: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The world-frame twist ``(v (3,), omega (3,))`` that takes a pose to the rollout's next pose in one step.
+
+        ``v = (x+ - x) / dt`` and ``omega = 2 log(q+ conj(q)) / dt`` (``q+ = exp(omega dt / 2) q``,
+        a world-frame rotation), with ``(x+, q+)`` :meth:`advance`'s: moves the clock one step.
+        """
+        v = (self._position.advance(position) - position) / self._dt
+        e, e_next = self._tangent_step(quaternion)
+        omega = np.array(turn_one(e, tuple(float(value) for value in e_next), self._goal_matrix)) / self._dt
+        return v, omega
+
+    def push(self, position: Any, quaternion: Any) -> None:
+        """The pose was pushed to ``(position, quaternion)`` at the current step: both parts go on from there.
+
+        Raises:
+            ParameterError: not a finite position (3,) or not a unit quaternion (4,).
+        """
+        self._position.restart(_POSITIONS.check_goal(position, "pushed position"))
+        self._orientation.restart(_QUATERNIONS.check_goal(quaternion, "pushed quaternion"))
+
+    def change_goal(self, position: Any, quaternion: Any, goal_position: Any | None = None,
+                    goal_quaternion: Any | None = None) -> None:  # fmt: skip
+        """The goal moved at the current step, the pose being ``(position, quaternion)``.
+
+        Each part whose goal is given goes on from the pose towards it (its time law restarts);
+        the other part is not touched, as in a rollout's goal change.
+
+        Raises:
+            ParameterError: bad poses or goals.
+        """
+        if goal_position is not None:
+            self._position.restart(_POSITIONS.check_goal(position, "position"), _POSITIONS.check_goal(goal_position, "goal position"))
+        if goal_quaternion is not None:
+            self._orientation.restart(_QUATERNIONS.check_goal(quaternion, "quaternion"),
+                                      _QUATERNIONS.check_goal(goal_quaternion, "goal quaternion"))  # fmt: skip
+            self._turned_to(self._orientation.goal)
+
+
 def split_events(events: Mapping[int, tuple[Any | None, Any | None]] | None, name: str) -> tuple[dict[int, Any], dict[int, Any]]:
     """``{step: (position part, orientation part)}`` as one dict per part (a None part is no event).
 
@@ -243,7 +372,7 @@ def split_events(events: Mapping[int, tuple[Any | None, Any | None]] | None, nam
     for step, value in (events or {}).items():
         if not (isinstance(value, (tuple, list)) and len(value) == 2):
             raise ParameterError(f"{name}[{step}] must be a pair (position part, orientation part), either may be None")
-        for part, event in zip((position, orientation), value):
+        for part, event in zip((position, orientation), value, strict=True):
             if event is not None:
                 part[step] = event
     return position, orientation

@@ -16,7 +16,15 @@ from cdsp.certificates.constant_metric import ConstantMetricCertificate
 from cdsp.data.gaussian_mixture import GaussianMixture
 from cdsp.exceptions import ParameterError
 from cdsp.io import to_jsonable
-from cdsp.primitives.rollout import Schedule, Track, check_schedule, checked_events, run
+from cdsp.primitives.rollout import (
+    Schedule,
+    Stepper,
+    Track,
+    check_schedule,
+    checked_events,
+    run,
+    step_schedule,
+)
 from cdsp.primitives.timed import TimeLawHolder, checked_time_law
 from cdsp.spaces.euclidean import EuclideanSpace
 from cdsp.timing.time_law import TimeLaw
@@ -342,6 +350,18 @@ class PositionPrimitive(TimeLawHolder):
         track = self._track(x0, "x0", schedule, tol, goal_changes, pushes)
         run([track], schedule)
         return self._result(track)
+
+    def stepper(self, x0: Any, dt: float, *, duration: float | None = None) -> Stepper:
+        """This primitive's rollout from ``x0`` (d,), one step per call: what a robot's control tick runs.
+
+        ``stepper.advance(x)`` is the rollout's step from a measured state ``x`` (time law and
+        sub-steps included), ``stepper.restart(x, goal)`` a push or a goal change
+        (:class:`cdsp.primitives.rollout.Stepper`). ``dt`` and ``duration`` are :meth:`rollout`'s.
+
+        Raises:
+            ParameterError: bad ``x0``, ``dt`` or ``duration``.
+        """
+        return Stepper(self._track(x0, "x0", step_schedule(dt, duration), None, None, None))
 
     def _track(self, starts: Any, name: str, schedule: Schedule, tol: float | None, goal_changes: Mapping[int, Any] | None,
                pushes: Mapping[int, Any] | None) -> Track:  # fmt: skip

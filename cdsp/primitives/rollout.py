@@ -16,6 +16,10 @@ itself for positions, the tangent at the goal for orientations) and, at each ste
 
 Each primitive kind provides two hooks: ``_track`` (check its arguments with its chart and
 start a :class:`Track`) and ``_result`` (turn the finished track into its rollout type).
+
+A robot's control tick takes the same steps one at a time through a :class:`Stepper` (a
+primitive's ``stepper``): from the measured state, on the track's clock, restarted by a push
+or a goal change as a rollout's events restart it.
 """
 
 from __future__ import annotations
@@ -143,13 +147,22 @@ class Track:
         state = self.chart.from_field(self.y, self.goal)
         if i in self._pushes:
             state = self.chart.apply_push(state, self._pushes[i])
-        if i in self._changes:
-            self.goal = self._changes[i]
-            self.anchor = self.chart.field_goal(self.goal)
-            self.goals[-1] = self.goal
-        self.y = self.chart.to_field(state, self.goal)
+        self.restart(i, state, self._changes.get(i))
+        self.goals[-1] = self.goal
         self.states[-1] = self.y
         self._reference = np.maximum(self._reference, np.linalg.norm(self.y - self.anchor, axis=1))
+
+    def restart(self, i: int, state: np.ndarray, goal: np.ndarray | None = None) -> None:
+        """A push or a goal change at step ``i``: go on from ``state`` (in the state space) towards ``goal``.
+
+        ``goal`` None keeps the goal in force. The time law goes on from there
+        (:meth:`cdsp.timing.time_law.TimedRun.restart`: its reference is reset, a coupling ends).
+        The one place both the rollout's events and a :class:`Stepper`'s restarts take effect.
+        """
+        if goal is not None:
+            self.goal = goal
+            self.anchor = self.chart.field_goal(goal)
+        self.y = np.atleast_2d(self.chart.to_field(state, self.goal))
         if self.timed is not None:  # go on with the law from here
             self.timed.restart(i * self.n_sub, self.y - self.anchor)
 
@@ -182,6 +195,86 @@ class Track:
     def converged(self, final_states: np.ndarray) -> bool:
         """Whether every final state (in the state space, shape (p, s)) is finite and within ``tol`` of the goal."""
         return bool(np.all(np.isfinite(self.states[-1])) and np.max(self.chart.distance(final_states, self.goals[-1])) <= self.tol)
+
+
+class Stepper:
+    """One rollout taken a step at a time from states measured outside it: a robot's control tick.
+
+    Each :meth:`advance` is one step of the rollout loop (:meth:`Track.advance` without its
+    record): from the state given (the measured one, not the loop's own), the ``n_sub`` Euler
+    sub-steps of the field or, while a time law runs, of its timed step, on the clock of the
+    track (the law's phase moves one step per call). :meth:`restart` is a push or a goal change
+    at the current step, exactly as a rollout applies one (:meth:`Track.restart`). Fed its own
+    results, with ``restart`` at the events' steps, it takes the rollout's steps.
+
+    Args:
+        track: a track of one start, as a primitive's ``_track`` makes it (its events are not used).
+
+    Raises:
+        ParameterError: a track of several starts.
+    """
+
+    def __init__(self, track: Track) -> None:
+        if not track.single:
+            raise ParameterError("a stepper follows one start, got a track of several")
+        self._track = track
+        self._i = 0
+        if track.timed is not None:  # a coupled law's nominal reproduction, before the first tick
+            track.timed.prepare()
+
+    @property
+    def dt(self) -> float:
+        """The step [s]."""
+        return self._track.dt
+
+    @property
+    def steps(self) -> int:
+        """Steps taken so far (the clock: ``steps * dt`` seconds since the start)."""
+        return self._i
+
+    @property
+    def goal(self) -> np.ndarray:
+        """The goal in force (in the state space)."""
+        return self._track.goal
+
+    @property
+    def timed(self) -> bool:
+        """Whether the primitive's steps follow a time law (while it runs)."""
+        return self._track.timed is not None
+
+    def advance(self, state: np.ndarray) -> np.ndarray:
+        """The state one step later from ``state`` (one state, e.g. (3,) or a quaternion (4,)), unchecked.
+
+        Advances the clock by one step. A non-finite result is returned as it is (the caller decides).
+        """
+        track = self._track
+        return track.chart.from_field(self.advance_field(track.chart.to_field(state, track.goal)), track.goal)
+
+    def advance_field(self, y: np.ndarray) -> np.ndarray:
+        """:meth:`advance` in the field's coordinates (the chart's ``to_field`` at the goal in force), (s,) -> (s,).
+
+        For a caller that converts faster than the chart's batched functions (one state per tick).
+        """
+        _, nxt = self._track._step(np.atleast_2d(y), self._i)
+        self._i += 1
+        return nxt[0]
+
+    def restart(self, state: np.ndarray, goal: np.ndarray | None = None) -> None:
+        """A push (the state moved to ``state``) or a goal change (``goal``) at the current step.
+
+        The time law goes on from ``state`` as in a rollout's event at this step; ``goal`` is
+        checked by the caller (the primitive's chart).
+        """
+        self._track.restart(self._i, state, goal)
+
+
+def step_schedule(dt: float, duration: float | None) -> Schedule:
+    """The schedule of a :class:`Stepper`: step ``dt`` [s], no end of its own (the caller stops), the law's duration.
+
+    Raises:
+        ParameterError: a non-positive ``dt`` or ``duration``.
+    """
+    return check_schedule(dt, None, True, 0, duration)
 
 
 def run(tracks: Sequence[Track], schedule: Schedule) -> None:

@@ -322,6 +322,15 @@ class TimedRun:
                                           self._paths_v_start, self.duration)[0])  # fmt: skip
         return self._weights @ self._paths[i]
 
+    def prepare(self) -> None:
+        """Compute the nominal reproduction to the coupling's last step now (``nominal`` extends it as asked).
+
+        For a control tick (:class:`cdsp.primitives.rollout.Stepper`): the same numbers, computed
+        before the first tick instead of one step per tick.
+        """
+        if self._coupled:
+            self.nominal(self._steps)
+
     def running(self, i: int) -> bool:
         """Whether the law acts at step ``i`` (afterwards the field alone: ``rho = 1``)."""
         return i * self._dt < self.duration

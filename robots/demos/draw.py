@@ -27,11 +27,10 @@ import numpy as np
 
 import cdsp
 from cdsp.datasets.lasa import load_lasa
-from cdsp.export import position_field
 from cdsp.spaces import quaternion as quat
 from robots.baxter import BaxterArm
 from robots.demos import options
-from robots.demos.compiled import check_compiler, compiled_library
+from robots.demos.compiled import check_compiler, compiled_library, tick_field
 from robots.demos.compiled import describe as describe_compiled
 from robots.fields import HeldOrientation, PlanarField
 from robots.scenarios import run_demo, summary
@@ -80,7 +79,8 @@ def run(args: argparse.Namespace) -> int:
     center = np.array(TABLE_CENTER) * np.array([1.0, side, 1.0])
     origin = center - scale * axes @ ((low + high) / 2.0)
     compiled = None if not args.compiled else compiled_library(primitive)
-    plane = PlanarField(primitive if compiled is None else position_field(compiled[0]), origin, axes, scale=scale)
+    learned = primitive if compiled is None else tick_field(compiled[0], primitive, timed=not args.untimed_field)
+    plane = PlanarField(learned, origin, axes, scale=scale)
     pen = pen_quaternion(arm)
     field = HeldOrientation(plane, pen)
 
@@ -92,11 +92,13 @@ def run(args: argparse.Namespace) -> int:
         new_goal_position=field.goal_position + np.array(GOAL_SHIFT) * [1.0, side, 1.0],
         html=html, demonstrations=[plane.to_world(d.x) for d in demos],
         table=(center, axes, (args.size + 0.15, args.size + 0.15)), max_faces=800 if args.fast else 3000,
+        timed=not args.untimed_field,
     )  # fmt: skip
     print(f"learned {primitive!r} from {len(demos)} LASA {args.shape} demonstrations in {fit_seconds:.1f} s")
     print(summary(result))
     if compiled is not None:
-        print(describe_compiled(*compiled))
+        print(describe_compiled(*compiled, timed=not args.untimed_field))
+    options.print_saved(result, args)
     return 0 if result.ok else 1
 
 

@@ -10,6 +10,7 @@ from pathlib import Path
 
 from cdsp.cli._common import PLAYBACK_EXIT_CODES as EXIT_CODES  # noqa: F401  (the demos' --help states them)
 from cdsp.cli._common import _one_line, check_destination
+from cdsp.cli.play import add_tick_arguments
 from cdsp.exceptions import CdspError
 
 
@@ -30,13 +31,27 @@ def add_common_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--fast", action="store_true", help="quick fit (one K, no refinement) and coarse meshes: for tests")
     parser.add_argument("--compiled", action="store_true",
                         help="evaluate the learned field in the control tick through its generated C code "
-                             "(cdsp export, built with the system C compiler) instead of Python")
+                             "(cdsp export, built with the system C compiler) instead of Python; the time law "
+                             "stays in Python around it (with --untimed-field: the compiled field alone)")
+    add_tick_arguments(parser)
 
 
 def check_out(args: argparse.Namespace) -> None:
-    """Refuse an --out folder that cannot be written before any work (unless --no-html)."""
+    """Refuse an --out folder (unless --no-html) or a --save-trajectory file that cannot be written, before any work."""
     if not args.no_html:
         check_destination(Path(args.out), "--out", folder=True)
+    if getattr(args, "save_trajectory", None) is not None:
+        check_destination(args.save_trajectory, "--save-trajectory", example="runs.csv")
+
+
+def print_saved(result: object, args: argparse.Namespace) -> None:
+    """With ``--save-trajectory FILE``: write the runs' joint trajectories (:func:`robots.scenarios.save_trajectories`), say where."""
+    if getattr(args, "save_trajectory", None) is None:
+        return
+    from robots.scenarios import save_trajectories
+
+    written = save_trajectories(result, args.save_trajectory)
+    print(f"  trajectories: {written} (t, q, qdot of each run, closed loop and toppra-retimed)")
 
 
 def exit_code(run: Callable[[argparse.Namespace], int], args: argparse.Namespace) -> int:

@@ -29,13 +29,12 @@ import numpy as np
 
 from cdsp.data.pose_demonstration import PoseDemonstration
 from cdsp.exceptions import CdspError, ParameterError
-from cdsp.export import CompiledPoseField
 from cdsp.learn.pose import fit_pose
 from cdsp.recordings import UniformClock, read_recordings
 from cdsp.spaces import quaternion as quat
 from robots.baxter import BaxterArm
 from robots.demos import options
-from robots.demos.compiled import check_compiler, compiled_library
+from robots.demos.compiled import check_compiler, compiled_library, tick_field
 from robots.demos.compiled import describe as describe_compiled
 from robots.playback import reach
 from robots.scenarios import run_demo, summary
@@ -162,12 +161,13 @@ def run_task(task_name: str, args: argparse.Namespace) -> int:
     html = None if args.no_html else Path(args.out) / f"{task_name}.html"
     try:
         compiled = None if not args.compiled else compiled_library(primitive)
-        field = primitive if compiled is None else CompiledPoseField(compiled[0])
+        field = primitive if compiled is None else tick_field(compiled[0], primitive, timed=not args.untimed_field)
         result = run_demo(
             f"{task_name} ({task.description})", arm, field, demos[0].start_position, demos[0].start_quaternion,
             event_time=0.35 * demos[0].duration, push=np.array(PUSH),
             new_goal_position=new_goal, new_goal_quaternion=turned,
             html=html, demonstrations=[d.position for d in demos], max_faces=800 if args.fast else 3000,
+            timed=not args.untimed_field,
         )  # fmt: skip
     except CdspError as error:
         print(f"error: {error}", file=sys.stderr)
@@ -177,8 +177,10 @@ def run_task(task_name: str, args: argparse.Namespace) -> int:
           f" (placed in Baxter's workspace: {placement}, scale {scale:.3g})")  # fmt: skip
     print(summary(result))
     if compiled is not None:
-        print(describe_compiled(*compiled))
+        print(describe_compiled(*compiled, timed=not args.untimed_field))
+    options.print_saved(result, args)
     return 0 if result.ok else 1
+
 
 
 def main_for(task_name: str, argv: list[str] | None, doc: str) -> int:

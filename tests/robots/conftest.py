@@ -2,6 +2,17 @@
 
 from __future__ import annotations
 
+import sys
+from pathlib import Path
+
+# The pytest entry point (unlike `python -m pytest`) does not put the repository root on
+# sys.path, and the editable install finds packages through a finder that comes after it:
+# `import robots` would then take this folder (tests/robots) for a namespace package `robots`
+# without its __init__ (no __all__). Put the root first, before robots is imported.
+_ROOT = str(Path(__file__).resolve().parents[2])
+if _ROOT not in sys.path:
+    sys.path.insert(0, _ROOT)
+
 import numpy as np
 import pytest
 
