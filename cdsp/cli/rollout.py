@@ -51,6 +51,9 @@ def register(commands: Any) -> None:
                          help="step limit with --until-converged (default: rollout's)")
     rollout.add_argument("-o", "--output", type=Path, metavar="CSV",
                          help="write the trajectory as CSV with columns t,x1..xd")
+    rollout.add_argument("--compiled", action="store_true",
+                         help="evaluate the field with its generated C code (cdsp export, built with the system C "
+                         "compiler in a temporary folder); the rollout loop and its checks stay Python's")
     rollout.set_defaults(handler=_run_rollout)  # fmt: skip
 
 
@@ -90,6 +93,8 @@ def _run_rollout(args: argparse.Namespace) -> int:
         raise UsageError(f"--dt: a step of {dt:g} s{dt_source} is {dt / limit:.3g} times this model's explicit-Euler "
                          f"step limit {limit:.3g} s (more than {MAX_SUBSTEPS} sub-steps per step); pass --dt "
                          f"{MAX_SUBSTEPS * limit:.3g} or smaller") from None  # fmt: skip
+    if args.compiled:
+        primitive = _compiled(primitive)
     extra: dict[str, Any] = {}
     if args.tol is not None:
         extra["tol"] = args.tol
@@ -117,10 +122,26 @@ def _run_rollout(args: argparse.Namespace) -> int:
         ("final distance", f"{distance:.4g} (model units)"),
         ("converged", "yes" if result.converged else "no"),
     ]
+    if args.compiled:
+        rows.append(("field", "evaluated by the compiled C library (CasADi-generated, cdsp export)"))
     if args.output is not None:
         rows.append(("trajectory", str(args.output)))
     _print_rows(rows)
     return EXIT_OK
+
+
+def _compiled(primitive: Any) -> Any:
+    """``--compiled``: the same primitive with its field evaluated by the generated C code."""
+    import time
+
+    from cdsp.export import compile_primitive, compiled_primitive
+
+    tic = time.perf_counter()
+    library = compile_primitive(primitive, name="rolled_out")  # no compiler, a warped model: one-line errors
+    _progress(f"compiled the field to C ({', '.join(library.functions)}) in {time.perf_counter() - tic:.1f} s")
+    compiled = compiled_primitive(library, primitive)
+    compiled._library = library  # the library's temporary folder lives as long as the primitive
+    return compiled
 
 
 def _write_csv_atomic(path: Path, t: np.ndarray, x: np.ndarray) -> None:

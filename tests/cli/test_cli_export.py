@@ -150,3 +150,27 @@ def test_compiled_without_a_compiler_exits_2_before_any_work(argv, monkeypatch, 
     assert main(argv) == 2
     err = capsys.readouterr().err
     assert "no-such-compiler" in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
+
+
+# --- --compiled on rollout ---------------------------------------------------------------------
+
+
+def test_rollout_compiled_gives_the_python_trajectory(saved, c_compiler, tmp_path, capsys):
+    """The same rollout with the field in C: the same steps, the same CSV to rounding."""
+    assert main(["rollout", str(saved["cdsp"]), "--start=-3,4", "-o", str(tmp_path / "python.csv")]) == 0
+    capsys.readouterr()
+    assert main(["rollout", str(saved["cdsp"]), "--start=-3,4", "-o", str(tmp_path / "c.csv"), "--compiled"]) == 0
+    captured = capsys.readouterr()
+    assert "compiled the field to C" in captured.err and "evaluated by the compiled C library" in captured.out
+    python, compiled = (np.loadtxt(tmp_path / name, delimiter=",", skiprows=1) for name in ("python.csv", "c.csv"))
+    assert python.shape == compiled.shape and python.shape[0] > 10
+    assert np.max(np.abs(python - compiled)) <= 1e-9 * np.max(np.abs(python))
+
+
+def test_rollout_compiled_refuses_what_cannot_be_compiled(saved, tmp_path, monkeypatch, capsys):
+    assert main(["rollout", str(saved["gmr"]), "--start=-3,4", "--compiled"]) == 2  # uncertified: no export
+    assert "Traceback" not in capsys.readouterr().err
+    monkeypatch.setenv("CC", "no-such-compiler")
+    assert main(["rollout", str(saved["cdsp"]), "--start=-3,4", "--compiled", "-o", str(tmp_path / "c.csv")]) == 2
+    err = capsys.readouterr().err
+    assert "no-such-compiler" in err and len(err.strip().splitlines()) == 1 and not (tmp_path / "c.csv").exists()
