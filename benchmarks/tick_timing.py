@@ -1,13 +1,15 @@
-"""Control-tick timing on Baxter: primitive step + kinematics + IK step, median per tick.
+"""Control-tick timing per arm (Baxter's right and left arms, Franka Panda, UR5): primitive step + kinematics + IK step, median per tick.
 
-The target is a median under 0.5 ms, so that 1 kHz control is possible. Two fields are
-timed, each during real closed-loop playbacks (the ticks' wall times that
-``robots.playback.play`` records) and part by part in tight loops:
+The target is a median under 0.5 ms, so that 1 kHz control is possible. On every arm of
+``robots.arms`` (``--arms`` to choose), two fields are timed, each during real closed-loop
+playbacks (the ticks' wall times that ``robots.playback.play`` records) and part by part in
+tight loops:
 
-- ``draw``: the draw demo's field (a 2-D LASA primitive on a plane + a held orientation; the
-  LASA primitive has no time law);
+- ``draw``: the draw demo's field on that arm's table (a 2-D LASA primitive on a plane + a held
+  orientation; the LASA primitive has no time law);
 - ``pose``: a pose primitive (``cdsp.learn.pose.fit_pose``) learned from the shipped
-  pick_and_place recordings, both parts with their time laws (the orientation's coupled).
+  pick_and_place recordings moved into that arm's task workspace (``robots.arm.Arm.task_pose``),
+  both parts with their time laws (the orientation's coupled).
 
 Each field is played twice for 10 s: timed (the default tick: the primitive's rollout step,
 time law and coupling on the tick's clock, ``robots.fields.tick_stepper``) and with the
@@ -40,9 +42,10 @@ import cdsp
 from cdsp.datasets.lasa import load_lasa
 from cdsp.io import write_json_atomic
 from cdsp.learn.pose import fit_pose
-from robots.baxter import BaxterArm
-from robots.demos.draw import TABLE_AXES, TABLE_CENTER, pen_quaternion
-from robots.demos.pose_task import DATA_DIR, read_demonstrations
+from robots.arm import Arm
+from robots.arms import ARM_DESCRIPTIONS
+from robots.demos.draw import pen_quaternion, table
+from robots.demos.pose_task import DATA_DIR, in_task_workspace, read_demonstrations
 from robots.fields import HeldOrientation, PlanarField, tick_stepper
 from robots.ik import DifferentialIK
 from robots.playback import play, reach
@@ -62,17 +65,16 @@ def _loop_us(function: Callable[[], object], repeats: int) -> tuple[float, float
     return float(np.median(times) * 1e6), float(np.percentile(times, 90) * 1e6)
 
 
-def _fields(arm: BaxterArm) -> dict[str, tuple[object, np.ndarray, np.ndarray]]:
-    """name -> (field, start position, start quaternion)."""
-    demos = load_lasa("Sshape")
-    primitive = cdsp.fit(demos)
+def _fields(arm: Arm, lasa: tuple[list, object]) -> dict[str, tuple[object, np.ndarray, np.ndarray]]:
+    """name -> (field, start position, start quaternion), on ``arm``'s task workspace (``lasa``: Sshape's demonstrations and primitive)."""
+    demos, primitive = lasa
     points = np.concatenate([d.x for d in demos])
     low, high = points.min(axis=0), points.max(axis=0)
-    scale = 0.2 / float(np.max(high - low))
-    axes = np.array(TABLE_AXES)
-    plane = PlanarField(primitive, np.array(TABLE_CENTER) - scale * axes @ ((low + high) / 2.0), axes, scale=scale)
+    center, axes = table(arm)
+    scale = 0.2 * arm.description.workspace.scale / float(np.max(high - low))
+    plane = PlanarField(primitive, center - scale * axes @ ((low + high) / 2.0), axes, scale=scale)
     draw = HeldOrientation(plane, pen_quaternion(arm))
-    pose_demos = read_demonstrations(DATA_DIR / "pick_and_place.npy", None, 10.0)
+    pose_demos = in_task_workspace(arm, read_demonstrations(DATA_DIR / "pick_and_place.npy", None, 10.0))
     pose = fit_pose(pose_demos)
     return {
         "draw": (draw, plane.to_world(demos[0].start), draw.goal_quaternion),
@@ -80,7 +82,7 @@ def _fields(arm: BaxterArm) -> dict[str, tuple[object, np.ndarray, np.ndarray]]:
     }
 
 
-def tick_record(arm: BaxterArm, ik: DifferentialIK, field: object, start_q: np.ndarray, repeats: int,
+def tick_record(arm: Arm, ik: DifferentialIK, field: object, start_q: np.ndarray, repeats: int,
                 extra_parts: Callable[..., dict[str, tuple[float, float]]] | None = None, *,
                 timed: bool = False) -> tuple[object, dict]:  # fmt: skip
     """One field's tick: a 10 s closed-loop playback from ``start_q`` (its ticks' wall times), then each part
@@ -122,7 +124,7 @@ def tick_record(arm: BaxterArm, ik: DifferentialIK, field: object, start_q: np.n
     }
 
 
-def replayed_step_us(arm: BaxterArm, field: object, report: object) -> dict[str, float]:
+def replayed_step_us(arm: Arm, field: object, report: object) -> dict[str, float]:
     """The timed step alone: a fresh stepper fed a timed playback's poses (its events replayed), each call timed [us]."""
     stepper = tick_stepper(field, report.position[0], report.quaternion[0], report.dt)
     times = np.empty(len(report.t))
@@ -147,26 +149,43 @@ def _busiest_processes(count: int = 8) -> list[str]:
     return [row for row in rows if row.split()[1] != str(os.getpid())][:count]
 
 
-def measure(repeats: int) -> dict:
-    """All timings, as a JSON-able dict."""
+def _arm(name: str) -> Arm:
+    from robots.arm import load_arm
+
+    description = ARM_DESCRIPTIONS[name]
+    return load_arm(description.robot, description.side)
+
+
+def measure(repeats: int, arm_names: Sequence[str] = tuple(ARM_DESCRIPTIONS)) -> dict:
+    """All timings, as a JSON-able dict (``arm_names``: keys of ``robots.arms.ARM_DESCRIPTIONS``)."""
     load_before, busy_before = os.getloadavg(), _busiest_processes()
     started = time.strftime("%Y-%m-%d %H:%M:%S")
-    arm = BaxterArm("right")
-    ik = DifferentialIK(arm, dt=0.01)
+    demos = load_lasa("Sshape")
+    lasa = (demos, cdsp.fit(demos))
+    arms = {}
+    for arm_name in arm_names:
+        arm = _arm(arm_name)
+        ik = DifferentialIK(arm, dt=0.01)
 
-    def daqp(q, jacobian, twist, problem) -> dict[str, tuple[float, float]]:
-        solve = lambda: qpsolvers.solve_qp(problem.P, problem.c, lb=problem.lower, ub=problem.upper, solver="daqp")  # noqa: E731
-        return {"DAQP on the same problem": _loop_us(solve, repeats)}
+        def daqp(q, jacobian, twist, problem) -> dict[str, tuple[float, float]]:
+            solve = lambda: qpsolvers.solve_qp(problem.P, problem.c, lb=problem.lower, ub=problem.upper, solver="daqp")  # noqa: E731
+            return {"DAQP on the same problem": _loop_us(solve, repeats)}
 
-    results = {}
-    for name, (field, position, quaternion) in _fields(arm).items():
-        start_q = reach(arm, position, quaternion).q[-1]
-        report, record = tick_record(arm, ik, field, start_q, repeats, daqp, timed=True)
-        untimed = play(arm, field, start_q, stop_when_converged=False, duration=10.0, timed=False).tick_seconds * 1e6
-        record["untimed_field_playback"] = {"playback_tick_median_us": float(np.median(untimed)),
-                                            "playback_tick_p90_us": float(np.percentile(untimed, 90))}  # fmt: skip
-        record["timed_step_replayed_us"] = replayed_step_us(arm, field, report)
-        results[name] = record
+        results = {}
+        for name, (field, position, quaternion) in _fields(arm, lasa).items():
+            start = reach(arm, position, quaternion)
+            if not start.converged:
+                raise SystemExit(f"{arm_name} {name}: the start pose cannot be reached: {start.message}")
+            start_q = start.q[-1]
+            report, record = tick_record(arm, ik, field, start_q, repeats, daqp, timed=True)
+            untimed = play(arm, field, start_q, stop_when_converged=False, duration=10.0, timed=False).tick_seconds * 1e6
+            record["untimed_field_playback"] = {"playback_tick_median_us": float(np.median(untimed)),
+                                                "playback_tick_p90_us": float(np.percentile(untimed, 90))}  # fmt: skip
+            record["timed_step_replayed_us"] = replayed_step_us(arm, field, report)
+            record["joints"] = arm.n_joints
+            record["frame"] = arm.frame_name
+            results[name] = record
+        arms[arm_name] = results
     return {
         "started": started,
         "target_median_us": TARGET_US,
@@ -177,7 +196,7 @@ def measure(repeats: int) -> dict:
                                   "load_average_1_5_15_min_after": list(os.getloadavg()),
                                   "busiest_processes_before": busy_before,
                                   "busiest_processes_after": _busiest_processes()},  # fmt: skip
-        "arms": {"baxter_right": results},
+        "arms": arms,
     }
 
 
@@ -186,8 +205,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--out", default="benchmarks/results/tick_timing.json", help="JSON file to write")
     parser.add_argument("--repeats", type=int, default=3000, help="calls per timed part")
+    parser.add_argument("--arms", default=",".join(ARM_DESCRIPTIONS),
+                        help=f"comma-separated arms (default all: {','.join(ARM_DESCRIPTIONS)})")
     args = parser.parse_args(argv)
-    data = measure(args.repeats)
+    names = [name for name in args.arms.split(",") if name]
+    unknown = [name for name in names if name not in ARM_DESCRIPTIONS]
+    if unknown or not names:
+        parser.error(f"unknown arm(s) {', '.join(unknown) or '(none given)'}; choose from {', '.join(ARM_DESCRIPTIONS)}")
+    data = measure(args.repeats, names)
     for arm_name, fields in data["arms"].items():
         for name, result in fields.items():
             untimed = result["untimed_field_playback"]

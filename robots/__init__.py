@@ -1,10 +1,14 @@
-"""robots: play cdsp movement primitives on Baxter (Pinocchio kinematics, IK, toppra, meshcat).
+"""robots: play cdsp movement primitives on Baxter, a Franka Panda or a UR5 (Pinocchio kinematics, IK, toppra, meshcat).
 
 ``cdsp`` never imports this package (its CLI's ``demo`` and ``play`` commands aside); its
 packages are cdsp's ``robots`` extra (``pip install 'cdsp[robots]'``). The pieces:
 
-- :mod:`robots.baxter`: the Baxter model from example-robot-data, one arm at a time
-  (:class:`BaxterArm`), its gripper frames and joint limits.
+- :mod:`robots.arms`: the arms (:class:`ArmDescription`: URDF of example-robot-data, joints,
+  end-effector frame, neutral posture, acceleration limits with their source, task workspace)
+  and the ``--robot`` names.
+- :mod:`robots.arm`: :class:`Arm`, one arm as a Pinocchio model with its frame and limits
+  (:func:`load_arm` by ``--robot`` name); :mod:`robots.baxter`: :class:`BaxterArm`, one of
+  Baxter's arms; :mod:`robots.limits`: :class:`JointLimits`.
 - :mod:`robots.fields`: the task-space velocity field protocol the controller plays
   (cdsp's ``PosePrimitive`` is one), adapters for position-only primitives, and
   :func:`tick_stepper`: the primitive's rollout step the control tick runs (its time law).
@@ -24,12 +28,14 @@ from cdsp._extras import require_extra
 
 # Pinocchio, meshcat, toppra and the IK solvers come with cdsp's robots extra. Checked here,
 # without importing them, so that any way into the package says what to install.
-require_extra("robots", "the robots package (Baxter playback: cdsp demo, cdsp play)")
+require_extra("robots", "the robots package (robot playback: cdsp demo, cdsp play)")
 
 # Names -> defining module. Imported on first use, so that ``import robots.cli`` (which the
 # ``cdsp`` command line does to build its parser) does not load Pinocchio and meshcat.
 _EXPORTS = {
-    "ARMS": "robots.baxter", "BaxterArm": "robots.baxter", "JointLimits": "robots.baxter",
+    "ARMS": "robots.baxter", "BaxterArm": "robots.baxter", "JointLimits": "robots.limits",
+    "Arm": "robots.arm", "load_arm": "robots.arm", "ArmDescription": "robots.arms",
+    "ARM_DESCRIPTIONS": "robots.arms", "ROBOT_NAMES": "robots.arms", "TaskWorkspace": "robots.arms",
     "HeldOrientation": "robots.fields", "PlanarField": "robots.fields", "PointAttractor": "robots.fields",
     "PositionField": "robots.fields", "TaskSpaceField": "robots.fields", "TickStepper": "robots.fields",
     "tick_stepper": "robots.fields",
@@ -52,6 +58,10 @@ def __getattr__(name: str) -> Any:
 
 __all__ = [
     "ARMS",
+    "ARM_DESCRIPTIONS",
+    "ROBOT_NAMES",
+    "Arm",
+    "ArmDescription",
     "BaxterArm",
     "DifferentialIK",
     "GoalChange",
@@ -67,7 +77,9 @@ __all__ = [
     "Push",
     "RetimedPath",
     "TaskSpaceField",
+    "TaskWorkspace",
     "TickStepper",
+    "load_arm",
     "play",
     "reach",
     "read_trajectories",

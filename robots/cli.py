@@ -1,6 +1,7 @@
 """``cdsp demo ...``: the demos on the command line (wired into cdsp's CLI by its ``register``).
 
-    cdsp demo draw --shape Sshape --out demo_out       # the main job
+    cdsp demo draw --shape Sshape --out demo_out       # the main job (Baxter's right arm)
+    cdsp demo draw --robot panda --out demo_out        # the same on a Franka Panda (or ur5; baxter --arm left)
     cdsp demo pour --data ../shared/data/robottasks/pouring.npy --out demo_out
     cdsp demo pick_and_place --out demo_out
     cdsp demo insert_wire --out demo_out
@@ -18,7 +19,7 @@ from typing import Any
 from robots.demos import DEMOS, options
 
 _HELP = {
-    "draw": "Baxter writes a LASA handwriting shape on a table (the main job)",
+    "draw": "the robot (default Baxter) writes a LASA handwriting shape on a table (the main job)",
     "pour": "pour: a pose primitive from recorded poses (shipped synthetic ones, or --data FILE)",
     "pick_and_place": "pick and place: a pose primitive from recorded poses",
     "insert_wire": "insert a wire: a pose primitive from recorded poses",
@@ -33,8 +34,9 @@ def _run(args: argparse.Namespace) -> int:
 def register(subparsers: Any) -> None:
     """Add ``demo`` with one sub-command per demo; each sets ``handler`` (args -> exit code)."""
     parser = subparsers.add_parser(
-        "demo", help="run a Baxter demo: playback, a push, a goal change; writes a standalone HTML file",
-        description="Run a Baxter demo. Each writes <out>/<demo>.html (open it in a browser) and prints a summary.",
+        "demo", help="run a robot demo (Baxter, Panda, UR5): playback, a push, a goal change; writes a standalone HTML file",
+        description="Run a demo on a simulated arm (--robot baxter|panda|ur5, default baxter). Each writes "
+                    "<out>/<demo>.html (open it in a browser) and prints a summary.",
         epilog=options.EXIT_CODES,
     )  # fmt: skip
     demos = parser.add_subparsers(dest="demo", metavar="DEMO", required=True)

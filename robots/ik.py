@@ -1,6 +1,7 @@
 """Differential inverse kinematics: a desired twist -> joint velocities within the limits.
 
-One step solves a small quadratic program over the 7 joint velocities ``qdot``:
+One step solves a small quadratic program over the n joint velocities ``qdot`` (7 for Baxter and
+the Panda, 6 for the UR5):
 
 .. math::
     \\min_{\\dot q}\\; \\|J \\dot q - \\xi\\|_W^2 + \\lambda^2 \\|\\dot q\\|^2
@@ -16,13 +17,14 @@ One step solves a small quadratic program over the 7 joint velocities ``qdot``:
 - ``N = I - J^+ J`` projects onto the null space of ``J``; ``qdot_post = k (q_post - q)``
   pulls towards a posture. Because the posture term only sees null-space motion, it never
   biases the task (no steady-state error at the goal), unlike a plain weighted posture cost.
+  A 6-joint arm (the UR5) has no null space away from singularities: the term is zero there.
 - the bounds keep both the joint velocity and the next position within the limits:
   ``max(-v_max, g (q_min - q) / dt) <= qdot <= min(v_max, g (q_max - q) / dt)`` with
   ``0 < g <= 1``, so ``q + dt qdot`` stays inside ``[q_min, q_max]`` after an Euler step.
   The box always contains 0 when ``q`` is within its limits: the problem is always feasible.
 
-The QP has 7 variables and box constraints only. When its unconstrained minimiser lies
-within the box, that is its solution (one 7x7 linear solve); otherwise it is solved by DAQP
+The QP has n variables and box constraints only. When its unconstrained minimiser lies
+within the box, that is its solution (one n x n linear solve); otherwise it is solved by DAQP
 (a dual active-set solver written for such small dense problems) through qpsolvers, about
 20 us per solve on this machine. pin-pink would build the same problem with more machinery per tick (task and
 limit objects, a configuration copy); a tick here must stay well under 0.5 ms.
@@ -39,7 +41,7 @@ import numpy as np
 import qpsolvers
 
 from cdsp.exceptions import ParameterError, SolverError
-from robots.baxter import BaxterArm
+from robots.arm import Arm
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -47,10 +49,10 @@ class IkProblem:
     """``min 1/2 x^T P x + c^T x  s.t.  lower <= x <= upper`` over joint velocities x [rad/s].
 
     Attributes:
-        P: shape (7, 7), symmetric positive definite.
-        c: shape (7,).
-        lower: shape (7,) [rad/s].
-        upper: shape (7,) [rad/s].
+        P: shape (n, n), symmetric positive definite.
+        c: shape (n,).
+        lower: shape (n,) [rad/s].
+        upper: shape (n,) [rad/s].
         sigma_min: smallest singular value of the Jacobian (how close to a singularity).
         damping: the lambda used [m, or rad].
     """
@@ -68,10 +70,10 @@ class IkStep:
     """The result of one IK step.
 
     Attributes:
-        qdot: shape (7,) [rad/s], within the velocity limits and the position-derived bounds.
+        qdot: shape (n,) [rad/s], within the velocity limits and the position-derived bounds.
         twist: shape (6,), the twist asked for ``[v; omega]`` [m/s, rad/s].
         achieved: shape (6,), ``J qdot``: the twist the joints produce.
-        at_bound: shape (7,) bool, joints whose velocity sits on a bound (a limit is active).
+        at_bound: shape (n,) bool, joints whose velocity sits on a bound (a limit is active).
         sigma_min: smallest singular value of the Jacobian.
     """
 
@@ -88,12 +90,12 @@ class IkStep:
 
 
 class DifferentialIK:
-    """Velocity IK for one Baxter arm (see the module docstring for the problem solved).
+    """Velocity IK for one arm (see the module docstring for the problem solved).
 
     Args:
         arm: the arm model (its limits are used).
         dt: control period [s] (for the position-limit bounds).
-        posture: shape (7,) [rad], the null-space posture; default the arm's untucked posture.
+        posture: shape (n,) [rad], the null-space posture; default the arm's neutral posture.
         posture_gain: k [1/s] of the posture velocity ``k (q_post - q)``.
         posture_weight: rho, weight of the null-space posture term.
         damping: lambda floor [m]; the adaptive part adds up to ``max_damping``.
@@ -106,7 +108,7 @@ class DifferentialIK:
 
     def __init__(
         self,
-        arm: BaxterArm,
+        arm: Arm,
         *,
         dt: float = 0.01,
         posture: Any | None = None,
@@ -145,10 +147,10 @@ class DifferentialIK:
         self._solver = solver
         limits = arm.limits
         self._lower, self._upper, self._vmax = limits.lower, limits.upper, limits.velocity
-        self._identity = np.eye(7)
+        self._identity = np.eye(arm.n_joints)
 
     @property
-    def arm(self) -> BaxterArm:
+    def arm(self) -> Arm:
         """The arm model."""
         return self._arm
 
@@ -159,11 +161,11 @@ class DifferentialIK:
 
     @property
     def posture(self) -> np.ndarray:
-        """The null-space posture (7,) [rad] (a copy)."""
+        """The null-space posture (n,) [rad] (a copy)."""
         return self._posture.copy()
 
     def bounds(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Joint-velocity bounds (7,), (7,) [rad/s] at ``q`` from the velocity and position limits."""
+        """Joint-velocity bounds (n,), (n,) [rad/s] at ``q`` from the velocity and position limits."""
         g = self._limit_gain / self._dt
         lower = np.maximum(-self._vmax, g * (self._lower - q))
         upper = np.minimum(self._vmax, g * (self._upper - q))
@@ -174,8 +176,8 @@ class DifferentialIK:
         """Build the QP of one step.
 
         Args:
-            q: shape (7,) [rad], within the limits.
-            jacobian: shape (6, 7), rows ``[v; omega]`` (world frame).
+            q: shape (n,) [rad], within the limits.
+            jacobian: shape (6, n), rows ``[v; omega]`` (world frame).
             twist: shape (6,) ``[v; omega]`` [m/s, rad/s].
         """
         _, sigma, vt = np.linalg.svd(jacobian)
@@ -195,7 +197,7 @@ class DifferentialIK:
         return IkProblem(P=P, c=c, lower=lower, upper=upper, sigma_min=sigma_min, damping=float(np.sqrt(damping2)))
 
     def solve(self, problem: IkProblem) -> np.ndarray:
-        """Solve a built problem; joint velocities (7,) [rad/s], clipped to the bounds.
+        """Solve a built problem; joint velocities (n,) [rad/s], clipped to the bounds.
 
         Raises:
             SolverError: the QP solver returned no solution (cannot happen for a problem built
@@ -216,9 +218,9 @@ class DifferentialIK:
         """One IK step: the joint velocities that best produce ``twist`` at ``q``.
 
         Args:
-            q: shape (7,) [rad], within the limits.
+            q: shape (n,) [rad], within the limits.
             twist: shape (6,) ``[v; omega]`` [m/s, rad/s], world frame.
-            jacobian: shape (6, 7) at ``q`` if already computed (the control loop has it).
+            jacobian: shape (6, n) at ``q`` if already computed (the control loop has it).
         """
         if jacobian is None:
             _, _, jacobian = self._arm.pose_and_jacobian(np.asarray(q, dtype=np.float64))

@@ -1,4 +1,4 @@
-"""Closed-loop playback of a task-space field on a Baxter arm.
+"""Closed-loop playback of a task-space field on an arm (:class:`robots.arm.Arm`: Baxter, Panda, UR5).
 
 Each control tick (default 100 Hz):
 
@@ -46,7 +46,7 @@ import numpy as np
 from cdsp.exceptions import ParameterError, RegionWarning
 from cdsp.spaces import quaternion as quat
 from robots._values import finite_float, float_array
-from robots.baxter import BaxterArm, JointLimits
+from robots.arm import Arm
 from robots.fields import (
     PointAttractor,
     TaskSpaceField,
@@ -55,6 +55,7 @@ from robots.fields import (
     tick_stepper,
 )
 from robots.ik import DifferentialIK
+from robots.limits import JointLimits
 
 STATUSES = ("converged", "unreachable", "singular", "timeout")
 
@@ -67,7 +68,8 @@ class Push:
     """A sudden displacement of the arm at ``time`` [s].
 
     Give exactly one of:
-        joint_displacement: shape (7,) [rad], added to the joint angles (clipped to the limits).
+        joint_displacement: shape (n,) [rad], one per joint of the arm, added to the joint angles
+            (clipped to the limits).
         gripper_displacement: shape (3,) [m], the gripper is moved by this much (resolved into a
             joint displacement at the moment of the push by a few Gauss-Newton steps on the
             position rows, within the limits; orientation follows the arm).
@@ -80,13 +82,15 @@ class Push:
     def __post_init__(self) -> None:
         object.__setattr__(self, "time", finite_float(self.time, "Push.time"))
         if (self.joint_displacement is None) == (self.gripper_displacement is None):
-            raise ParameterError("a Push needs exactly one of joint_displacement (7,) or gripper_displacement (3,)")
-        for name, size in (("joint_displacement", 7), ("gripper_displacement", 3)):
+            raise ParameterError("a Push needs exactly one of joint_displacement (n,) or gripper_displacement (3,)")
+        for name, size in (("joint_displacement", None), ("gripper_displacement", 3)):
             value = getattr(self, name)
             if value is not None:
                 value = float_array(value, f"Push.{name}")
-                if value.shape != (size,) or not np.all(np.isfinite(value)):
-                    raise ParameterError(f"Push.{name} must be a finite vector of shape ({size},), got {value.shape}")
+                wrong = value.ndim != 1 or value.size == 0 if size is None else value.shape != (size,)
+                if wrong or not np.all(np.isfinite(value)):
+                    expected = "(n,), one value per joint" if size is None else f"({size},)"
+                    raise ParameterError(f"Push.{name} must be a finite vector of shape {expected}, got {value.shape}")
                 object.__setattr__(self, name, value)
 
 
@@ -119,11 +123,12 @@ class PlaybackReport:
     the command computed from it; ``q[i + 1] = q[i] + dt * qdot[i]`` between events.
 
     Attributes:
-        arm, frame: which arm and frame were controlled.
+        arm, frame: which arm (:attr:`robots.arm.Arm.name`: ``baxter_right``, ``panda``, ...) and
+            frame were controlled.
         dt: control period [s].
         t: shape (n,) [s].
-        q: shape (n, 7) [rad].
-        qdot: shape (n, 7) [rad/s], the commanded joint velocities.
+        q: shape (n, d) [rad], d joints.
+        qdot: shape (n, d) [rad/s], the commanded joint velocities.
         position: shape (n, 3) [m], gripper position.
         quaternion: shape (n, 4) wxyz, gripper orientation.
         goal_position: shape (n, 3) [m], the goal in force.
@@ -206,7 +211,7 @@ class PlaybackReport:
         )
 
 
-def resolve_gripper_push(arm: BaxterArm, q: np.ndarray, displacement: np.ndarray, iterations: int = 30) -> np.ndarray:
+def resolve_gripper_push(arm: Arm, q: np.ndarray, displacement: np.ndarray, iterations: int = 30) -> np.ndarray:
     """Joint angles that move the gripper by ``displacement`` (3,) [m] from ``q``, within the limits.
 
     Gauss-Newton on the position rows (least-norm joint change each iteration), clipped to
@@ -226,10 +231,14 @@ def resolve_gripper_push(arm: BaxterArm, q: np.ndarray, displacement: np.ndarray
     return out
 
 
-def _outcome_message(arm: BaxterArm, status: str, pos_err: float, ori_err: float, at_bound: np.ndarray, q: np.ndarray, sigma: float) -> str:
+def _capital(text: str) -> str:
+    return text[:1].upper() + text[1:]
+
+
+def _outcome_message(arm: Arm, status: str, pos_err: float, ori_err: float, at_bound: np.ndarray, q: np.ndarray, sigma: float) -> str:
     where = f"{1e3 * pos_err:.1f} mm and {ori_err:.3f} rad from the goal"
     if status == "converged":
-        return f"the {arm.arm} gripper reached the goal ({where})"
+        return f"the {arm.frame_name} of {arm.title} reached the goal ({where})"
     limits = arm.limits
     near = [
         f"{name} ({'lower' if q[j] - limits.lower[j] < limits.upper[j] - q[j] else 'upper'} limit)"
@@ -238,15 +247,15 @@ def _outcome_message(arm: BaxterArm, status: str, pos_err: float, ori_err: float
     ]
     joints = f"; joints at their limits: {', '.join(near)}" if near else ""
     if status == "singular":
-        return (f"the {arm.arm} arm stalled at a singular posture (smallest singular value of the Jacobian "
+        return (f"{_capital(arm.title)} stalled at a singular posture (smallest singular value of the Jacobian "
                 f"{sigma:.4f}), {where}{joints}")  # fmt: skip
     if status == "unreachable":
-        return f"the {arm.arm} gripper stalled {where}{joints}: the goal is probably out of reach"
-    return f"the {arm.arm} gripper did not reach the goal within the time allowed ({where}){joints}"
+        return f"the {arm.frame_name} of {arm.title} stalled {where}{joints}: the goal is probably out of reach"
+    return f"the {arm.frame_name} of {arm.title} did not reach the goal within the time allowed ({where}){joints}"
 
 
 def play(
-    arm: BaxterArm,
+    arm: Arm,
     field: TaskSpaceField,
     q0: Any | None = None,
     *,
@@ -266,7 +275,7 @@ def play(
     Args:
         arm: the arm model.
         field: a :class:`robots.fields.TaskSpaceField` in metres (e.g. cdsp's ``PosePrimitive``).
-        q0: shape (7,) [rad], within the limits; default the untucked posture.
+        q0: shape (n,) [rad], within the limits; default the arm's neutral posture.
         dt: control period [s] (0.01 = 100 Hz).
         duration: the longest simulated time [s].
         events: pushes and goal changes, applied at the first tick at or after their time.
@@ -287,7 +296,7 @@ def play(
         The :class:`PlaybackReport`.
 
     Raises:
-        ParameterError: ``arm`` is not a :class:`BaxterArm`, ``field`` is not a task-space
+        ParameterError: ``arm`` is not an :class:`robots.arm.Arm`, ``field`` is not a task-space
             field (a 2-D or 3-D position primitive alone: the message says how to wrap it),
             bad ``q0``, ``dt``, ``duration``, events, or an ``ik`` with another dt.
 
@@ -295,8 +304,8 @@ def play(
         RegionWarning: the gripper was outside the certified region of a ``cdsp-sd``
             position part at some tick: the certificate does not cover that part of the run.
     """
-    if not isinstance(arm, BaxterArm):
-        raise ParameterError(f"arm must be a robots.baxter.BaxterArm, got a {type(arm).__name__}")
+    if not isinstance(arm, Arm):
+        raise ParameterError(f"arm must be a robots.arm.Arm (e.g. robots.baxter.BaxterArm), got a {type(arm).__name__}")
     if not isinstance(field, TaskSpaceField):
         raise ParameterError(not_a_task_space_field(field))
     dt, duration = finite_float(dt, "dt"), finite_float(duration, "duration")
@@ -311,6 +320,9 @@ def play(
             raise ParameterError(f"events must be Push or GoalChange objects, got {type(event).__name__}")
         if not (np.isfinite(event.time) and event.time >= 0):
             raise ParameterError(f"event times must be >= 0 s, got {event.time}")
+        if isinstance(event, Push) and event.joint_displacement is not None and event.joint_displacement.size != arm.n_joints:
+            raise ParameterError(f"a Push's joint_displacement needs {arm.n_joints} values for {arm.title}, "
+                                 f"got {event.joint_displacement.size}")
     pending = sorted(events, key=lambda e: e.time)
     last_event_time = pending[-1].time if pending else -np.inf
     n_max = int(np.ceil(duration / dt))
@@ -411,9 +423,9 @@ def play(
         )
     outside.setflags(write=False)
     return PlaybackReport(
-        arm=arm.arm, frame=arm.frame_name, dt=float(dt),
+        arm=arm.name, frame=arm.frame_name, dt=float(dt),
         t=vector([k * dt for k in range(len(ticks))]),
-        q=stack("q", 7), qdot=stack("qdot", 7), position=positions, quaternion=stack("quat", 4),
+        q=stack("q", arm.n_joints), qdot=stack("qdot", arm.n_joints), position=positions, quaternion=stack("quat", 4),
         goal_position=stack("gp", 3), goal_quaternion=stack("gq", 4), twist=stack("twist", 6),
         achieved_twist=stack("achieved", 6), sigma_min=vector(sigmas), tick_seconds=vector(ticks),
         events=tuple(log), status=status, message=message,
@@ -434,7 +446,7 @@ def _outside_certified_region(segments: list[tuple[int, Any]], positions: np.nda
 
 
 def reach(
-    arm: BaxterArm,
+    arm: Arm,
     position: Any,
     quaternion: Any,
     q0: Any | None = None,

@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 
 from cdsp.exceptions import ParameterError, RegionWarning
-from robots.baxter import BaxterArm
+from robots.arm import Arm
 from robots.fields import TaskSpaceField
 from robots.playback import GoalChange, PlaybackReport, Push, play, reach
 from robots.retiming import RetimedPath, retime, retime_run
@@ -63,7 +63,7 @@ class DemoResult:
         return all(r.converged and not r.limit_violations() and not r.left_certified_region for r in self.reports.values())
 
 
-def start_configuration(arm: BaxterArm, position: Any, quaternion: Any, *, dt: float = 0.01) -> PlaybackReport:
+def start_configuration(arm: Arm, position: Any, quaternion: Any, *, dt: float = 0.01) -> PlaybackReport:
     """Move from the untucked posture to a start pose; raises if the pose cannot be reached."""
     report = reach(arm, position, quaternion, dt=dt)
     if not report.converged:
@@ -73,7 +73,7 @@ def start_configuration(arm: BaxterArm, position: Any, quaternion: Any, *, dt: f
 
 
 def run_three(
-    arm: BaxterArm,
+    arm: Arm,
     field: TaskSpaceField,
     q_start: np.ndarray,
     *,
@@ -103,7 +103,7 @@ def run_three(
 
 
 def write_scene(
-    arm: BaxterArm,
+    arm: Arm,
     reports: dict[str, PlaybackReport],
     path: str | Path,
     *,
@@ -188,7 +188,7 @@ def save_trajectories(result: DemoResult, path: str | Path) -> Path:
 
 def run_demo(
     name: str,
-    arm: BaxterArm,
+    arm: Arm,
     field: TaskSpaceField,
     start_position: Any,
     start_quaternion: Any,

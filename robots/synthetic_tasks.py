@@ -41,6 +41,8 @@ import scipy.interpolate
 
 from cdsp.exceptions import ParameterError
 from cdsp.spaces import quaternion as quat
+from robots.arm import Arm
+from robots.arms import REFERENCE_DOWN
 from robots.baxter import BaxterArm
 from robots.ik import DifferentialIK
 from robots.playback import reach
@@ -48,7 +50,7 @@ from robots.playback import reach
 #: Columns of the written arrays.
 COLUMNS = "t,px,py,pz,qw,qx,qy,qz"
 
-_DOWN = np.array([0.0, -0.14082585, 0.99003438, 0.0])  # gripper z pointing down, untucked yaw
+_DOWN = np.array(REFERENCE_DOWN)  # gripper z pointing down, untucked yaw
 
 
 def _turn(axis: Sequence[float], angle: float, q: np.ndarray = _DOWN) -> np.ndarray:
@@ -111,7 +113,7 @@ def _slerp_keys(keys: np.ndarray, knots: np.ndarray, s: np.ndarray) -> np.ndarra
     keys = quat.make_continuous(keys)
     out = np.empty((len(s), 4))
     segment = np.clip(np.searchsorted(knots, s, side="right") - 1, 0, len(knots) - 2)
-    for i, (j, value) in enumerate(zip(segment, s)):
+    for i, (j, value) in enumerate(zip(segment, s, strict=True)):
         u = (value - knots[j]) / (knots[j + 1] - knots[j])
         relative = quat.log(quat.multiply(keys[j + 1], quat.conjugate(keys[j])))
         out[i] = quat.multiply(quat.exp(u * relative), keys[j])
@@ -138,7 +140,7 @@ def reference(task: Task, rng: np.random.Generator, dt: float) -> tuple[np.ndarr
     return t, path + fade * tremor, _slerp_keys(keys, knots, s)
 
 
-def record(task: Task, arm: BaxterArm, rng: np.random.Generator, *, dt: float = 0.01, n_samples: int = 300, settle: float = 0.5) -> np.ndarray:
+def record(task: Task, arm: Arm, rng: np.random.Generator, *, dt: float = 0.01, n_samples: int = 300, settle: float = 0.5) -> np.ndarray:
     """Drive the arm along one perturbed reference and record its gripper poses.
 
     Returns:

@@ -2,7 +2,7 @@
 
 For each run (``playback``, ``push``, ``goal_change``) two trajectories, each of times ``t``
 [s], joint angles ``q`` [rad] and joint velocities ``qdot`` [rad/s], columns in the arm's
-joint order (:attr:`robots.baxter.JointLimits.names`):
+joint order (:attr:`robots.limits.JointLimits.names`):
 
 - ``closed_loop``: the control ticks as played (:class:`robots.playback.PlaybackReport`: the
   joint angles at the start of each tick and the velocities commanded then). At a push the
@@ -16,8 +16,9 @@ Two formats, chosen by the file's suffix:
 - ``.csv``: one file, one row per sample, columns ``run, trajectory, t, q_<joint>...,
   qdot_<joint>...`` (``trajectory`` is ``closed_loop`` or ``retimed``), floats written with 17
   significant digits (they read back exactly);
-- ``.npz``: NumPy arrays ``<run>/<trajectory>/t`` (n,), ``.../q`` and ``.../qdot`` (n, 7), plus
-  ``runs``, ``joint_names``, ``arm`` and ``frame``.
+- ``.npz``: NumPy arrays ``<run>/<trajectory>/t`` (n,), ``.../q`` and ``.../qdot`` (n, d) for d
+  joints, plus ``runs``, ``joint_names``, ``arm`` (:attr:`robots.arm.Arm.name`: ``baxter_right``,
+  ``panda``, ``ur5``, ...) and ``frame``.
 
 The file is written atomically (a temporary file beside it, then :func:`os.replace`:
 :func:`cdsp.io.replacing`); :func:`read_trajectories` reads either format back.

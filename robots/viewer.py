@@ -1,4 +1,4 @@
-"""meshcat scenes of a playback: the robot, demonstrations, reproductions and the goal frame.
+"""meshcat scenes of a playback: the robot (any :class:`robots.arm.Arm`), demonstrations, reproductions and the goal frame.
 
 A :class:`PlaybackScene` records meshcat commands (``set_object``, ``set_transform``,
 ``set_property``, ``set_animation``) instead of sending them to a server. From the record it
@@ -13,12 +13,15 @@ File size: meshcat's own ``static_html()`` of Baxter's DAE meshes is 42 MB
 per geometry (both arms repeat the same files). Here each mesh file is loaded once through
 Pinocchio, simplified with fast-simplification (quadric decimation) to at most ``max_faces``
 triangles, and sent as binary float32/uint32 buffers with vertex normals: a whole playback file is a few MB.
+The other arms' meshes (Panda, UR5, from the same package) go the same way; links whose URDF
+gives no material (Pinocchio's default grey) take the arm description's ``color``.
 """
 
 from __future__ import annotations
 
 import base64
 import functools
+import html
 import os
 import select
 import subprocess
@@ -38,21 +41,37 @@ from meshcat.animation import Animation
 from cdsp.exceptions import ParameterError
 from cdsp.io import replacing
 from cdsp.spaces import quaternion as quat
-from robots.baxter import BaxterArm, baxter_urdf_path
+from robots.arm import Arm
 from robots.playback import PlaybackReport
 
 #: Colours (0xRRGGBB) used by the demos.
 COLORS = {"demonstration": 0x808080, "reproduction": 0x1F77B4, "push": 0xFF7F0E, "goal_change": 0x2CA02C}
 
 _VIEWER_JS = Path(meshcat.__file__).parent / "viewer" / "dist" / "main.min.js"
-_ROBOT = "baxter"
+#: Pinocchio's colour of a geometry whose URDF gives no material.
+_NO_MATERIAL = (0.9, 0.9, 0.9, 1.0)
 
 
-@functools.lru_cache(maxsize=1)
-def _visual_model() -> pin.GeometryModel:
-    urdf, package_dir = baxter_urdf_path()
+@functools.lru_cache(maxsize=None)
+def _visual_model(urdf: Path, package_dir: Path) -> pin.GeometryModel:
     model = pin.buildModelFromUrdf(str(urdf))
     return pin.buildGeomFromUrdf(model, str(urdf), pin.GeometryType.VISUAL, package_dirs=[str(package_dir)])
+
+
+def visual_model(arm: Arm) -> pin.GeometryModel:
+    """The visual geometries of the arm's whole robot (its URDF's meshes, loaded once per URDF)."""
+    key = (arm.urdf, arm.package_dir)
+    if key not in _LOADED:
+        _LOADED.append(key)
+    return _visual_model(*key)
+
+
+_LOADED: list[tuple[Path, Path]] = []
+
+
+def _loaded_visual_models() -> list[pin.GeometryModel]:
+    """The visual models loaded so far (the cache of :func:`_visual_model`)."""
+    return [_visual_model(*key) for key in _LOADED]
 
 
 def _vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
@@ -68,16 +87,20 @@ def _vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
 
 @functools.lru_cache(maxsize=None)
 def simplified_mesh(mesh_path: str, max_faces: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """One of Baxter's visual meshes, decimated to at most ``max_faces`` triangles.
+    """One of a robot's visual meshes, decimated to at most ``max_faces`` triangles.
 
     Args:
-        mesh_path: the ``meshPath`` of a geometry of the visual model.
+        mesh_path: the ``meshPath`` of a geometry of a visual model already loaded
+            (:func:`visual_model`).
         max_faces: the triangle budget.
 
     Returns:
         ``(vertices (n, 3) float32 [m], faces (m, 3) uint32, normals (n, 3) float32)``.
     """
-    geometry = next(g.geometry for g in _visual_model().geometryObjects if g.meshPath == mesh_path)
+    loaded = (g for model in _loaded_visual_models() for g in model.geometryObjects)
+    geometry = next((g.geometry for g in loaded if g.meshPath == mesh_path), None)
+    if geometry is None:
+        raise ParameterError(f"no loaded visual model has the mesh {mesh_path}")
     vertices = np.asarray(geometry.vertices(), dtype=np.float32)
     triangles = (geometry.tri_indices(i) for i in range(geometry.num_tris))
     faces = np.array([[t[0], t[1], t[2]] for t in triangles], dtype=np.int32)
@@ -138,22 +161,24 @@ _Y_UP_TO_Z_UP = np.array([[1.0, 0, 0, 0], [0, 0, -1, 0], [0, 1, 0, 0], [0, 0, 0,
 
 
 class PlaybackScene:
-    """A recorded meshcat scene of Baxter and its playbacks.
+    """A recorded meshcat scene of a robot and its playbacks.
 
     Args:
-        arm: the arm whose playbacks are shown (the other arm stays in its locked posture).
+        arm: the arm whose playbacks are shown (the rest of the robot, Baxter's other arm say,
+            stays in its locked posture).
         max_faces: triangle budget per mesh (the file size scales with it).
         fps: animation frame rate [1/s].
     """
 
-    def __init__(self, arm: BaxterArm, *, max_faces: int = 4000, fps: int = 25) -> None:
+    def __init__(self, arm: Arm, *, max_faces: int = 4000, fps: int = 25) -> None:
         if max_faces < 100 or fps < 1:
             raise ParameterError(f"max_faces must be >= 100 and fps >= 1, got {max_faces}, {fps}")
         self._arm = arm
         self._max_faces = int(max_faces)
         self._fps = int(fps)
         self._commands: list[dict[str, Any]] = []
-        self._geometry = _visual_model()
+        self._geometry = visual_model(arm)
+        self._robot = arm.robot
         self._full = arm.full_model
         self._full_data = self._full.createData()
         self._geometry_data = pin.GeometryData(self._geometry)
@@ -161,7 +186,7 @@ class PlaybackScene:
         self._animation_frames = 0
         # Only geometries that move with the arm are animated (a smaller file).
         still, moved = self._placements(arm.neutral), self._placements(arm.neutral + 0.1 * (arm.limits.upper - arm.neutral))
-        self._moving = [i for i, a, b in zip(self._shown, still, moved) if not np.allclose(a, b)]
+        self._moving = [i for i, a, b in zip(self._shown, still, moved, strict=True) if not np.allclose(a, b)]
         self._add_robot()
         self._set_camera()
 
@@ -194,12 +219,15 @@ class PlaybackScene:
     def _add_robot(self) -> None:
         for i in self._shown:
             g = self._geometry.geometryObjects[i]
-            color, opacity = _color(g.meshColor)
+            rgba = g.meshColor
+            if self._arm.description.color is not None and np.allclose(rgba, _NO_MATERIAL):
+                rgba = [*(((self._arm.description.color >> k) & 0xFF) / 255.0 for k in (16, 8, 0)), 1.0]
+            color, opacity = _color(rgba)
             material = mg.MeshPhongMaterial(color=color, opacity=opacity, transparent=opacity < 1.0)
             geometry, local = self._primitive(g)
-            self.set_object(f"{_ROBOT}/{g.name}/shape", mg.Mesh(geometry, material))
+            self.set_object(f"{self._robot}/{g.name}/shape", mg.Mesh(geometry, material))
             if local is not None:
-                self.set_transform(f"{_ROBOT}/{g.name}/shape", local)
+                self.set_transform(f"{self._robot}/{g.name}/shape", local)
         self.show_configuration(self._arm.neutral)
 
     def _primitive(self, g: pin.GeometryObject) -> tuple[Any, np.ndarray | None]:
@@ -222,15 +250,16 @@ class PlaybackScene:
         return [_matrix(self._geometry_data.oMg[i]) for i in (self._shown if which is None else which)]
 
     def show_configuration(self, q: Any) -> None:
-        """Place the robot at the arm configuration ``q`` (7,) [rad] (the still picture)."""
+        """Place the robot at the arm configuration ``q`` (n,) [rad] (the still picture)."""
         q = self._arm.check_configuration(q)
-        for i, matrix in zip(self._shown, self._placements(q)):
-            self.set_transform(f"{_ROBOT}/{self._geometry.geometryObjects[i].name}", matrix)
+        for i, matrix in zip(self._shown, self._placements(q), strict=True):
+            self.set_transform(f"{self._robot}/{self._geometry.geometryObjects[i].name}", matrix)
 
     def _set_camera(self) -> None:
         # meshcat's camera lives in a y-up frame: world (x, y, z) is (x, z, -y) there.
-        self.set_property("/Cameras/default/rotated/<object>", "position", [1.7, 0.8, -0.8])
-        # The grid lies at z = 0, through Baxter's torso: hide it.
+        x, y, z = self._arm.description.camera
+        self.set_property("/Cameras/default/rotated/<object>", "position", [x, z, -y])
+        # The grid lies at z = 0, through Baxter's torso (and under the Panda's and UR5's bases): hide it.
         self.set_property("/Grid", "visible", False)
         self.set_property("/Axes", "visible", False)
 
@@ -273,8 +302,8 @@ class PlaybackScene:
             if rows[-1] != len(report.t) - 1:
                 rows.append(len(report.t) - 1)
             for row in rows:
-                for name, matrix in zip(names, self._placements(report.q[row], self._moving)):
-                    with animation.at_frame(_PathHolder(self._path(_ROBOT, name)), frame) as f:
+                for name, matrix in zip(names, self._placements(report.q[row], self._moving), strict=True):
+                    with animation.at_frame(_PathHolder(self._path(self._robot, name)), frame) as f:
                         f.set_transform(matrix)
                 if goal_frame is not None:
                     with animation.at_frame(_PathHolder(self._path("frames", goal_frame)), frame) as f:
@@ -295,7 +324,8 @@ class PlaybackScene:
         # Commands go in one array of base64 msgpack blobs, decoded in order on load (the
         # meshcat server's static page uses one fetch() per command; this needs no fetch).
         blobs = ",\n".join(f'"{base64.b64encode(umsgpack.packb(c)).decode("ascii")}"' for c in self._commands)
-        return _PAGE.format(script=script, blobs=blobs)
+        title = html.escape(f"cdsp: {self._arm.title} playback".replace("cdsp: the ", "cdsp: "))
+        return _PAGE.format(script=script, blobs=blobs, title=title)
 
     def save_html(self, path: str | os.PathLike[str]) -> Path:
         """Write :meth:`html` to ``path`` atomically; returns the path."""
@@ -328,7 +358,7 @@ def _pose_matrix(position: Any, quaternion: Any) -> np.ndarray:
 
 _PAGE = """<!DOCTYPE html>
 <html>
-<head><meta charset="utf-8"><title>cdsp: Baxter playback</title>
+<head><meta charset="utf-8"><title>{title}</title>
 <style>body {{ margin: 0; }} #meshcat-pane {{ width: 100vw; height: 100vh; overflow: hidden; }}</style>
 </head>
 <body>

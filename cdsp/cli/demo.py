@@ -1,4 +1,4 @@
-"""``cdsp demo NAME``: the Baxter demos, which live in the separate ``robots`` package.
+"""``cdsp demo NAME [--robot baxter|panda|ur5]``: the robot demos, which live in the separate ``robots`` package.
 
 Only the command line touches ``robots`` (cdsp's library code never imports it). Building
 the parser imports the demos' option definitions alone; Pinocchio and meshcat are loaded
@@ -19,13 +19,13 @@ def register(commands: Any) -> None:
         from robots.cli import register as register_demos
     except ImportError as exc:  # a MissingExtraError too: robots checks its extra on import
         missing = exc
-        parser = commands.add_parser("demo", help="run a Baxter demo (needs the robots extra)")
+        parser = commands.add_parser("demo", help="run a robot demo (needs the robots extra)")
         parser.add_argument("arguments", nargs=argparse.REMAINDER)
 
         def unavailable(args: argparse.Namespace) -> int:
             if isinstance(missing, MissingExtraError):
                 raise missing
-            raise UsageError(f"the Baxter demos need the 'robots' package, which cannot be imported ({missing}); "
+            raise UsageError(f"the robot demos need the 'robots' package, which cannot be imported ({missing}); "
                              "install cdsp from its source tree (pip install '.[robots]')")  # fmt: skip
 
         parser.set_defaults(handler=unavailable)

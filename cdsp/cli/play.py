@@ -1,4 +1,4 @@
-"""``cdsp play MODEL --robot baxter --html out.html``: play a saved primitive on a simulated robot.
+"""``cdsp play MODEL --robot baxter|panda|ur5 --html out.html``: play a saved primitive on a simulated robot.
 
 The robot side lives in the separate ``robots`` package (Pinocchio, IK, meshcat); it is
 imported inside the command only, so ``cdsp`` itself never depends on it; without cdsp's
@@ -25,7 +25,14 @@ from cdsp.exceptions import UsageError
 if TYPE_CHECKING:
     import numpy as np
 
-_ROBOTS = ("baxter",)
+
+def _robot_names() -> tuple[str, ...]:
+    """The ``--robot`` names (robots.arms, which imports nothing heavy); Baxter alone without the robots extra."""
+    try:
+        from robots.arms import ROBOT_NAMES
+    except ImportError:  # MissingExtraError too: the command then says what to install
+        return ("baxter",)
+    return ROBOT_NAMES
 
 #: Longest run --duration accepts [s]: 100 Hz ticks are recorded, and a run that cannot converge
 #: runs to the end (about 20 s of computing per 600 s simulated, times three runs).
@@ -37,7 +44,7 @@ def register(commands: Any) -> None:
     play = commands.add_parser(
         "play",
         help="play a saved pose primitive on a simulated robot and write an HTML animation",
-        description="Play a saved model in closed loop on a simulated Baxter arm three times "
+        description="Play a saved model in closed loop on a simulated arm (Baxter, Franka Panda or UR5) three times "
         "(plain, pushed, with a goal change at --event-time) and write a standalone meshcat "
         "HTML animation. Pose models play as learned (each tick takes the step the model's rollout takes, "
         "time law included; --untimed-field for the field alone); a 3-D position model (in metres) holds "
@@ -46,8 +53,7 @@ def register(commands: Any) -> None:
         epilog=f"{PLAYBACK_EXIT_CODES} Negative vector values work with '=': --start=-0.1,0.5,0.3.",
     )
     play.add_argument("model", type=Path, help="model file written by 'cdsp fit' (metres)")
-    play.add_argument("--robot", choices=_ROBOTS, default="baxter", help="robot (default baxter)")
-    play.add_argument("--arm", choices=("right", "left"), default="right", help="arm (default right)")
+    add_robot_arguments(play)
     play.add_argument("--html", type=Path, default=None, metavar="FILE", help="write the animation here")
     play.add_argument("--start", type=_vector3, default=None, metavar="X,Y,Z",
                       help="start position [m] (default: 0.1 m from the goal along +z and -y)")
@@ -68,6 +74,35 @@ def register(commands: Any) -> None:
                            "around it (with --untimed-field: the compiled field alone)")
     add_tick_arguments(play)
     play.set_defaults(handler=_run_play)  # fmt: skip
+
+
+def add_robot_arguments(parser: argparse.ArgumentParser) -> None:
+    """``--robot NAME`` and ``--arm right|left``: the options ``cdsp play`` and every ``cdsp demo`` share.
+
+    The robot name is checked when the command runs (:func:`check_robot`), so that a wrong one
+    is one line listing the choices (exit 2), not argparse's usage text.
+    """
+    parser.add_argument("--robot", default="baxter", metavar="NAME",
+                        help=f"robot: {', '.join(_robot_names())} (default baxter; each from example-robot-data)")
+    parser.add_argument("--arm", choices=("right", "left"), default=None,
+                        help="which of Baxter's arms (default right); the other robots have one")  # fmt: skip
+
+
+def check_robot(args: argparse.Namespace) -> None:
+    """Refuse an unknown ``--robot`` (one line listing the choices) or an ``--arm`` the robot lacks, before any work.
+
+    Raises:
+        UsageError: naming the option and the valid values.
+    """
+    names = _robot_names()
+    if args.robot not in names:
+        raise UsageError(f"--robot {args.robot!r}: unknown robot; choose one of: {', '.join(names)}")
+    from robots.arms import ROBOT_SIDES
+
+    sides = ROBOT_SIDES[args.robot]
+    if args.arm is not None and args.arm not in sides:
+        two = [name for name in names if ROBOT_SIDES[name]]
+        raise UsageError(f"--arm {args.arm}: the {args.robot} has one arm (--arm is for {', '.join(two)})")
 
 
 def add_tick_arguments(parser: argparse.ArgumentParser) -> None:
@@ -125,6 +160,7 @@ def _run_play(args: argparse.Namespace) -> int:
 
     from cdsp.io import load
 
+    check_robot(args)
     if args.event_time >= args.duration:
         raise UsageError(f"--event-time {args.event_time:g} s is not before --duration {args.duration:g} s: "
                          "the push and the goal change would never happen")  # fmt: skip
@@ -141,7 +177,7 @@ def _run_play(args: argparse.Namespace) -> int:
     from cdsp.primitives.pose import PosePrimitive
     from cdsp.primitives.position import PositionPrimitive
     from cdsp.primitives.warped import WarpedPrimitive
-    from robots.baxter import BaxterArm
+    from robots.arm import load_arm
     from robots.fields import HeldOrientation
     from robots.scenarios import run_demo, save_trajectories, summary
 
@@ -159,13 +195,13 @@ def _run_play(args: argparse.Namespace) -> int:
     # the time law (plain Python arithmetic on the field's values) runs around it unless --untimed-field
     library = _compiled(primitive) if args.compiled else None
     field = primitive if library is None else _compiled_field(library, primitive, timed=not args.untimed_field)
-    arm = BaxterArm(args.arm)
+    arm = load_arm(args.robot, args.arm)
     start_p = goal_p + np.array([0.0, -0.1, 0.1]) if args.start is None else args.start
     if goal_q is None:  # a position model: hold the orientation the gripper starts with
         goal_q = args.start_quaternion if args.start_quaternion is not None else arm.forward_kinematics(arm.neutral)[1]
         field = HeldOrientation(field, goal_q)
     start_q = goal_q if args.start_quaternion is None else args.start_quaternion
-    _progress(f"playing {args.model} on Baxter's {args.arm} arm from {_vec(start_p)} m: plain, push "
+    _progress(f"playing {args.model} on {arm.title} ({arm.frame_name}) from {_vec(start_p)} m: plain, push "
               f"{_vec(args.push)} m and goal change at {args.event_time:g} s ...")
     result = run_demo(
         args.model.stem, arm, field, start_p, start_q, event_time=args.event_time, push=args.push,

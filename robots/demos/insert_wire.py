@@ -1,4 +1,4 @@
-"""Baxter's right arm: insert_wire (bring a wire end to a socket, pitch the gripper, push it in 4 cm), a pose primitive learned from recordings.
+"""insert_wire (bring a wire end to a socket, pitch the gripper, push it in 4 cm), a pose primitive learned from recordings, played on Baxter's right arm (--robot panda|ur5, --arm left: another arm).
 
 By default the primitive is learned from the shipped *synthetic* recordings
 (robots/demos/data/insert_wire.npy, made by demos/record_tasks.py on the simulated arm); give your

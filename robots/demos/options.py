@@ -10,7 +10,7 @@ from pathlib import Path
 
 from cdsp.cli._common import PLAYBACK_EXIT_CODES as EXIT_CODES  # noqa: F401  (the demos' --help states them)
 from cdsp.cli._common import _one_line, check_destination
-from cdsp.cli.play import add_tick_arguments
+from cdsp.cli.play import add_robot_arguments, add_tick_arguments, check_robot
 from cdsp.exceptions import CdspError
 
 
@@ -26,6 +26,7 @@ def _lasa_shape(text: str) -> str:
 
 def add_common_arguments(parser: argparse.ArgumentParser) -> None:
     """Options every demo has."""
+    add_robot_arguments(parser)
     parser.add_argument("--out", default="demo_out", help="folder for the HTML file (default demo_out)")
     parser.add_argument("--no-html", action="store_true", help="do not write the HTML file")
     parser.add_argument("--fast", action="store_true", help="quick fit (one K, no refinement) and coarse meshes: for tests")
@@ -37,7 +38,9 @@ def add_common_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def check_out(args: argparse.Namespace) -> None:
-    """Refuse an --out folder (unless --no-html) or a --save-trajectory file that cannot be written, before any work."""
+    """Refuse an unknown --robot or --arm, an --out folder (unless --no-html) or a --save-trajectory file that
+    cannot be written, before any work."""
+    check_robot(args)
     if not args.no_html:
         check_destination(Path(args.out), "--out", folder=True)
     if getattr(args, "save_trajectory", None) is not None:
@@ -66,8 +69,8 @@ def exit_code(run: Callable[[argparse.Namespace], int], args: argparse.Namespace
 def add_draw_arguments(parser: argparse.ArgumentParser) -> None:
     """The draw demo's options."""
     parser.add_argument("--shape", default="Sshape", type=_lasa_shape, metavar="SHAPE", help="LASA shape (default Sshape)")
-    parser.add_argument("--arm", default="right", choices=("left", "right"))
-    parser.add_argument("--size", type=float, default=0.2, help="largest extent of the drawing [m] (default 0.2)")
+    parser.add_argument("--size", type=float, default=None,
+                        help="largest extent of the drawing [m] (default 0.2 times the arm's task scale, robots/arms.py)")
     add_common_arguments(parser)
 
 
@@ -79,5 +82,7 @@ def add_pose_arguments(parser: argparse.ArgumentParser) -> None:
         help="column layout of --data (default: t,px,py,pz,qw,qx,qy,qz for 8 columns, px,py,pz,qw,qx,qy,qz for 7)",
     )  # fmt: skip
     parser.add_argument("--duration", type=float, default=10.0, help="seconds per demonstration for files without time (default 10)")
-    parser.add_argument("--extent", type=float, default=0.35, help="largest extent of the motion in Baxter's workspace [m] (default 0.35)")
+    parser.add_argument("--extent", type=float, default=None,
+                        help="largest extent of the motion in the arm's workspace [m] (default 0.35 times the arm's "
+                             "task scale, robots/arms.py)")  # fmt: skip
     add_common_arguments(parser)

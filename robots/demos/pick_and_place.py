@@ -1,4 +1,4 @@
-"""Baxter's right arm: pick_and_place (lift an object, carry it, turn it 90 degrees about the vertical and put it down), a pose primitive learned from recordings.
+"""pick_and_place (lift an object, carry it, turn it 90 degrees about the vertical and put it down), a pose primitive learned from recordings, played on Baxter's right arm (--robot panda|ur5, --arm left: another arm).
 
 By default the primitive is learned from the shipped *synthetic* recordings
 (robots/demos/data/pick_and_place.npy, made by demos/record_tasks.py on the simulated arm); give your

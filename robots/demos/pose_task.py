@@ -5,11 +5,13 @@
    file with ``--data FILE`` (anything ``cdsp.recordings`` reads; a NumPy stack of 7 columns
    ``px,py,pz,qw,qx,qy,qz`` without time, like ``../shared/data/robottasks/pouring.npy``,
    gets a uniform clock of ``--duration`` seconds per demonstration).
-2. Place them in Baxter's workspace (:func:`to_workspace`): one rigid motion and one uniform
-   scale for all demonstrations, so that their common final position becomes the task's goal
-   position for Baxter's right gripper, the whole motion fits in a ``--extent`` metre box,
-   and the start and goal poses are reachable. The shipped recordings are already there
-   (the motion is the identity).
+2. Place them in the arm's workspace (:func:`to_workspace`; ``--robot``, default Baxter's right
+   arm): one rigid motion and one uniform scale for all demonstrations, so that their common
+   final position becomes the task's goal position for the arm's end effector, the whole
+   motion fits in a ``--extent`` metre box, and the start and goal poses are reachable. The
+   shipped recordings are written in the reference task frame (Baxter's right arm: the motion
+   is the identity there); for another arm they are first moved as its task workspace says
+   (:meth:`robots.arm.Arm.task_pose`: translated, scaled, the same turns of its own tool).
 3. Learn a pose primitive with ``cdsp.learn.pose.fit_pose`` (position and orientation primitives,
    each with its contraction certificate).
 4. Play it three times from the first demonstration's start (:mod:`robots.scenarios`):
@@ -32,7 +34,8 @@ from cdsp.exceptions import CdspError, ParameterError
 from cdsp.learn.pose import fit_pose
 from cdsp.recordings import UniformClock, read_recordings
 from cdsp.spaces import quaternion as quat
-from robots.baxter import BaxterArm
+from robots.arm import Arm, load_arm
+from robots.arms import REFERENCE_ORIGIN
 from robots.demos import options
 from robots.demos.compiled import check_compiler, compiled_library, tick_field
 from robots.demos.compiled import describe as describe_compiled
@@ -43,7 +46,7 @@ from robots.synthetic_tasks import COLUMNS, TASKS
 DATA_DIR = Path(__file__).parent / "data"
 PUSH = (0.0, 0.06, 0.08)  # [m], 10 cm
 GOAL_SHIFT = 0.05  # [m], towards the middle of the workspace
-WORKSPACE_MIDDLE = (0.65, -0.30, 0.0)  # [m], right arm, base frame
+WORKSPACE_MIDDLE = REFERENCE_ORIGIN  # [m], the reference task frame (Baxter's right arm, base frame)
 GOAL_TURN = 0.1  # [rad] about the vertical
 
 
@@ -85,10 +88,19 @@ def _moved(demos: list[PoseDemonstration], rotation: np.ndarray, goal_position: 
     ]
 
 
+def in_task_workspace(arm: Arm, demos: list[PoseDemonstration]) -> list[PoseDemonstration]:
+    """Demonstrations written in the reference task frame (the shipped ones) moved into ``arm``'s (:meth:`Arm.task_pose`)."""
+    out = []
+    for d in demos:
+        position, quaternion = arm.task_pose(d.position, d.quaternion)
+        out.append(PoseDemonstration.from_arrays(d.t, position, quaternion, normalize=True, label=d.label))
+    return out
+
+
 def to_workspace(
-    arm: BaxterArm, demos: list[PoseDemonstration], goal_position: np.ndarray, goal_quaternion: np.ndarray, extent: float
+    arm: Arm, demos: list[PoseDemonstration], goal_position: np.ndarray, goal_quaternion: np.ndarray, extent: float
 ) -> tuple[list[PoseDemonstration], float, str]:
-    """Move the demonstrations rigidly (and scale them) into Baxter's workspace.
+    """Move the demonstrations rigidly (and scale them) into the arm's workspace.
 
     ``p' = g + s R (p - p_goal)``, ``q' = R q``: one rotation ``R``, one uniform scale
     ``s = min(1, extent / size)`` and the translation that puts the common final position at
@@ -98,7 +110,7 @@ def to_workspace(
     that takes the recorded final orientation onto the task's goal orientation (exact for
     the shipped recordings: the identity), then the recorded orientations as they are,
     each also turned about the vertical in steps of 30 degrees (the recording robot's base
-    may face another way than Baxter's).
+    may face another way than this arm's).
 
     Returns:
         the moved demonstrations, the scale s, and a description of the rotation chosen.
@@ -123,8 +135,8 @@ def to_workspace(
             if at_start.converged:
                 return _moved(demos, rotation, goal_position, scale), scale, f"{base_name}, turned {np.degrees(yaw):.0f} deg about the vertical"
     raise ParameterError(
-        "the demonstrations cannot be placed in Baxter's workspace: for no tried rotation can the right "
-        "gripper reach both their goal pose and their start pose (try a smaller --extent)"
+        f"the demonstrations cannot be placed in the workspace of {arm.title}: for no tried rotation can its "
+        f"{arm.frame_name} reach both their goal pose and their start pose (try a smaller --extent)"
     )
 
 
@@ -132,21 +144,23 @@ def run_task(task_name: str, args: argparse.Namespace) -> int:
     """Run one pose demo with parsed options; returns the exit code."""
     task = TASKS[task_name]
     path = Path(args.data) if args.data else DATA_DIR / f"{task_name}.npy"
-    if not (args.extent > 0 and args.duration > 0):
-        print(f"error: --extent and --duration must be positive, got {args.extent}, {args.duration}", file=sys.stderr)
-        return 2
     options.check_out(args)
+    arm = load_arm(args.robot, args.arm)
+    extent = 0.35 * arm.description.workspace.scale if args.extent is None else args.extent
+    if not (extent > 0 and args.duration > 0):
+        print(f"error: --extent and --duration must be positive, got {extent}, {args.duration}", file=sys.stderr)
+        return 2
     try:
         check_compiler(args)
         demos = read_demonstrations(path, args.columns, args.duration, align_goals=args.data is not None)
     except CdspError as error:
         print(f"error: {error}", file=sys.stderr)
         return 2
-    goal_position = np.array(task.positions[-1])
-    goal_quaternion = np.array(task.quaternions[-1])
-    arm = BaxterArm("right")
+    goal_position, goal_quaternion = arm.task_pose(task.positions[-1], task.quaternions[-1])
+    if args.data is None:  # the shipped recordings are written in the reference task frame
+        demos = in_task_workspace(arm, demos)
     try:
-        demos, scale, placement = to_workspace(arm, demos, goal_position, goal_quaternion, args.extent)
+        demos, scale, placement = to_workspace(arm, demos, goal_position, goal_quaternion, extent)
     except CdspError as error:
         print(f"error: {error}", file=sys.stderr)
         return 2
@@ -156,14 +170,14 @@ def run_task(task_name: str, args: argparse.Namespace) -> int:
     fit_seconds = time.perf_counter() - tic
 
     turned = quat.multiply(quat.from_rotation_vector([0.0, 0.0, GOAL_TURN]), primitive.goal_quaternion)
-    inwards = np.array(WORKSPACE_MIDDLE) - primitive.goal_position
+    inwards = arm.task_pose(WORKSPACE_MIDDLE)[0] - primitive.goal_position
     new_goal = primitive.goal_position + GOAL_SHIFT * inwards / np.linalg.norm(inwards)
     html = None if args.no_html else Path(args.out) / f"{task_name}.html"
     try:
         compiled = None if not args.compiled else compiled_library(primitive)
         field = primitive if compiled is None else tick_field(compiled[0], primitive, timed=not args.untimed_field)
         result = run_demo(
-            f"{task_name} ({task.description})", arm, field, demos[0].start_position, demos[0].start_quaternion,
+            f"{task_name} ({task.description}) on {arm.title}", arm, field, demos[0].start_position, demos[0].start_quaternion,
             event_time=0.35 * demos[0].duration, push=np.array(PUSH),
             new_goal_position=new_goal, new_goal_quaternion=turned,
             html=html, demonstrations=[d.position for d in demos], max_faces=800 if args.fast else 3000,
@@ -174,7 +188,7 @@ def run_task(task_name: str, args: argparse.Namespace) -> int:
         return 2
     source = f"{path}" + (" (synthetic recordings)" if args.data is None else "")
     print(f"learned a pose primitive from {len(demos)} demonstrations of {source} in {fit_seconds:.1f} s"
-          f" (placed in Baxter's workspace: {placement}, scale {scale:.3g})")  # fmt: skip
+          f" (placed in the workspace of {arm.title}: {placement}, scale {scale:.3g})")  # fmt: skip
     print(summary(result))
     if compiled is not None:
         print(describe_compiled(*compiled, timed=not args.untimed_field))

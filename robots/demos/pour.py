@@ -1,4 +1,4 @@
-"""Baxter's right arm: pour (carry a bottle over a cup while tilting it 80 degrees), a pose primitive learned from recordings.
+"""pour (carry a bottle over a cup while tilting it 80 degrees), a pose primitive learned from recordings, played on Baxter's right arm (--robot panda|ur5, --arm left: another arm).
 
 By default the primitive is learned from the shipped *synthetic* recordings
 (robots/demos/data/pour.npy, made by demos/record_tasks.py on the simulated arm); give your

@@ -124,7 +124,7 @@ def test_a_demo_saves_the_trajectories(tmp_path, capsys):
     runs, names = read_trajectories(path)
     assert list(runs) == list(RUNS) and len(names) == 7
     with np.load(path) as data:
-        assert str(data["arm"]) == "right" and str(data["frame"]) == "right_gripper"
+        assert str(data["arm"]) == "baxter_right" and str(data["frame"]) == "right_gripper"
 
 
 def test_untimed_field_is_an_explicit_option(pose_model, capsys):

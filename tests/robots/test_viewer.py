@@ -66,9 +66,9 @@ def test_html_holds_robot_lines_goal_and_animation(scene):
 
 def test_meshes_are_simplified_to_the_budget(arm):
     """A heavy DAE mesh (38 000 triangles) is decimated to the face budget, with unit normals."""
-    from robots.viewer import _visual_model
+    from robots.viewer import visual_model
 
-    mesh_path = next(g.meshPath for g in _visual_model().geometryObjects if g.name == "right_upper_shoulder_0")
+    mesh_path = next(g.meshPath for g in visual_model(arm).geometryObjects if g.name == "right_upper_shoulder_0")
     vertices, faces, normals = simplified_mesh(mesh_path, 2000)
     assert 1000 < len(faces) <= 2000
     assert faces.max() < len(vertices)
