@@ -15,7 +15,8 @@ and trains its own models; see :func:`streams`):
   sum of Q terms) and ours (``anie_full``: one EKF per candidate, calibrated noise,
   goal-relative inputs, forgetting 0.97), with an ablation that changes one thing at a time
   from the seed's (``anie_seed_*``) and from ours (``anie_full_*``), experiment 1.
-- Online learning (experiment 2): the seed's RISE identifier (sub-stepped, in normalised units,
+- Online learning (experiment 2): the seed's RISE identifier (sub-stepped, in normalised units:
+  the network's inputs and its outputs each at unit spread over the training data,
   :mod:`cdsp.intent.rise`) on ours at 1, 0.3 and 0.1 times the seed's adaptation gains, once
   per frame (the discretisation the seed's laws were first judged on), and on the seed's
   ANIE; in physical units and with only the W law (to show what the units and the hidden layer's
@@ -113,8 +114,8 @@ class Variant:
         online: None, ``"rise"`` or ``"rls"``.
         gain: factor of the seed's RISE adaptation gains.
         substeps: RISE sub-steps per frame.
-        units: RISE's units, ``"normalised"`` (:class:`~cdsp.intent.rise.Normalisation` of the
-            training data) or ``"physical"``.
+        units: RISE's units, ``"normalised"`` (:meth:`~cdsp.intent.rise.Normalisation.for_network`:
+            the training states and goals, and the network's outputs, each at unit spread) or ``"physical"``.
         laws: which RISE weight laws run: ``"all"`` or ``"w"`` (the output layer's only).
     """
 
@@ -229,7 +230,7 @@ class Setup:
     networks: dict[str, Any]
     q_cal: dict[str, np.ndarray]
     sigma_z: np.ndarray
-    normalisation: Normalisation
+    normalisations: dict[str, Normalisation]
     gmmie: Gmmie
     experiments: dict[str, list]
 
@@ -247,7 +248,7 @@ class Setup:
             if variant.laws == "w":
                 gains = dataclasses.replace(gains, gamma_ux=0.0, gamma_ug=0.0)
             kw.update(online=gains, online_substeps=variant.substeps,
-                      online_normalisation=self.normalisation if variant.units == "normalised" else None)
+                      online_normalisation=self.normalisations[variant.inputs] if variant.units == "normalised" else None)
         elif variant.online == "rls":
             kw["adaptation"] = SubjectAdaptation(network, self.ts)
         return Anie(network, self.h, ts=self.ts, **kw)
@@ -273,13 +274,14 @@ def setup(quick: bool, seed: int) -> Setup:
     gmmie = Gmmie(reaching, camera.rotation, prefilter_steady_covariance(ts, noise)[0, 0], ts=ts)
     experiments = {
         "exp1": sim.simulate_session(subjects[0], counts["exp1"], seed=rs["exp1"]),
-        "exp2": [tr for subject, n, s in zip(subjects[1:], counts["exp2"], rs["exp2"])
+        "exp2": [tr for subject, n, s in zip(subjects[1:], counts["exp2"], rs["exp2"], strict=True)
                  for tr in sim.simulate_session(subject, n, seed=s)],
     }  # fmt: skip
     return Setup(counts=counts, h=h, ts=ts, subjects=subjects, networks=networks,
                  q_cal={k: calibration.process_noise(net, *train_arrays, ts) for k, net in networks.items()},
                  sigma_z=calibration.measurement_noise(ts, noise),
-                 normalisation=Normalisation.from_training(train_arrays[0], train_arrays[1]),
+                 normalisations={k: Normalisation.for_network(net, train_arrays[0], train_arrays[1])
+                                 for k, net in networks.items()},
                  gmmie=gmmie, experiments=experiments)  # fmt: skip
 
 
@@ -287,7 +289,7 @@ def _describe_setup(shared: Setup) -> dict[str, Any]:
     lengths = {name: [tr.n_frames for tr in trials] for name, trials in shared.experiments.items()}
     reach = {name: [tr.arrival - tr.onset for tr in trials] for name, trials in shared.experiments.items()}
     net = shared.networks["goal_relative"]
-    norm = shared.normalisation
+    norm = shared.normalisations["goal_relative"]
     return {
         "hidden_units": net.n_hidden, "subjects": [s.name for s in shared.subjects],
         "frames_per_reach": {k: [int(min(v)), int(np.median(v)), int(max(v))] for k, v in lengths.items()},
@@ -297,8 +299,10 @@ def _describe_setup(shared: Setup) -> dict[str, Any]:
                        "forgetting": FORGETTING, "seed_noise": SEED_NOISE},
         "weights_norm_physical": {"u_x": float(np.linalg.norm(net.u_x)), "w": float(np.linalg.norm(net.w))},
         "weights_norm_normalised": {"u_x": float(np.linalg.norm(norm.state[:, None] * net.u_x)),
-                                    "w": float(np.linalg.norm(net.w / norm.state[None, :]))},
-        "normalisation": {"state": norm.state.tolist(), "goal": norm.goal.tolist()},
+                                    "w": float(np.linalg.norm(net.w / norm.output[None, :])),
+                                    "w_outputs_in_state_units": float(np.linalg.norm(net.w / norm.state[None, :]))},
+        "normalisation": {"state": norm.state.tolist(), "goal": norm.goal.tolist(), "output": norm.output.tolist(),
+                          "rate_1_per_s": norm.rate.tolist()},
     }  # fmt: skip
 
 
@@ -372,7 +376,7 @@ def run_task(experiment: str, method: str, quick: bool, seed: int) -> dict[str, 
         for label, mask in (("informative_gaze", [t.gaze_informative for t in trials]),
                             ("cluttered", [t.cluttered for t in trials]),
                             ("change_of_mind", [t.switch_frame is not None for t in trials])):  # fmt: skip
-            subset = [sc for sc, keep in zip(scores, mask) if keep]
+            subset = [sc for sc, keep in zip(scores, mask, strict=True) if keep]
             summary[f"sc1_{label}"] = f"{sum(sc.sc1 for sc in subset)}/{len(subset)}"
     record["summary"] = summary
     if method == "gmmie_gaze":
@@ -425,7 +429,7 @@ def _by_subject_halves(values: list[float], subjects: list[str]) -> dict[str, fl
     """Mean of ``values`` over the first and over the second half of each subject's reaches (None without two reaches each)."""
     first, second = [], []
     for name in dict.fromkeys(subjects):
-        own = [v for v, s in zip(values, subjects) if s == name]
+        own = [v for v, s in zip(values, subjects, strict=True) if s == name]
         if len(own) < 2:
             return {"first_half": None, "second_half": None}
         first += own[: len(own) // 2]
@@ -458,7 +462,7 @@ def _online_learning(by_task: dict, seeds: list[int]) -> dict[str, Any]:
         offline = [by_task.get(("exp2", base, s)) for s in seeds]
         if name != base and all(r is not None for r in offline):
             row["sc1_minus_offline"] = mean_sd([r["summary"]["sc1"] - o["summary"]["sc1"]
-                                                for r, o in zip(records, offline)])  # fmt: skip
+                                                for r, o in zip(records, offline, strict=True)])  # fmt: skip
         reach = [r.get("per_reach") for r in records]
         if all(p is not None for p in reach):
             row["one_step_error_m_s"] = mean_sd([np.mean(p["one_step_error"]) for p in reach])
@@ -469,12 +473,12 @@ def _online_learning(by_task: dict, seeds: list[int]) -> dict[str, Any]:
                 row["identifier_error_vs_observed"] = np.mean([r["identifier_error_vs_observed"] for r in records],
                                                               axis=0).tolist()  # fmt: skip
                 row["weight_change_end_of_subject"] = mean_sd([
-                    np.mean([w for w, s, nxt in zip(p["weight_change"], p["subject"], p["subject"][1:] + [None])
+                    np.mean([w for w, s, nxt in zip(p["weight_change"], p["subject"], p["subject"][1:] + [None], strict=True)
                              if s != nxt]) for p in reach])  # fmt: skip
         rows.append(row)
     return {"what": {"one_step_error_m_s": ONE_STEP_ERROR, "identifier_error": IDENTIFIER_ERROR,
-                     "weight_change_end_of_subject": "|theta - theta_0| / |theta_0| of (W, U_x, U_g) in normalised "
-                     "units after a subject's last reach, mean over subjects",
+                     "weight_change_end_of_subject": "|theta - theta_0| / |theta_0| of (W_v, U_x, U_g) in normalised "
+                     "units (inputs and outputs at unit spread) after a subject's last reach, mean over subjects",
                      "by_subject_half": "mean over the first and over the second half of each subject's reaches"},
             "rows": rows}  # fmt: skip
 
@@ -506,7 +510,7 @@ def _ablation(results: dict[str, Any]) -> list[dict[str, Any]]:
 
 def run_intent_benchmark(out_dir=None, *, quick: bool = False, seed: int = 0, seeds: int = DEFAULT_SEEDS,
                          figures: bool = True, progress: bool = True, jobs: int = 2,
-                         resume: bool = False) -> dict[str, Any]:  # fmt: skip
+                         resume: bool = False, executor: Any = None) -> dict[str, Any]:  # fmt: skip
     """Run the benchmark; returns the results document (and writes it with ``out_dir``).
 
     Args:
@@ -519,6 +523,7 @@ def run_intent_benchmark(out_dir=None, *, quick: bool = False, seed: int = 0, se
         jobs: worker processes (1: in this process).
         resume: reuse the finished tasks of a stopped run of the same configuration in
             ``out_dir`` (:class:`~cdsp.bench.journal.Journal`).
+        executor: where the tasks run (:mod:`cdsp.executor`; default the pool).
 
     Raises:
         ParameterError: a negative seed or fewer than one seed; ``resume`` and ``out_dir``
@@ -602,7 +607,7 @@ def run_intent_benchmark(out_dir=None, *, quick: bool = False, seed: int = 0, se
         try:
             document = run_journaled(
                 journal, run_task, [(e, m, bool(quick), s) for e, m, s in triples], build, store=stored,
-                jobs=jobs, progress=progress, desc="intent", describe=describe,
+                jobs=jobs, progress=progress, desc="intent", describe=describe, executor=executor,
             )
         finally:
             setup.cache_clear()  # kept for the tasks of one run (jobs=1), not beyond
@@ -637,7 +642,7 @@ def plot_accuracy(document: dict[str, Any], path: Path) -> Path:
               for i, m in enumerate(methods)}  # fmt: skip
     axes = fig.subplots(1, len(names), squeeze=False, sharey=True)[0]
     every = max(1, len(percent) // 10)
-    for ax, name in zip(axes, names):
+    for ax, name in zip(axes, names, strict=True):
         for method, entry in document["results"][name].items():
             if method not in styles:
                 continue
@@ -714,7 +719,7 @@ def run_from_args(args: argparse.Namespace) -> int:
     try:  # the tasks run on one BLAS thread each (tiny matrices: more threads only spin)
         document = run_intent_benchmark(args.out, quick=args.quick, seed=args.seed, seeds=args.seeds,
                                         figures=not args.no_figures, progress=not args.quiet, jobs=args.jobs,
-                                        resume=args.resume)  # fmt: skip
+                                        resume=args.resume, executor=args.executor)  # fmt: skip
     except (CdspError, OSError) as exc:
         print(f"cdsp bench intent: {exc}", file=sys.stderr)
         return 2

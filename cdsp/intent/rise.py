@@ -26,13 +26,36 @@ How the continuous-time laws are run (the seed is silent; these are our choices)
   is ``sqrt(k alpha + gamma) ~ 12 rad/s`` with ``k = 20 /s``: one Euler step per 30 Hz frame
   (``k Ts = 0.67``) is at the edge of stability and the weight laws run away.
 - **Normalised units** (:class:`Normalisation`). The identifier and the weight laws run on
-  ``xi = x / d_x`` and ``gamma = g / d_g``, with ``d_x``, ``d_g`` the spreads (standard
+  ``xi = x / s_x`` and ``gamma = g / s_g``, with ``s_x``, ``s_g`` the spreads (standard
   deviations) of the training states and goals, so the network's inputs have unit spread as
-  in its training (:func:`cdsp.intent.network.train_network`); the weights in these units are
-  ``U_xi = [diag(d_x) U_x; diag(d_g) U_g; u_bias]``, ``W_xi = W diag(1 / d_x)``, and are folded
-  back exactly (the inverse maps) into the physical network that the EKF uses. In physical
-  units (metres) the seed's gains act on weights of size ``|U_x| ~ 100``; in these units on
-  weights of order one, as in the seed's toolbox-normalised network.
+  in its training (:func:`cdsp.intent.network.train_network`), and the network's outputs are
+  scaled separately by their own spread ``s_v`` over the training data (the offline
+  network's outputs, :meth:`Normalisation.for_network`), so that they have unit spread too.
+  The weights in these units are ``U_xi = [diag(s_x) U_x; diag(s_g) U_g; u_bias]`` and
+  ``W_v = W diag(1 / s_v)``: the normalised network ``v = W_v^T sigma(U_xi^T [xi; gamma; 1])``
+  outputs ``v = xdot / s_v``. Both are folded back exactly (``U_x = diag(1 / s_x) U_xi``,
+  ``W = W_v diag(s_v)``) into the physical network that the EKF uses.
+
+  The identifier's dynamics in these units (derived, not chosen): ``xi = x / s_x`` gives
+  ``xi' = xdot / s_x = (s_v / s_x) v``, so the identifier integrates
+
+      xihat_id' = D W_v^T sigma(U_xi^T [xihat_id; gamma; 1]) + mu,    D = diag(s_v / s_x) [1/s],
+
+  which is the physical identifier ``xhat' = W^T sigma(.) + s_x mu`` exactly (mapped by
+  ``xhat = s_x xihat``; with ``s_v = s_x``, ``D = I`` and the network in the state's units, the
+  previous scheme). The RISE feedback ``mu`` acts on ``x~ = xi - xihat_id`` as written. The
+  weight laws come from the Lyapunov analysis, where the parameter errors enter through the
+  cross term ``x~^T (xi' - xihat_id') = x~^T D (W_v^T sigma - What_v^T sigmahat) + ...``: the
+  network's output reaches the error only through ``D``, so in every law the seed's ``x~`` is
+  replaced by ``D x~`` (the error seen in the output's units)::
+
+      W_v'  = proj(Gamma_W  sigma' U_x^T xihat_id' (D x~)^T)
+      U_x'  = proj(Gamma_Ux xihat_id' (D x~)^T W_v^T sigma')
+      U_g'  = proj(Gamma_Ug gamma'    (D x~)^T W_v^T sigma')
+
+  (the U laws are the same as with ``W diag(1 / s_x)`` and ``x~``; the W law is not.) In
+  physical units (metres) the seed's gains act on weights of size ``|U_x| ~ 100``; in these
+  units on weights of order one, as in the seed's toolbox-normalised network.
 - ``proj`` is the standard smooth-ball projection (remove the outward radial part of the
   update when a weight matrix is on or outside its ball, then rescale onto the ball) with
   each ball's radius ``weight_bound`` times the matrix's norm when the identifier is created.
@@ -94,43 +117,70 @@ class RiseGains:
 
 @dataclasses.dataclass(frozen=True, eq=False)
 class Normalisation:
-    """Per-component scales of the state and the goal: ``xi = x / state``, ``gamma = g / goal``.
+    """Per-component scales: ``xi = x / state``, ``gamma = g / goal``, network output ``v = xdot / output``.
 
     Attributes:
         state: shape (n_x,), positive [m, m/s].
         goal: shape (n_g,), positive [m].
+        output: shape (n_out,), positive [m/s, m/s^2]; default (None) the state scales, i.e.
+            ``D = output / state = 1`` and the network's outputs in the state's units per second.
     """
 
     state: np.ndarray
     goal: np.ndarray
+    output: np.ndarray | None = None
 
     def __post_init__(self) -> None:
-        for name in ("state", "goal"):
+        if self.output is None:
+            object.__setattr__(self, "output", self.state)
+        for name in ("state", "goal", "output"):
             value = np.asarray(getattr(self, name), dtype=np.float64)
             if value.ndim != 1 or not np.all(np.isfinite(value)) or not np.all(value > 0):
                 raise ParameterError(f"normalisation {name} scales must be a finite positive vector, got {value}")
             object.__setattr__(self, name, value)
 
+    @property
+    def rate(self) -> np.ndarray:
+        """``D = output / state`` [1/s]: ``xi' = D v`` (needs n_out == n_x)."""
+        return self.output / self.state
+
     @classmethod
     def identity(cls, n_x: int, n_g: int = 3) -> Normalisation:
         """Physical units (every scale 1)."""
-        return cls(np.ones(n_x), np.ones(n_g))
+        return cls(np.ones(n_x), np.ones(n_g), np.ones(n_x))
 
     @classmethod
-    def from_training(cls, states, goals, floor: float = 0.1) -> Normalisation:
-        """Standard deviations of training states (n, n_x) and goals (n, n_g), each floored at
-        ``floor`` times the largest of its kind (a coordinate that barely varies, such as the
-        heights of the goals, must not blow up)."""
+    def from_training(cls, states, goals, outputs=None, floor: float = 0.1,
+                      output_floor: float = 1e-3) -> Normalisation:  # fmt: skip
+        """Standard deviations of training states (n, n_x), goals (n, n_g) and, optionally, network
+        outputs (n, n_out) (without: the state scales, ``D = 1``). The state and goal spreads are
+        floored at ``floor`` times the largest of their kind (a coordinate that barely varies,
+        such as the heights of the goals, must not blow up); the output spreads, which mix m/s
+        and m/s^2, only at ``output_floor`` times the largest (a constant output)."""
         x = np.asarray(states, dtype=np.float64)
         g = np.asarray(goals, dtype=np.float64)
         if x.ndim != 2 or g.ndim != 2 or len(x) != len(g) or len(x) < 2:
             raise ParameterError(f"expected states (n, n_x) and goals (n, n_g) with n >= 2, got {x.shape}, {g.shape}")
 
-        def spread(v: np.ndarray) -> np.ndarray:
+        def spread(v: np.ndarray, factor: float) -> np.ndarray:
             s = v.std(axis=0)
-            return np.maximum(s, floor * max(float(s.max()), 1e-9))
+            return np.maximum(s, factor * max(float(s.max()), 1e-9))
 
-        return cls(spread(x), spread(g))
+        if outputs is None:
+            return cls(spread(x, floor), spread(g, floor))
+        y = np.asarray(outputs, dtype=np.float64)
+        if y.ndim != 2 or len(y) != len(x):
+            raise ParameterError(f"expected outputs (n, n_out) with n = {len(x)}, got {y.shape}")
+        return cls(spread(x, floor), spread(g, floor), spread(y, output_floor))
+
+    @classmethod
+    def for_network(cls, network: SigmoidNetwork, states, goals, floor: float = 0.1) -> Normalisation:
+        """The units the RISE laws run in for ``network``: the spreads of the training states and goals,
+        and of the network's own outputs over them, so that the normalised network's outputs have
+        unit standard deviation over the training data (exactly, unless floored)."""
+        x = np.asarray(states, dtype=np.float64)
+        g = np.asarray(goals, dtype=np.float64)
+        return cls.from_training(x, g, network(x, g), floor=floor)
 
 
 def project(theta: np.ndarray, update: np.ndarray, bound: float) -> np.ndarray:
@@ -168,9 +218,9 @@ class RiseIdentifier:
             raise ParameterError(f"substeps must be a positive integer, got {substeps}")
         n_x, n_g = network.n_x, network.n_g
         norm = Normalisation.identity(n_x, n_g) if normalisation is None else normalisation
-        if norm.state.shape != (n_x,) or norm.goal.shape != (n_g,):
-            raise ParameterError(f"expected normalisation scales of shapes ({n_x},) and ({n_g},), "
-                                 f"got {norm.state.shape} and {norm.goal.shape}")  # fmt: skip
+        if norm.state.shape != (n_x,) or norm.goal.shape != (n_g,) or norm.output.shape != (n_x,):
+            raise ParameterError(f"expected normalisation scales of shapes ({n_x},), ({n_g},) and ({n_x},), "
+                                 f"got {norm.state.shape}, {norm.goal.shape} and {norm.output.shape}")  # fmt: skip
         self.gains = gains or RiseGains()
         self.ts = float(ts)
         self.substeps = int(substeps)
@@ -181,7 +231,8 @@ class RiseIdentifier:
         self.u_x = norm.state[:, None] * network.u_x
         self.u_g = norm.goal[:, None] * network.u_g
         self.u_b = network.u_bias.copy()
-        self.w = network.w / norm.state[None, :]
+        self.w = network.w / norm.output[None, :]  # W_v: outputs v = xdot / s_v
+        self._rate = norm.rate  # D = s_v / s_x: xi' = D v
         self._w0, self._ux0, self._ug0 = self.w.copy(), self.u_x.copy(), self.u_g.copy()
         factor = self.gains.weight_bound
         self._bounds = tuple(factor * max(float(np.linalg.norm(m)), 1e-6) for m in (self.w, self.u_x, self.u_g))
@@ -204,7 +255,7 @@ class RiseIdentifier:
         return self._network
 
     def weight_change(self) -> float:
-        """Relative change of all adapted weights since creation, ``|theta - theta_0| / |theta_0|`` (normalised units)."""
+        """Relative change of all adapted weights (W_v, U_x, U_g) since creation, ``|theta - theta_0| / |theta_0|`` (normalised units)."""
         num = sum(float(np.sum((a - b) ** 2)) for a, b in ((self.w, self._w0), (self.u_x, self._ux0), (self.u_g, self._ug0)))
         den = sum(float(np.sum(b**2)) for b in (self._w0, self._ux0, self._ug0))
         return float(np.sqrt(num / max(den, 1e-300)))
@@ -212,7 +263,7 @@ class RiseIdentifier:
     def _fold_back(self) -> SigmoidNetwork:
         norm = self.normalisation
         u = np.vstack([self.u_x / norm.state[:, None], self.u_g / norm.goal[:, None], self.u_b[None]])
-        return self.offline.with_weights(u=u, w=self.w * norm.state[None, :])
+        return self.offline.with_weights(u=u, w=self.w * norm.output[None, :])
 
     def reset(self, x0: np.ndarray, g0: np.ndarray) -> None:
         """Start a new reach at state ``x0`` with intention ``g0`` (weights are kept)."""
@@ -249,6 +300,7 @@ class RiseIdentifier:
         h = self.ts / self.substeps
         gamma_dot = (gamma - gamma_prev) / self.ts
         feedback = gains.k * gains.alpha + gains.gamma
+        rate = self._rate
         adapting = self.adapting
         bw, bx, bg = self._bounds
         for j in range(self.substeps):
@@ -258,11 +310,12 @@ class RiseIdentifier:
             error = target - self.xi_id
             mu = gains.k * (error - self.error0) + self.nu
             s = sigmoid(self.xi_id @ self.u_x + goal @ self.u_g + self.u_b)
-            xi_dot = s @ self.w + mu
+            xi_dot = rate * (s @ self.w) + mu  # xi = x / s_x, v = xdot / s_v: xi' = (s_v / s_x) v + mu
             if adapting:
                 ds = s * (1.0 - s)
-                back = (self.w @ error) * ds  # sigma' W x~, shape (h,)
-                w_dot = gains.gamma_w * np.outer(ds * (xi_dot @ self.u_x), error)
+                seen = rate * error  # D x~: the error as the network's output sees it
+                back = (self.w @ seen) * ds  # sigma' W_v D x~, shape (h,)
+                w_dot = gains.gamma_w * np.outer(ds * (xi_dot @ self.u_x), seen)
                 ux_dot = gains.gamma_ux * np.outer(xi_dot, back)
                 ug_dot = gains.gamma_ug * np.outer(gamma_dot, back)
                 self.w = _onto_ball(self.w + h * project(self.w, w_dot, bw), bw)

@@ -50,6 +50,8 @@ def test_quick_intent_benchmark_writes_results_tables_and_figure(tmp_path, capsy
     rise = online["anie_full_rise"]
     assert rise["gain"] == 1.0 and rise["identifier_error"]["mean"] > 0 and len(rise["identifier_error_vs_observed"]) == 21
     assert online["anie_full"]["one_step_error_m_s"]["mean"] > 0 and "sc1_minus_offline" in online["anie_full_rls"]
+    norm = document["per_seed"]["3"]["setup"]["normalisation"]
+    assert len(norm["output"]) == len(norm["state"]) == 24 and all(r > 0 for r in norm["rate_1_per_s"])
     assert (tmp_path / "accuracy_vs_observed.png").stat().st_size > 1000
     out = capsys.readouterr().out
     assert "SC1" in out and "ablation" in out and "+-" in out

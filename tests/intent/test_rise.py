@@ -1,5 +1,7 @@
 """The RISE state identifier: convergence on a model-matched system, sub-steps, normalised units."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -44,15 +46,17 @@ def _reaching_network(rng, c=4.0, k=0.6, extra=4):
     return SigmoidNetwork(u=u, w=w, n_x=n)
 
 
-def test_state_error_decays_on_a_model_matched_simulation_with_sub_steps_and_scales():
+@pytest.mark.parametrize("output", [None, np.array([0.3, 0.05, 0.1])], ids=["output_as_state", "output_own_scale"])
+def test_state_error_decays_on_a_model_matched_simulation_with_sub_steps_and_scales(output):
     """The seed's claim (appendix D): on a system that is exactly a network of the model class (here one
     that reaches its goal), the sub-stepped identifier in normalised units drives x~ to zero, from a wrong
-    start and with wrong weights. Tolerance: from 3 s on the RMS error stays below 1 % of its value over
-    the first 0.1 s and below 2e-3 (normalised units), and it keeps decreasing; the weights stay bounded."""
+    start and with wrong weights, with the outputs scaled like the state (D = 1) or by their own scales.
+    Tolerance: from 3 s on the RMS error stays below 1 % of its value over the first 0.1 s and below 2e-3
+    (normalised units), and it keeps decreasing; the weights stay bounded."""
     rng = np.random.default_rng(1)
     true = _reaching_network(rng)
     ts = 1.0 / 30.0
-    scales = Normalisation(np.array([0.1, 0.2, 0.05]), np.array([0.1, 0.2, 0.02]))
+    scales = Normalisation(np.array([0.1, 0.2, 0.05]), np.array([0.1, 0.2, 0.02]), output)
     start = true.with_weights(w=true.w + 0.1 * rng.normal(size=true.w.shape))
     identifier = RiseIdentifier(start, ts, RiseGains(), substeps=20, normalisation=scales)
     g = np.array([0.3, -0.2, 0.1])
@@ -93,12 +97,14 @@ def test_normalised_weights_fold_back_exactly_and_sub_steps_change_the_integrati
 
 
 def test_sub_stepped_rise_with_zero_gains_equals_the_offline_model(network, camera, test_trials, subjects):
-    """ANIE with RISE at zero adaptation gains (sub-stepped, normalised) gives exactly the offline estimates."""
+    """ANIE with RISE at zero adaptation gains (sub-stepped, normalised inputs and outputs) gives exactly the
+    offline estimates."""
     from cdsp.intent import simulator as sim
 
     h = camera.state_measurement_matrix()
     x, g, _ = sim.training_arrays(test_trials, camera)
-    scales = Normalisation.from_training(x, g)
+    scales = Normalisation.for_network(network, x, g)
+    assert not np.allclose(scales.output, scales.state)
     offline = Anie(network, h, forgetting=0.97)
     zero = Anie(network, h, forgetting=0.97, online=RiseGains().scaled(0.0), online_substeps=20,
                 online_normalisation=scales)
@@ -130,6 +136,10 @@ def test_bad_gains_scales_and_states_are_refused():
         RiseGains().scaled(-1.0)
     with pytest.raises(ParameterError, match="state scales"):
         Normalisation(np.array([1.0, 0.0]), np.ones(3))
+    with pytest.raises(ParameterError, match="output scales"):
+        Normalisation(np.ones(2), np.ones(3), np.array([1.0, -1.0]))
+    with pytest.raises(ParameterError, match="outputs"):
+        Normalisation.from_training(np.ones((4, 2)), np.ones((4, 3)), np.ones((3, 2)))
     net = SigmoidNetwork(u=np.zeros((8, 2)), w=np.zeros((2, 4)), n_x=4)
     with pytest.raises(ParameterError, match=r"shape \(4,\)"):
         RiseIdentifier(net, 0.1).reset(np.zeros(3), np.zeros(3))
@@ -137,3 +147,62 @@ def test_bad_gains_scales_and_states_are_refused():
         RiseIdentifier(net, 0.1, substeps=0)
     with pytest.raises(ParameterError, match="normalisation"):
         RiseIdentifier(net, 0.1, normalisation=Normalisation(np.ones(3), np.ones(3)))
+    with pytest.raises(ParameterError, match="normalisation"):
+        RiseIdentifier(net, 0.1, normalisation=Normalisation(np.ones(4), np.ones(3), np.ones(3)))
+
+
+def test_normalised_network_outputs_have_unit_spread_and_fold_back_exactly(network, camera, training_trials):
+    """With :meth:`Normalisation.for_network` the normalised network's outputs v = W_v^T sigma(U_xi^T [xi; gamma; 1])
+    have unit standard deviation over the training data (tolerance 1e-9: by construction, no output floored);
+    folding back reproduces the physical network's outputs to 1e-10, before and after adaptation."""
+    from cdsp.intent import simulator as sim
+    from cdsp.intent.network import sigmoid
+
+    x, g, _ = sim.training_arrays(training_trials, camera)
+    norm = Normalisation.for_network(network, x, g)
+    identifier = RiseIdentifier(network, 1 / 30, RiseGains(), normalisation=norm)
+
+    def normalised_outputs(ident):
+        return sigmoid((x / norm.state) @ ident.u_x + (g / norm.goal) @ ident.u_g + ident.u_b) @ ident.w
+
+    v = normalised_outputs(identifier)
+    np.testing.assert_allclose(v.std(axis=0), 1.0, atol=1e-9)
+    # Inputs at unit spread too (state components floored at 0.1 x the largest spread excepted).
+    floored = norm.state > x.std(axis=0) * (1 + 1e-12)
+    np.testing.assert_allclose((x / norm.state).std(axis=0)[~floored], 1.0, atol=1e-12)
+    y = network(x, g)
+    np.testing.assert_allclose(identifier._fold_back()(x, g), y, rtol=1e-10, atol=1e-10 * np.abs(y).max())
+    np.testing.assert_allclose(norm.output * v, y, rtol=1e-10, atol=1e-10 * np.abs(y).max())
+    trial = training_trials[0]
+    states = trial.z @ camera.state_measurement_matrix()
+    identifier.reset(states[0], trial.goal)
+    for state in states[1:40]:
+        identifier.step(state, trial.goal)
+    assert identifier.weight_change() > 1e-6  # the laws moved the weights
+    adapted = identifier.network(x, g)
+    np.testing.assert_allclose(adapted, norm.output * normalised_outputs(identifier), rtol=1e-10,
+                               atol=1e-10 * np.abs(adapted).max())  # fmt: skip
+
+
+def test_normalised_identifier_is_the_physical_identifier_mapped():
+    """The identifier's dynamics in normalised units, xi' = D W_v^T sigma(.) + mu with D = s_v / s_x, are the
+    physical ones: with no adaptation and a negligible sign term (the only nonlinear part of the feedback),
+    s_x times the normalised error equals the physical identifier's error (to 1e-9 relative)."""
+    rng, true = _matched(3)
+    n, ts = 4, 1 / 30
+    scales = Normalisation(np.array([0.1, 0.2, 0.05, 0.3]), np.array([0.1, 0.2, 0.02]), np.array([0.7, 0.03, 2.0, 0.4]))
+    gains = dataclasses.replace(RiseGains().scaled(0.0), beta1=1e-300)
+    physical = RiseIdentifier(true, ts, gains, substeps=5)
+    normalised = RiseIdentifier(true, ts, gains, substeps=5, normalisation=scales)
+    g = np.array([0.3, -0.2, 0.1])
+    x = rng.normal(size=n)
+    physical.reset(x, g)
+    normalised.reset(x, g)
+    for _ in range(60):
+        x = x + ts * (true(x, g) - 0.5 * x) + 0.01 * rng.normal(size=n)
+        e_phys = physical.step(x, g)
+        e_norm = normalised.step(x, g)
+        np.testing.assert_allclose(scales.state * e_norm, e_phys, rtol=1e-9, atol=1e-12)
+    # With the output scaled like the state (D = 1) the weights in normalised units are the previous scheme's.
+    same = RiseIdentifier(true, ts, normalisation=Normalisation(scales.state, scales.goal))
+    np.testing.assert_allclose(same.w, true.w / scales.state[None, :], rtol=1e-14)
