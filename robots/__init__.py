@@ -13,6 +13,8 @@ packages are cdsp's ``robots`` extra (``pip install 'cdsp[robots]'``). The piece
   (cdsp's ``PosePrimitive`` is one), adapters for position-only primitives, and
   :func:`tick_stepper`: the primitive's rollout step the control tick runs (its time law).
 - :mod:`robots.ik`: the differential-IK step (a small QP within the joint limits).
+- :mod:`robots.placement`: recordings and models put into an arm's workspace (units, turn,
+  scale, position; ``--place``), checked reachable with margin, with a report.
 - :mod:`robots.playback`: the closed-loop control at 100 Hz, pushes and goal changes.
 - :mod:`robots.retiming`: toppra time-parameterisation of a joint path (a pushed run piece by piece).
 - :mod:`robots.trajectories`: the runs' joint trajectories as CSV or npz (``--save-trajectory``).
@@ -42,6 +44,7 @@ _EXPORTS = {
     "DifferentialIK": "robots.ik", "IkProblem": "robots.ik", "IkStep": "robots.ik",
     "GoalChange": "robots.playback", "PlaybackReport": "robots.playback", "Push": "robots.playback",
     "play": "robots.playback", "reach": "robots.playback",
+    "Placement": "robots.placement", "PlacementReport": "robots.placement", "place": "robots.placement",
     "RetimedPath": "robots.retiming", "retime": "robots.retiming", "retime_run": "robots.retiming",
     "JointTrajectory": "robots.trajectories", "read_trajectories": "robots.trajectories",
     "write_trajectories": "robots.trajectories",
@@ -70,6 +73,8 @@ __all__ = [
     "IkStep",
     "JointLimits",
     "JointTrajectory",
+    "Placement",
+    "PlacementReport",
     "PlanarField",
     "PlaybackReport",
     "PointAttractor",
@@ -80,6 +85,7 @@ __all__ = [
     "TaskWorkspace",
     "TickStepper",
     "load_arm",
+    "place",
     "play",
     "reach",
     "read_trajectories",

@@ -400,6 +400,9 @@ def certified_region_mask(field: Any, positions: Any) -> np.ndarray | None:
     positions = np.atleast_2d(np.asarray(positions, dtype=np.float64))
     if isinstance(field, HeldOrientation):
         return certified_region_mask(field.position_field, positions)
+    placement = getattr(field, "placement", None)  # a robots.placement.PlacedField: the model in recorded units
+    if placement is not None and hasattr(field, "field"):
+        return certified_region_mask(field.field, placement.invert_position(positions))
     if isinstance(field, PlanarField):
         inner = field.primitive
         if not hasattr(inner, "in_certified_region"):

@@ -46,17 +46,21 @@ def register(commands: Any) -> None:
         help="play a saved pose primitive on a simulated robot and write an HTML animation",
         description="Play a saved model in closed loop on a simulated arm (Baxter, Franka Panda or UR5) three times "
         "(plain, pushed, with a goal change at --event-time) and write a standalone meshcat "
-        "HTML animation. Pose models play as learned (each tick takes the step the model's rollout takes, "
+        "HTML animation. A pose model is first placed in the arm's workspace (--place: units, turn about the vertical, "
+        "scale, position; the placement and why are printed). Pose models play as learned (each tick takes the step the model's rollout takes, "
         "time law included; --untimed-field for the field alone); a 3-D position model (in metres) holds "
         "the start orientation. A cdsp-sd model is certified on a region only: a start or a push "
         "that takes the gripper out of it prints a warning, and that run counts as failed.",
         epilog=f"{PLAYBACK_EXIT_CODES} Negative vector values work with '=': --start=-0.1,0.5,0.3.",
     )
-    play.add_argument("model", type=Path, help="model file written by 'cdsp fit' (metres)")
+    play.add_argument("model", type=Path, help="model file written by 'cdsp fit' (a pose model in any units: see --place)")
     add_robot_arguments(play)
+    add_place_argument(play, "auto: a model in metres the arm reaches as it is plays there, else its units are "
+                             "guessed and a turn, scale and position searched")
     play.add_argument("--html", type=Path, default=None, metavar="FILE", help="write the animation here")
     play.add_argument("--start", type=_vector3, default=None, metavar="X,Y,Z",
-                      help="start position [m] (default: 0.1 m from the goal along +z and -y)")
+                      help="start position [m] (default: 0.1 m from the goal along +z and -y; a pose model placed from "
+                           "other units: the far end of its demonstrated region, placed)")
     play.add_argument("--start-quaternion", type=_quaternion, default=None, metavar="W,X,Y,Z",
                       help="start orientation (default: the goal orientation)")
     play.add_argument("--event-time", type=positive_float, default=1.0, metavar="S",
@@ -86,6 +90,36 @@ def add_robot_arguments(parser: argparse.ArgumentParser) -> None:
                         help=f"robot: {', '.join(_robot_names())} (default baxter; each from example-robot-data)")
     parser.add_argument("--arm", choices=("right", "left"), default=None,
                         help="which of Baxter's arms (default right); the other robots have one")  # fmt: skip
+
+
+def add_place_argument(parser: argparse.ArgumentParser, auto: str) -> None:
+    """``--place auto|none|x,y,z,yaw,scale`` (checked when the command runs: a bad value is one line, exit 2)."""
+    parser.add_argument("--place", default="auto", metavar="auto|none|X,Y,Z,YAW,SCALE",
+                        help=f"where the recordings go in the arm's workspace (robots.placement): {auto}; none: as "
+                             "recorded (metres, the arm's base frame); X,Y,Z,YAW,SCALE: the goal at X,Y,Z [m], turned "
+                             "YAW degrees about the vertical, SCALE metres per recorded unit (0.01: centimetres at "
+                             "true size). The placement chosen and why are printed (default auto)")  # fmt: skip
+
+
+def parse_place(text: str) -> str | tuple[float, float, float, float, float]:
+    """``--place``: ``auto``, ``none``, or ``x,y,z,yaw,scale`` (metres, degrees, metres per recorded unit).
+
+    Raises:
+        UsageError: anything else (one line, saying what is expected).
+    """
+    import math
+
+    text = text.strip()
+    if text in ("auto", "none"):
+        return text
+    try:
+        values = [float(part) for part in text.split(",")]
+    except ValueError:
+        values = []
+    if len(values) != 5 or not all(math.isfinite(v) for v in values) or values[4] <= 0:
+        raise UsageError(f"--place {text!r}: expected auto, none, or x,y,z,yaw,scale (goal position [m], turn "
+                         "about the vertical [deg], metres per recorded unit > 0, e.g. 0.6,-0.3,0.1,0,0.01)")  # fmt: skip
+    return (values[0], values[1], values[2], values[3], values[4])
 
 
 def check_robot(args: argparse.Namespace) -> None:
@@ -172,6 +206,7 @@ def _run_play(args: argparse.Namespace) -> int:
         from cdsp.export.compiler import find_compiler
 
         find_compiler()
+    place_mode = parse_place(args.place)
     primitive = load(args.model)
     # Without the robots extra, importing robots raises MissingExtraError (exit 2, one line).
     from cdsp.primitives.pose import PosePrimitive
@@ -196,7 +231,31 @@ def _run_play(args: argparse.Namespace) -> int:
     library = _compiled(primitive) if args.compiled else None
     field = primitive if library is None else _compiled_field(library, primitive, timed=not args.untimed_field)
     arm = load_arm(args.robot, args.arm)
-    start_p = goal_p + np.array([0.0, -0.1, 0.1]) if args.start is None else args.start
+    placed = None
+    if isinstance(primitive, PosePrimitive):
+        from robots.placement import Motion, PlacedField, place
+
+        motion = Motion.of_primitive(primitive, arm)
+        report = place(arm, motion, place_mode)
+        _progress(str(report))
+        if not report.reachable and place_mode == "auto":
+            report = place(arm, motion, "none")  # no placement passed: play it as it is
+            _progress("  no placement passed the check: playing the model as it is")
+        if not report.reachable and report.mode == "none" and report.units_hint:  # not a "singular posture"
+            raise UsageError(f"{args.model}: {arm.title} cannot reach the model as it is ({report.reason.split('; ')[-1]}): "
+                             f"{report.units_hint}; or --place auto")  # fmt: skip
+        if report.mode != "none" and not _is_identity(report.placement):
+            placed = report.placement
+            field = PlacedField(field, placed)
+            goal_p, goal_q = placed.apply_position(goal_p), placed.apply_quaternion(goal_q)
+    elif place_mode != "none" and place_mode != "auto":
+        raise UsageError("--place x,y,z,yaw,scale applies to pose models; a 3-D position model plays in metres as it is")
+    if args.start is not None:
+        start_p = args.start
+    elif placed is not None:  # the start the placement checked (robots.placement.Motion.of_primitive), placed
+        start_p = placed.apply_position(motion.positions[0])
+    else:
+        start_p = goal_p + np.array([0.0, -0.1, 0.1])
     if goal_q is None:  # a position model: hold the orientation the gripper starts with
         goal_q = args.start_quaternion if args.start_quaternion is not None else arm.forward_kinematics(arm.neutral)[1]
         field = HeldOrientation(field, goal_q)
@@ -217,6 +276,14 @@ def _run_play(args: argparse.Namespace) -> int:
         written = save_trajectories(result, args.save_trajectory)
         print(f"  trajectories: {written} (t, q, qdot of each run, closed loop and toppra-retimed)")
     return EXIT_OK if result.ok else EXIT_FAILED
+
+
+def _is_identity(placement: Any) -> bool:
+    """A placement that moves nothing (a model in metres kept where it is)."""
+    import numpy as np
+
+    moved = placement.apply_position(np.eye(3)) - np.eye(3)
+    return bool(np.allclose(moved, 0.0, atol=1e-12) and np.allclose(placement.tool, [1.0, 0.0, 0.0, 0.0]))
 
 
 def _compiled(primitive: Any) -> Any:

@@ -10,7 +10,12 @@ from pathlib import Path
 
 from cdsp.cli._common import PLAYBACK_EXIT_CODES as EXIT_CODES  # noqa: F401  (the demos' --help states them)
 from cdsp.cli._common import _one_line, check_destination
-from cdsp.cli.play import add_robot_arguments, add_tick_arguments, check_robot
+from cdsp.cli.play import (
+    add_place_argument,
+    add_robot_arguments,
+    add_tick_arguments,
+    check_robot,
+)
 from cdsp.exceptions import CdspError
 
 
@@ -85,4 +90,6 @@ def add_pose_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--extent", type=float, default=None,
                         help="largest extent of the motion in the arm's workspace [m] (default 0.35 times the arm's "
                              "task scale, robots/arms.py)")  # fmt: skip
+    add_place_argument(parser, "auto: your --data is searched (units, turn, scale, position) for a placement the arm "
+                               "reaches with margin; the shipped recordings go to the task's place")
     add_common_arguments(parser)

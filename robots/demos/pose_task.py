@@ -5,8 +5,11 @@
    file with ``--data FILE`` (anything ``cdsp.recordings`` reads; a NumPy stack of 7 columns
    ``px,py,pz,qw,qx,qy,qz`` without time, like ``../shared/data/robottasks/pouring.npy``,
    gets a uniform clock of ``--duration`` seconds per demonstration).
-2. Place them in the arm's workspace (:func:`to_workspace`; ``--robot``, default Baxter's right
-   arm): one rigid motion and one uniform scale for all demonstrations, so that their common
+2. Place them in the arm's workspace (``--robot``, default Baxter's right arm). Your own
+   ``--data`` (and any ``--place none|x,y,z,yaw,scale``): :func:`robots.placement.place` (units,
+   a turn about the vertical, a scale within ``--extent``, the goal at the task's goal; the
+   start, the goal and the path checked reachable with a margin from the joint limits; its
+   report printed). The shipped recordings with ``--place auto`` (:func:`to_workspace`): one rigid motion and one uniform scale for all demonstrations, so that their common
    final position becomes the task's goal position for the arm's end effector, the whole
    motion fits in a ``--extent`` metre box, and the start and goal poses are reachable. The
    shipped recordings are written in the reference task frame (Baxter's right arm: the motion
@@ -39,6 +42,7 @@ from robots.arms import REFERENCE_ORIGIN
 from robots.demos import options
 from robots.demos.compiled import check_compiler, compiled_library, tick_field
 from robots.demos.compiled import describe as describe_compiled
+from robots.placement import Motion, parse_place, place
 from robots.playback import reach
 from robots.scenarios import run_demo, summary
 from robots.synthetic_tasks import COLUMNS, TASKS
@@ -145,6 +149,7 @@ def run_task(task_name: str, args: argparse.Namespace) -> int:
     task = TASKS[task_name]
     path = Path(args.data) if args.data else DATA_DIR / f"{task_name}.npy"
     options.check_out(args)
+    place_mode = parse_place(args.place)  # a bad --place: one line, exit 2, before any work
     arm = load_arm(args.robot, args.arm)
     extent = 0.35 * arm.description.workspace.scale if args.extent is None else args.extent
     if not (extent > 0 and args.duration > 0):
@@ -157,10 +162,23 @@ def run_task(task_name: str, args: argparse.Namespace) -> int:
         print(f"error: {error}", file=sys.stderr)
         return 2
     goal_position, goal_quaternion = arm.task_pose(task.positions[-1], task.quaternions[-1])
-    if args.data is None:  # the shipped recordings are written in the reference task frame
-        demos = in_task_workspace(arm, demos)
     try:
-        demos, scale, placement = to_workspace(arm, demos, goal_position, goal_quaternion, extent)
+        if args.data is None and place_mode == "auto":  # the shipped recordings are written in the reference task frame
+            demos, scale, chosen = to_workspace(arm, in_task_workspace(arm, demos), goal_position, goal_quaternion, extent)
+            placement = f"{chosen}, scale {scale:.3g}"
+        else:
+            report = place(arm, Motion.of_demonstrations(demos), place_mode, goal_position=goal_position,
+                           goal_quaternion=goal_quaternion, extent=extent)  # fmt: skip
+            print(report)
+            if not report.reachable and place_mode == "auto":
+                raise ParameterError(f"the demonstrations cannot be placed in the workspace of {arm.title}: {report.reason} "
+                                     f"({'; '.join(f'{n} {why}' for why, n in report.rejected.items())}); "
+                                     "try a smaller --extent or --place x,y,z,yaw,scale")  # fmt: skip
+            if not report.reachable and report.mode == "none" and report.units_hint:  # not a "singular posture"
+                raise ParameterError(f"{arm.title} cannot reach the recordings as they are ({report.reason.split('; ')[-1]}): "
+                                     f"{report.units_hint}; or --place auto")  # fmt: skip
+            demos = report.placement.apply(demos)
+            placement = f"--place {report.placement.spec()}"
     except CdspError as error:
         print(f"error: {error}", file=sys.stderr)
         return 2
@@ -188,7 +206,7 @@ def run_task(task_name: str, args: argparse.Namespace) -> int:
         return 2
     source = f"{path}" + (" (synthetic recordings)" if args.data is None else "")
     print(f"learned a pose primitive from {len(demos)} demonstrations of {source} in {fit_seconds:.1f} s"
-          f" (placed in the workspace of {arm.title}: {placement}, scale {scale:.3g})")  # fmt: skip
+          f" (placed in the workspace of {arm.title}: {placement})")  # fmt: skip
     print(summary(result))
     if compiled is not None:
         print(describe_compiled(*compiled, timed=not args.untimed_field))
