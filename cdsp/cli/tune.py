@@ -110,5 +110,6 @@ def candidate_lines(rows: list[dict[str, Any]]) -> str:
         if row["unconverged_folds"]:
             notes.append(f"{row['unconverged_folds']} not converged")
         mark = " <- chosen" if row["rank"] == 1 else ""
-        lines.append(f"  {row['rank']:>4}  {row['label']:<28} {row['mean']:>10.4g}  {folds:<40} {', '.join(notes)}{mark}")
+        mean = "inf" if row["mean"] is None else format(row["mean"], ".4g")  # inf is stored as null in the index
+        lines.append(f"  {row['rank']:>4}  {row['label']:<28} {mean:>10}  {folds:<40} {', '.join(notes)}{mark}")
     return "\n".join(lines)

@@ -229,8 +229,3 @@ def describe_entry(entry: Any) -> str:
     state = "converged" if entry.get("converged") else "NOT converged"
     return f"{entry['name']}: {entry.get('method')} {entry['kind']}{error}, {state}, fit {entry.get('fit_s', 0.0):.2f} s"
 
-
-def entries(document: Mapping[str, Any]) -> list[dict[str, Any]]:
-    """The index's entries in name order."""
-    return [document["skills"][name] for name in sorted(document["skills"])]
-

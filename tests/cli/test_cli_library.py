@@ -125,3 +125,16 @@ def test_a_skill_that_fails_is_listed_and_the_command_exits_1(recordings, tmp_pa
     assert "1 of 2 skill(s) fitted; failed: bad" in out and "FAILED: RecordingError" in out
     assert "skill bad" in err and "end at different goals" in err
     assert json.loads((tmp_path / "lib" / "index.json").read_text())["skills"]["wipe"]["status"] == "ok"
+
+
+def test_the_table_of_candidates_shows_failed_folds_as_the_index_stores_them():
+    """A candidate with a failed fold has mean inf, which the index stores as null: the table still prints it."""
+    from cdsp.cli.tune import candidate_lines
+
+    rows = [{"rank": 2, "label": "cdsp K=6 gamma=1", "mean": None, "scores": [None, 3.0], "failed_folds": 1,
+             "unconverged_folds": 0, "errors": ["FitError: no"]},
+            {"rank": 1, "label": "cdsp K=8 gamma=1", "mean": 2.5, "scores": [2.0, 3.0], "failed_folds": 0,
+             "unconverged_folds": 1, "errors": []}]  # fmt: skip
+    lines = candidate_lines(rows).splitlines()
+    assert "<- chosen" in lines[1] and "1 not converged" in lines[1]
+    assert " inf " in lines[2] and "fail 3" in lines[2] and "1 failed (FitError: no)" in lines[2]
