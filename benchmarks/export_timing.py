@@ -37,7 +37,7 @@ from typing import Any
 
 import numpy as np
 from threadpoolctl import threadpool_limits
-from tick_timing import tick_record
+from tick_timing import busiest_processes, tick_record
 
 import cdsp
 from cdsp.datasets.lasa import load_lasa
@@ -93,17 +93,6 @@ def _c_ns_per_eval(library: Any, evaluations: int, runs: int) -> float:
         done = subprocess.run([str(program), "--time", str(evaluations)], capture_output=True, text=True, check=True)
         values.append(float(done.stdout.split("ns_per_eval=")[1].split()[0]))
     return float(np.median(values))
-
-
-def _busiest_processes(count: int = 8) -> list[str]:
-    """What else was running: the processes using the most CPU (``ps``), this one excluded."""
-    try:
-        done = subprocess.run(["ps", "-eo", "pcpu,pid,args", "--sort=-pcpu"], capture_output=True, text=True, timeout=10,
-                              check=False)  # fmt: skip
-    except (OSError, subprocess.SubprocessError):
-        return []
-    rows = [line.strip()[:140] for line in done.stdout.splitlines()[1:] if line.strip()]
-    return [row for row in rows if row.split()[1] != str(os.getpid())][:count]
 
 
 def _machine() -> dict[str, Any]:
@@ -227,7 +216,7 @@ def _tick_rows(models: dict[str, Any], libraries: dict[str, Any], repeats: int) 
 def measure(calls: int, blocks: int, batch: int, repeats: int) -> dict[str, Any]:
     """Every timing and the targets, as a JSON-able dict."""
     load_before = os.getloadavg()
-    busy_before = _busiest_processes()
+    busy_before = busiest_processes()
     started = time.strftime("%Y-%m-%d %H:%M:%S")
     tic = time.perf_counter()
     models = _models()
@@ -259,7 +248,7 @@ def measure(calls: int, blocks: int, batch: int, repeats: int) -> dict[str, Any]
             "load_average_1_5_15_min_before": list(load_before),
             "load_average_1_5_15_min_after": list(os.getloadavg()),
             "busiest_processes_before": busy_before,
-            "busiest_processes_after": _busiest_processes(),
+            "busiest_processes_after": busiest_processes(),
         },
         "settings": {
             "calls_per_block": calls, "blocks": blocks, "batch_states": batch, "tick_repeats": repeats, "threads": 1,

@@ -138,7 +138,7 @@ def replayed_step_us(arm: Arm, field: object, report: object) -> dict[str, float
     return {"median": float(np.median(times)), "p90": float(np.percentile(times, 90)), "max": float(times.max())}
 
 
-def _busiest_processes(count: int = 8) -> list[str]:
+def busiest_processes(count: int = 8) -> list[str]:
     """What else was running: the processes using the most CPU (``ps``), this one excluded."""
     try:
         done = subprocess.run(["ps", "-eo", "pcpu,pid,args", "--sort=-pcpu"], capture_output=True, text=True, timeout=10,
@@ -158,7 +158,7 @@ def _arm(name: str) -> Arm:
 
 def measure(repeats: int, arm_names: Sequence[str] = tuple(ARM_DESCRIPTIONS)) -> dict:
     """All timings, as a JSON-able dict (``arm_names``: keys of ``robots.arms.ARM_DESCRIPTIONS``)."""
-    load_before, busy_before = os.getloadavg(), _busiest_processes()
+    load_before, busy_before = os.getloadavg(), busiest_processes()
     started = time.strftime("%Y-%m-%d %H:%M:%S")
     demos = load_lasa("Sshape")
     lasa = (demos, cdsp.fit(demos))
@@ -195,7 +195,7 @@ def measure(repeats: int, arm_names: Sequence[str] = tuple(ARM_DESCRIPTIONS)) ->
         "what_else_was_running": {"load_average_1_5_15_min_before": list(load_before),
                                   "load_average_1_5_15_min_after": list(os.getloadavg()),
                                   "busiest_processes_before": busy_before,
-                                  "busiest_processes_after": _busiest_processes()},  # fmt: skip
+                                  "busiest_processes_after": busiest_processes()},  # fmt: skip
         "arms": arms,
     }
 

@@ -5,6 +5,7 @@ import os
 import sys
 
 import pytest
+import worker_deaths
 
 from cdsp.bench.journal import without_timing
 from cdsp.bench.runner import run_tasks
@@ -21,22 +22,10 @@ def local_ray():
 
     ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, object_store_memory=LOCAL_OBJECT_STORE_BYTES,
              runtime_env={"env_vars": dict.fromkeys(THREAD_VARIABLES, "1")})  # fmt: skip
-    ray.cloudpickle.register_pickle_by_value(sys.modules[__name__])  # the test's task functions go by value
+    for module in (sys.modules[__name__], worker_deaths):  # the tests' task functions go by value
+        ray.cloudpickle.register_pickle_by_value(module)
     yield
     ray.shutdown()
-
-
-def die(code):
-    os._exit(code)
-
-
-def die_once(flag):
-    from pathlib import Path
-
-    if not Path(flag).exists():
-        Path(flag).write_text("died once")
-        os._exit(9)
-    return flag
 
 
 def square_or_fail(value):
@@ -49,15 +38,11 @@ def blas_threads(_):
     return os.environ.get("OPENBLAS_NUM_THREADS")
 
 
-def _dispatch(what, value):
-    return {"die": die, "die_once": die_once, "square": square_or_fail}[what](value)
-
-
 def test_a_task_that_kills_its_worker_is_retried_once_then_reported(tmp_path, local_ray):
     flag = str(tmp_path / "flag")
     kept = {}
-    results = run_tasks(_dispatch, [("die", 3), ("square", 4), ("die_once", flag), ("square", 5)], jobs=2,
-                        executor="ray", progress=False, on_result=kept.__setitem__)  # fmt: skip
+    results = run_tasks(worker_deaths.dispatch, worker_deaths.tasks(flag), jobs=2, executor="ray", progress=False,
+                        on_result=kept.__setitem__)  # fmt: skip
     assert isinstance(results[0], WorkerLostError) and "died twice" in str(results[0])
     assert results[1:] == [16, flag, 25]
     assert sorted(kept) == [0, 1, 2, 3]

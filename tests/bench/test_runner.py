@@ -8,6 +8,7 @@ import threading
 import time
 
 import pytest
+import worker_deaths
 
 from cdsp.bench.runner import BenchmarkInterrupted, run_tasks
 
@@ -102,32 +103,15 @@ def test_a_signal_while_a_result_is_handed_over_waits_for_it():
     assert saved == [0]
 
 
-def die(code):
-    os._exit(code)
-
-
-def die_once(flag):
-    """Kill the worker the first time (no flag file yet), return the flag's path the second."""
-    from pathlib import Path
-
-    if not Path(flag).exists():
-        Path(flag).write_text("died once")
-        os._exit(9)
-    return flag
-
-
 def test_a_task_whose_worker_dies_is_run_again_and_then_reported_without_losing_the_others(tmp_path):
     """A worker killed (out of memory, say) costs one retry, then the task's result is the error; the rest finish."""
     from cdsp.exceptions import WorkerLostError
 
     kept = {}
     flag = str(tmp_path / "flag")
-    results = run_tasks(_dispatch, [("die", 3), ("square", 4), ("die_once", flag), ("square", 5)], jobs=2,
-                        progress=False, on_result=kept.__setitem__)  # fmt: skip
+    results = run_tasks(worker_deaths.dispatch, worker_deaths.tasks(flag), jobs=2, progress=False,
+                        on_result=kept.__setitem__)  # fmt: skip
     assert isinstance(results[0], WorkerLostError) and "died 2 times" in str(results[0])
     assert results[1:] == [16, flag, 25]
     assert sorted(kept) == [0, 1, 2, 3]
 
-
-def _dispatch(what, value):
-    return {"die": die, "die_once": die_once, "square": lambda v: v * v}[what](value)
