@@ -54,6 +54,12 @@ class ConstantMetricOptions:
         refine: run the joint problem from the best candidate.
         refine_samples: samples the joint problem's objective is evaluated on.
         refine_iterations: iteration cap of the joint problem.
+        trajectory_weight: weight of the reproductions' distance to the demonstrations in the
+            trajectory problem (:mod:`cdsp.learn.constant_metric.shooting`); 0: no trajectory problem.
+        trajectory_nodes: shooting nodes per training path.
+        trajectory_substeps: Euler steps per shooting interval.
+        trajectory_iterations: iteration cap of the trajectory problem (its last iterate is a
+            candidate like any other: checked, then compared by its reproductions).
     """
 
     gamma: float
@@ -63,6 +69,10 @@ class ConstantMetricOptions:
     refine: bool
     refine_samples: int
     refine_iterations: int
+    trajectory_weight: float = 0.0
+    trajectory_nodes: int = 50
+    trajectory_substeps: int = 4
+    trajectory_iterations: int = 100
 
 
 @dataclasses.dataclass(frozen=True)
@@ -232,6 +242,12 @@ class WarpOptions:
         sample_every: every this many-th point of each demonstration is matched (with the goal).
         keep_plain: the plain ``cdsp`` field (no warp) competes too: the one whose reproductions of the
             training demonstrations sweep the least error area is returned.
+        trajectory_weight: weight of the reproductions' distance to the demonstrations in the
+            trajectory problem (:mod:`cdsp.learn.constant_metric.shooting`) that refits the plain
+            field and every latent field; 0: none (the velocity-error fits alone, as before).
+        trajectory_nodes: shooting nodes per training path of that problem.
+        trajectory_substeps: Euler steps per shooting interval.
+        trajectory_iterations: iteration cap of that problem.
     """
 
     target: str = "reproduction"
@@ -244,6 +260,10 @@ class WarpOptions:
     min_singular_value: float = 0.1
     sample_every: int = 10
     keep_plain: bool = True
+    trajectory_weight: float = 10.0
+    trajectory_nodes: int = 25
+    trajectory_substeps: int = 4
+    trajectory_iterations: int = 30
 
     TARGETS = ("reproduction", "lines")
 
@@ -264,8 +284,10 @@ class WarpOptions:
         for name in ("steps", "sample_every"):
             _check_option(name, getattr(self, name), "an integer >= 0" if name == "steps" else "a positive integer",
                           integer=True, ok=(lambda x: x >= 0) if name == "steps" else (lambda x: x >= 1), group="warp")  # fmt: skip
-        for name in ("top", "radii"):
+        for name in ("top", "radii", "trajectory_nodes", "trajectory_substeps", "trajectory_iterations"):
             _check_option(name, getattr(self, name), "a positive integer", integer=True, ok=lambda x: x >= 1, group="warp")
+        _check_option("trajectory_weight", self.trajectory_weight, "a finite number >= 0", ok=lambda x: x >= 0,
+                      group="warp")  # fmt: skip
         _check_option("max_radius", self.max_radius, "a finite number > 0", ok=lambda x: x > 0, group="warp")
         _check_option("margin", self.margin, "a number in (0, 1)", ok=lambda x: 0 < x < 1, group="warp")
         _check_option("min_singular_value", self.min_singular_value, "a number in [0, 1)", ok=lambda x: 0 <= x < 1,

@@ -80,6 +80,18 @@ def reproduction_sea(field: MixtureField, paths, dts) -> float:
     return float(np.mean([swept_error_area(zd, r) for zd, r in zip(paths, repros, strict=True)]))
 
 
+def data_reproduction_sea(field: MixtureField, data) -> float:
+    """:func:`reproduction_sea` of a field fitted to ``data`` (a :class:`~cdsp.learn.training_data.TrainingData`),
+    scored where the data say: for warped data, the reproductions mapped back and compared with the original paths."""
+    frame = data.scored_in
+    if frame is None:
+        return reproduction_sea(field, data.paths, data.dts)
+    repros = reproductions(field, data.paths, data.dts)
+    if repros is None:
+        return np.inf
+    return float(np.mean([swept_error_area(path, frame.unmap(r)) for path, r in zip(frame.paths, repros, strict=True)]))
+
+
 def worse_than_baseline(method: str, mse: float, baseline: float) -> FitError:
     """The error of a fit whose every checked candidate reproduces the velocities worse than ``-c z``."""
     return FitError(

@@ -7,7 +7,7 @@ sample to the goal and T = the mean duration (``z = (x - x*) / L``, ``tau = t / 
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 
@@ -32,6 +32,19 @@ def even_subsample(n: int, m: int) -> np.ndarray:
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
+class ScoringFrame:
+    """The coordinates mapped data are scored in (see :attr:`TrainingData.scored_in`).
+
+    Attributes:
+        unmap: mapped states (n, d) -> the original scaled coordinates.
+        paths: the original scaled paths.
+    """
+
+    unmap: Callable[[np.ndarray], np.ndarray]
+    paths: list[np.ndarray]
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
 class TrainingData:
     """What a fit learns from and scores against, in the scaled, goal-centred frame.
 
@@ -46,6 +59,12 @@ class TrainingData:
         dts: the Euler step of each path in scaled time.
         baseline: the velocity error of the linear field ``-c z``
             (:func:`cdsp.learn.scoring.baseline_velocity_mse`).
+        path_weights: per point of each path a symmetric (d, d) weight of the distance to it in the
+            trajectory problem (:mod:`cdsp.learn.constant_metric.shooting`); None: the identity. Data
+            mapped by a warp carries ``(J J^T)^-1``, so that distance is the one in the original coordinates.
+        scored_in: for data mapped by a warp, where reproductions are scored: a reproduction (in
+            these coordinates) is mapped back by ``scored_in.unmap`` and compared with
+            ``scored_in.paths``, the unmapped paths; None: here, against ``paths``.
     """
 
     goal: np.ndarray
@@ -56,6 +75,8 @@ class TrainingData:
     paths: list[np.ndarray]
     dts: list[float]
     baseline: float
+    path_weights: list[np.ndarray] | None = None
+    scored_in: ScoringFrame | None = None
 
     @classmethod
     def from_demonstrations(cls, demos: Sequence[Demonstration]) -> TrainingData:

@@ -74,13 +74,13 @@ def test_a_long_recording_is_subsampled_and_scored_on_bounded_points(spiral2d, m
     """A fit of 10x denser demonstrations uses at most MAX_FIT_SAMPLES each and scores on SCORING_POINTS."""
     monkeypatch.setattr(training_data, "MAX_FIT_SAMPLES", 500)
     scored = []
-    real = candidate.reproduction_sea
+    real = candidate.data_reproduction_sea
 
-    def spy(field, z_demos, dts):
-        scored.append([len(z) for z in z_demos])
-        return real(field, z_demos, dts)
+    def spy(field, data):
+        scored.append([len(z) for z in data.paths])
+        return real(field, data)
 
-    monkeypatch.setattr(candidate, "reproduction_sea", spy)
+    monkeypatch.setattr(candidate, "data_reproduction_sea", spy)
     p = cdsp.fit(_resampled(spiral2d, 10), **FAST)
     assert p.info["n_samples"] == 3 * 1991 and p.info["n_fit_samples"] == 3 * 500
     assert scored and all(lengths == [training_data.SCORING_POINTS] * 3 for lengths in scored)

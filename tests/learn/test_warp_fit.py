@@ -105,16 +105,30 @@ def test_a_failed_latent_fit_keeps_the_plain_field(monkeypatch):
     calls = []
     real = warp_fit.fit_constant_metric
 
-    def second_fails(*args, **kwargs):
+    def latent_fits_fail(*args, **kwargs):  # the first call is the plain field's, the others latent fits
         calls.append(1)
-        if len(calls) == 2:
+        if len(calls) >= 2:
             raise SolverError("IPOPT did not converge (forced by the test)", status="forced", iterations=0)
         return real(*args, **kwargs)
 
-    monkeypatch.setattr(warp_fit, "fit_constant_metric", second_fails)
+    monkeypatch.setattr(warp_fit, "fit_constant_metric", latent_fits_fail)
     demos = spiral_demonstrations(2, n_samples=60)
     model = cdsp.fit(demos, method="cdsp-warp", warp_options={"keep_plain": True}, **FAST)
     assert model.info["selected"] == "plain" and "forced by the test" in model.info["latent_fit_error"]
     calls.clear()
     with pytest.raises(SolverError, match="forced"):
         cdsp.fit(demos, method="cdsp-warp", warp_options={"keep_plain": False}, **FAST)
+
+
+def test_every_candidate_is_scored_and_the_least_area_wins():
+    demos = bent_demonstrations()
+    model = cdsp.fit(demos, method="cdsp-warp", **FAST)
+    seas = model.info["candidates"]
+    assert set(seas) <= {"plain", "plain, trajectory", "warped from plain", "warped from plain, trajectory"}
+    assert {"plain", "warped from plain"} <= set(seas) and len(seas) >= 3
+    assert model.info["selected_candidate"] == min(seas, key=seas.get)
+    assert model.info["reproduction_sea_scaled"] == min(seas.values())
+    # without the trajectory problem: the plain field and its warp only (cdsp-warp before the trajectory problem)
+    earlier = cdsp.fit(demos, method="cdsp-warp", warp_options={"trajectory_weight": 0.0}, **FAST)
+    assert set(earlier.info["candidates"]) == {"plain", "warped from plain"}
+    assert min(seas.values()) <= min(earlier.info["candidates"].values())

@@ -29,9 +29,11 @@ def test_the_velocity_is_the_latent_field_pulled_back(model):
     x = model.goal + model.length_scale * np.random.default_rng(0).uniform(-1.5, 1.5, size=(30, 2))
     y = model.latent_coordinates(x)
     h = 1e-6 * model.length_scale
-    # dy/dt along the field equals the latent field at y
-    moved = model.latent_coordinates(x + h * model.velocity(x))
-    assert np.allclose((moved - y) / h, model.latent.velocity(y), rtol=1e-4, atol=1e-6 * np.abs(model.latent.velocity(y)).max())
+    # dy/dt along the field equals the latent field at y (central differences: the warp's narrowest
+    # steps have radii of 1e-3 L, where a one-sided difference's error is 1e-5 of the speed)
+    ahead, behind = (model.latent_coordinates(x + s * h * model.velocity(x)) for s in (1.0, -1.0))
+    assert np.allclose((ahead - behind) / (2 * h), model.latent.velocity(y), rtol=1e-4,
+                       atol=1e-6 * np.abs(model.latent.velocity(y)).max())  # fmt: skip
     assert np.allclose(model.velocity(x[0]), model.velocity(x)[0])
 
 

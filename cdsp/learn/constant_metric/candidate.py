@@ -8,7 +8,7 @@ import numpy as np
 
 from cdsp.data.gaussian_mixture import GaussianMixture
 from cdsp.exceptions import CertificateError
-from cdsp.learn.scoring import MixtureField, reproduction_sea, velocity_mse
+from cdsp.learn.scoring import MixtureField, data_reproduction_sea, velocity_mse
 from cdsp.learn.training_data import TrainingData
 from cdsp.primitives.position import PositionPrimitive
 
@@ -66,7 +66,7 @@ class Candidate:
                 return
             field = MixtureField(self.mixture, self.a)
             self.mse = velocity_mse(field, data.z, data.v)
-            self.reproduction_sea = reproduction_sea(field, data.paths, data.dts)
+            self.reproduction_sea = data_reproduction_sea(field, data)
 
     def compare_with_baseline(self, entry: dict, baseline: float) -> None:
         """Record (here and in its stage entry) whether it fits the velocities worse than ``-c z``."""

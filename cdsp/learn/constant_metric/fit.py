@@ -14,8 +14,10 @@ import numpy as np
 
 from cdsp.certificates.contraction import is_positive_definite, lmi_max_eigenvalue
 from cdsp.exceptions import CertificateError
+from cdsp.learn.constant_metric.candidate import Candidate
 from cdsp.learn.constant_metric.search import constant_metric_candidates
-from cdsp.learn.options import FitOptions
+from cdsp.learn.constant_metric.shooting import refit_trajectories
+from cdsp.learn.options import ConstantMetricOptions, FitOptions
 from cdsp.learn.record import FitRecord
 from cdsp.learn.training_data import TrainingData
 from cdsp.primitives.position import PositionPrimitive
@@ -63,3 +65,32 @@ def certified_primitive(*, mixture, a, metric, gamma, method, info, goal, length
         mixture=mixture, a=a, metric=metric, gamma=gamma, method=method, info=info,
         goal=goal, length_scale=length_scale, time_scale=time_scale,
     )
+
+
+def refit_primitive(primitive, data: TrainingData, options: ConstantMetricOptions, method: str, log) -> PositionPrimitive | None:
+    """A certified constant-metric primitive refitted by the trajectory problem (its mixture kept), or None.
+
+    None when the problem fails, the result does not pass the whole certificate check, fits the
+    velocities worse than the linear baseline, or reproduces the training paths no better than
+    ``primitive`` (``log`` says which).
+    """
+    base = Candidate("plain", primitive.mixture, primitive.a, primitive.metric,
+                     lmi_max_eigenvalue(primitive.a, primitive.metric, options.gamma), "", 0)  # fmt: skip
+    base.score(data, options.gamma, method)
+    cand, entry = refit_trajectories(base, data, True, options)
+    if cand is None:
+        log(f"trajectory problem: {entry.get('error')}; the plain field only")
+        return None
+    cand.score(data, options.gamma, method)
+    cand.compare_with_baseline(entry, data.baseline)
+    if not cand.certifiable or cand.worse_than_baseline or not cand.reproduction_sea < base.reproduction_sea:
+        log(f"trajectory problem: {entry.get('refused', 'no better reproduction')}; the plain field only")
+        return None
+    log(f"trajectory problem ({entry['n_nodes']} nodes, {entry['iterations']} it, {entry['seconds']:.2f} s): "
+        f"reproduction SEA {base.reproduction_sea:.4g} -> {cand.reproduction_sea:.4g}")
+    info = {**primitive.info, "selected": cand.label, "lmi_max_eig": cand.worst, "velocity_mse_scaled": cand.mse,
+            "reproduction_sea_scaled": cand.reproduction_sea,
+            "trajectory_refit": {k: v for k, v in entry.items() if k != "problem"}}  # fmt: skip
+    return certified_primitive(mixture=cand.mixture, a=cand.a, metric=cand.metric, gamma=options.gamma, method=method,
+                               info=info, goal=primitive.goal, length_scale=primitive.length_scale,
+                               time_scale=primitive.time_scale)  # fmt: skip

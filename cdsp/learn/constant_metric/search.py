@@ -23,6 +23,7 @@ from cdsp.certificates.contraction import lmi_max_eigenvalue
 from cdsp.exceptions import SolverError
 from cdsp.learn.constant_metric.candidate import Candidate
 from cdsp.learn.constant_metric.ipopt import WALL_TIME_STATUS
+from cdsp.learn.constant_metric.shooting import refit_trajectories
 from cdsp.learn.constant_metric.solve import feasible_start, refine, solve_regression
 from cdsp.learn.em import fit_joint_mixture
 from cdsp.learn.options import DEFAULT_GAMMA, FitOptions
@@ -77,6 +78,8 @@ def constant_metric_candidates(data: TrainingData, options: FitOptions, record: 
     search.feasible = [c for c in search.candidates if c.certifiable and not c.worse_than_baseline]
     if options.solver.refine and search.feasible:
         _add_refined_candidate(search, data, options, record, learn_metric, check_method)
+    if options.solver.trajectory_weight > 0 and search.feasible:
+        _add_trajectory_candidate(search, data, options, record, learn_metric, check_method)
     if not search.feasible and any(c.certifiable for c in search.candidates):  # certified, but all worse than the baseline
         best = min((c for c in search.candidates if c.certifiable), key=lambda c: c.mse)
         raise worse_than_baseline(options.method, best.mse, data.baseline)
@@ -112,6 +115,26 @@ def _add_regression_candidate(search: CandidateSearch, joint, position: str, dat
     log(f"K={mixture.n_components} {position}: EM + regression problem {result.status} in "
         f"{result.iterations} it ({result.seconds:.2f} s), lmi max eig {cand.worst:.2g}, reproduction SEA "
         f"{cand.reproduction_sea:.4g}" + ("; worse than the baseline, skipped" if cand.worse_than_baseline else ""))  # fmt: skip
+
+
+def _add_trajectory_candidate(search: CandidateSearch, data: TrainingData, options: FitOptions, record: FitRecord,
+                              learn_metric: bool, check_method: str) -> None:  # fmt: skip
+    """Step 4: the trajectory problem from the feasible candidate that reproduces best (its mixture kept)."""
+    base = min(search.feasible, key=lambda c: c.reproduction_sea)
+    cand, entry = refit_trajectories(base, data, learn_metric, options.solver)
+    search.solve_s += entry["seconds"]
+    if cand is not None and cand.worst < 0:
+        cand.score(data, options.solver.gamma, check_method)
+        entry.update(velocity_mse_scaled=cand.mse, reproduction_sea_scaled=cand.reproduction_sea)
+        cand.compare_with_baseline(entry, data.baseline)
+        search.candidates.append(cand)
+        if cand.certifiable and not cand.worse_than_baseline:
+            search.feasible.append(cand)
+    search.stages.append(entry)
+    record.log(f"trajectory problem K={entry['n_components']} (from {base.label}, {entry['n_nodes']} nodes): "
+               f"{entry['status']} in {entry['iterations']} it ({entry['seconds']:.2f} s), reproduction SEA "
+               f"{base.reproduction_sea:.4g} -> {entry.get('reproduction_sea_scaled', float('nan')):.4g}"
+               + (f"; skipped: {entry['error']}" if "error" in entry else ""))  # fmt: skip
 
 
 def _add_refined_candidate(search: CandidateSearch, data: TrainingData, options: FitOptions, record: FitRecord,

@@ -1,16 +1,21 @@
 """Fitting ``cdsp-warp``: a plain ``cdsp`` field, a warp that straightens what it gets wrong, ``cdsp`` again in the warp.
 
-1. The plain ``cdsp`` fit on the demonstrations (:func:`cdsp.learn.constant_metric.fit.fit_constant_metric`).
+1. The plain ``cdsp`` fit on the demonstrations (:func:`cdsp.learn.constant_metric.fit.fit_constant_metric`,
+   the seed's method) and, with ``trajectory_weight`` > 0, that field refitted to its reproductions
+   by the trajectory problem (:mod:`cdsp.learn.constant_metric.shooting`): two base fields.
 2. Matching targets (:class:`~cdsp.learn.options.WarpOptions`): ``"reproduction"`` maps every
-   demonstration onto that field's reproduction from its start; a field that reproduces the
-   warped demonstrations as well as the plain one reproduced the raw ones then retraces the
+   demonstration onto a base field's reproduction from its start; a field that reproduces the
+   warped demonstrations as well as the base one reproduced the raw ones then retraces the
    demonstrations themselves. ``"lines"`` maps them onto straight lines to the goal.
-3. The warp ``phi`` by greedy matching (:mod:`cdsp.learn.warp.matching`), every step a diffeomorphism.
+3. For each base field, the warp ``phi`` by greedy matching (:mod:`cdsp.learn.warp.matching`),
+   every step a diffeomorphism.
 4. The demonstrations in the warped coordinates (positions through ``phi``, velocities through its
-   Jacobian) and a ``cdsp`` fit on them: the latent field.
-5. With ``keep_plain`` the plain field (an empty warp) competes: the model whose reproductions of
-   the training demonstrations (in x) sweep the least error area is returned, the rule every
-   ``cdsp`` fit applies to its candidates.
+   Jacobian) and a ``cdsp`` fit on them, with the trajectory problem among its candidates: the
+   latent field. Its candidates are scored where the model is used, in x (the reproductions
+   mapped back by ``phi^-1``: :class:`~cdsp.learn.training_data.ScoringFrame`).
+5. Of the candidates (each base field with an empty warp when ``keep_plain``, each warped field),
+   the one whose reproductions of the training demonstrations (in x) sweep the least error area
+   is returned, the rule every ``cdsp`` fit applies to its candidates.
 """
 
 from __future__ import annotations
@@ -22,11 +27,11 @@ import numpy as np
 
 from cdsp.data.warp import GaussianWarp
 from cdsp.exceptions import CertificateError, FitError, SolverError
-from cdsp.learn.constant_metric.fit import fit_constant_metric
+from cdsp.learn.constant_metric.fit import fit_constant_metric, refit_primitive
 from cdsp.learn.options import FitOptions
 from cdsp.learn.record import FitRecord
 from cdsp.learn.scoring import MixtureField, baseline_velocity_mse, reproductions
-from cdsp.learn.training_data import TrainingData
+from cdsp.learn.training_data import ScoringFrame, TrainingData
 from cdsp.learn.warp.matching import match
 from cdsp.metrics import swept_error_area
 from cdsp.primitives.position import PositionPrimitive
@@ -34,53 +39,73 @@ from cdsp.primitives.warped import WarpedPrimitive
 
 
 def fit_warped(data: TrainingData, options: FitOptions, record: FitRecord) -> WarpedPrimitive:
-    """A ``cdsp-warp`` primitive (steps 1-5 of the module docstring).
+    """A ``cdsp-warp`` primitive (steps 1-6 of the module docstring).
 
     Raises:
-        SolverError, FitError, CertificateError: as the ``cdsp`` fit, for the plain field, or for the
-            latent field without ``keep_plain`` (with it, the plain field is returned and
+        SolverError, FitError, CertificateError: as the ``cdsp`` fit, for the plain field, or for every
+            latent field without ``keep_plain`` (with it, a plain field is returned and
             ``info["latent_fit_error"]`` says why).
     """
     warp_options = options.warp
-    cdsp_options = dataclasses.replace(options, method="cdsp", warp=None)
-    record.log("cdsp-warp 1/3: the plain cdsp field")
-    plain = fit_constant_metric(data, cdsp_options, _sub_record(record), learn_metric=True)
-    plain_sea = _reproduction_sea(plain, data)
-    source, target = _matching_points(data, plain, warp_options)
-    tic = time.perf_counter()
-    warp = match(source, target, warp_options)
-    match_s = time.perf_counter() - tic
-    record.log(f"cdsp-warp 2/3: warp of {warp.n_steps} steps matched in {match_s:.2f} s "
-               f"(least invertibility margin {warp.step_margins().min(initial=1.0):.3g})")  # fmt: skip
-    record.log("cdsp-warp 3/3: the latent cdsp field in the warped coordinates")
-    try:
-        latent = fit_constant_metric(warped_data(data, warp), cdsp_options, _sub_record(record), learn_metric=True)
-    except (SolverError, FitError, CertificateError) as exc:
-        if not warp_options.keep_plain:
-            raise
-        # the plain field is certified and competes anyway: a failed latent fit loses nothing
-        record.log(f"the latent fit failed ({exc}); keeping the plain field")
-        record.info["latent_fit_error"] = str(exc)
-        latent = plain
-        warp = GaussianWarp.identity(data.dim)
-    warped = WarpedPrimitive(latent=latent, warp=warp)
-    warped_sea = _reproduction_sea(warped, data) if warp.n_steps else plain_sea
-    chosen = warped
-    if warp_options.keep_plain and plain_sea <= warped_sea:
-        chosen = WarpedPrimitive(latent=plain, warp=GaussianWarp.identity(data.dim))
+    seed_options = dataclasses.replace(options, method="cdsp", warp=None)
+    latent_options = dataclasses.replace(seed_options, solver=dataclasses.replace(
+        seed_options.solver, trajectory_weight=warp_options.trajectory_weight,
+        trajectory_nodes=warp_options.trajectory_nodes, trajectory_substeps=warp_options.trajectory_substeps,
+        trajectory_iterations=warp_options.trajectory_iterations))  # fmt: skip
+    record.log("cdsp-warp: the plain cdsp field (the seed's method)")
+    plain = fit_constant_metric(data, seed_options, _sub_record(record), learn_metric=True)
+    bases = [("plain", plain)]
+    if warp_options.trajectory_weight > 0:
+        refit = refit_primitive(plain, data, latent_options.solver, "cdsp", record.log)
+        if refit is not None:
+            bases.append(("plain, trajectory", refit))
+    identity = GaussianWarp.identity(data.dim)
+    candidates: list[tuple[str, WarpedPrimitive, float]] = []
+    errors, match_s, matched = [], 0.0, []
+    for label, base in bases:
+        candidates.append((label, WarpedPrimitive(latent=base, warp=identity), _reproduction_sea(base, data)))
+        source, target = _matching_points(data, base, warp_options)
+        tic = time.perf_counter()
+        warp = match(source, target, warp_options)
+        match_s += time.perf_counter() - tic
+        matched.append(warp.n_steps)
+        record.log(f"cdsp-warp: warp of {warp.n_steps} steps onto the {label} field's reproductions "
+                   f"(least invertibility margin {warp.step_margins().min(initial=1.0):.3g}); the latent field")  # fmt: skip
+        if not warp.n_steps:
+            continue
+        try:
+            latent = fit_constant_metric(warped_data(data, warp), latent_options, _sub_record(record), learn_metric=True)
+        except (SolverError, FitError, CertificateError) as exc:
+            record.log(f"the latent fit failed ({exc}); candidate skipped")
+            errors.append(exc)
+            continue
+        warped = WarpedPrimitive(latent=latent, warp=warp)
+        candidates.append((f"warped from {label}", warped, _reproduction_sea(warped, data)))
+    if errors:
+        record.info["latent_fit_error"] = "; ".join(map(str, errors))
+    eligible = candidates if warp_options.keep_plain else [c for c in candidates if c[1].warp.n_steps]
+    if not eligible:
+        if errors:
+            raise errors[-1]
+        eligible = candidates  # nothing to warp: the plain field is the model
+    label, chosen, sea = min(eligible, key=lambda c: c[2])
+    plain_sea = min(c[2] for c in candidates if not c[1].warp.n_steps)
+    warped_seas = [c[2] for c in candidates if c[1].warp.n_steps]
     latent_info = chosen.latent.info
     record.info.update(
-        selected="warped" if chosen is warped else "plain", warp_target=warp_options.target,
+        selected="warped" if chosen.warp.n_steps else "plain", selected_candidate=label,
+        candidates={c[0]: c[2] for c in candidates}, warp_target=warp_options.target,
         warp_steps=chosen.warp.n_steps, warp_margin=float(chosen.warp.step_margins().min(initial=1.0)),
-        matched_steps=warp.n_steps, match_s=match_s, reproduction_sea_scaled=min(plain_sea, warped_sea) if warp_options.keep_plain else warped_sea,
-        plain_reproduction_sea_scaled=plain_sea, warped_reproduction_sea_scaled=warped_sea,
+        matched_steps=matched, match_s=match_s, reproduction_sea_scaled=sea,
+        plain_reproduction_sea_scaled=plain_sea,
+        warped_reproduction_sea_scaled=min(warped_seas) if warped_seas else plain_sea,
         n_components=chosen.n_components, solver_status=latent_info.get("solver_status"),
-        iterations=int(plain.info.get("iterations", 0)) + int(latent.info.get("iterations", 0)),
+        iterations=sum(int(c[1].latent.info.get("iterations", 0)) for c in candidates),
         lmi_max_eig=chosen.certified_margin, fit_s=record.elapsed(),
     )  # fmt: skip
     record.info["hyper_parameters"] = {**record.info.get("hyper_parameters", {}), "warp": warp_options.to_dict()}
-    record.log(f"selected the {record.info['selected']} field: training SEA (scaled) plain {plain_sea:.4g}, "
-               f"warped {warped_sea:.4g}; fit {record.info['fit_s']:.2f} s")  # fmt: skip
+    record.log(f"selected the {label} field: training SEA (scaled) "
+               + ", ".join(f"{c[0]} {c[2]:.4g}" for c in candidates) + f"; fit {record.info['fit_s']:.2f} s")  # fmt: skip
     return WarpedPrimitive(latent=chosen.latent, warp=chosen.warp, info=record.info)
 
 
@@ -95,8 +120,13 @@ def warped_data(data: TrainingData, warp: GaussianWarp) -> TrainingData:
     y, jac = warp.with_jacobian(data.z)
     z = y - origin
     v = np.einsum("nij,nj->ni", jac, data.v)
-    paths = [warp(path) - origin for path in data.paths]
-    return TrainingData(data.goal, data.length, data.duration, z, v, paths, list(data.dts), baseline_velocity_mse(z, v))
+    mapped = [warp.with_jacobian(path) for path in data.paths]
+    paths = [y - origin for y, _ in mapped]
+    # distances to the warped paths measured as in x: |J^-1 e|^2 = e^T (J J^T)^-1 e
+    weights = [np.linalg.inv(j @ np.swapaxes(j, 1, 2)) for _, j in mapped]
+    frame = ScoringFrame(lambda y: warp.inverse(y + origin), list(data.paths))
+    return TrainingData(data.goal, data.length, data.duration, z, v, paths, list(data.dts), baseline_velocity_mse(z, v),
+                        weights, frame)
 
 
 def _reproductions(model: PositionPrimitive | WarpedPrimitive, data: TrainingData) -> list[np.ndarray]:

@@ -1,0 +1,193 @@
+"""The trajectory problem: A_k and M refitted to what the benchmarks measure, the reproductions.
+
+The regression and joint problems minimise the velocity error at the samples; a reproduction
+then compounds every small error along the way, which is what the swept error area measures. The
+trajectory problem keeps the mixture (hence every h_k) of a certified candidate fixed and
+refits A_k, M and the slacks by **multiple shooting**: node states ``Z_p,i`` of a reproduction from
+each training path's start are decision variables, tied by the equalities
+
+    Z_p,i+1 = E(Z_p,i)        (``substeps`` explicit Euler steps of the field, the rollout's own integrator)
+
+and the objective is ``trajectory_weight * mean |Z_p,i - path_p(t_i)|^2 + mean |f(z) - v|^2``: the
+time-aligned distance of the reproduction to the demonstration at the nodes, plus the velocity
+error as a regulariser (a quadratic form, as in the regression problem). The smooth LMIs are the
+same equalities as in the other problems, so the result is certified like any candidate, and is
+checked like any candidate before it competes.
+
+Every Euler step of every node is one vectorised MX operation over all nodes at once (the nodes
+are free variables, not a chain of expressions), so the NLP stays small: ``d * P * N`` node
+variables and as many equalities, a sparse exact Hessian.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import casadi as ca
+import numpy as np
+
+from cdsp.certificates.contraction import lmi_max_eigenvalue
+from cdsp.data.gaussian_mixture import GaussianMixture
+from cdsp.exceptions import SolverError
+from cdsp.learn.constant_metric import problem as problems
+from cdsp.learn.constant_metric.candidate import Candidate
+from cdsp.learn.constant_metric.ipopt import WALL_TIME_STATUS, solve_problem
+from cdsp.learn.options import ConstantMetricOptions
+from cdsp.learn.scoring import MixtureField
+from cdsp.learn.training_data import TrainingData
+
+
+@functools.lru_cache(maxsize=16)
+def trajectory_problem(n_components: int, dim: int, n_columns: int, substeps: int, learn_metric: bool):
+    """The NLP of the module docstring for ``n_columns = P * N`` shooting intervals (all paths' nodes)."""
+    k, d, n = n_components, dim, n_columns
+    nt = len(problems._tril_indices(d))
+    blocks = [("a", (k, d, d))]
+    if learn_metric:
+        blocks.append(("metric_factor", (nt,)))
+    blocks += [("slack", (k * nt,)), ("nodes", (d, n))]
+    variables = problems.Layout(tuple(blocks))
+    parameters = problems.Layout((
+        ("gram", (k * d, k * d)), ("cross", (k * d, d)), ("gamma", (1,)), ("margin", (1,)), ("ridge", (1,)),
+        ("means", (k, d)), ("precisions", (k, d, d)), ("log_weights", (k,)),
+        ("first", (d, n)), ("is_first", (1, n)), ("targets", (d, n)), ("node_weights", (d * d, n)), ("dt", (1, n)),
+        ("weight", (1,)),
+    ))  # fmt: skip
+    x = ca.MX.sym("x", variables.size)
+    p = ca.MX.sym("p", parameters.size)
+    xv, pv = variables.split(x), parameters.split(p)
+    a_list = [problems._matrix_from_rows(xv["a"][i * d * d : (i + 1) * d * d], d, d) for i in range(k)]
+    nodes = problems._matrix_from_rows(xv["nodes"], d, n)
+    # The state each interval starts from: the path's start for a path's first interval, else the previous node.
+    shifted = ca.horzcat(ca.MX.zeros(d, 1), nodes[:, : n - 1])
+    is_first = problems._matrix_from_rows(pv["is_first"], 1, n)
+    state = ca.repmat(is_first, d, 1) * problems._matrix_from_rows(pv["first"], d, n) + ca.repmat(1 - is_first, d, 1) * shifted
+    dt = ca.repmat(problems._matrix_from_rows(pv["dt"], 1, n), d, 1) / substeps
+    means = problems._matrix_from_rows(pv["means"], k, d)
+    precisions = [problems._matrix_from_rows(pv["precisions"][c * d * d : (c + 1) * d * d], d, d) for c in range(k)]
+    for _ in range(substeps):
+        state = state + dt * _field(state, a_list, means, precisions, pv["log_weights"], k, d)
+    targets = problems._matrix_from_rows(pv["targets"], d, n)
+    gram = problems._matrix_from_rows(pv["gram"], k * d, k * d)
+    cross = problems._matrix_from_rows(pv["cross"], k * d, d)
+    residual = nodes - targets
+    node_weights = problems._matrix_from_rows(pv["node_weights"], d * d, n)
+    distance = sum(ca.sum2(node_weights[i * d + j, :] * residual[i, :] * residual[j, :]) for i in range(d) for j in range(d))
+    objective = pv["weight"] * distance / n + pv["ridge"] * ca.sumsqr(xv["a"])
+    for r in range(d):
+        theta = ca.vertcat(*[a_k[r, :].T for a_k in a_list])
+        objective += theta.T @ gram @ theta - 2 * theta.T @ cross[:, r]
+    g = problems._metric_constraints(a_list, xv, pv, d, learn_metric, ca.MX)
+    g.append(ca.vec(state - nodes))
+    nlp = {"x": x, "p": p, "f": objective, "g": ca.vertcat(*g)}
+    n_g = len(g) - 1 + d * n
+    return problems.BuiltProblem("trajectory (multiple shooting, mixture fixed)", nlp, variables, parameters, n_g)
+
+
+def _field(state, a_list, means, precisions, log_weights, k: int, d: int):
+    """``sum_k h_k(z) A_k z`` for the columns of ``state`` (d, n), the responsibilities from fixed Gaussians."""
+    logs = []
+    for c in range(k):
+        offset = state - ca.repmat(means[c, :].T, 1, state.shape[1])
+        logs.append(log_weights[c] - 0.5 * ca.sum1(offset * (precisions[c] @ offset)))
+    shift = logs[0]
+    for w in logs[1:]:
+        shift = ca.fmax(shift, w)
+    weights = [ca.exp(w - shift) for w in logs]
+    total = sum(weights)
+    out = 0
+    for c in range(k):
+        out = out + ca.repmat(weights[c] / total, d, 1) * (a_list[c] @ state)
+    return out
+
+
+def shooting_targets(data: TrainingData, n_nodes: int):
+    """The node targets of every training path: ``n_nodes`` instants evenly over each path (after its start).
+
+    Returns:
+        (first (d, P N): each column's path start, is_first (P N,), targets (d, P N), node weights
+        (d d, P N): the distance's weight at each node, row-major, from the path's nearest point, dt
+        (P N,): each interval's length in scaled time).
+    """
+    first, is_first, targets, weights, dts = [], [], [], [], []
+    path_weights = data.path_weights or [None] * len(data.paths)
+    for path, dt, w in zip(data.paths, data.dts, path_weights, strict=True):
+        m = len(path) - 1
+        at = np.linspace(0.0, m, n_nodes + 1)[1:]
+        target = np.column_stack([np.interp(at, np.arange(m + 1), path[:, i]) for i in range(path.shape[1])])
+        first.append(np.repeat(path[:1], n_nodes, axis=0))
+        flags = np.zeros(n_nodes)
+        flags[0] = 1.0
+        is_first.append(flags)
+        targets.append(target)
+        d = path.shape[1]
+        w = np.broadcast_to(np.eye(d), (n_nodes, d, d)) if w is None else w[np.round(at).astype(int)]
+        weights.append(w.reshape(n_nodes, d * d))
+        dts.append(np.full(n_nodes, dt * m / n_nodes))
+    return (np.vstack(first).T, np.concatenate(is_first), np.vstack(targets).T, np.vstack(weights).T,
+            np.concatenate(dts))  # fmt: skip
+
+
+def refit_trajectories(base: Candidate, data: TrainingData, learn_metric: bool, options: ConstantMetricOptions):
+    """The trajectory problem from ``base`` (mixture kept); a candidate and its stage record, or None and why.
+
+    Returns:
+        (candidate or None, stage record; ``error`` in it says why there is no candidate).
+    """
+    mixture: GaussianMixture = base.mixture
+    k, d = mixture.n_components, data.dim
+    n_nodes, substeps = options.trajectory_nodes, options.trajectory_substeps
+    first, is_first, targets, node_weights, dt = shooting_targets(data, n_nodes)
+    built = trajectory_problem(k, d, first.shape[1], substeps, learn_metric)
+    h = mixture.responsibilities(data.z)
+    phi = (h[:, :, None] * data.z[:, None, :]).reshape(len(data.z), k * d)
+    precisions = np.linalg.inv(mixture.covariances)
+    log_weights = np.log(mixture.priors) - 0.5 * np.linalg.slogdet(mixture.covariances)[1]
+    params = built.parameters.pack({
+        "gram": phi.T @ phi / len(data.z), "cross": phi.T @ data.v / len(data.z), "gamma": options.gamma,
+        "margin": options.margin, "ridge": options.ridge, "means": mixture.means, "precisions": precisions,
+        "log_weights": log_weights, "first": first, "is_first": is_first[None, :], "targets": targets, "node_weights": node_weights,
+        "dt": dt[None, :], "weight": options.trajectory_weight,
+    })  # fmt: skip
+    start = {"a": base.a, "slack": problems.slack_from_lmis(base.a, base.metric, options.gamma, options.margin),
+             "nodes": _euler_nodes(MixtureField(mixture, base.a), first, is_first, dt, substeps)}  # fmt: skip
+    if learn_metric:
+        start["metric_factor"] = problems.factor_from_metric(base.metric)
+    entry = {"problem": "trajectory", "n_components": k, "n_nodes": int(first.shape[1]), "substeps": substeps}
+    try:
+        result = solve_problem(built, built.variables.pack(start), params, max_iter=options.trajectory_iterations)
+    except SolverError as exc:
+        if exc.status == WALL_TIME_STATUS:
+            raise
+        entry.update(status=exc.status, iterations=exc.iterations, seconds=0.0, error=f"trajectory problem: {exc}")
+        return None, entry
+    entry.update(status=result.status, iterations=result.iterations, seconds=result.seconds)
+    # A solve capped in iterations still gives usable A_k and M: the candidate is checked like any
+    # other (the certificate on its own numbers), and competes by its reproductions.
+    if not result.success:
+        entry["error"] = f"trajectory problem ended with {result.status}"
+        return None, entry
+    values = built.variables.unpack(result.x)
+    metric = problems.metric_from_factor(values.get("metric_factor"), d)
+    cand = Candidate(f"trajectory K={k}", mixture, values["a"], metric, lmi_max_eigenvalue(values["a"], metric, options.gamma),
+                     result.status, result.iterations)  # fmt: skip
+    entry["lmi_max_eig"] = cand.worst
+    return cand, entry
+
+
+def _euler_nodes(field: MixtureField, first, is_first, dt, substeps: int) -> np.ndarray:
+    """The nodes of the start candidate's own reproductions (a consistent warm start), shape (d, P N).
+
+    All paths are integrated together: the columns of one path are consecutive, each path has
+    the same number of nodes.
+    """
+    starts = np.flatnonzero(is_first)
+    n_nodes = first.shape[1] // len(starts)
+    state = first[:, starts].T  # (P, d)
+    step = (dt[starts] / substeps)[:, None]
+    nodes = np.empty((len(starts), n_nodes, first.shape[0]))
+    for i in range(n_nodes):
+        for _ in range(substeps):
+            state = state + step * field.velocity(state)
+        nodes[:, i] = state
+    return nodes.reshape(-1, first.shape[0]).T
