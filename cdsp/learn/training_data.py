@@ -59,9 +59,6 @@ class TrainingData:
         dts: the Euler step of each path in scaled time.
         baseline: the velocity error of the linear field ``-c z``
             (:func:`cdsp.learn.scoring.baseline_velocity_mse`).
-        path_weights: per point of each path a symmetric (d, d) weight of the distance to it in the
-            trajectory problem (:mod:`cdsp.learn.constant_metric.shooting`); None: the identity. Data
-            mapped by a warp carries ``(J J^T)^-1``, so that distance is the one in the original coordinates.
         scored_in: for data mapped by a warp, where reproductions are scored: a reproduction (in
             these coordinates) is mapped back by ``scored_in.unmap`` and compared with
             ``scored_in.paths``, the unmapped paths; None: here, against ``paths``.
@@ -75,7 +72,6 @@ class TrainingData:
     paths: list[np.ndarray]
     dts: list[float]
     baseline: float
-    path_weights: list[np.ndarray] | None = None
     scored_in: ScoringFrame | None = None
 
     @classmethod

@@ -50,8 +50,7 @@ def trajectory_problem(n_components: int, dim: int, n_columns: int, substeps: in
     parameters = problems.Layout((
         ("gram", (k * d, k * d)), ("cross", (k * d, d)), ("gamma", (1,)), ("margin", (1,)), ("ridge", (1,)),
         ("means", (k, d)), ("precisions", (k, d, d)), ("log_weights", (k,)),
-        ("first", (d, n)), ("is_first", (1, n)), ("targets", (d, n)), ("node_weights", (d * d, n)), ("dt", (1, n)),
-        ("weight", (1,)),
+        ("first", (d, n)), ("is_first", (1, n)), ("targets", (d, n)), ("dt", (1, n)), ("weight", (1,)),
     ))  # fmt: skip
     x = ca.MX.sym("x", variables.size)
     p = ca.MX.sym("p", parameters.size)
@@ -70,10 +69,7 @@ def trajectory_problem(n_components: int, dim: int, n_columns: int, substeps: in
     targets = problems._matrix_from_rows(pv["targets"], d, n)
     gram = problems._matrix_from_rows(pv["gram"], k * d, k * d)
     cross = problems._matrix_from_rows(pv["cross"], k * d, d)
-    residual = nodes - targets
-    node_weights = problems._matrix_from_rows(pv["node_weights"], d * d, n)
-    distance = sum(ca.sum2(node_weights[i * d + j, :] * residual[i, :] * residual[j, :]) for i in range(d) for j in range(d))
-    objective = pv["weight"] * distance / n + pv["ridge"] * ca.sumsqr(xv["a"])
+    objective = pv["weight"] * ca.sumsqr(nodes - targets) / n + pv["ridge"] * ca.sumsqr(xv["a"])
     for r in range(d):
         theta = ca.vertcat(*[a_k[r, :].T for a_k in a_list])
         objective += theta.T @ gram @ theta - 2 * theta.T @ cross[:, r]
@@ -105,13 +101,11 @@ def shooting_targets(data: TrainingData, n_nodes: int):
     """The node targets of every training path: ``n_nodes`` instants evenly over each path (after its start).
 
     Returns:
-        (first (d, P N): each column's path start, is_first (P N,), targets (d, P N), node weights
-        (d d, P N): the distance's weight at each node, row-major, from the path's nearest point, dt
-        (P N,): each interval's length in scaled time).
+        (first (d, P N): each column's path start, is_first (P N,), targets (d, P N), dt (P N,): each
+        interval's length in scaled time).
     """
-    first, is_first, targets, weights, dts = [], [], [], [], []
-    path_weights = data.path_weights or [None] * len(data.paths)
-    for path, dt, w in zip(data.paths, data.dts, path_weights, strict=True):
+    first, is_first, targets, dts = [], [], [], []
+    for path, dt in zip(data.paths, data.dts, strict=True):
         m = len(path) - 1
         at = np.linspace(0.0, m, n_nodes + 1)[1:]
         target = np.column_stack([np.interp(at, np.arange(m + 1), path[:, i]) for i in range(path.shape[1])])
@@ -120,12 +114,8 @@ def shooting_targets(data: TrainingData, n_nodes: int):
         flags[0] = 1.0
         is_first.append(flags)
         targets.append(target)
-        d = path.shape[1]
-        w = np.broadcast_to(np.eye(d), (n_nodes, d, d)) if w is None else w[np.round(at).astype(int)]
-        weights.append(w.reshape(n_nodes, d * d))
         dts.append(np.full(n_nodes, dt * m / n_nodes))
-    return (np.vstack(first).T, np.concatenate(is_first), np.vstack(targets).T, np.vstack(weights).T,
-            np.concatenate(dts))  # fmt: skip
+    return np.vstack(first).T, np.concatenate(is_first), np.vstack(targets).T, np.concatenate(dts)
 
 
 def refit_trajectories(base: Candidate, data: TrainingData, learn_metric: bool, options: ConstantMetricOptions):
@@ -137,7 +127,7 @@ def refit_trajectories(base: Candidate, data: TrainingData, learn_metric: bool, 
     mixture: GaussianMixture = base.mixture
     k, d = mixture.n_components, data.dim
     n_nodes, substeps = options.trajectory_nodes, options.trajectory_substeps
-    first, is_first, targets, node_weights, dt = shooting_targets(data, n_nodes)
+    first, is_first, targets, dt = shooting_targets(data, n_nodes)
     built = trajectory_problem(k, d, first.shape[1], substeps, learn_metric)
     h = mixture.responsibilities(data.z)
     phi = (h[:, :, None] * data.z[:, None, :]).reshape(len(data.z), k * d)
@@ -146,7 +136,7 @@ def refit_trajectories(base: Candidate, data: TrainingData, learn_metric: bool, 
     params = built.parameters.pack({
         "gram": phi.T @ phi / len(data.z), "cross": phi.T @ data.v / len(data.z), "gamma": options.gamma,
         "margin": options.margin, "ridge": options.ridge, "means": mixture.means, "precisions": precisions,
-        "log_weights": log_weights, "first": first, "is_first": is_first[None, :], "targets": targets, "node_weights": node_weights,
+        "log_weights": log_weights, "first": first, "is_first": is_first[None, :], "targets": targets,
         "dt": dt[None, :], "weight": options.trajectory_weight,
     })  # fmt: skip
     start = {"a": base.a, "slack": problems.slack_from_lmis(base.a, base.metric, options.gamma, options.margin),

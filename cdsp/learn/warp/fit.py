@@ -120,13 +120,10 @@ def warped_data(data: TrainingData, warp: GaussianWarp) -> TrainingData:
     y, jac = warp.with_jacobian(data.z)
     z = y - origin
     v = np.einsum("nij,nj->ni", jac, data.v)
-    mapped = [warp.with_jacobian(path) for path in data.paths]
-    paths = [y - origin for y, _ in mapped]
-    # distances to the warped paths measured as in x: |J^-1 e|^2 = e^T (J J^T)^-1 e
-    weights = [np.linalg.inv(j @ np.swapaxes(j, 1, 2)) for _, j in mapped]
+    paths = [warp(path) - origin for path in data.paths]
     frame = ScoringFrame(lambda y: warp.inverse(y + origin), list(data.paths))
     return TrainingData(data.goal, data.length, data.duration, z, v, paths, list(data.dts), baseline_velocity_mse(z, v),
-                        weights, frame)
+                        frame)
 
 
 def _reproductions(model: PositionPrimitive | WarpedPrimitive, data: TrainingData) -> list[np.ndarray]:

@@ -20,7 +20,7 @@ from cdsp.learn.options import WarpOptions
 MIN_RADIUS = 1e-3
 
 
-def match(source: np.ndarray, target: np.ndarray, options: WarpOptions, initial_jacobian: np.ndarray | None = None, weights: np.ndarray | None = None) -> GaussianWarp:
+def match(source: np.ndarray, target: np.ndarray, options: WarpOptions) -> GaussianWarp:
     """A warp with ``phi(source) ~ target`` (both of shape (n, d), scaled units), by the search of ``options``.
 
     A candidate step is refused where it would make the warp's Jacobian at a source point too
@@ -32,17 +32,13 @@ def match(source: np.ndarray, target: np.ndarray, options: WarpOptions, initial_
     dim = source.shape[1]
     centres, vectors, radii = [], [], []
     current = source.copy()
-    if initial_jacobian is None:
-        jac = np.broadcast_to(np.eye(dim), (len(source), dim, dim)).copy()
-    else:
-        jac = np.array(initial_jacobian, dtype=np.float64)
-    det = np.linalg.det(jac)
-    w = np.ones(len(source)) if weights is None else np.asarray(weights, dtype=np.float64)
+    jac = np.broadcast_to(np.eye(dim), (len(source), dim, dim)).copy()
+    det = np.ones(len(source))
     betas = np.asarray(options.betas)
     grid = np.linspace(0.0, 1.0, options.radii)
     for _ in range(options.steps):
         residual = target - current
-        errors = w * np.sum(residual**2, axis=1)
+        errors = np.sum(residual**2, axis=1)
         best_error, best = errors.sum(), None
         for p in np.argsort(errors)[::-1][: options.top]:
             v = betas[:, None] * residual[p]  # (B, d)
@@ -51,7 +47,7 @@ def match(source: np.ndarray, target: np.ndarray, options: WarpOptions, initial_
             offset = current - current[p]
             k = np.exp(-np.sum(offset**2, axis=1)[None, None, :] / rho[..., None] ** 2)  # (B, R, n)
             moved = current + k[..., None] * v[:, None, None, :]
-            error = np.einsum("brnd,n->br", (target - moved) ** 2, w)
+            error = np.sum((target - moved) ** 2, axis=(2, 3))
             error[~_conditioned(jac, det, offset, k, v, rho, options.min_singular_value)] = np.inf
             b, r = np.unravel_index(np.argmin(error), error.shape)
             if error[b, r] < best_error:

@@ -30,14 +30,13 @@ def curl():
 
 def test_the_nodes_follow_each_path_at_even_instants(curl):
     _, data, _ = curl
-    first, is_first, targets, weights, dt = shooting_targets(data, 10)
-    assert first.shape == targets.shape == (2, 30) and weights.shape == (4, 30) and dt.shape == (30,)
+    first, is_first, targets, dt = shooting_targets(data, 10)
+    assert first.shape == targets.shape == (2, 30) and dt.shape == (30,)
     assert np.flatnonzero(is_first).tolist() == [0, 10, 20]
     for p, path in enumerate(data.paths):
         assert np.allclose(first[:, 10 * p], path[0]) and np.allclose(targets[:, 10 * p + 9], path[-1])
         # ten intervals span the path's duration in scaled time
         assert dt[10 * p : 10 * (p + 1)].sum() == pytest.approx(data.dts[p] * (len(path) - 1))
-    assert np.allclose(weights, np.array([1.0, 0.0, 0.0, 1.0])[:, None])
 
 
 def test_the_refit_reproduces_better_keeps_the_mixture_and_is_certified(curl):
