@@ -39,6 +39,9 @@ CONFIGS: dict[str, tuple[str, dict | None]] = {
     "lines@100": ("cdsp-warp", {"target": "lines", "steps": 100, "min_singular_value": 0.0}),
     **{f"reproduction@100 sigma>={f:g}": ("cdsp-warp", {"target": "reproduction", "steps": 100, "min_singular_value": f})
        for f in (0.1, 0.3)},
+    # third round: the weight of the trajectory problem (0: cdsp-warp without it), each latent fit
+    # scored in x (run into benchmarks/results/trajectory_selection/)
+    **{f"trajectory {w:g}": ("cdsp-warp", {"trajectory_weight": float(w)}) for w in (0, 1, 10, 100)},
 }  # fmt: skip
 
 
@@ -71,8 +74,9 @@ def run(shapes: list[str], configs: list[str], path: Path) -> None:
                                "configs": {k: list(v) for k, v in CONFIGS.items()}, "results": rows}, path)  # fmt: skip
 
 
-def summarize(path: Path) -> dict:
-    rows = json.loads(path.read_text())["results"]
+def summarize(folder: Path) -> dict:
+    """The summary of every ``loo*.json`` in ``folder`` (one per process that shared the work)."""
+    rows = [r for path in sorted(folder.glob("loo*.json")) for r in json.loads(path.read_text())["results"]]
     by_config: dict[str, dict[str, float]] = {}
     for r in rows:
         by_config.setdefault(r["config"], {})[r["shape"]] = r["mean_loo_sea"]
@@ -98,11 +102,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--shapes", default=None, help="LASA motions, comma-separated (default all 30)")
     parser.add_argument("--configs", default=",".join(CONFIGS), help=f"comma-separated, of {', '.join(CONFIGS)}")
     parser.add_argument("--out", type=Path, default=Path("benchmarks/results/warp_selection"))
+    parser.add_argument("--part", default="", help="suffix of this process's loo<part>.json (several may share --out)")
     parser.add_argument("--summarize", action="store_true", help="fit nothing: print and write the summary of --out")
     args = parser.parse_args(argv)
-    path = args.out / "loo.json"
+    path = args.out / f"loo{args.part}.json"
     if args.summarize:
-        summary = summarize(path)
+        summary = summarize(args.out)
         for name, entry in sorted(summary.items(), key=lambda kv: kv[1]["mean_loo_sea"]):
             wins = "-" if entry["wins"] is None else entry["wins"]
             print(f"{name:24s} mean LOO SEA {entry['mean_loo_sea']:8.1f}  median {entry['median_loo_sea']:7.1f}  "

@@ -45,6 +45,8 @@ METHODS: dict[str, Method] = {
     method.name: method
     for method in (
         Method("cdsp", "learned constant contraction metric (the default)", "constant", "position"),
+        Method("cdsp-traj", "learned constant metric, refitted to the demonstrations' reproductions (trajectory problem)",
+               "constant", "position"),
         Method("cdsp-sd", "learned state-dependent metric, certified on a region", "state-dependent", "position-sd"),
         Method("cdsp-warp", "constant metric in learned coordinates (a diffeomorphism), certified everywhere",
                "warped", "position-warp"),

@@ -35,7 +35,7 @@ from cdsp.bench.commands import ROBOTTASKS_PROTOCOLS as PROTOCOLS
 from cdsp.exceptions import DemonstrationError, ParameterError, UsageError
 from cdsp.spaces import quaternion as quat
 
-METHODS = ("cdsp", "dmp")
+METHODS = ("cdsp", "cdsp-traj", "dmp")
 HOLDOUT_TRAIN = 6
 HORIZON = 5  # final errors after this many times the duration
 POSITION_TOL = 0.1  # [cm]
@@ -76,11 +76,11 @@ def run_task(folder: str, task: str, protocol: str, method: str, fit_options: di
     demos = load_robottasks(folder, task)
     train, test = (demos, demos) if protocol == "all" else (demos[:HOLDOUT_TRAIN], demos[HOLDOUT_TRAIN:])
     scores, fit_s = [], 0.0
-    if method == "cdsp":
+    if method in ("cdsp", "cdsp-traj"):
         from cdsp.learn.pose import fit_pose
 
         tic = time.perf_counter()
-        primitive = fit_pose(train, **{"align_goals": True, **fit_options})
+        primitive = fit_pose(train, **{"align_goals": True, **fit_options, "method": method})
         fit_s = time.perf_counter() - tic
         for demo in test:
             moved = primitive.with_goal(demo.goal_position, demo.goal_quaternion)

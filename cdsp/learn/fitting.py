@@ -46,6 +46,7 @@ from cdsp.learn.options import (
     DEFAULT_MARGIN,
     DEFAULT_REFINE_ITERATIONS,
     DEFAULT_REFINE_SAMPLES,
+    TRAJECTORY_WEIGHT,
     ConstantMetricOptions,
     EmOptions,
     FitOptions,
@@ -62,6 +63,7 @@ from cdsp.primitives.warped import WarpedPrimitive
 #: The function that fits each method of :mod:`cdsp.methods`: ``fitter(data, options, record)``.
 FITTERS: dict[str, Callable[[TrainingData, FitOptions, FitRecord], PositionPrimitive | WarpedPrimitive]] = {
     "cdsp": functools.partial(fit_constant_metric, learn_metric=True),
+    "cdsp-traj": functools.partial(fit_constant_metric, learn_metric=True),
     "cdsp-sd": fit_state_dependent,
     "cdsp-warp": fit_warped,
     "seds": functools.partial(fit_constant_metric, learn_metric=False),
@@ -156,7 +158,8 @@ def fit(
         raise ParameterError(f"warp_options apply to method 'cdsp-warp' only, not {method!r}")
     options = FitOptions(method, EmOptions(_component_candidates(n_components), seed, em_samples),
                          ConstantMetricOptions(float(gamma), float(margin), float(ridge), max_iter, refine,
-                                               refine_samples, refine_iterations))  # fmt: skip
+                                               refine_samples, refine_iterations,
+                                               trajectory_weight=TRAJECTORY_WEIGHT if method == "cdsp-traj" else 0.0))  # fmt: skip
     record = FitRecord({}, reporter(verbose, progress), time.perf_counter())
     demos, spread_info = _validated(demos, align_goals, max_goal_spread)
     data = TrainingData.from_demonstrations(demos)

@@ -25,6 +25,10 @@ DEFAULT_MARGIN = 1e-4  # LMIs are enforced as <= -margin I, so the check has sla
 DEFAULT_EM_SAMPLES = 1000
 DEFAULT_REFINE_SAMPLES = 200
 DEFAULT_REFINE_ITERATIONS = 25
+#: Weight of the reproductions' distance in the trajectory problem of ``cdsp-traj`` and ``cdsp-warp``
+#: (:mod:`cdsp.learn.constant_metric.shooting`); chosen by leave-one-demonstration-out
+#: (``benchmarks/warp_selection.py``, docs/certified_accuracy.md).
+TRAJECTORY_WEIGHT = 10.0
 
 
 @dataclasses.dataclass(frozen=True)
@@ -70,9 +74,9 @@ class ConstantMetricOptions:
     refine_samples: int
     refine_iterations: int
     trajectory_weight: float = 0.0
-    trajectory_nodes: int = 50
+    trajectory_nodes: int = 25
     trajectory_substeps: int = 4
-    trajectory_iterations: int = 100
+    trajectory_iterations: int = 30
 
 
 @dataclasses.dataclass(frozen=True)
@@ -260,7 +264,7 @@ class WarpOptions:
     min_singular_value: float = 0.1
     sample_every: int = 10
     keep_plain: bool = True
-    trajectory_weight: float = 10.0
+    trajectory_weight: float = TRAJECTORY_WEIGHT
     trajectory_nodes: int = 25
     trajectory_substeps: int = 4
     trajectory_iterations: int = 30

@@ -30,8 +30,8 @@ from cdsp.spaces.euclidean import EuclideanSpace
 from cdsp.timing.time_law import TimeLaw
 
 #: Methods a position primitive can come from; which carry a contraction certificate.
-METHODS = ("cdsp", "seds", "gmr")
-CERTIFIED_METHODS = ("cdsp", "seds")
+METHODS = ("cdsp", "cdsp-traj", "seds", "gmr")
+CERTIFIED_METHODS = ("cdsp", "cdsp-traj", "seds")
 
 _readonly = readonly_copy
 

@@ -24,8 +24,8 @@ SD_FAST = dict(demo_points=40, region_points=32, spare_points=16, pool_points=25
 FAST = dict(n_components=2, refine_samples=100, refine_iterations=10)
 
 #: Kinds written by :func:`save_models`.
-KINDS = ("cdsp", "cdsp-timed", "seds", "gmr", "cdsp-sd", "cdsp-warp", "orientation", "orientation-untimed", "pose",
-         "pose-untimed")  # fmt: skip
+KINDS = ("cdsp", "cdsp-timed", "cdsp-traj", "seds", "gmr", "cdsp-sd", "cdsp-warp", "orientation", "orientation-untimed",
+         "pose", "pose-untimed")  # fmt: skip
 #: cdsp-warp: the warped field always (on the spirals the plain field would win: no warp to tamper with).
 WARP_FAST = dict(keep_plain=False, steps=20)
 
@@ -37,6 +37,7 @@ def save_models(directory: Path) -> dict[str, Path]:
     models["cdsp"] = cdsp.fit(demos, **FAST)
     law = fit_time_law(models["cdsp"], [d.x - d.goal for d in demos], [d.t for d in demos])
     models["cdsp-timed"] = models["cdsp"].with_time_law(law)
+    models["cdsp-traj"] = cdsp.fit(demos, method="cdsp-traj", **FAST)
     models["seds"] = cdsp.fit(demos, method="seds", **FAST)
     models["gmr"] = cdsp.fit(demos, method="gmr", n_components=2)
     models["cdsp-sd"] = cdsp.fit(demos, method="cdsp-sd", sd_options=SD_FAST, **FAST)

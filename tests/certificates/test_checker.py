@@ -98,7 +98,7 @@ def test_the_refusal_is_a_certificate_error_naming_the_condition(files):
 
 
 def test_certified_means_the_check_passed(files):
-    for kind in ("cdsp", "seds", "cdsp-sd", "orientation", "pose"):
+    for kind in ("cdsp", "cdsp-traj", "seds", "cdsp-sd", "orientation", "pose"):
         assert cdsp.load(files[kind]).certified, kind
     gmr = cdsp.load(files["gmr"])
     assert not gmr.certified and gmr.certificate is None and gmr.certified_margin is None

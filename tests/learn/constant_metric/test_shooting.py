@@ -84,3 +84,13 @@ def test_data_mapped_elsewhere_is_scored_where_it_came_from(curl):
 def test_bad_trajectory_options_are_refused_before_fitting(options, match):
     with pytest.raises(cdsp.exceptions.ParameterError, match=match):
         cdsp.fit(bent_demonstrations(), method="cdsp-warp", warp_options=options)
+
+
+def test_cdsp_traj_is_cdsp_with_the_trajectory_problem_among_its_candidates(curl):
+    demos, data, plain = curl
+    model = cdsp.fit(demos, method="cdsp-traj", n_components=3, refine=False)
+    assert model.method == "cdsp-traj" and model.certified
+    stages = [s["problem"] for s in model.info["stages"]]
+    assert stages.count("trajectory") == 1 and "trajectory" not in [s["problem"] for s in plain.info["stages"]]
+    assert model.info["selected"].startswith("trajectory")
+    assert model.info["reproduction_sea_scaled"] < plain.info["reproduction_sea_scaled"]
