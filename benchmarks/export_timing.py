@@ -13,14 +13,20 @@ recordings; the pose's orientation part on its own too):
 - **the whole control tick** (forward kinematics + field twist + IK step, as
   ``robots.playback`` runs it) with the Python and the compiled field, in a tight loop and
   over a closed-loop playback, for the draw field (the 2-D model on a plane, the held pen
-  orientation in Python) and the pose model (its twist in one C call), with its parts.
+  orientation in Python) and the pose model (its twist in one C call), with its parts; then
+  the **compiled tick** (``robots.compiled_tick``: kinematics, twist and the IK's QP in one C
+  call, DAQP from Python only when a bound is active) of both fields, which is what the
+  whole-tick target is measured on; and for the pose model the timed tick on the compiled
+  field (its time law in Python around it, the default of ``--compiled``).
 
     python benchmarks/export_timing.py --out benchmarks/results/export_timing.json
 
 The JSON records medians [us], ratios, the targets (compiled field <= 2 us per state, batched
 >= 5e6 states/s per core, whole tick median <= 50 us with the compiled field) and whether each
 was met, and what else was running (load averages before and after, the busiest processes).
-Wall times depend on the machine and its load.
+Wall times depend on the machine and its load: the compiled per-state and batched figures are
+also given in this process's CPU time (``*_cpu_*``, ``met_*_in_cpu_time``), what a core spent on
+them whatever else ran; the targets are judged on the wall times.
 """
 
 from __future__ import annotations
@@ -37,7 +43,7 @@ from typing import Any
 
 import numpy as np
 from threadpoolctl import threadpool_limits
-from tick_timing import busiest_processes, tick_record
+from tick_timing import _loop_us, busiest_processes, replayed_step_us, tick_record
 
 import cdsp
 from cdsp.datasets.lasa import load_lasa
@@ -45,6 +51,7 @@ from cdsp.export import (
     CompiledPoseField,
     compile_primitive,
     compiled_field,
+    compiled_primitive,
     position_field,
 )
 from cdsp.export.fields import CompiledOrientationField
@@ -52,37 +59,50 @@ from cdsp.io import write_json_atomic
 from cdsp.learn.pose import fit_pose
 from cdsp.spaces import quaternion as quat
 from robots.baxter import BaxterArm
+from robots.compiled_tick import CompiledTick, compile_tick
 from robots.demos.draw import TABLE_AXES, TABLE_CENTER, pen_quaternion
 from robots.demos.pose_task import DATA_DIR, read_demonstrations
 from robots.fields import HeldOrientation, PlanarField
 from robots.ik import DifferentialIK
-from robots.playback import reach
+from robots.playback import play, reach
 
 TARGETS = {"compiled_field_us_per_state": 2.0, "batched_states_per_s_per_core": 5e6, "whole_tick_median_us": 50.0}
 
 
-def _block_us(function: Callable[[], object], calls: int, blocks: int) -> float:
-    """Median over ``blocks`` of the mean wall time [us] of ``calls`` calls (no timer inside a call)."""
+def _block_us(function: Callable[[], object], calls: int, blocks: int, clock: Callable[[], float] = time.perf_counter) -> float:
+    """Median over ``blocks`` of the mean time [us] of ``calls`` calls (no timer inside a call).
+
+    ``clock``: wall time (``time.perf_counter``, the figures and the targets), or this process's
+    CPU time (``time.process_time``: what a core spent on it, without the time the other jobs
+    of a busy machine took the core away).
+    """
     for _ in range(min(calls, 200)):
         function()
     times = []
     for _ in range(blocks):
-        start = time.perf_counter()
+        start = clock()
         for _ in range(calls):
             function()
-        times.append((time.perf_counter() - start) / calls)
+        times.append((clock() - start) / calls)
     return float(np.median(times) * 1e6)
 
 
-def _throughput(function: Callable[[], object], n: int, repeats: int) -> float:
-    """Median states per second of ``function`` evaluating ``n`` states."""
+def _throughput(function: Callable[[], object], n: int, repeats: int, clock: Callable[[], float] = time.perf_counter) -> float:
+    """Median states per second of ``function`` evaluating ``n`` states (``clock`` as in :func:`_block_us`)."""
     function()
     times = []
     for _ in range(repeats):
-        start = time.perf_counter()
+        start = clock()
         function()
-        times.append(time.perf_counter() - start)
+        times.append(clock() - start)
     return float(n / np.median(times))
+
+
+def _cpu_figures(row: dict[str, Any], per_state: Callable[[], object], batch: Callable[[], object], n: int,
+                 calls: int, blocks: int) -> None:  # fmt: skip
+    """The compiled figures again in CPU time (:func:`_block_us`), into ``row``."""
+    row["compiled_from_python_cpu_us"] = _block_us(per_state, calls, blocks, time.process_time)
+    row["compiled_batch_cpu_states_per_s"] = _throughput(batch, n, 7, time.process_time)
 
 
 def _c_ns_per_eval(library: Any, evaluations: int, runs: int) -> float:
@@ -140,6 +160,8 @@ def _field_rows(models: dict[str, Any], libraries: dict[str, Any], calls: int, b
             "python_batch_states_per_s": _throughput(lambda p=primitive, s=python_states: p.velocity(s), len(python_states), 7),
             "compiled_batch_states_per_s": _throughput(lambda f=field, s=states: f.velocity(s), batch, 7),
         }
+        _cpu_figures(rows[f"{key} (2-D, K={primitive.n_components}, velocity)"], lambda f=field, x=x: f.velocity(x),
+                     lambda f=field, s=states: f.velocity(s), batch, calls, blocks)  # fmt: skip
     pose, library = models["pose"], libraries["pose"]
     field = CompiledPoseField(library)
     position = pose.goal_position + 0.15 * rng.uniform(-1.0, 1.0, (batch, 3))
@@ -147,7 +169,8 @@ def _field_rows(models: dict[str, Any], libraries: dict[str, Any], calls: int, b
     quaternion = quat.multiply(turns, pose.goal_quaternion)
     p0, q0 = position[0], quaternion[0]
     n_python = batch // 20
-    rows[f"pose twist (position K={pose.position.n_components}, orientation K={pose.orientation.field.n_components})"] = {
+    pose_key = f"pose twist (position K={pose.position.n_components}, orientation K={pose.orientation.field.n_components})"
+    rows[pose_key] = {
         "python_us": _block_us(lambda: pose.twist(p0, q0), calls // 20, blocks),
         "compiled_from_python_us": _block_us(lambda: field.twist(p0, q0), calls, blocks),
         "compiled_from_c_us": _c_ns_per_eval(library, 1_000_000, 5) * 1e-3,
@@ -158,13 +181,19 @@ def _field_rows(models: dict[str, Any], libraries: dict[str, Any], calls: int, b
             lambda: library.evaluate("twist", position, quaternion, goal_x=pose.goal_position, goal_q=pose.goal_quaternion),
             batch, 7),
     }  # fmt: skip
+    _cpu_figures(rows[pose_key], lambda: field.twist(p0, q0),
+                 lambda: library.evaluate("twist", position, quaternion, goal_x=pose.goal_position, goal_q=pose.goal_quaternion),
+                 batch, calls, blocks)  # fmt: skip
     orientation = CompiledOrientationField(library, prefix="orientation_")
-    rows[f"orientation angular velocity (K={pose.orientation.field.n_components})"] = {
+    orientation_key = f"orientation angular velocity (K={pose.orientation.field.n_components})"
+    rows[orientation_key] = {
         "python_us": _block_us(lambda: pose.orientation.angular_velocity(q0), calls // 20, blocks),
         "compiled_from_python_us": _block_us(lambda: orientation.angular_velocity(q0), calls, blocks),
         "python_batch_states_per_s": _throughput(lambda: pose.orientation.angular_velocity(quaternion[:n_python]), n_python, 7),
         "compiled_batch_states_per_s": _throughput(lambda: orientation.angular_velocity(quaternion), batch, 7),
     }
+    _cpu_figures(rows[orientation_key], lambda: orientation.angular_velocity(q0),
+                 lambda: orientation.angular_velocity(quaternion), batch, calls, blocks)  # fmt: skip
     for row in rows.values():
         row["per_state_ratio_python_over_compiled"] = row["python_us"] / row["compiled_from_python_us"]
         row["batch_ratio_compiled_over_python"] = row["compiled_batch_states_per_s"] / row["python_batch_states_per_s"]
@@ -189,12 +218,58 @@ def _tick_fields(models: dict[str, Any], libraries: dict[str, Any], arm: BaxterA
             "start": (plane.to_world(demos[0].start), pen)},
         "pose (twist in one call)": {
             "python": models["pose"], "compiled": compiled_field(libraries["pose"]),
+            "timed": compiled_primitive(libraries["pose"], models["pose"]),
             "start": (pose_demos[0].start_position, pose_demos[0].start_quaternion)},
     }  # fmt: skip
 
 
+def compiled_tick_record(arm: BaxterArm, tick: CompiledTick, start_q: np.ndarray, repeats: int) -> tuple[Any, dict]:
+    """The compiled tick (:mod:`robots.compiled_tick`), untimed: a 10 s playback, then its parts in tight loops.
+
+    The parts: the one C call alone (kinematics, twist, QP and its unconstrained minimiser),
+    and the whole tick as ``play`` calls it (:meth:`CompiledTick.control`: the call, the copies,
+    the ``IkStep``, and DAQP when a bound is active), from mid-motion and from a configuration
+    where a bound is active (a joint near its limit) if the playback met one.
+    """
+    report = play(arm, tick, start_q, stop_when_converged=False, duration=10.0, timed=False)
+    ticks = report.tick_seconds * 1e6
+    q = report.q[len(report.q) // 4]
+    packed = tick._tick  # the packed call and its buffers
+    function, pointers, inputs, outputs = packed.function, packed.pointers, packed.inputs["q"], packed.buffer_out
+    inside = packed.slices["inside"]
+
+    def bound_active(joints: np.ndarray) -> bool:
+        inputs[:] = joints
+        function(*pointers)
+        return bool(outputs[inside][0] < 0.5)
+
+    active = [k for k, joints in enumerate(report.q) if bound_active(joints)]
+    parts = {"one C call (kinematics, twist, QP, minimiser)": _loop_us(lambda: function(*pointers), repeats),
+             "whole tick (loop)": _loop_us(lambda: tick.control(q), repeats)}  # fmt: skip
+    q_bound = report.q[active[len(active) // 2]] if active else None
+    if q_bound is None:  # none met: the mid-motion configuration with its first joint 1e-4 rad from its upper limit
+        candidate = q.copy()
+        candidate[0] = arm.limits.upper[0] - 1e-4
+        q_bound = candidate if bound_active(candidate) else None
+    if q_bound is not None:
+        parts["whole tick, a bound active (C call + DAQP)"] = _loop_us(lambda: tick.control(q_bound), repeats)
+    return report, {
+        "playback_timed": bool(report.timed),
+        "playback_ticks": int(ticks.size),
+        "playback_tick_median_us": float(np.median(ticks)),
+        "playback_tick_p90_us": float(np.percentile(ticks, 90)),
+        "ticks_with_an_active_bound": len(active),
+        "parts_median_p90_us": {k: {"median": m, "p90": p90} for k, (m, p90) in parts.items()},
+    }
+
+
 def _tick_rows(models: dict[str, Any], libraries: dict[str, Any], repeats: int) -> dict[str, Any]:
-    """The whole tick with the Python and the compiled field, measured as ``benchmarks/tick_timing.py`` does."""
+    """The whole tick with the Python field, the compiled field (in the Python tick) and the compiled tick.
+
+    The first two measured as ``benchmarks/tick_timing.py`` does (untimed); the compiled tick
+    by :func:`compiled_tick_record`; for the pose model also the timed tick on the compiled
+    field (its time law in Python around it, what ``--compiled`` plays by default).
+    """
     arm = BaxterArm("right")
     ik = DifferentialIK(arm, dt=0.01)
     rows = {}
@@ -205,9 +280,35 @@ def _tick_rows(models: dict[str, Any], libraries: dict[str, Any], repeats: int) 
             report, record = tick_record(arm, ik, fields[which], start_q, repeats)
             row[which] = {"playback_status": report.status, "playback_final_position_error_m": report.final_position_error,
                           **record}  # fmt: skip
+        tic = time.perf_counter()
+        tick = compile_tick(arm, fields["python"], ik, name="tick")
+        build_seconds = time.perf_counter() - tic
+        report, record = compiled_tick_record(arm, tick, start_q, repeats)
+        python_run = play(arm, fields["python"], start_q, stop_when_converged=False, duration=10.0, timed=False)
+        row["compiled_tick"] = {"playback_status": report.status, "playback_final_position_error_m": report.final_position_error,
+                                "export_and_build_s": build_seconds,
+                                "max_joint_difference_from_the_python_tick_rad": float(np.max(np.abs(report.q - python_run.q))),
+                                **record}  # fmt: skip
+        if "timed" in fields:
+            report, record = tick_record(arm, ik, fields["timed"], start_q, repeats, timed=True)
+            row["timed_on_the_compiled_field"] = {"playback_status": report.status, **record,
+                                                  "timed_step_replayed_us": replayed_step_us(arm, fields["timed"], report)}  # fmt: skip
+            # the timed compiled tick: the kinematics and the IK in C around the rollout step in Python
+            timed_run = play(arm, tick, start_q, stop_when_converged=False, duration=10.0)
+            python_timed = play(arm, fields["python"], start_q, stop_when_converged=False, duration=10.0)
+            ticks = timed_run.tick_seconds * 1e6
+            row["timed_compiled_tick"] = {
+                "playback_status": timed_run.status, "playback_timed": bool(timed_run.timed),
+                "playback_tick_median_us": float(np.median(ticks)), "playback_tick_p90_us": float(np.percentile(ticks, 90)),
+                "python_timed_playback_tick_median_us": float(np.median(python_timed.tick_seconds * 1e6)),
+                "timed_step_replayed_us": replayed_step_us(arm, tick, timed_run),
+                "max_joint_difference_from_the_python_timed_tick_rad": float(np.max(np.abs(timed_run.q - python_timed.q))),
+            }  # fmt: skip
         python, compiled = row["python"], row["compiled"]
         row["whole_tick_ratio_python_over_compiled"] = (python["parts_median_p90_us"]["whole tick (loop)"]["median"]
                                                         / compiled["parts_median_p90_us"]["whole tick (loop)"]["median"])
+        row["whole_tick_ratio_python_over_compiled_tick"] = (python["parts_median_p90_us"]["whole tick (loop)"]["median"]
+                                                             / row["compiled_tick"]["parts_median_p90_us"]["whole tick (loop)"]["median"])  # fmt: skip
         row["playback_tick_ratio_python_over_compiled"] = python["playback_tick_median_us"] / compiled["playback_tick_median_us"]
         rows[name] = row
     return rows
@@ -230,16 +331,27 @@ def measure(calls: int, blocks: int, batch: int, repeats: int) -> dict[str, Any]
     per_state = {name: row["compiled_from_python_us"] for name, row in fields.items()}
     per_state_c = {name: row["compiled_from_c_us"] for name, row in fields.items() if "compiled_from_c_us" in row}
     batched = {name: row["compiled_batch_states_per_s"] for name, row in fields.items()}
-    tick = {name: row["compiled"]["parts_median_p90_us"]["whole tick (loop)"]["median"] for name, row in ticks.items()}
+    per_state_cpu = {name: row["compiled_from_python_cpu_us"] for name, row in fields.items()}
+    batched_cpu = {name: row["compiled_batch_cpu_states_per_s"] for name, row in fields.items()}
+    tick = {name: row["compiled_tick"]["parts_median_p90_us"]["whole tick (loop)"]["median"] for name, row in ticks.items()}
+    tick_in_python = {name: row["compiled"]["parts_median_p90_us"]["whole tick (loop)"]["median"] for name, row in ticks.items()}
     met = {
         "compiled_field_us_per_state": {
             "called_from_python_us": per_state, "called_from_c_us": per_state_c,
             "met_from_python": max(per_state.values()) <= TARGETS["compiled_field_us_per_state"],
-            "met_from_c": max(per_state_c.values()) <= TARGETS["compiled_field_us_per_state"]},
+            "met_from_c": max(per_state_c.values()) <= TARGETS["compiled_field_us_per_state"],
+            "called_from_python_cpu_us": per_state_cpu,
+            "met_from_python_in_cpu_time": max(per_state_cpu.values()) <= TARGETS["compiled_field_us_per_state"]},
         "batched_states_per_s_per_core": {
-            "states_per_s": batched, "met": min(batched.values()) >= TARGETS["batched_states_per_s_per_core"]},
+            "states_per_s": batched, "met": min(batched.values()) >= TARGETS["batched_states_per_s_per_core"],
+            "states_per_cpu_s": batched_cpu,
+            "met_in_cpu_time": min(batched_cpu.values()) >= TARGETS["batched_states_per_s_per_core"]},
         "whole_tick_median_us": {
-            "whole_tick_us": tick, "met": max(tick.values()) <= TARGETS["whole_tick_median_us"]},
+            "whole_tick_us": tick, "met": max(tick.values()) <= TARGETS["whole_tick_median_us"],
+            "timed_compiled_tick_playback_median_us": {name: row["timed_compiled_tick"]["playback_tick_median_us"]
+                                                       for name, row in ticks.items() if "timed_compiled_tick" in row},
+            "python_tick_around_the_compiled_field_us": tick_in_python,
+            "met_by_the_python_tick_around_the_compiled_field": max(tick_in_python.values()) <= TARGETS["whole_tick_median_us"]},
     }  # fmt: skip
     return {
         "started": started,
@@ -276,9 +388,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     for name, row in data["fields"].items():
         c_side = f", from C {row['compiled_from_c_us']:.3f} us" if "compiled_from_c_us" in row else ""
         print(f"{name}:\n    per state: Python {row['python_us']:.1f} us, compiled {row['compiled_from_python_us']:.2f} us"
-              f"{c_side} ({row['per_state_ratio_python_over_compiled']:.0f}x)\n"
+              f"{c_side} ({row['per_state_ratio_python_over_compiled']:.0f}x; in CPU time "
+              f"{row['compiled_from_python_cpu_us']:.2f} us)\n"
               f"    batched: Python {row['python_batch_states_per_s']:.3g} states/s, compiled "
-              f"{row['compiled_batch_states_per_s']:.3g} states/s ({row['batch_ratio_compiled_over_python']:.0f}x)")
+              f"{row['compiled_batch_states_per_s']:.3g} states/s ({row['batch_ratio_compiled_over_python']:.0f}x; "
+              f"{row['compiled_batch_cpu_states_per_s']:.3g} per CPU second)")
     for name, row in data["control_tick"].items():
         print(f"{name}:")
         for which in ("python", "compiled"):
@@ -288,6 +402,23 @@ def main(argv: Sequence[str] | None = None) -> int:
                   f"{part['playback_tick_median_us']:.1f} us); FK {loop['kinematics (FK + Jacobian)']['median']:.1f}, twist "
                   f"{loop['field twist']['median']:.1f}, IK build {loop['IK build']['median']:.1f}, IK solve "
                   f"{loop['IK solve']['median']:.1f} us")  # fmt: skip
+        part = row["compiled_tick"]
+        loop = part["parts_median_p90_us"]
+        bound = loop.get("whole tick, a bound active (C call + DAQP)")
+        print(f"    compiled tick: whole tick {loop['whole tick (loop)']['median']:6.1f} us (playback median "
+              f"{part['playback_tick_median_us']:.1f} us; the C call {loop['one C call (kinematics, twist, QP, minimiser)']['median']:.1f} us"
+              + (f"; with a bound active {bound['median']:.1f} us" if bound else "")
+              + f"; {part['ticks_with_an_active_bound']} of {part['playback_ticks']} ticks with a bound active; joints "
+              f"{part['max_joint_difference_from_the_python_tick_rad']:.1e} rad from the Python tick's)")  # fmt: skip
+        if "timed_on_the_compiled_field" in row:
+            part = row["timed_on_the_compiled_field"]
+            print(f"    timed tick on the compiled field (the law in Python): playback median "
+                  f"{part['playback_tick_median_us']:.1f} us, the timed step alone {part['timed_step_replayed_us']['median']:.1f} us")
+            part = row["timed_compiled_tick"]
+            print(f"    timed compiled tick (kinematics and IK in C, the law in Python): playback median "
+                  f"{part['playback_tick_median_us']:.1f} us (Python timed tick {part['python_timed_playback_tick_median_us']:.1f} us), "
+                  f"the timed step alone {part['timed_step_replayed_us']['median']:.1f} us; joints "
+                  f"{part['max_joint_difference_from_the_python_timed_tick_rad']:.1e} rad from the Python tick's")
     for target, result in data["met"].items():
         verdict = {key: value for key, value in result.items() if key.startswith("met")}
         print(f"target {target} {TARGETS[target]:g}: {verdict}")

@@ -30,6 +30,14 @@ within the box, that is its solution (one n x n linear solve); otherwise it is s
 limit objects, a configuration copy); a tick here must stay well under 0.5 ms.
 As in pink, building (:meth:`DifferentialIK.build`, an inspectable :class:`IkProblem`) and
 solving (:meth:`DifferentialIK.solve`) are separate.
+
+The compiled control tick (:mod:`robots.compiled_tick`) builds this same problem in C, with
+this same formulation: the singular values and the row space of ``J`` (for the damping and
+``N``) by one-sided Jacobi rotations instead of LAPACK's SVD, the unconstrained minimiser by
+a Cholesky solve instead of an LU one; both agree with the code here to rounding (its tests
+hold the QP to 1e-11 and whole playbacks to 1e-9 rad), and DAQP, when a bound is active, is
+called from Python on the problem it built. A change to the problem here must be made there
+too (:attr:`DifferentialIK.parameters` are the numbers it bakes in).
 """
 
 from __future__ import annotations
@@ -163,6 +171,18 @@ class DifferentialIK:
     def posture(self) -> np.ndarray:
         """The null-space posture (n,) [rad] (a copy)."""
         return self._posture.copy()
+
+    @property
+    def parameters(self) -> dict[str, Any]:
+        """Every number of the problem (copies): what the compiled tick (:mod:`robots.compiled_tick`) bakes into
+        its C code, and compares to tell whether it computes this IK's steps."""
+        return {
+            "dt": self._dt, "posture": self._posture.copy(), "posture_gain": self._posture_gain,
+            "posture_weight": self._posture_weight, "damping": self._damping, "max_damping": self._max_damping,
+            "singular_threshold": self._singular_threshold, "weights": self._weights.copy(),
+            "limit_gain": self._limit_gain, "lower": self._lower.copy(), "upper": self._upper.copy(),
+            "velocity": self._vmax.copy(), "solver": self._solver,
+        }  # fmt: skip
 
     def bounds(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Joint-velocity bounds (n,), (n,) [rad/s] at ``q`` from the velocity and position limits."""

@@ -12,6 +12,10 @@ Each control tick (default 100 Hz):
 3. the IK step (:class:`robots.ik.DifferentialIK`): joint velocities within the limits;
 4. explicit Euler: ``q_joints += dt * qdot``.
 
+For a field compiled with the arm's tick (:class:`robots.compiled_tick.CompiledTick`) steps 1
+and 3 are C calls around the stepper, and with ``timed=False`` steps 1-3 are one C call: the
+same numbers, to rounding.
+
 One primitive, one clock: a push restarts the stepper from the pushed pose and a goal change
 restarts the parts whose goal moved, exactly as a rollout's events do, so the gripper follows
 the rollout of the same primitive from the same start (same ``dt``, the same events) up to
@@ -38,7 +42,7 @@ from __future__ import annotations
 import dataclasses
 import time
 import warnings
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
@@ -269,6 +273,7 @@ def play(
     stall_speed: float = 1e-3,
     stall_time: float = 1.0,
     timed: bool = True,
+    on_tick: Callable[[float, np.ndarray, np.ndarray, np.ndarray], None] | None = None,
 ) -> PlaybackReport:
     """Play ``field`` on ``arm`` in closed loop from ``q0`` (see the module docstring).
 
@@ -291,6 +296,8 @@ def play(
             rollout's clock; see the module docstring), when the field has a stepper
             (:func:`robots.fields.tick_stepper`). False: evaluate the untimed field
             ``field.twist(p, q)`` at each tick (what ``--untimed-field`` plays).
+        on_tick: called at every tick with ``(t [s], q (n,), goal_position (3,), goal_quaternion (4,))``,
+            while the run goes on (the live view streams it: :mod:`robots.live_view`).
 
     Returns:
         The :class:`PlaybackReport`.
@@ -336,6 +343,8 @@ def play(
     push_ticks: list[int] = []
     # The primitive's rollout from the start pose, one step per tick (None: the untimed field).
     stepper = tick_stepper(field, *arm.forward_kinematics(q), dt) if timed else None
+    # A field whose tick is compiled (robots.compiled_tick.CompiledTick): C calls instead of steps 1 and 3 (and 2, untimed).
+    compiled = field.control_tick(arm, ik, stepper) if hasattr(field, "control_tick") else None
     step = None
     pos_err = ori_err = np.inf
     for i in range(n_max):
@@ -357,22 +366,28 @@ def play(
             else:
                 field = field.with_goal(position=event.position, quaternion=event.quaternion)
                 goal_p, goal_q = field.goal_position, field.goal_quaternion
+                compiled = None if compiled is None else field.control_tick(arm, ik, stepper)
                 if stepper is not None:  # the parts whose goal moved restart, as in a rollout
                     stepper.change_goal(*arm.forward_kinematics(q), goal_position=event.position,
                                         goal_quaternion=event.quaternion)  # fmt: skip
                 segments.append((i, field))
                 log.append(f"t={t:.2f} s: goal moved to {np.round(goal_p, 3).tolist()} m")
         start = time.perf_counter()
-        position, orientation, jacobian = arm.pose_and_jacobian(q)
-        v, omega = field.twist(position, orientation) if stepper is None else stepper.twist(position, orientation)
-        twist = np.concatenate([v, omega])
-        step = ik.step(q, twist, jacobian)
+        if compiled is not None:
+            position, orientation, twist, step = compiled(q)
+        else:
+            position, orientation, jacobian = arm.pose_and_jacobian(q)
+            v, omega = field.twist(position, orientation) if stepper is None else stepper.twist(position, orientation)
+            twist = np.concatenate([v, omega])
+            step = ik.step(q, twist, jacobian)
         ticks.append(time.perf_counter() - start)
 
         for key, value in (("q", q), ("qdot", step.qdot), ("p", position), ("quat", orientation), ("gp", goal_p),
                            ("gq", goal_q), ("twist", twist), ("achieved", step.achieved)):  # fmt: skip
             rows[key].append(value)
         sigmas.append(step.sigma_min)
+        if on_tick is not None:
+            on_tick(t, q, goal_p, goal_q)
 
         pos_err = float(np.linalg.norm(position - goal_p))
         ori_err = float(quat.distance(orientation, goal_q))

@@ -22,7 +22,7 @@ def register(commands: Any) -> None:
     export = commands.add_parser(
         "export",
         help="export a saved model's field as plain C code (CasADi code generation) and build it",
-        description="Generate the field of a saved model (position, cdsp-sd, orientation or pose) and its "
+        description="Generate the field of a saved model (position, cdsp-sd, cdsp-warp, orientation or pose) and its "
         "Jacobian as plain C with CasADi, with a header documenting units, frames, the goal (a run-time "
         "input), the certificate and the model file's SHA-256, a Makefile, a CMakeLists.txt and a rollout "
         "program; build the shared library and the program with the system C compiler. Only certified "

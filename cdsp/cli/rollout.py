@@ -137,7 +137,7 @@ def _compiled(primitive: Any) -> Any:
     from cdsp.export import compile_primitive, compiled_primitive
 
     tic = time.perf_counter()
-    library = compile_primitive(primitive, name="rolled_out")  # no compiler, a warped model: one-line errors
+    library = compile_primitive(primitive, name="rolled_out")  # no compiler, an uncertified model: one-line errors
     _progress(f"compiled the field to C ({', '.join(library.functions)}) in {time.perf_counter() - tic:.1f} s")
     compiled = compiled_primitive(library, primitive)
     compiled._library = library  # the library's temporary folder lives as long as the primitive

@@ -124,7 +124,16 @@ class GaussianWarp:
             raise ParameterError("this warp has a step without invertibility margin: it cannot be inverted")
         z = np.array(np.atleast_2d(y), dtype=np.float64)
         if len(z) <= _FEW_STATES and self.n_steps:
-            return self._functions.inverse(z.T)[0].T
+            x = self._functions.inverse(z.T)[0].T
+            # The fixed iterations reach rounding except for steps near the margin floor: a state
+            # that does not map back onto y is inverted again by the iteration that runs to convergence.
+            missed = np.abs(self._functions.forward(x.T)[0].T - z).max(axis=1) > 1e-12 * (1.0 + np.abs(z).max(axis=1))
+            if np.any(missed):
+                x[missed] = self._converged_inverse(z[missed])
+            return x
+        return self._converged_inverse(z)
+
+    def _converged_inverse(self, z: np.ndarray) -> np.ndarray:
         for c, v, rho in zip(self.centres[::-1], self.vectors[::-1], self.radii[::-1], strict=True):
             z = z - _step_amount(z, c, v, rho)[..., None] * v
         return z
@@ -132,6 +141,15 @@ class GaussianWarp:
     @functools.cached_property
     def _functions(self) -> _Functions:
         return _Functions.of(self)
+
+    def casadi_functions(self) -> tuple[ca.Function, ca.Function]:
+        """``phi`` with its Jacobian and ``phi^-1``, CasADi functions of one state (a column of d).
+
+        ``z -> (phi(z), vec(J_phi(z)))`` (the Jacobian's columns stacked) and ``w -> phi^-1(w)``
+        (:data:`_INVERSE_ITERATIONS` safeguarded Newton iterations per step): what a few states
+        are evaluated with here, and what the C export (:mod:`cdsp.export.symbolic`) writes.
+        """
+        return self._functions.forward.function, self._functions.inverse.function
 
     def to_dict(self) -> dict[str, Any]:
         return {"centres": self.centres.tolist(), "vectors": self.vectors.tolist(), "radii": self.radii.tolist()}
@@ -189,6 +207,11 @@ class _Batched:
     def __init__(self, function: ca.Function) -> None:
         self._function = function
         self._maps: dict[int, ca.Function] = {}
+
+    @property
+    def function(self) -> ca.Function:
+        """The function of one state."""
+        return self._function
 
     def __call__(self, columns: np.ndarray) -> list[np.ndarray]:
         n = columns.shape[1]

@@ -20,6 +20,7 @@ The wrappers keep CasADi's work arrays on the stack, so every function is reentr
 from __future__ import annotations
 
 import dataclasses
+import re
 from pathlib import Path
 
 import casadi as ca
@@ -48,12 +49,56 @@ def write_casadi_code(name: str, entries: list[EntryPoint], directory: Path) -> 
     """Generate ``NAME_casadi.c`` and ``NAME_casadi.h`` in ``directory``; the file names written."""
     generator = ca.CodeGenerator(f"{name}_casadi.c", {"with_header": True, "casadi_real": "double",
                                                        "casadi_int": "long long int", "verbose": True})  # fmt: skip
+    written = []
     for entry in entries:
-        function = entry.function
-        generator.add(ca.Function(casadi_function_name(name, entry), function.sx_in(), function.call(function.sx_in()),
-                                  function.name_in(), function.name_out()))  # fmt: skip
+        functions = [(casadi_function_name(name, entry), entry.function)] if entry.c_code is None else \
+            [(f"{name}_cs_{suffix}", helper) for suffix, helper in entry.c_code.helpers]
+        for function_name, function in functions:
+            # cse: identical subexpressions computed once (the same values: the same operations on the same inputs)
+            generator.add(ca.Function(function_name, function.sx_in(), function.call(function.sx_in()),
+                                      function.name_in(), function.name_out(), {"cse": True}))  # fmt: skip
+            written.append(function_name)
+    if len(set(written)) != len(written):
+        raise ValueError(f"two generated functions of the export {name!r} have the same name: {sorted(written)}")
     generator.generate(f"{directory}/")
+    source = Path(directory) / f"{name}_casadi.c"
+    text = internal_helpers(source.read_text())
+    hand_written = [entry.c_code for entry in entries if entry.c_code is not None]
+    if hand_written:
+        text = _before_closing(text, "".join(f"{code.definitions.replace('@NAME@', name)}\n" for code in hand_written))
+        declarations = Path(directory) / f"{name}_casadi.h"
+        block = "".join(f"{code.declarations.replace('@NAME@', name)}\n" for code in hand_written)
+        declarations.write_text(_before_closing(declarations.read_text(), block))
+    source.write_text(text)
     return [f"{name}_casadi.c", f"{name}_casadi.h"]
+
+
+def _before_closing(text: str, block: str) -> str:
+    """``block`` inserted before the closing ``extern "C"`` that CasADi's files end with (else at the end)."""
+    closing = text.rfind("#ifdef __cplusplus")
+    return text[:closing] + block + "\n" + text[closing:] if closing > 0 else text + "\n" + block
+
+
+#: CasADi's scalar helpers as its code generator writes them (``casadi_real casadi_sq(casadi_real x) ...``).
+_HELPER = re.compile(r"^(casadi_real|casadi_int|void|int) (casadi_\w+)\(", re.MULTILINE)
+_MINMAX = re.compile(r"^static casadi_real casadi_(fmax|fmin)\(casadi_real x, casadi_real y\) \{\n.*?^\}\n",
+                     re.MULTILINE | re.DOTALL)  # fmt: skip
+
+
+def internal_helpers(text: str) -> str:
+    """CasADi's generated C with its helpers (``casadi_sq``, ``casadi_fmax``, ``casadi_fmin``) made ``static``.
+
+    CasADi writes them as external functions: in a shared library (``-fPIC``) a compiler must
+    then call each through the procedure linkage table rather than inline it (another library
+    could interpose it), and the pose twist makes about 30 such calls per state. Made static,
+    they are inlined, and ``fmax``/``fmin`` become a comparison instead of a libm call
+    (``x > y ? x : y``; they differ from C's ``fmax`` only at a NaN, where the field's value is
+    NaN either way). Text CasADi writes differently is left as it is (only slower).
+    """
+    text = _HELPER.sub(lambda match: f"static {match.group(1)} {match.group(2)}(", text)
+    comparison = {"fmax": ">", "fmin": "<"}
+    return _MINMAX.sub(lambda match: (f"static casadi_real casadi_{match.group(1)}(casadi_real x, casadi_real y) "
+                                      f"{{ return x {comparison[match.group(1)]} y ? x : y; }}\n"), text)  # fmt: skip
 
 
 def comment(lines: list[str]) -> str:

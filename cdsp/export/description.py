@@ -16,10 +16,12 @@ import numpy as np
 
 from cdsp.certificates.constant_metric import ConstantMetricCertificate
 from cdsp.certificates.pointwise import PointwiseCertificate
+from cdsp.certificates.warp import MIN_STEP_MARGIN
 from cdsp.primitives.orientation import OrientationPrimitive
 from cdsp.primitives.pose import PosePrimitive
 from cdsp.primitives.position import PositionPrimitive
 from cdsp.primitives.state_dependent import StateDependentPrimitive
+from cdsp.primitives.warped import WarpedPrimitive
 
 
 def number(value: float) -> str:
@@ -42,6 +44,8 @@ def _field_lines(field: PositionPrimitive, what: str, units: str, functions: str
     ``functions``: the prefix of its generated Lyapunov and region functions (``"NAME_"``,
     ``"NAME_position_"``), or None when it has none (an orientation's tangent field).
     """
+    if isinstance(field, WarpedPrimitive):
+        return _warped_lines(field, what, units, functions)
     lines = [
         f"{what}: method {field.method!r}, d = {field.dim}, K = {field.n_components} Gaussian components:",
         "  f(x) = (sum_k h_k(z) (A_k z + b_k)) L / T,  z = (x - goal) / L,",
@@ -95,6 +99,38 @@ def _field_lines(field: PositionPrimitive, what: str, units: str, functions: str
     return lines
 
 
+def _warped_lines(field: WarpedPrimitive, what: str, units: str, functions: str | None) -> list[str]:
+    """A ``cdsp-warp`` field: the warp, the latent field and the certificate of both (:mod:`cdsp.certificates.warp`)."""
+    certificate, latent, warp = field.certificate, field.latent, field.warp
+    c = latent.certificate
+    lines = [
+        f"{what}: method 'cdsp-warp', d = {field.dim}: a constant-metric field in learned coordinates:",
+        "  f(x) = J_phi(z)^-1 f_latent(y),  z = (x - goal) / L,  y = goal + L (phi(z) - phi(0)),",
+        f"  phi = step_m o ... o step_1 with m = {warp.n_steps} steps step_i(z) = z + exp(-|z - c_i|^2 / rho_i^2) v_i",
+        "  (the centres c_i, translations v_i and radii rho_i are constants of the generated code),",
+        f"  f_latent(y) = (sum_k h_k(u) (A_k u + b_k)) L / T,  u = (y - goal) / L, K = {latent.n_components} Gaussian components",
+        f"  L = {number(field.length_scale)} [{units}] (length scale), T = {number(field.time_scale)} s (time scale)",
+        f"  explicit-Euler step limit {number(field.euler_dt_limit)} s, of the latent field: cdsp's rollouts take their",
+        "  Euler steps on y (n = ceil(dt / limit) equal sub-steps, each shrinking |y - goal|_M) and map the states",
+        "  back to x by phi^-1; NAME_rollout.c does the same" + (f" ({functions}latent, {functions}latent_velocity, "
+                                                                  f"{functions}state)." if functions else "."),
+        f"  certificate: {certificate.kind}, checked by cdsp when the model was fitted and again when it was",
+        "  loaded for this export:",
+        (f"    every warp step's invertibility margin 1 - |v_i| sqrt(2) exp(-1/2) / rho_i is at least "
+         f"{MIN_STEP_MARGIN:g}: the least is {certificate.warp_margin:.6g}"),
+        f"    (over the {warp.n_steps} steps), so phi is a diffeomorphism of R^{field.dim} (one-to-one, onto, invertible Jacobian);",
+        f"    the latent field: M (metric on u, symmetric positive definite) = {numbers(c.metric)}",
+        (f"    gamma = {number(c.gamma)} (rate in scaled time t / T); rate = gamma / T = "
+         f"{number(c.gamma / field.time_scale)} 1/s"),
+        (f"    A_k^T M + M A_k + gamma M < 0 for every k: largest eigenvalue {c.lmi_max_eig:.6g}"
+         f" (required below -{c.tolerance:.3g})"),
+        "    so from every start |y(t) - goal|_M <= exp(-rate t / 2) |y(0) - goal|_M, for any goal, and x(t) reaches",
+        "    the goal" + (f" ({functions}lyapunov gives V = |y - goal|_M^2 [{units}^2])." if functions else "."),
+        "    conditions checked: " + "; ".join(certificate.conditions),
+    ]
+    return lines
+
+
 def describe(primitive: Any, *, name: str, model_file: str, model_sha256: str, versions: dict[str, str]) -> list[str]:
     """The header's documentation lines (``NAME`` stands for the export's prefix)."""
     lines = [
@@ -133,8 +169,12 @@ def describe(primitive: Any, *, name: str, model_file: str, model_sha256: str, v
         ]
     else:
         sd = isinstance(primitive, StateDependentPrimitive)
+        kinds = {True: "position-sd (a position field certified by a state-dependent metric on a region)",
+                 False: "position"}  # fmt: skip
+        kind = ("position-warp (a position field certified by a constant metric in learned, warped coordinates)"
+                if isinstance(primitive, WarpedPrimitive) else kinds[sd])  # fmt: skip
         lines += [
-            f"Kind: {'position-sd (a position field certified by a state-dependent metric on a region)' if sd else 'position'}.",
+            f"Kind: {kind}.",
             "Units and frames: states in the units of the demonstrations the model was learned from (mm for",
             "the LASA handwriting, metres for cdsp's robot demos), in the frame they were recorded in;",
             "velocities in those units per second.",

@@ -14,6 +14,10 @@ What each kind exports (:func:`entry_points`):
   decreasing distance);
 - ``position-sd`` (cdsp-sd): ``velocity``, ``lyapunov`` (with ``M(z)``) and ``region``
   (``V`` and whether the state lies in the certified region);
+- ``position-warp`` (cdsp-warp): ``velocity`` (``J_phi^-1 f_latent(y)``), ``lyapunov``
+  (``V = |y - goal|_M^2`` in the latent coordinates), ``latent`` (``y`` of ``x``),
+  ``latent_velocity`` (the certified latent field, which rollouts integrate) and ``state``
+  (``x`` of ``y``, the warp's inverse);
 - ``orientation``: ``angular_velocity`` (the world-frame twist ``omega(q)``) and
   ``tangent_velocity`` (``edot = f(e)``, the learned field that rollouts integrate);
 - ``pose``: ``twist`` (``v`` and ``omega`` of a gripper pose, the robot's control tick), and
@@ -32,6 +36,7 @@ from cdsp.primitives.orientation import OrientationPrimitive
 from cdsp.primitives.pose import PosePrimitive
 from cdsp.primitives.position import PositionPrimitive
 from cdsp.primitives.state_dependent import StateDependentPrimitive
+from cdsp.primitives.warped import WarpedPrimitive
 
 
 @dataclasses.dataclass(frozen=True)
@@ -55,6 +60,29 @@ class Argument:
 
 
 @dataclasses.dataclass(frozen=True)
+class CCode:
+    """An entry point written in C by hand (around CasADi-generated helpers) rather than generated whole.
+
+    For arithmetic that CasADi's expressions write badly: a loop until convergence (the
+    control tick's singular values, ``robots.compiled_tick``) unrolled as an expression would
+    be tens of thousands of lines to compile. The function ``@NAME@_cs_<entry>`` follows
+    CasADi's calling convention (``arg``, ``res``, ``iw``, ``w``, ``mem``) so that the plain,
+    batched and packed wrappers of :mod:`cdsp.export.c_api` call it as any other. ``@NAME@``
+    in the texts stands for the export's prefix.
+
+    Attributes:
+        declarations: for ``NAME_casadi.h``: its prototype and its ``@NAME@_cs_<entry>_SZ_ARG``,
+            ``_SZ_RES``, ``_SZ_IW`` and ``_SZ_W`` macros (the sizes of the arrays it is given).
+        definitions: appended to ``NAME_casadi.c`` (plain C99 and ``<math.h>``).
+        helpers: ``(suffix, function)``: CasADi functions it calls, generated as ``@NAME@_cs_<suffix>``.
+    """
+
+    declarations: str
+    definitions: str
+    helpers: tuple[tuple[str, ca.Function], ...] = ()
+
+
+@dataclasses.dataclass(frozen=True)
 class EntryPoint:
     """One generated C function (and its batched form).
 
@@ -63,14 +91,17 @@ class EntryPoint:
         inputs: its input arrays, in order.
         outputs: its output arrays, in order (after the inputs in the C signature).
         doc: what it computes.
-        function: the CasADi function (dense outputs) the code generator writes as C.
+        function: the CasADi function (dense outputs) the code generator writes as C; None for
+            one written by hand (``c_code``).
+        c_code: the hand-written C of the entry point (:class:`CCode`), or None (the usual case).
     """
 
     name: str
     inputs: tuple[Argument, ...]
     outputs: tuple[Argument, ...]
     doc: str
-    function: ca.Function
+    function: ca.Function | None
+    c_code: CCode | None = None
 
     def to_dict(self) -> dict[str, Any]:
         """The manifest's description of it (names, sizes, per-state flags)."""
@@ -136,6 +167,42 @@ def _position(field: PositionPrimitive, prefix: str = "") -> list[EntryPoint]:
     return entries
 
 
+def _warped(field: WarpedPrimitive, prefix: str = "") -> list[EntryPoint]:
+    from cdsp.export.warp_inverse import (
+        inverse_code,  # it builds a CCode of this module
+    )
+
+    d = field.dim
+    x, y, goal = ca.SX.sym("x", d), ca.SX.sym("y", d), ca.SX.sym("goal", d)
+    state = Argument("x", d, True, "the state [data units: those of the demonstrations]")
+    latent = Argument("y", d, True, "the latent coordinates y = goal + L (phi((x - goal) / L) - phi(0)) [data units]")
+    target = Argument("goal", d, False, "the goal [data units]; the field is translated to it")
+    y_of_x, _ = symbolic.latent_coordinates(field, x, goal)
+    return [
+        *_entry(f"{prefix}velocity", [(state, x), (target, goal)],
+                [(Argument("xdot", d, True, "the velocity f(x) = J_phi(z)^-1 f_latent(y) [data units / s]"),
+                  symbolic.warped_velocity(field, x, goal))],
+                "the learned field xdot = f(x) towards the goal", f"d xdot_i / d x_j, i, j < {d} [1/s]"),
+        *_entry(f"{prefix}lyapunov", [(state, x), (target, goal)],
+                [(Argument("v", 1, True, "V [data units^2]"), symbolic.warped_squared_distance(field, x, goal))],
+                "V = (y - goal)^T M (y - goal) in the latent coordinates y (M the latent field's constant metric): "
+                "the distance the certificate proves decreasing along the field"),
+        *_entry(f"{prefix}latent", [(state, x), (target, goal)], [(latent, ca.vertcat(*y_of_x))],
+                "the latent coordinates y of x, where the field is the certified latent field (a diffeomorphism, "
+                "which the state function inverts)"),
+        *_entry(f"{prefix}latent_velocity", [(latent, y), (target, goal)],
+                [(Argument("ydot", d, True, "dy/dt = f_latent(y) [data units / s]"),
+                  symbolic.position_velocity(field.latent, y, goal))],
+                "the certified latent field ydot = f_latent(y): cdsp's rollouts take their Euler steps on y",
+                f"d ydot_i / d y_j, i, j < {d} [1/s]"),
+        # phi^-1 as a loop that stops when converged (hand-written C: cdsp.export.warp_inverse)
+        EntryPoint(f"{prefix}state", (latent, target),
+                   (Argument("x", d, True, "the state x = goal + L phi^-1((y - goal) / L + phi(0)) [data units]"),),
+                   "the state of latent coordinates y: the warp inverted step by step (safeguarded Newton)", None,
+                   inverse_code(field, f"{prefix}state")),
+    ]  # fmt: skip
+
+
 def _orientation(orientation: OrientationPrimitive, prefix: str = "") -> list[EntryPoint]:
     q, goal, e = ca.SX.sym("q", 4), ca.SX.sym("goal_q", 4), ca.SX.sym("e", 3)
     quaternion = Argument("q", 4, True, "the orientation, a unit quaternion (w, x, y, z)")
@@ -179,5 +246,7 @@ def entry_points(primitive: Any) -> list[EntryPoint]:
         return _pose(primitive)
     if isinstance(primitive, OrientationPrimitive):
         return _orientation(primitive)
+    if isinstance(primitive, WarpedPrimitive):
+        return _warped(primitive)
     return _position(primitive)
 

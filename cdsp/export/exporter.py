@@ -28,7 +28,7 @@ import os
 import re
 import shutil
 import tempfile
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -40,7 +40,7 @@ from cdsp.export import build_files, c_api, description, rollout_program
 from cdsp.export.c_api import Constant
 from cdsp.export.compiler import build as build_library
 from cdsp.export.compiler import find_compiler
-from cdsp.export.entry_points import entry_points
+from cdsp.export.entry_points import EntryPoint, entry_points
 from cdsp.export.manifest import MANIFEST, Manifest, sha256_of
 from cdsp.io import load, save
 from cdsp.primitives.orientation import DEFAULT_TOL as ANGLE_TOL
@@ -48,6 +48,7 @@ from cdsp.primitives.orientation import OrientationPrimitive
 from cdsp.primitives.pose import PosePrimitive
 from cdsp.primitives.position import PositionPrimitive
 from cdsp.primitives.state_dependent import StateDependentPrimitive
+from cdsp.primitives.warped import WarpedPrimitive
 from cdsp.spaces import quaternion as quat
 
 #: The copy of the model file inside an export folder.
@@ -80,15 +81,15 @@ def c_name(name: str | None, model: Any) -> str:
 
 
 #: The primitive classes an export knows the field of (exactly these: a subclass may compute another field).
-EXPORTABLE = {PositionPrimitive: "position", StateDependentPrimitive: "position-sd", OrientationPrimitive: "orientation",
-              PosePrimitive: "pose"}  # fmt: skip
+EXPORTABLE = {PositionPrimitive: "position", StateDependentPrimitive: "position-sd", WarpedPrimitive: "position-warp",
+              OrientationPrimitive: "orientation", PosePrimitive: "pose"}  # fmt: skip
 
 
 def _kind(primitive: Any) -> str:
     """The model-file kind of an exportable primitive.
 
     Raises:
-        ExportError: a primitive whose field the export does not generate (a warped one, for one).
+        ExportError: a primitive whose field the export does not generate (a subclass, a pose of other parts).
         ParameterError: not a primitive.
     """
     kind = EXPORTABLE.get(type(primitive))
@@ -104,7 +105,7 @@ def _kind(primitive: Any) -> str:
     if isinstance(name, str):
         raise ExportError(f"cannot export a {name!r} model ({type(primitive).__name__}): the C export generates the "
                           f"fields of {', '.join(EXPORTABLE.values())} models")  # fmt: skip
-    raise ParameterError(f"expected a cdsp primitive (position, position-sd, orientation or pose) or a model file, "
+    raise ParameterError(f"expected a cdsp primitive (position, position-sd, position-warp, orientation or pose) or a model file, "
                          f"got a {type(primitive).__name__}")  # fmt: skip
 
 
@@ -240,6 +241,8 @@ def export_c(
     build: bool = True,
     compiler: str | None = None,
     allow_uncertified: bool = False,
+    extra_entries: Sequence[EntryPoint] = (),
+    extra_description: Sequence[str] = (),
 ) -> Path:
     """Export a primitive's field (and its Jacobian) as plain C: CasADi code generation, no CasADi runtime.
 
@@ -249,7 +252,7 @@ def export_c(
 
     Args:
         model: a model file (``cdsp fit`` or :func:`cdsp.save`; loaded, so its certificate is
-            checked again) or a primitive (position, cdsp-sd, orientation or pose).
+            checked again) or a primitive (position, cdsp-sd, cdsp-warp, orientation or pose).
         directory: the export folder; created (with its parents), or replaced when it holds an
             earlier export or nothing.
         name: the C prefix of the generated functions (default: the model file's stem, or
@@ -257,6 +260,11 @@ def export_c(
         build: also build ``libNAME.so`` and the rollout program with the system C compiler.
         compiler: the compiler command (default ``$CC``, else cc, gcc or clang).
         allow_uncertified: export a model without a certificate (``gmr``); the header says so.
+        extra_entries: more functions for the library, after the field's own
+            (:class:`~cdsp.export.entry_points.EntryPoint`; ``robots.compiled_tick`` adds an
+            arm's whole control tick this way).
+        extra_description: lines for the header's documentation, after the model's (``NAME``
+            stands for the export's prefix).
 
     Returns:
         The export folder.
@@ -285,11 +293,15 @@ def export_c(
                 "certificate, so nothing guarantees that the exported field converges; export a certified model "
                 "(cdsp, seds, cdsp-sd), or ask for it explicitly (--allow-uncertified, allow_uncertified=True)",
                 path=source)  # fmt: skip
-        entries = entry_points(primitive)
+        entries = entry_points(primitive) + list(extra_entries)
+        names = [entry.name for entry in entries]
+        if len(set(names)) != len(names):
+            raise ParameterError(f"the export would have two functions of the same name: {', '.join(names)}")
         versions = {"cdsp": cdsp.__version__, "casadi": casadi.__version__}
         constants, values = _constants(primitive, kind, sha)
         model_file = f"a primitive in memory, saved as {MODEL_FILE}" if source is None else f"{source} (copied as {MODEL_FILE})"
         lines = description.describe(primitive, name=name, model_file=model_file, model_sha256=sha, versions=versions)
+        lines += [line.replace("NAME", name) for line in extra_description]
         written = [MODEL_FILE, *c_api.write_casadi_code(name, entries, staging)]
         texts = {
             f"{name}.h": c_api.header(name, lines, constants, entries),

@@ -27,6 +27,7 @@ from cdsp.export.library import CompiledLibrary
 from cdsp.primitives.orientation import OrientationPrimitive
 from cdsp.primitives.pose import PosePrimitive
 from cdsp.primitives.position import PositionPrimitive
+from cdsp.primitives.warped import WarpedPrimitive
 from cdsp.spaces.euclidean import EuclideanSpace
 from cdsp.spaces.unit_quaternion import UnitQuaternionSpace
 
@@ -58,7 +59,7 @@ class CompiledPositionField:
         self._library = _library(library)
         self._prefix = prefix
         if not prefix:
-            _check_kind(self._library, ("position", "position-sd"), "CompiledPositionField")
+            _check_kind(self._library, ("position", "position-sd", "position-warp"), "CompiledPositionField")
         entry = self._library.manifest.entry(f"{prefix}velocity")
         self._chart = EuclideanSpace(entry["inputs"][0]["size"])
         learned = self._library.manifest.constants["goal"]
@@ -119,10 +120,28 @@ class CompiledStateDependentField(CompiledPositionField):
         return bool(inside) if np.ndim(inside) == 0 else inside
 
 
+class CompiledWarpedField(CompiledPositionField):
+    """:class:`CompiledPositionField` of a ``cdsp-warp`` model, with its latent coordinates and latent field."""
+
+    def latent_coordinates(self, x: Any) -> np.ndarray:
+        """``y = goal + L (phi((x - goal) / L) - phi(0))`` of states (d,) or (n, d)."""
+        return self._library.evaluate(f"{self._prefix}latent", x, goal=self._goal)[0]
+
+    def latent_velocity(self, y: Any) -> np.ndarray:
+        """The certified latent field ``dy/dt`` [data units / s] at latent coordinates (d,) or (n, d)."""
+        return self._library.evaluate(f"{self._prefix}latent_velocity", y, goal=self._goal)[0]
+
+    def state(self, y: Any) -> np.ndarray:
+        """The states of latent coordinates (d,) or (n, d): the warp's inverse."""
+        return self._library.evaluate(f"{self._prefix}state", y, goal=self._goal)[0]
+
+
 def position_field(library: CompiledLibrary, goal: Any | None = None, *, prefix: str = "") -> CompiledPositionField:
-    """The compiled position field of an export (with ``in_certified_region`` for a cdsp-sd model)."""
-    has_region = any(entry["name"] == f"{prefix}region" for entry in _library(library).manifest.entry_points)
-    cls = CompiledStateDependentField if has_region else CompiledPositionField
+    """The compiled position field of an export (with ``in_certified_region`` for a cdsp-sd model, the latent
+    coordinates of a cdsp-warp one)."""
+    names = {entry["name"] for entry in _library(library).manifest.entry_points}
+    cls = CompiledStateDependentField if f"{prefix}region" in names else \
+        CompiledWarpedField if f"{prefix}latent" in names else CompiledPositionField
     return cls(library, goal, prefix=prefix)
 
 
@@ -187,6 +206,8 @@ class CompiledPoseField:
         self._position = position_field(self._library, goal_position, prefix="position_")
         self._orientation = CompiledOrientationField(self._library, goal_quaternion, prefix="orientation_")
         self._twist = self._library.caller("twist", goal_x=self._position.goal, goal_q=self._orientation.goal)
+        # The control tick's call: the caller itself, without the method's frame (0.1 us of the 1 us a call costs).
+        self.twist = self._twist
 
     @property
     def position(self) -> CompiledPositionField:
@@ -242,14 +263,36 @@ def compiled_field(library: CompiledLibrary) -> CompiledPositionField | Compiled
 
 
 def _compiled_twin(field: PositionPrimitive, library: CompiledLibrary, function: str, takes_goal: bool) -> PositionPrimitive:
-    """A copy of ``field`` whose ``field_velocity`` (every evaluation of its field) calls the library."""
+    """A copy of ``field`` whose ``field_velocity`` (every evaluation of its field) calls the library.
+
+    One state, shape (1, d), as a rollout step or a control tick asks (the timed tick, several
+    times per tick), goes through a :meth:`CompiledLibrary.caller` bound to the goal (kept for
+    the last few goals): a microsecond, against ten for :meth:`CompiledLibrary.evaluate`'s
+    checks and allocations, which every other call takes.
+    """
+    callers: dict[bytes, Any] = {}
+    one = (1, field.dim)
+
+    def single(x: np.ndarray, goal: np.ndarray | None) -> np.ndarray:
+        key = b"" if goal is None else goal.tobytes()
+        call = callers.get(key)
+        if call is None:
+            if len(callers) >= 8:  # goal changes are few: keep the last ones
+                callers.pop(next(iter(callers)))
+            call = callers[key] = library.caller(function) if goal is None else library.caller(function, goal=goal)
+        return call(x[0])[0][None]
+
     if takes_goal:
         def field_velocity(x: np.ndarray, goal: np.ndarray) -> np.ndarray:
+            if type(x) is np.ndarray and x.shape == one and type(goal) is np.ndarray and goal.dtype == np.float64:
+                return single(x, goal)
             return library.evaluate(function, x, goal=goal)[0]
     else:  # an orientation's tangent field, whose equilibrium is e = 0 whatever the goal orientation
         def field_velocity(x: np.ndarray, goal: np.ndarray) -> np.ndarray:
             if np.any(goal != 0.0):
                 raise ExportError(f"{function} is the field on the tangent space at the goal: its equilibrium is e = 0")
+            if type(x) is np.ndarray and x.shape == one:
+                return single(x, None)
             return library.evaluate(function, x)[0]
 
     states = field.goal + field.length_scale * np.vstack([np.zeros(field.dim), np.eye(field.dim), -0.5 * np.eye(field.dim)])
@@ -290,6 +333,16 @@ def compiled_primitive(library: CompiledLibrary, primitive: Any | None = None) -
     if isinstance(primitive, OrientationPrimitive) and kind == "orientation":
         field = _compiled_twin(primitive.field, library, "tangent_velocity", False)
         return OrientationPrimitive(field, primitive.goal, primitive.info, primitive.time_law)
+    if isinstance(primitive, WarpedPrimitive) and kind == primitive.kind:
+        # the latent field (what rollouts integrate) and the field in x run in C; the chart (phi, phi^-1) in Python
+        twin = copy.copy(primitive)
+        twin._latent = _compiled_twin(primitive.latent, library, "latent_velocity", True)
+
+        def velocity(x: np.ndarray, goal: np.ndarray) -> np.ndarray:
+            return library.evaluate("velocity", x, goal=goal)[0]
+
+        twin._velocity = velocity  # the instance's J_phi^-1 f(y), shadowing the class's
+        return twin
     if isinstance(primitive, PositionPrimitive) and kind == primitive.kind:
         return _compiled_twin(primitive, library, "velocity", True)
     raise ExportError(f"the library {library.name!r} is the export of a {kind} model, not of a "

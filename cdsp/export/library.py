@@ -53,6 +53,7 @@ def make_caller(function: Any, entry: dict[str, Any], parameters: dict[str, np.n
         bounds.append((start, start + argument["size"]))
         start += argument["size"]
     pointers = (ctypes.c_void_p(packed_in.ctypes.data), ctypes.c_void_p(packed_out.ctypes.data))
+    pointer_in, pointer_out = pointers
     name = entry["name"]
 
     def refuse(given: tuple[Any, ...]) -> ParameterError:
@@ -74,12 +75,13 @@ def make_caller(function: Any, entry: dict[str, Any], parameters: dict[str, np.n
                 s0[:] = x
             except (ValueError, TypeError):
                 raise refuse((x,)) from None
-            if function(*pointers):
+            if function(pointer_in, pointer_out):
                 raise failed()
             return (packed_out.copy(),)
 
     elif len(states) == 2 and len(bounds) == 2:
         (s0, s1), ((_, split), _) = states, bounds
+        o0, o1 = packed_out[:split], packed_out[split:]  # copied out one by one: no slicing of a copy per call
 
         def call(x: Any, y: Any) -> tuple[np.ndarray, ...]:
             try:
@@ -87,10 +89,9 @@ def make_caller(function: Any, entry: dict[str, Any], parameters: dict[str, np.n
                 s1[:] = y
             except (ValueError, TypeError):
                 raise refuse((x, y)) from None
-            if function(*pointers):
+            if function(pointer_in, pointer_out):
                 raise failed()
-            copy = packed_out.copy()
-            return copy[:split], copy[split:]
+            return o0.copy(), o1.copy()
 
     else:
 
@@ -190,7 +191,7 @@ class CompiledLibrary:
 
     @property
     def kind(self) -> str:
-        """The primitive kind: position, position-sd, orientation or pose."""
+        """The primitive kind: position, position-sd, position-warp, orientation or pose."""
         return self._manifest.kind
 
     @property
@@ -222,6 +223,16 @@ class CompiledLibrary:
         """
         entry = self._manifest.entry(function)
         return make_caller(self._packed[function], entry, self._parameters(entry, parameters))
+
+    def packed(self, function: str) -> Any:
+        """The ctypes function ``NAME_<function>_packed(in, out)``: every input in one array of doubles,
+        every output in another (the manifest's order), for a caller of one's own (``robots.compiled_tick``).
+
+        Raises:
+            ExportError: no such function.
+        """
+        self._manifest.entry(function)
+        return self._packed[function]
 
     def evaluate(self, function: str, *states: Any, **parameters: Any) -> tuple[np.ndarray, ...]:
         """``function`` at one state (arrays of each input's size) or n states ((n, size) arrays), in one C loop.
@@ -315,10 +326,12 @@ def _doubles(value: Any, name: str) -> np.ndarray:
 
 
 def compile_primitive(primitive: Any, *, compiler: str | None = None, allow_uncertified: bool = False,
-                      name: str = "cdsp_model") -> CompiledLibrary:  # fmt: skip
+                      name: str = "cdsp_model", extra_entries: Any = (), extra_description: Any = ()) -> CompiledLibrary:  # fmt: skip
     """Export a primitive (or a model file) into a temporary folder, build it and load it.
 
     The folder lives as long as the returned library (removed when it is garbage collected).
+    ``extra_entries`` and ``extra_description``: more functions and header lines
+    (:func:`cdsp.export.export_c`).
 
     Raises:
         CompilerError: no C compiler, or the build failed.
@@ -329,7 +342,8 @@ def compile_primitive(primitive: Any, *, compiler: str | None = None, allow_unce
     temporary = tempfile.TemporaryDirectory(prefix="cdsp_export_")
     try:
         directory = export_c(primitive, Path(temporary.name) / name, name=name, compiler=compiler,
-                             allow_uncertified=allow_uncertified)  # fmt: skip
+                             allow_uncertified=allow_uncertified, extra_entries=extra_entries,
+                             extra_description=extra_description)  # fmt: skip
         library = CompiledLibrary(directory)
     except BaseException:
         temporary.cleanup()

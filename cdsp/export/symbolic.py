@@ -15,13 +15,21 @@ C code agrees with the Python field to about 1e-15 relative (the tests hold it t
   arc (:meth:`cdsp.primitives.orientation.OrientationPrimitive.angular_velocity`, the branches of
   :mod:`cdsp.spaces.quaternion` for small angles included, as ``if_else``).
 
+- :func:`warped_velocity`: ``f(x) = J_phi(z)^-1 f_latent(y)`` of a ``cdsp-warp`` model, ``y = goal +
+  L (phi(z) - phi(0))`` (:meth:`cdsp.primitives.warped.WarpedPrimitive.velocity`): the warp and its
+  Jacobian are the warp's own CasADi expressions (:meth:`cdsp.data.warp.GaussianWarp.casadi_functions`,
+  what Python evaluates a few states with), the solve is Gaussian elimination with partial
+  pivoting (LAPACK's ``gesv``, which NumPy calls); with :func:`latent_coordinates` and
+  :func:`warped_squared_distance` (``V = |y - goal|_M^2``, the certified decreasing distance). The
+  warp's inverse, a loop until converged, is hand-written C (:mod:`cdsp.export.warp_inverse`).
+
 The goal is an input of every expression (an SX symbol), not a constant: the generated code
 takes it at run time, and changing it translates (or turns) the field as ``with_goal`` does.
 """
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import casadi as ca
 import numpy as np
@@ -30,11 +38,17 @@ if TYPE_CHECKING:
     from cdsp.data.gaussian_mixture import GaussianMixture
     from cdsp.primitives.orientation import OrientationPrimitive
     from cdsp.primitives.position import PositionPrimitive
+    from cdsp.primitives.warped import WarpedPrimitive
 
 #: Below these the quaternion logarithm and the SO(3) left Jacobian use their series
 #: (the thresholds of :mod:`cdsp.spaces.quaternion`).
 LOG_SMALL = 1e-8
 JACOBIAN_SMALL = 1e-6
+#: The mixture weights' exponents are clamped from below at this: ``exp`` of anything below about
+#: -745.2 is 0.0 in double precision, so the clamp changes no value, but it keeps libm's ``exp`` off
+#: its underflow path (errno and flag handling), which a state far from a component takes at every
+#: call: a third of the pose twist's time in a batch, before the clamp.
+EXP_FLOOR = -750.0
 
 
 def _sum(terms: list[ca.SX]) -> ca.SX:
@@ -58,7 +72,8 @@ def mixture_weights(mixture: GaussianMixture, z: list[ca.SX]) -> tuple[list[ca.S
     """The unnormalised weights ``exp(log w_k - max_j log w_j)`` and their sum: ``h_k = weight_k / sum``.
 
     As :meth:`GaussianMixture.responsibilities`: log-weights ``log pi_k - log|L_k| - |L_k^-1 (z - mu_k)|^2 / 2``
-    (``L_k`` the Cholesky factor of ``Sigma_k``), shifted by their maximum before the exponential.
+    (``L_k`` the Cholesky factor of ``Sigma_k``), shifted by their maximum before the exponential
+    (clamped at :data:`EXP_FLOOR`, which changes no value).
     """
     chol = np.linalg.cholesky(mixture.covariances)
     inv_chol = np.linalg.inv(chol)  # what GaussianMixture caches, computed the same way
@@ -71,7 +86,7 @@ def mixture_weights(mixture: GaussianMixture, z: list[ca.SX]) -> tuple[list[ca.S
     top = log_weights[0]
     for value in log_weights[1:]:
         top = ca.fmax(top, value)
-    weights = [ca.exp(value - top) for value in log_weights]
+    weights = [ca.exp(ca.fmax(value - top, EXP_FLOOR)) for value in log_weights]  # exp(x < -745.2) = 0.0 anyway
     return weights, _sum(weights)
 
 
@@ -191,3 +206,65 @@ def angular_velocity(orientation: OrientationPrimitive, q: ca.SX, goal: ca.SX) -
     spatial = left_jacobian_times(e, edot)
     matrix = rotation_matrix(goal_list)
     return _column([_sum([matrix[i][j] * spatial[j] for j in range(3)]) for i in range(3)])
+
+
+# --- cdsp-warp: a field certified in warped coordinates -----------------------------------------
+
+
+def solve(matrix: list[list[ca.SX]], rhs: list[ca.SX]) -> list[ca.SX]:
+    """``A x = b`` by Gaussian elimination with partial pivoting (the largest ``|pivot|``, the first on ties), as LAPACK's ``gesv``."""
+    n = len(rhs)
+    a = [list(row) + [rhs[i]] for i, row in enumerate(matrix)]
+    for k in range(n):
+        for p in range(k + 1, n):  # bring the largest |a[p][k]| (p >= k) to row k
+            take = ca.fabs(a[p][k]) > ca.fabs(a[k][k])
+            for j in range(k, n + 1):
+                a[k][j], a[p][j] = ca.if_else(take, a[p][j], a[k][j]), ca.if_else(take, a[k][j], a[p][j])
+        for i in range(k + 1, n):
+            ratio = a[i][k] / a[k][k]
+            for j in range(k + 1, n + 1):
+                a[i][j] = a[i][j] - ratio * a[k][j]
+    x: list[ca.SX] = [ca.SX(0.0)] * n
+    for i in reversed(range(n)):
+        terms = [a[i][j] * x[j] for j in range(i + 1, n)]
+        x[i] = (a[i][n] - _sum(terms) if terms else a[i][n]) / a[i][i]
+    return x
+
+
+def _warp_origin(field: WarpedPrimitive) -> np.ndarray:
+    """``phi(0)``, the number the Python chart holds (:class:`cdsp.spaces.warped.WarpedSpace`)."""
+    return np.asarray(field._chart.origin, dtype=np.float64)
+
+
+def latent_coordinates(field: WarpedPrimitive, x: ca.SX, goal: ca.SX) -> tuple[list[ca.SX], list[list[ca.SX]]]:
+    """``y = goal + L (phi(z) - phi(0))``, ``z = (x - goal) / L``, and ``J_phi(z)`` (d x d): :meth:`WarpedSpace.jacobian`."""
+    d, length = field.dim, float(field.length_scale)
+    z = ca.vertcat(*[(x[i] - goal[i]) / length for i in range(d)])
+    forward, _ = field.warp.casadi_functions()
+    y, flat = forward(z)
+    origin = _warp_origin(field)
+    latent = [goal[i] + length * (y[i] - float(origin[i])) for i in range(d)]
+    jacobian = [[flat[i + d * j] for j in range(d)] for i in range(d)]  # column-stacked
+    return latent, jacobian
+
+
+def warped_velocity(field: WarpedPrimitive, x: ca.SX, goal: ca.SX) -> ca.SX:
+    """``f(x) = J_phi(z)^-1 f_latent(y)`` translated to ``goal`` [data units / s], a (d, 1) expression."""
+    y, jacobian = latent_coordinates(field, x, goal)
+    f = position_velocity(field.latent, _column(y), goal)
+    return _column(solve(jacobian, _entries(f)))
+
+
+def warped_squared_distance(field: WarpedPrimitive, x: ca.SX, goal: ca.SX) -> ca.SX:
+    """``V = (y - goal)^T M (y - goal)`` [data units^2], M the latent metric: decays like ``exp(-rate t)`` along the field."""
+    y, _ = latent_coordinates(field, x, goal)
+    e = [y[i] - goal[i] for i in range(field.dim)]
+    metric = np.asarray(field.metric, dtype=np.float64)
+    return _sum([e[r] * _sum([float(metric[r, c]) * e[c] for c in range(field.dim)]) for r in range(field.dim)])
+
+
+def field_velocity(field: Any, x: ca.SX, goal: ca.SX) -> ca.SX:
+    """The velocity of a position field of any exported kind (plain, cdsp-sd or cdsp-warp) translated to ``goal``."""
+    from cdsp.primitives.warped import WarpedPrimitive
+
+    return warped_velocity(field, x, goal) if isinstance(field, WarpedPrimitive) else position_velocity(field, x, goal)

@@ -74,3 +74,16 @@ def test_malformed_warps_are_refused():
     assert too_long.step_margins()[0] < 0
     with pytest.raises(ParameterError, match="invertibility margin"):
         too_long.inverse(np.zeros((1, 2)))
+
+
+def test_a_few_states_are_inverted_to_rounding_next_to_the_margin_floor():
+    """The few-state inverse (fixed Newton iterations) is checked and redone where it has not converged."""
+    rho = 0.3
+    v = np.array([1.0, 0.4])
+    v *= (1.0 - 1e-3) * rho / SLOPE / np.linalg.norm(v)  # invertibility margin 1e-3, the certificate's floor
+    warp = GaussianWarp(np.array([[0.1, 0.0]]), v[None, :], np.array([rho]))
+    y = warp(np.random.default_rng(0).uniform(-1.0, 1.0, size=(4000, 2)))
+    few = np.vstack([warp.inverse(y[i : i + 4]) for i in range(0, len(y), 4)])
+    # the step's derivative is 1e-3 there: a residual at rounding is 1e3 times that in the state
+    assert np.abs(warp(few) - y).max() < 1e-12
+    assert np.abs(few - warp.inverse(y)).max() < 1e-9

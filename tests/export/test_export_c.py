@@ -28,12 +28,14 @@ from cdsp.export import (
     CompiledLibrary,
     CompiledOrientationField,
     CompiledPoseField,
+    CompiledWarpedField,
     compile_primitive,
     compiled_field,
     compiled_primitive,
     export_c,
 )
 from cdsp.export.manifest import MANIFEST
+from cdsp.primitives.warped import WarpedPrimitive
 from cdsp.spaces import quaternion as quat
 
 N_STATES = 10_000
@@ -148,7 +150,27 @@ def test_the_pose_twist_matches_python_at_10000_states_and_after_a_goal_change(m
             np.testing.assert_array_equal(omega_i, omega[i])
 
 
-@pytest.mark.parametrize("kind", ["position", "sd", "orientation", "pose"])
+def test_the_warped_field_matches_python_at_10000_states_and_after_a_goal_change(models, libraries):
+    """cdsp-warp: J_phi^-1 f(y), V = |y - goal|_M^2, y(x), the latent field and x(y) (phi^-1), as the Python model computes them."""
+    primitive, field = cdsp.load(models["warp"]), compiled_field(libraries["warp"])
+    assert isinstance(field, CompiledWarpedField) and isinstance(primitive, WarpedPrimitive)
+    for goal in (primitive.goal, primitive.goal + np.array([37.5, -12.25])):
+        moved, compiled = primitive.with_goal(goal), field.with_goal(goal)  # no new code
+        x = positions(moved, N_STATES, seed=13)
+        assert relative_error(compiled.velocity(x), moved.velocity(x)) <= RTOL
+        np.testing.assert_allclose(compiled.lyapunov(x), moved.generalised_squared_distance(x), rtol=RTOL, atol=0)
+        y = moved.latent_coordinates(x)
+        assert relative_error(compiled.latent_coordinates(x) - goal, y - goal) <= RTOL
+        assert relative_error(compiled.latent_velocity(y), moved.latent.velocity(y)) <= RTOL
+        # phi^-1 by the loop until converged: the Python chart's inverse, and x itself, at every state
+        # (some states need more than 8 Newton iterations on a step: the conftest's warp)
+        assert relative_error(compiled.state(y) - goal, moved._chart.from_field(y, goal) - goal) <= RTOL
+        assert relative_error(compiled.state(y) - goal, x - goal) <= 1e-11
+        for state in x[:20]:  # one state at a time (a control tick's call) gives the same numbers
+            np.testing.assert_array_equal(compiled.velocity(state), compiled.velocity(state[None])[0])
+
+
+@pytest.mark.parametrize("kind", ["position", "sd", "warp", "orientation", "pose"])
 def test_the_jacobians_match_finite_differences_of_the_python_field(kind, models, libraries):
     primitive, field = cdsp.load(models[kind]), compiled_field(libraries[kind])
     h = 1e-6
@@ -218,6 +240,13 @@ def test_the_header_documents_units_frames_goal_certificate_and_hash(models, exp
         assert text in orientation_header, text
     pose_header = (exports["pose"] / "pose.h").read_text()
     assert "Position part" in pose_header and "Orientation field" in pose_header and "pose_twist_packed" in pose_header
+    warp = cdsp.load(models["warp"])
+    warp_header = (exports["warp"] / "warp.h").read_text()
+    for text in ("position-warp", "certificate: warped constant metric", "J_phi(z)^-1 f_latent(y)",
+                 f"m = {warp.warp.n_steps} steps", f"the least is {warp.certificate.warp_margin:.6g}",
+                 repr(float(warp.metric[0, 1])), "A_k^T M + M A_k + gamma M < 0", "warp_lyapunov gives V = |y - goal|_M^2",
+                 "warp_state(const double *y, const double *goal, double *x)", "every warp step's invertibility margin >= 0.001"):  # fmt: skip
+        assert text in warp_header, text
 
 
 def test_the_manifest_records_every_file_with_its_hash(exports):
@@ -248,6 +277,21 @@ def test_the_c_rollout_converges_and_takes_the_python_rollouts_steps(models, exp
     final = np.array([float(v) for v in words["x"].split(",")])
     np.testing.assert_allclose(final, expected.x[-1], rtol=0, atol=1e-9 * primitive.length_scale)
     assert float(words["final_distance"]) <= 1e-6 * primitive.length_scale
+
+
+def test_the_c_rollout_of_a_warped_model_takes_the_python_rollouts_steps(models, exports):
+    """Euler steps on the latent coordinates, the states mapped back by phi^-1: the Python rollout's path, to rounding."""
+    primitive = cdsp.load(models["warp"])
+    program = exports["warp"] / "warp_rollout"
+    start, goal = primitive.goal + primitive.length_scale * np.array([0.9, -0.7]), primitive.goal + [4.0, 2.5]
+    dt = 3.0 * primitive.euler_dt_limit
+    words = run(program, "--start", csv(start), "--goal", csv(goal), "--dt", repr(dt))
+    expected = primitive.with_goal(goal).rollout(start, dt, until_converged=True)
+    assert words["converged"] == "1" and expected.converged and int(words["substeps"]) == 3
+    assert int(words["steps"]) == len(expected.t) - 1
+    final = np.array([float(v) for v in words["x"].split(",")])
+    np.testing.assert_allclose(final, expected.x[-1], rtol=0, atol=1e-9 * primitive.length_scale)
+    assert run(program)["converged"] == "1"  # from its default start
 
 
 def test_the_c_rollout_of_a_cdsp_sd_model_converges_from_its_default_start(exports):
@@ -329,6 +373,11 @@ def test_a_rollout_on_the_compiled_field_is_the_python_rollout(models, libraries
     orientation = cdsp.load(models["orientation"])
     found = compiled_primitive(libraries["orientation"]).rollout(start_q, 0.01, n_steps=100)
     np.testing.assert_allclose(found.q, orientation.rollout(start_q, 0.01, n_steps=100).q, rtol=0, atol=1e-12)
+    warp = cdsp.load(models["warp"])
+    compiled_warp = compiled_primitive(libraries["warp"], warp)  # its latent field and its field in x in C
+    expected, found = (p.rollout([90.0, 40.0], 0.01, **options) for p in (warp, compiled_warp))
+    np.testing.assert_allclose(found.x, expected.x, rtol=0, atol=1e-10 * warp.length_scale)
+    np.testing.assert_allclose(found.velocity, expected.velocity, rtol=1e-10, atol=1e-10 * np.abs(expected.velocity).max())
 
 
 def test_compiled_primitive_refuses_a_library_of_another_model(models, libraries):
