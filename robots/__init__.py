@@ -19,7 +19,10 @@ packages are cdsp's ``robots`` extra (``pip install 'cdsp[robots]'``). The piece
 - :mod:`robots.retiming`: toppra time-parameterisation of a joint path (a pushed run piece by piece).
 - :mod:`robots.trajectories`: the runs' joint trajectories as CSV or npz (``--save-trajectory``).
 - :mod:`robots.viewer`: meshcat scenes, saved as standalone HTML (imported on demand: it
-  pulls in meshcat).
+  pulls in meshcat); :mod:`robots.demo_scene`: what a demo's scene shows (the task's props,
+  :mod:`robots.scene_props`; the page text, :mod:`robots.scene_page`; meshes decimated part by
+  part, :mod:`robots.mesh_decimation`); :mod:`robots.live_view`: ``--live``, the runs streamed
+  to a meshcat server on 127.0.0.1 while they are simulated.
 - :mod:`robots.demos`: the demos behind ``cdsp demo ...``.
 """
 

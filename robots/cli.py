@@ -16,6 +16,7 @@ import argparse
 import importlib
 from typing import Any
 
+from cdsp.cli._live import run_live
 from robots.demos import DEMOS, options
 
 _HELP = {
@@ -28,7 +29,7 @@ _HELP = {
 
 def _run(args: argparse.Namespace) -> int:
     module = importlib.import_module(f"robots.demos.{args.demo}")
-    return int(module.run(args))
+    return int(run_live(module.run, args))  # with --live inside a live view (cdsp.cli._live)
 
 
 def register(subparsers: Any) -> None:

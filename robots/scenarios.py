@@ -6,9 +6,12 @@ and plays the same field in closed loop; the push run displaces the gripper by
 re-plans. Each tick runs the primitive's rollout step (its time law on the tick's clock,
 restarted by the push and the goal change as in ``rollout``), or with ``timed=False`` the
 untimed field (:func:`robots.playback.play`). :func:`write_scene` puts all three in one
-meshcat HTML file (the robot animated through them in turn, the demonstrations and the three
-gripper paths as lines, the goal frame), :func:`summary` prints what happened and
-:func:`save_trajectories` writes the runs' joint trajectories (:mod:`robots.trajectories`).
+meshcat HTML file (the robot animated through them in turn, the task's props, the
+demonstrations and the three gripper paths as lines, the goal frame, the title, each run's
+status and the legend: :mod:`robots.demo_scene`); with a :class:`robots.live_view.LiveView`
+the runs are also streamed to a live meshcat view while they go on. :func:`summary` prints
+what happened and :func:`save_trajectories` writes the runs' joint trajectories
+(:mod:`robots.trajectories`).
 """
 
 from __future__ import annotations
@@ -17,17 +20,22 @@ import dataclasses
 import warnings
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from cdsp.exceptions import ParameterError, RegionWarning
 from robots.arm import Arm
+from robots.demo_scene import Table, add_run, add_task
 from robots.fields import TaskSpaceField
 from robots.playback import GoalChange, PlaybackReport, Push, play, reach
 from robots.retiming import RetimedPath, retime, retime_run
+from robots.scene_props import Prop
 from robots.trajectories import run_trajectories, write_trajectories
-from robots.viewer import COLORS, PlaybackScene
+from robots.viewer import PlaybackScene
+
+if TYPE_CHECKING:
+    from robots.live_view import LiveView
 
 #: Run names, in the order they are played and animated.
 RUNS = ("playback", "push", "goal_change")
@@ -84,8 +92,12 @@ def run_three(
     dt: float = 0.01,
     duration: float = 30.0,
     timed: bool = True,
+    live: LiveView | None = None,
 ) -> dict[str, PlaybackReport]:
-    """Play ``field`` from ``q_start`` three times: plain, pushed, with a goal change (``timed``: see :func:`play`)."""
+    """Play ``field`` from ``q_start`` three times: plain, pushed, with a goal change (``timed``: see :func:`play`).
+
+    ``live``: each run is streamed to the live view while it goes on, its status shown when it ends.
+    """
     events = {
         "playback": [],
         "push": [Push(event_time, gripper_displacement=push)],
@@ -95,7 +107,12 @@ def run_three(
     for name in RUNS:
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always", RegionWarning)
-            reports[name] = play(arm, field, q_start, dt=dt, duration=duration, events=events[name], timed=timed)
+            if live is not None:
+                live.begin_run(name)
+            reports[name] = play(arm, field, q_start, dt=dt, duration=duration, events=events[name], timed=timed,
+                                 on_tick=None if live is None else live.tick)  # fmt: skip
+            if live is not None:
+                live.end_run(name, reports[name])
         for warning in caught:  # say which run it was
             message = f"{name} run: {warning.message}" if issubclass(warning.category, RegionWarning) else warning.message
             warnings.warn(message, warning.category, stacklevel=2)
@@ -109,7 +126,9 @@ def write_scene(
     *,
     demonstrations: Sequence[np.ndarray] = (),
     approach: PlaybackReport | None = None,
-    table: tuple[np.ndarray, np.ndarray, tuple[float, float]] | None = None,
+    table: Table | None = None,
+    props: Sequence[Prop] = (),
+    title: str | None = None,
     max_faces: int = 3000,
 ) -> Path:
     """Write the standalone HTML file of a demo.
@@ -119,24 +138,24 @@ def write_scene(
         reports: the runs (animated in :data:`RUNS` order after ``approach``).
         path: the HTML file.
         demonstrations: each (n, 3) [m], drawn as grey lines.
-        approach: the move to the start pose, animated first.
+        approach: the move to the start pose, animated first (carried props wait at their start pose).
         table: ``(center (3,), axes (3, 2), (width, depth))`` of a table top to draw.
+        props: the task's props (:func:`robots.scene_props.task_props`).
+        title: the page's title (task, arm, method: :func:`robots.demo_scene.title_text`); default the arm's.
         max_faces: triangle budget per robot mesh.
     """
     scene = PlaybackScene(arm, max_faces=max_faces)
-    if table is not None:
-        scene.add_plane("top", *table)
-    for i, demo in enumerate(demonstrations):
-        scene.add_line(f"demonstration_{i}", demo, color=COLORS["demonstration"], width=1.0)
-    colors = {"playback": COLORS["reproduction"], "push": COLORS["push"], "goal_change": COLORS["goal_change"]}
+    first = reports[RUNS[0]]
+    title = title or f"{arm.title} playback"
+    add_task(scene, title=title, start=(first.position[0], first.quaternion[0]),
+             goal=(first.goal_position[0], first.goal_quaternion[0]), props=props, demonstrations=demonstrations,
+             table=table)  # fmt: skip
     for name in RUNS:
         if name in reports:
-            scene.add_line(f"reproduction_{name}", reports[name].position, color=colors[name], width=3.0)
-    first = reports[RUNS[0]]
-    scene.add_frame("goal", first.goal_position[0], first.goal_quaternion[0])
+            add_run(scene, name, reports[name])
     sequence = ([approach] if approach is not None else []) + [reports[n] for n in RUNS if n in reports]
-    scene.animate(sequence)
-    return scene.save_html(path)
+    scene.animate(sequence, carried_from=0 if approach is None else 1)
+    return scene.save_html(path, title=f"cdsp: {title}")
 
 
 def summary(result: DemoResult) -> str:
@@ -199,23 +218,36 @@ def run_demo(
     new_goal_quaternion: Any | None = None,
     html: str | Path | None,
     demonstrations: Sequence[np.ndarray] = (),
-    table: tuple[np.ndarray, np.ndarray, tuple[float, float]] | None = None,
+    table: Table | None = None,
+    props: Sequence[Prop] = (),
+    title: str | None = None,
     dt: float = 0.01,
     duration: float = 30.0,
     max_faces: int = 3000,
     timed: bool = True,
+    live: LiveView | None = None,
 ) -> DemoResult:
-    """Reach the start, run the three runs, retime the playback, write the HTML file (``timed``: see :func:`play`)."""
+    """Reach the start, run the three runs, retime the playback, write the HTML file (``timed``: see :func:`play`).
+
+    ``props`` and ``title``: the scene's (:func:`write_scene`). ``live``: the task is shown in
+    the live view and the runs streamed to it while they go on (:class:`robots.live_view.LiveView`).
+    """
     approach = start_configuration(arm, start_position, start_quaternion, dt=dt)
     q_start = approach.q[-1]
+    if live is not None:
+        live.show_task(arm, title=title or f"{arm.title} playback", start=(start_position, start_quaternion),
+                       goal=(field.goal_position, field.goal_quaternion), props=props, demonstrations=demonstrations,
+                       table=table, max_faces=max_faces)  # fmt: skip
+        live.replay(approach)
     reports = run_three(
         arm, field, q_start, event_time=event_time, push=push, new_goal_position=new_goal_position,
-        new_goal_quaternion=new_goal_quaternion, dt=dt, duration=duration, timed=timed,
+        new_goal_quaternion=new_goal_quaternion, dt=dt, duration=duration, timed=timed, live=live,
     )  # fmt: skip
     retimed = retime(reports["playback"].q, arm.limits)
     path = None
     size = 0
     if html is not None:
-        path = write_scene(arm, reports, html, demonstrations=demonstrations, approach=approach, table=table, max_faces=max_faces)
+        path = write_scene(arm, reports, html, demonstrations=demonstrations, approach=approach, table=table, props=props,
+                           title=title, max_faces=max_faces)  # fmt: skip
         size = path.stat().st_size
     return DemoResult(name=name, approach=approach, reports=reports, retimed=retimed, html=path, html_bytes=size)

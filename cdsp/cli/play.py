@@ -20,6 +20,7 @@ from cdsp.cli._common import (
     _vec,
     check_destination,
 )
+from cdsp.cli._live import add_live_arguments, run_live
 from cdsp.exceptions import UsageError
 
 if TYPE_CHECKING:
@@ -34,6 +35,9 @@ def _robot_names() -> tuple[str, ...]:
         return ("baxter",)
     return ROBOT_NAMES
 
+#: Default --extent of a 2-D position model [m] (the draw demo's --size), times the arm's task scale.
+DRAWING_EXTENT = 0.2
+
 #: Longest run --duration accepts [s]: 100 Hz ticks are recorded, and a run that cannot converge
 #: runs to the end (about 20 s of computing per 600 s simulated, times three runs).
 MAX_DURATION = 600.0
@@ -46,17 +50,22 @@ def register(commands: Any) -> None:
         help="play a saved pose primitive on a simulated robot and write an HTML animation",
         description="Play a saved model in closed loop on a simulated arm (Baxter, Franka Panda or UR5) three times "
         "(plain, pushed, with a goal change at --event-time) and write a standalone meshcat "
-        "HTML animation. A pose model is first placed in the arm's workspace (--place: units, turn about the vertical, "
-        "scale, position; the placement and why are printed). Pose models play as learned (each tick takes the step the model's rollout takes, "
-        "time law included; --untimed-field for the field alone); a 3-D position model (in metres) holds "
-        "the start orientation. A cdsp-sd model is certified on a region only: a start or a push "
+        "HTML animation. The model is first placed in the arm's workspace (--place: units, turn about the vertical, "
+        "scale, position, checked on its own reproductions; the placement and why are printed). Models play as learned "
+        "(each tick takes the step the model's rollout takes, time law included; --untimed-field for the field alone); "
+        "a 3-D position model holds the start orientation, a 2-D one is drawn on a table with the tool pointing down. "
+        "A cdsp-sd model is certified on a region only: a start or a push "
         "that takes the gripper out of it prints a warning, and that run counts as failed.",
         epilog=f"{PLAYBACK_EXIT_CODES} Negative vector values work with '=': --start=-0.1,0.5,0.3.",
     )
-    play.add_argument("model", type=Path, help="model file written by 'cdsp fit' (a pose model in any units: see --place)")
+    play.add_argument("model", type=Path,
+                      help="model file written by 'cdsp fit' (a pose model, or a 2-D or 3-D position model, in any units: see --place)")
     add_robot_arguments(play)
     add_place_argument(play, "auto: a model in metres the arm reaches as it is plays there, else its units are "
-                             "guessed and a turn, scale and position searched")
+                             "guessed and a turn, scale and position searched (a 2-D model: on the table)")
+    play.add_argument("--extent", type=positive_float, default=None, metavar="M",
+                      help=f"largest extent of the placed motion [m] (default: true size; a 2-D model "
+                           f"{DRAWING_EXTENT:g} m, the draw demo's drawing)")
     play.add_argument("--html", type=Path, default=None, metavar="FILE", help="write the animation here")
     play.add_argument("--start", type=_vector3, default=None, metavar="X,Y,Z",
                       help="start position [m] (default: 0.1 m from the goal along +z and -y; a pose model placed from "
@@ -77,7 +86,8 @@ def register(commands: Any) -> None:
                            "built with the system C compiler) instead of Python; the time law stays in Python "
                            "around it (with --untimed-field: the compiled field alone)")
     add_tick_arguments(play)
-    play.set_defaults(handler=_run_play)  # fmt: skip
+    add_live_arguments(play)
+    play.set_defaults(handler=lambda args: run_live(_run_play, args))  # fmt: skip
 
 
 def add_robot_arguments(parser: argparse.ArgumentParser) -> None:
@@ -190,6 +200,8 @@ def _numbers(text: str, size: int) -> np.ndarray:
 
 
 def _run_play(args: argparse.Namespace) -> int:
+    import dataclasses
+
     import numpy as np
 
     from cdsp.io import load
@@ -212,61 +224,74 @@ def _run_play(args: argparse.Namespace) -> int:
     from cdsp.primitives.pose import PosePrimitive
     from cdsp.primitives.position import PositionPrimitive
     from cdsp.primitives.warped import WarpedPrimitive
+    from cdsp.spaces import quaternion as quat
     from robots.arm import load_arm
-    from robots.fields import HeldOrientation
+    from robots.demo_scene import scene_options
+    from robots.fields import HeldOrientation, PlanarField
     from robots.scenarios import run_demo, save_trajectories, summary
 
     position = isinstance(primitive, (PositionPrimitive, WarpedPrimitive))
-    if isinstance(primitive, PosePrimitive):
-        goal_p, goal_q = primitive.goal_position, primitive.goal_quaternion
-    elif position and primitive.dim == 3:
-        goal_p, goal_q = primitive.goal, None
-    else:
+    if not isinstance(primitive, PosePrimitive) and not (position and primitive.dim in (2, 3)):
         what = f"{primitive.dim}-D position" if position else type(primitive).__name__
-        raise UsageError(
-            f"{args.model}: cdsp play plays pose models and 3-D position models (in metres), got a {what} model"
-        )
+        raise UsageError(f"{args.model}: cdsp play plays pose models and 2-D or 3-D position models, got a {what} model")
     # --compiled: the tick evaluates the generated C code (the same field, to rounding) instead of NumPy;
     # the time law (plain Python arithmetic on the field's values) runs around it unless --untimed-field
     library = _compiled(primitive) if args.compiled else None
     field = primitive if library is None else _compiled_field(library, primitive, timed=not args.untimed_field)
     arm = load_arm(args.robot, args.arm)
-    placed = None
-    if isinstance(primitive, PosePrimitive):
-        from robots.placement import Motion, PlacedField, place
+    from robots.placement import PLANE_AXES, Motion, PlacedField, Runs, place
 
-        motion = Motion.of_primitive(primitive, arm)
-        report = place(arm, motion, place_mode)
-        _progress(str(report))
-        if not report.reachable and place_mode == "auto":
-            report = place(arm, motion, "none")  # no placement passed: play it as it is
-            _progress("  no placement passed the check: playing the model as it is")
-        if not report.reachable and report.mode == "none" and report.units_hint:  # not a "singular posture"
-            raise UsageError(f"{args.model}: {arm.title} cannot reach the model as it is ({report.reason.split('; ')[-1]}): "
-                             f"{report.units_hint}; or --place auto")  # fmt: skip
-        if report.mode != "none" and not _is_identity(report.placement):
-            placed = report.placement
-            field = PlacedField(field, placed)
-            goal_p, goal_q = placed.apply_position(goal_p), placed.apply_quaternion(goal_q)
-    elif place_mode != "none" and place_mode != "auto":
-        raise UsageError("--place x,y,z,yaw,scale applies to pose models; a 3-D position model plays in metres as it is")
+    runs = Runs(args.event_time, args.push, lambda p, q: (p + args.goal_shift, None))
+    held = goal_position = None
+    extent = args.extent
+    if position:  # the orientation is held: the start orientation given, else the tool's at the neutral posture (2-D: pen down)
+        planar = primitive.dim == 2
+        held = (args.start_quaternion if args.start_quaternion is not None else
+                arm.down_quaternion if planar else arm.forward_kinematics(arm.neutral)[1])  # fmt: skip
+        if planar:  # a drawing: on the draw demo's table, --extent across (default the draw demo's --size)
+            from robots.demos.draw import TABLE_CENTER
+
+            goal_position = arm.task_pose(TABLE_CENTER)[0]
+            extent = DRAWING_EXTENT * arm.description.workspace.scale if extent is None else extent
+            field = PlanarField(field, np.zeros(3), np.array(PLANE_AXES), scale=1.0)
+        field = HeldOrientation(field, held)
+    motion = Motion.of_primitive(primitive, arm, runs=runs, held_quaternion=held)
+    report = place(arm, motion, place_mode, goal_position=goal_position, goal_quaternion=held, extent=extent)
+    if goal_position is not None and place_mode != "none":  # a drawing is scaled to --extent: its units do not matter
+        report = dataclasses.replace(report, units_hint=None)
+    _progress(str(report))
+    if not report.reachable and place_mode == "auto":
+        report = place(arm, motion, "none")  # no placement passed: play it as it is
+        _progress("  no placement passed the check: playing the model as it is")
+    if not report.reachable and report.mode == "none" and report.units_hint:  # not a "singular posture"
+        raise UsageError(f"{args.model}: {arm.title} cannot reach the model as it is ({report.reason.split('; ')[-1]}): "
+                         f"{report.units_hint}; or --place auto")  # fmt: skip
+    placed = report.placement if report.mode != "none" and not _is_identity(report.placement) else None
+    if placed is not None:
+        field = PlacedField(field, placed)
+    goal_p, goal_q = field.goal_position, field.goal_quaternion
     if args.start is not None:
         start_p = args.start
-    elif placed is not None:  # the start the placement checked (robots.placement.Motion.of_primitive), placed
-        start_p = placed.apply_position(motion.positions[0])
-    else:
-        start_p = goal_p + np.array([0.0, -0.1, 0.1])
-    if goal_q is None:  # a position model: hold the orientation the gripper starts with
-        goal_q = args.start_quaternion if args.start_quaternion is not None else arm.forward_kinematics(arm.neutral)[1]
-        field = HeldOrientation(field, goal_q)
+    else:  # the start the placement checked (robots.placement.Motion.of_primitive), placed
+        start_p = motion.positions[0] if placed is None else placed.apply_position(motion.positions[0])
     start_q = goal_q if args.start_quaternion is None else args.start_quaternion
+    table = None
+    if position and primitive.dim == 2:  # draw the table under the drawing
+        where = report.placement
+        low, high = motion.positions.min(axis=0), motion.positions.max(axis=0)
+        size = where.factor * float(np.max(high - low)) + 0.15
+        axes = quat.to_matrix(where.rotation) @ np.array(PLANE_AXES)
+        table = (where.apply_position((low + high) / 2.0), axes, (size, size))
     _progress(f"playing {args.model} on {arm.title} ({arm.frame_name}) from {_vec(start_p)} m: plain, push "
               f"{_vec(args.push)} m and goal change at {args.event_time:g} s ...")
     result = run_demo(
         args.model.stem, arm, field, start_p, start_q, event_time=args.event_time, push=args.push,
         new_goal_position=goal_p + args.goal_shift, html=args.html, duration=args.duration,
-        timed=not args.untimed_field,
-    )
+        timed=not args.untimed_field, table=table,
+        **scene_options(arm, task=args.model.stem, method=primitive.method, names=(args.model.stem,),
+                        start=(start_p, start_q), goal=(field.goal_position, field.goal_quaternion),
+                        live=getattr(args, "live_view", None)),
+    )  # fmt: skip
     print(summary(result))
     if library is not None:
         around = ("the untimed field alone" if args.untimed_field else

@@ -31,6 +31,7 @@ import numpy as np
 import cdsp
 from cdsp.datasets.lasa import load_lasa
 from robots.arm import Arm, load_arm
+from robots.demo_scene import scene_options
 from robots.demos import options
 from robots.demos.compiled import check_compiler, compiled_library, tick_field
 from robots.demos.compiled import describe as describe_compiled
@@ -95,6 +96,7 @@ def run(args: argparse.Namespace) -> int:
         html=html, demonstrations=[plane.to_world(d.x) for d in demos],
         table=(center, axes, (size + 0.15, size + 0.15)), max_faces=800 if args.fast else 3000,
         timed=not args.untimed_field,
+        **scene_options(arm, task=f"draw {args.shape}", method=primitive.method, live=getattr(args, "live_view", None)),
     )  # fmt: skip
     print(f"learned {primitive!r} from {len(demos)} LASA {args.shape} demonstrations in {fit_seconds:.1f} s")
     print(summary(result))

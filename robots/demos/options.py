@@ -10,6 +10,7 @@ from pathlib import Path
 
 from cdsp.cli._common import PLAYBACK_EXIT_CODES as EXIT_CODES  # noqa: F401  (the demos' --help states them)
 from cdsp.cli._common import _one_line, check_destination
+from cdsp.cli._live import add_live_arguments, run_live
 from cdsp.cli.play import (
     add_place_argument,
     add_robot_arguments,
@@ -40,6 +41,7 @@ def add_common_arguments(parser: argparse.ArgumentParser) -> None:
                              "(cdsp export, built with the system C compiler) instead of Python; the time law "
                              "stays in Python around it (with --untimed-field: the compiled field alone)")
     add_tick_arguments(parser)
+    add_live_arguments(parser)
 
 
 def check_out(args: argparse.Namespace) -> None:
@@ -63,12 +65,16 @@ def print_saved(result: object, args: argparse.Namespace) -> None:
 
 
 def exit_code(run: Callable[[argparse.Namespace], int], args: argparse.Namespace) -> int:
-    """Run a demo as a script: a usage or cdsp error is one line on stderr and exit code 2."""
+    """Run a demo as a script (with ``--live`` in a live view: :func:`cdsp.cli._live.run_live`): a usage or
+    cdsp error is one line on stderr and exit code 2, Ctrl-C one line and 130."""
     try:
-        return run(args)
+        return run_live(run, args)
     except CdspError as error:  # UsageError included
         print(f"error: {_one_line(error)}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
 
 
 def add_draw_arguments(parser: argparse.ArgumentParser) -> None:

@@ -6,17 +6,20 @@
    ``px,py,pz,qw,qx,qy,qz`` without time, like ``../shared/data/robottasks/pouring.npy``,
    gets a uniform clock of ``--duration`` seconds per demonstration).
 2. Place them in the arm's workspace (``--robot``, default Baxter's right arm). Your own
-   ``--data`` (and any ``--place none|x,y,z,yaw,scale``): :func:`robots.placement.place` (units,
-   a turn about the vertical, a scale within ``--extent``, the goal at the task's goal; the
-   start, the goal and the path checked reachable with a margin from the joint limits; its
-   report printed). The shipped recordings with ``--place auto`` (:func:`to_workspace`): one rigid motion and one uniform scale for all demonstrations, so that their common
+   ``--data`` (and any ``--place none|x,y,z,yaw,scale``): the pose primitive is learned first,
+   in the recordings' own units, then :func:`robots.placement.place` (units, a turn about the
+   vertical, a scale within ``--extent``, the goal at the task's goal; the start, the goal, the
+   demonstrated path and the learned primitive's reproductions, from the demonstrations' starts
+   and through the push and the goal change below, checked reachable with a margin from the
+   joint limits; its report printed) and the primitive plays through the placement
+   (:class:`robots.placement.PlacedField`). The shipped recordings with ``--place auto`` (:func:`to_workspace`): one rigid motion and one uniform scale for all demonstrations, so that their common
    final position becomes the task's goal position for the arm's end effector, the whole
    motion fits in a ``--extent`` metre box, and the start and goal poses are reachable. The
    shipped recordings are written in the reference task frame (Baxter's right arm: the motion
    is the identity there); for another arm they are first moved as its task workspace says
    (:meth:`robots.arm.Arm.task_pose`: translated, scaled, the same turns of its own tool).
 3. Learn a pose primitive with ``cdsp.learn.pose.fit_pose`` (position and orientation primitives,
-   each with its contraction certificate).
+   each with its contraction certificate): the shipped recordings after step 2, your ``--data`` before it.
 4. Play it three times from the first demonstration's start (:mod:`robots.scenarios`):
    plain, with a 10 cm push at 35 % of the demonstration's duration, and with a goal change
    (5 cm towards the middle of the workspace and 0.1 rad about the vertical) at that moment;
@@ -39,10 +42,11 @@ from cdsp.recordings import UniformClock, read_recordings
 from cdsp.spaces import quaternion as quat
 from robots.arm import Arm, load_arm
 from robots.arms import REFERENCE_ORIGIN
+from robots.demo_scene import scene_options
 from robots.demos import options
 from robots.demos.compiled import check_compiler, compiled_library, tick_field
 from robots.demos.compiled import describe as describe_compiled
-from robots.placement import Motion, parse_place, place
+from robots.placement import Motion, PlacedField, Runs, parse_place, place
 from robots.playback import reach
 from robots.scenarios import run_demo, summary
 from robots.synthetic_tasks import COLUMNS, TASKS
@@ -144,6 +148,13 @@ def to_workspace(
     )
 
 
+def moved_goal(arm: Arm, goal_position: np.ndarray, goal_quaternion: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The goal-change run's goal: :data:`GOAL_SHIFT` towards the middle of ``arm``'s task workspace, :data:`GOAL_TURN` about the vertical."""
+    turned = quat.multiply(quat.from_rotation_vector([0.0, 0.0, GOAL_TURN]), goal_quaternion)
+    inwards = arm.task_pose(WORKSPACE_MIDDLE)[0] - goal_position
+    return goal_position + GOAL_SHIFT * inwards / max(float(np.linalg.norm(inwards)), 1e-9), turned
+
+
 def run_task(task_name: str, args: argparse.Namespace) -> int:
     """Run one pose demo with parsed options; returns the exit code."""
     task = TASKS[task_name]
@@ -162,13 +173,21 @@ def run_task(task_name: str, args: argparse.Namespace) -> int:
         print(f"error: {error}", file=sys.stderr)
         return 2
     goal_position, goal_quaternion = arm.task_pose(task.positions[-1], task.quaternions[-1])
+    fit_options = {"n_components": (8,), "refine": False} if args.fast else {}
+    placed = None  # your --data: the primitive is learned in the recordings' units and played through the placement
     try:
+        tic = time.perf_counter()
         if args.data is None and place_mode == "auto":  # the shipped recordings are written in the reference task frame
             demos, scale, chosen = to_workspace(arm, in_task_workspace(arm, demos), goal_position, goal_quaternion, extent)
             placement = f"{chosen}, scale {scale:.3g}"
-        else:
-            report = place(arm, Motion.of_demonstrations(demos), place_mode, goal_position=goal_position,
-                           goal_quaternion=goal_quaternion, extent=extent)  # fmt: skip
+            primitive = fit_pose(demos, align_goals=False, **fit_options)
+            fit_seconds = time.perf_counter() - tic
+        else:  # the placement check follows the learned primitive's reproductions too (robots.placement)
+            primitive = fit_pose(demos, align_goals=args.data is not None, **fit_options)
+            fit_seconds = time.perf_counter() - tic
+            runs = Runs(0.35 * demos[0].duration, np.array(PUSH), lambda p, q: moved_goal(arm, p, q))
+            report = place(arm, Motion.of_demonstrations(demos, primitive=primitive, runs=runs), place_mode,
+                           goal_position=goal_position, goal_quaternion=goal_quaternion, extent=extent)  # fmt: skip
             print(report)
             if not report.reachable and place_mode == "auto":
                 raise ParameterError(f"the demonstrations cannot be placed in the workspace of {arm.title}: {report.reason} "
@@ -177,29 +196,30 @@ def run_task(task_name: str, args: argparse.Namespace) -> int:
             if not report.reachable and report.mode == "none" and report.units_hint:  # not a "singular posture"
                 raise ParameterError(f"{arm.title} cannot reach the recordings as they are ({report.reason.split('; ')[-1]}): "
                                      f"{report.units_hint}; or --place auto")  # fmt: skip
-            demos = report.placement.apply(demos)
-            placement = f"--place {report.placement.spec()}"
+            placed = report.placement
+            demos = placed.apply(demos)
+            placement = f"--place {placed.spec()}"
     except CdspError as error:
         print(f"error: {error}", file=sys.stderr)
         return 2
-    tic = time.perf_counter()
-    fit_options = {"n_components": (8,), "refine": False} if args.fast else {}
-    primitive = fit_pose(demos, align_goals=args.data is not None, **fit_options)
-    fit_seconds = time.perf_counter() - tic
-
-    turned = quat.multiply(quat.from_rotation_vector([0.0, 0.0, GOAL_TURN]), primitive.goal_quaternion)
-    inwards = arm.task_pose(WORKSPACE_MIDDLE)[0] - primitive.goal_position
-    new_goal = primitive.goal_position + GOAL_SHIFT * inwards / np.linalg.norm(inwards)
+    goal_p, goal_q = primitive.goal_position, primitive.goal_quaternion
+    if placed is not None:
+        goal_p, goal_q = placed.apply_position(goal_p), placed.apply_quaternion(goal_q)
+    new_goal, turned = moved_goal(arm, goal_p, goal_q)
     html = None if args.no_html else Path(args.out) / f"{task_name}.html"
     try:
         compiled = None if not args.compiled else compiled_library(primitive)
         field = primitive if compiled is None else tick_field(compiled[0], primitive, timed=not args.untimed_field)
+        field = field if placed is None else PlacedField(field, placed)
         result = run_demo(
             f"{task_name} ({task.description}) on {arm.title}", arm, field, demos[0].start_position, demos[0].start_quaternion,
             event_time=0.35 * demos[0].duration, push=np.array(PUSH),
             new_goal_position=new_goal, new_goal_quaternion=turned,
             html=html, demonstrations=[d.position for d in demos], max_faces=800 if args.fast else 3000,
             timed=not args.untimed_field,
+            **scene_options(arm, task=task_name, method=primitive.method, names=(args.data and Path(args.data).stem, task_name),
+                            start=(demos[0].start_position, demos[0].start_quaternion),
+                            goal=(field.goal_position, field.goal_quaternion), live=getattr(args, "live_view", None)),
         )  # fmt: skip
     except CdspError as error:
         print(f"error: {error}", file=sys.stderr)

@@ -1,4 +1,4 @@
-"""``cdsp info`` describes a saved model; ``cdsp play`` refuses what it cannot play, in one line."""
+"""``cdsp info`` describes a saved model; ``cdsp play`` refuses what it cannot play (an orientation model), in one line."""
 
 import json
 
@@ -42,14 +42,20 @@ def test_info_of_a_missing_model(tmp_path, capsys):
     assert len(err) == 1 and "no such model file" in err[0]
 
 
-def test_play_refuses_a_2d_model(position_model, capsys, tmp_path):
-    """A 2-D position model cannot be played on the arm: exit 2, one line, no HTML written."""
+def test_play_refuses_an_orientation_model(capsys, tmp_path):
+    """An orientation model alone cannot be played on the arm (2-D and 3-D position models can): exit 2, one line, no HTML."""
+    import cdsp
+    from cdsp.learn.orientation import fit_orientation
+    from tests.conftest import pose_spiral_demonstrations
+
+    model = cdsp.save(fit_orientation(pose_spiral_demonstrations(n_samples=120), n_components=2, refine=False),
+                      tmp_path / "turn.json")  # fmt: skip
     capsys.readouterr()
     html = tmp_path / "out.html"
-    code = main(["play", str(position_model), "--robot", "baxter", "--html", str(html)])
+    code = main(["play", str(model), "--robot", "baxter", "--html", str(html)])
     err = capsys.readouterr().err.strip().splitlines()
-    assert code == 2 and len(err) == 1
-    assert "2-D position" in err[0] or "robots package" in err[0]
+    assert code == 2 and len(err) == 1, err
+    assert "plays pose models and 2-D or 3-D position models" in err[0] or "robots package" in err[0]
     assert not html.exists()
 
 

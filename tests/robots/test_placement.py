@@ -1,7 +1,9 @@
-"""robots.placement: recordings put into each arm's workspace (units, turn, scale, position), checked, reported."""
+"""robots.placement: recordings and models put into each arm's workspace (units, turn, scale, position), checked on the
+learned primitive's reproductions, reported; position models placed too. The matrix arm x demo x data: test_robot_demos.py."""
 
 from __future__ import annotations
 
+import dataclasses
 import re
 from pathlib import Path
 
@@ -9,12 +11,22 @@ import numpy as np
 import pytest
 
 import cdsp
+from cdsp import Demonstration
 from cdsp.cli import main
 from cdsp.learn.pose import fit_pose
 from cdsp.spaces import quaternion as quat
 from robots.arm import load_arm
-from robots.demos.pose_task import read_demonstrations
-from robots.placement import Motion, PlacedField, Placement, guess_units, place
+from robots.demos.pose_task import DATA_DIR, read_demonstrations
+from robots.fields import HeldOrientation, PlanarField
+from robots.placement import (
+    PLANE_AXES,
+    Motion,
+    PlacedField,
+    Placement,
+    PosePath,
+    guess_units,
+    place,
+)
 from robots.playback import reach
 from robots.synthetic_tasks import TASKS
 
@@ -133,17 +145,163 @@ def test_play_a_model_fitted_in_centimetres(tmp_path, capsys):
     assert "placement (none)" in captured.err and "not reachable" in captured.err and "centimetres?" in captured.err
 
 
-@pytest.mark.slow
-@pytest.mark.parametrize("recording", RECORDINGS)
-@pytest.mark.parametrize("demo", ["pour", "pick_and_place", "insert_wire"])
-@pytest.mark.parametrize("robot", ["baxter", "baxter --arm left", "panda", "ur5"])
-def test_every_pose_demo_on_every_shared_recording(robot, demo, recording, capsys):
-    """The matrix arm x demo x shared recording: placed (auto), every run within 5 mm and 0.02 rad, limits kept, exit 0."""
-    code = main(["demo", demo, "--robot", *robot.split(), "--fast", "--no-html", "--data", str(shared(recording))])
+# --- the learned primitive's reproductions ---------------------------------------------------------
+
+
+def _detour(motion: Motion, reach_out: float) -> np.ndarray:
+    """The motion's path swung ``reach_out`` metres along +x in the middle: a reproduction that is not the demonstration."""
+    bump = np.sin(np.linspace(0.0, np.pi, len(motion.positions)))[:, None] * np.array([reach_out, 0.0, 0.0])
+    return motion.positions + bump
+
+
+@pytest.fixture(scope="module")
+def shipped_motion():
+    return Motion.of_demonstrations(read_demonstrations(DATA_DIR / "pick_and_place.npy", None, 10.0))
+
+
+def test_a_reproduction_out_of_reach_is_re_placed(arms, shipped_motion):
+    """The demonstrated path is reachable where the learned reproduction is not: the search goes on and says so."""
+    m = shipped_motion
+    reproduction = PosePath("learned reproduction", _detour(m, 1.5), m.quaternions)
+    report = place(arms["baxter"], dataclasses.replace(m, reproductions=(reproduction,)), extent=0.35)
+    assert report.reachable, report
+    learned = sum(n for why, n in report.rejected.items() if why.startswith("learned reproduction"))
+    assert learned > 0 and f"(re-placed: {learned} candidates reached the demonstrated path but not the learned" in report.reason
+    assert "and the learned primitive's reproduction from the demonstration's start reachable" in report.reason
+    plain = place(arms["baxter"], m, extent=0.35)  # without it: the first candidate
+    assert plain.tried == 1 and report.tried > 1
+    assert report.placement.spec() != plain.placement.spec()
+
+
+def test_a_reproduction_never_reachable_is_explained(arms, shipped_motion):
+    """Played: the candidate is refused with the reason; from another demonstration's start (not played): kept, with a note."""
+    m = shipped_motion
+    arm = arms["baxter"]
+    spec = [float(v) for v in place(arm, m, extent=0.35).placement.spec().split(",")]
+    far = PosePath("learned reproduction", _detour(m, 3.0), m.quaternions)
+    refused = place(arm, dataclasses.replace(m, reproductions=(far,)), spec)
+    assert not refused.reachable and refused.mode == "manual"
+    assert re.search(r"not reachable: learned reproduction (leaves the reachable workspace|needs a jump)", refused.reason), refused
+    other = dataclasses.replace(far, kind="learned reproduction from another demonstration's start", played=False)
+    kept = place(arm, dataclasses.replace(m, reproductions=(other,)), spec)
+    assert kept.reachable and len(kept.notes) == 1 and "learned reproduction from another demonstration's start" in kept.notes[0]
+    assert "(not played)" in kept.notes[0] and "note: " in str(kept)
+
+
+def test_no_placement_is_one_line_with_the_reasons(monkeypatch, capsys):
+    """When no candidate's learned reproduction is reachable, the demo stops: exit 2, the report, one error line naming why."""
+    import robots.placement
+
+    def never(self, paths, x_start=None, *, goal=True):
+        return "learned reproduction leaves the reachable workspace (or runs into a joint limit)", None, []
+
+    monkeypatch.setattr(robots.placement, "YAWS", (0, 90))
+    monkeypatch.setattr(robots.placement._Checker, "quick", never)
+    code = main(["demo", "pour", "--fast", "--no-html", "--data", str(shared("pouring"))])
+    captured = capsys.readouterr()
+    assert code == 2, captured.out + captured.err
+    assert "why: no candidate passed (84 tried: 3 scales x 2 orientations x 7 goal positions x 2 turns)" in captured.out
+    (line,) = captured.err.strip().splitlines()
+    assert line.startswith("error: the demonstrations cannot be placed in the workspace of Baxter's right arm: no candidate passed")
+    assert "(84 learned reproduction leaves the reachable workspace (or runs into a joint limit)); try a smaller --extent" in line
+    assert "Traceback" not in captured.err
+
+
+def test_pick_and_place_openbox_on_baxters_left_arm(capsys):
+    """Issue 18's failing case (it stalled 287-302 mm from the goal): re-placed by the reproductions, every run converges."""
+    code = main(["demo", "pick_and_place", "--fast", "--no-html", "--robot", "baxter", "--arm", "left",
+                 "--data", str(shared("openbox"))])  # fmt: skip
     captured = capsys.readouterr()
     assert code == 0, captured.out + captured.err
-    out = captured.out
-    assert "placement (auto)" in out and ": OK" in out, out
+    assert "re-placed:" in captured.out and "learned primitive's reproductions from the 9 demonstrations' starts" in captured.out
+    _converged(captured.out)
+
+
+def test_the_event_runs_are_checked(tmp_path, capsys):
+    """A goal change out of every reach: the placement checks the run, keeps the first candidate and says that run may stall."""
+    from tests.cli.test_play import reach_demonstrations
+
+    model = cdsp.save(cdsp.fit(reach_demonstrations(), n_components=2), tmp_path / "reach.json")
+    code = main(["play", str(model), "--goal-shift", "2,0,0", "--duration", "4"])
+    captured = capsys.readouterr()
+    assert code == 1, captured.out + captured.err
+    assert "note: the push or goal-change run leaves the reach for each candidate checked with them" in captured.err
+    assert "goal-change run's learned reproduction" in captured.err and "--place 0.74,-0.12,-0.06,0,1" in captured.err
+
+
+# --- position models ----------------------------------------------------------------------------------
+
+
+def test_the_plane_is_the_draw_demos_table():
+    from robots.demos.draw import TABLE_AXES
+
+    assert PLANE_AXES == TABLE_AXES
+
+
+def test_a_placed_planar_field_is_the_planar_field_in_the_arm(sshape_demos, fast_fit):
+    """PlacedField(HeldOrientation(PlanarField(model, 0, PLANE_AXES, 1))) = PlanarField(model, t - k R A u*, R A, k)."""
+    model = cdsp.fit(sshape_demos, **fast_fit)
+    axes = np.array(PLANE_AXES)
+    held = quat.from_rotation_vector([0.0, 3.0, 0.0])
+    placement = Placement([0.6, -0.3, -0.1], np.radians(30), 0.5, 0.01, np.zeros(3), quat.from_rotation_vector([0.0, 0.0, -0.5]))
+    placed = PlacedField(HeldOrientation(PlanarField(model, np.zeros(3), axes, scale=1.0), held), placement)
+    rotated = quat.to_matrix(placement.rotation) @ axes
+    direct = PlanarField(model, placement.position, rotated, scale=placement.factor)
+    for u in sshape_demos[0].x[::200]:
+        p = direct.to_world(u) + [0.0, 0.0, 0.01]  # a little off the plane
+        v, omega = placed.twist(p, placement.apply_quaternion(held))
+        np.testing.assert_allclose(v, direct.velocity(p), atol=1e-12)
+        np.testing.assert_allclose(omega, 0.0, atol=1e-9)  # the held orientation, placed
+    np.testing.assert_allclose(placed.goal_position, placement.position)
+
+
+def _trajectory_positions(arm, runs: Path, run: str = "playback") -> np.ndarray:
+    with np.load(runs) as data:
+        q = data[f"{run}/closed_loop/q"]
+    return np.array([arm.forward_kinematics(x)[0] for x in q])
+
+
+def test_play_a_2d_model_on_the_table(arms, tmp_path, capsys):
+    """cdsp play of a 2-D LASA model: placed on the table (the draw demo's), --extent across, pen down; every run converges."""
+    model = tmp_path / "angle.json"
+    assert main(["fit", "--lasa", "Angle", "--components", "2", "-o", str(model)]) == 0
+    capsys.readouterr()
+    runs = tmp_path / "runs.npz"
+    code = main(["play", str(model), "--save-trajectory", str(runs)])
+    captured = capsys.readouterr()
+    assert code == 0, captured.out + captured.err
+    assert "placement (auto)" in captured.err and "scaled to the --extent 0.2 m" in captured.err and ": OK" in captured.out
+    assert "the learned primitive's reproduction and its push and goal-change runs reachable" in captured.err
+    _converged(captured.out)
+    arm = arms["baxter"]
+    drawn = _trajectory_positions(arm, runs)
+    assert np.ptp(drawn[:, 2]) < 2e-3  # on the horizontal table
+    assert 0.12 < np.max(np.ptp(drawn[:, :2], axis=0)) < 0.2 * np.sqrt(2)  # --extent 0.2 m across (turned about the vertical)
+    code = main(["play", str(model), "--place", "0.68,-0.28,-0.1,0,0.002", "--robot", "panda"])
+    captured = capsys.readouterr()
+    assert code in (0, 1) and "placement (manual)" in captured.err and "[--place 0.68,-0.28,-0.1,0,0.002]" in captured.err
+
+
+def test_play_a_3d_model_in_millimetres(tmp_path, capsys):
+    """A 3-D position model fitted in millimetres: placed (units guessed, hinted), every run converges; --place none explains, exit 2."""
+    from tests.cli.test_play import reach_demonstrations
+
+    demos = [Demonstration.from_positions(d.t, 1e3 * d.x, goal=1e3 * d.goal, label=d.label) for d in reach_demonstrations()]
+    model = cdsp.save(cdsp.fit(demos, n_components=2), tmp_path / "reach_mm.json")
+    code = main(["play", str(model), "--robot", "ur5"])
+    captured = capsys.readouterr()
+    assert code == 0, captured.out + captured.err
+    assert "placement (auto)" in captured.err and "  units: positions span" in captured.err and "units m (x1)" not in captured.err
+    _converged(captured.out)
+    code = main(["play", str(model), "--place", "none"])
+    captured = capsys.readouterr()
+    lines = captured.err.strip().splitlines()
+    assert code == 2 and "cannot reach the model as it is" in lines[-1] and "positions span" in lines[-1]
+    assert "Traceback" not in captured.err
+
+
+def _converged(out: str) -> None:
+    assert ": OK" in out, out
     for run in ("playback", "push", "goal_change"):
         line = next(line for line in out.splitlines() if line.strip().startswith(run))
         millimetres, radians = (float(v) for v in re.search(r"final error\s+([\d.]+) mm\s+([\d.]+) rad", line).groups())

@@ -103,3 +103,42 @@ def test_live_viewer_listens_on_loopback_only(arm):
     finally:
         process.terminate()
         process.wait(timeout=10)
+
+
+def test_page_text_props_and_frames_refuse_bad_input(arm, scene):
+    """A page text line outside the sections (or a key with '/'), a prop of another shape, framing nothing: ParameterError."""
+    from robots.scene_props import Prop
+
+    with pytest.raises(ParameterError, match="page text goes into"):
+        scene.set_text("footer", "x", "text")
+    with pytest.raises(ParameterError, match="page text goes into"):
+        scene.set_text("runs", "a/b", "text")
+    with pytest.raises(ParameterError, match="box or a cylinder"):
+        scene.add_prop(Prop("ball", "sphere", (0.1,), 0xFF00FF, np.eye(4)))
+    with pytest.raises(ParameterError, match="at least one finite point"):
+        scene.frame(np.full((2, 3), np.nan))
+
+
+def test_flush_sends_what_was_recorded_since_and_forgets_it(arm):
+    """The live view's stream: flush sends the new commands in order, once."""
+
+    class Window:
+        def __init__(self):
+            self.sent = []
+
+        def send(self, command):
+            self.sent.append(command.lower())
+
+    class Visualizer:
+        window = Window()
+
+    scene = PlaybackScene(arm, max_faces=300)
+    visualizer = Visualizer()
+    scene.flush(visualizer)
+    first = len(visualizer.window.sent)
+    assert first > 10 and scene.n_commands == 0
+    scene.set_text("runs", "playback", "playback: running")
+    scene.move_frame("goal", [0.6, -0.3, 0.0], [1.0, 0.0, 0.0, 0.0])
+    scene.flush(visualizer)
+    assert [c["type"] for c in visualizer.window.sent[first:]] == ["set_property", "set_transform"]
+    assert visualizer.window.sent[first]["value"] == {"text": "playback: running", "color": "", "state": ""}
