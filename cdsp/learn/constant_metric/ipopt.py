@@ -96,6 +96,9 @@ def _solver(problem: BuiltProblem, max_iter: int, tol: float, max_seconds: float
     # Cached per problem and options: creating the solver also builds the exact Hessian.
     options = {
         "print_time": False,
+        # a NaN at a trial point makes IPOPT shorten its step (and a NaN result is an error here):
+        # CasADi's own stderr warning about it would only alarm the user
+        "show_eval_warnings": False,
         "ipopt.print_level": 0,
         "ipopt.sb": "yes",
         "ipopt.max_iter": max_iter,
