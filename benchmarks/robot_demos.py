@@ -46,6 +46,9 @@ if str(ROOT) not in sys.path:  # python benchmarks/robot_demos.py from anywhere
 
 from cdsp.io import write_json_atomic  # noqa: E402
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from tick_timing import busiest_processes  # noqa: E402
+
 #: The shared real recordings (``--data``), next to the repository.
 SHARED = ROOT.parent / "shared" / "data" / "robottasks"
 #: ``(--robot, --arm)`` of every supported arm.
@@ -232,22 +235,15 @@ def table(records: Sequence[dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
-def _busiest(count: int = 5) -> list[str]:
-    try:
-        done = subprocess.run(["ps", "-eo", "pcpu,pid,args", "--sort=-pcpu"], capture_output=True, text=True, timeout=10,
-                              check=False)  # fmt: skip
-    except (OSError, subprocess.SubprocessError):
-        return []
-    rows = [line.strip()[:140] for line in done.stdout.splitlines()[1:] if line.strip()]
-    return [row for row in rows if row.split()[1] != str(os.getpid())][:count]
-
-
 def _commit() -> str | None:
     try:
         done = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "HEAD"], capture_output=True, text=True, timeout=10, check=False)
     except (OSError, subprocess.SubprocessError):
         return None
-    return done.stdout.strip() or None
+    head = done.stdout.strip() or None
+    dirty = subprocess.run(["git", "-C", str(ROOT), "status", "--porcelain", "--untracked-files=no"], capture_output=True,
+                           text=True, timeout=10, check=False).stdout.strip()  # fmt: skip
+    return None if head is None else head + (" with uncommitted changes" if dirty else "")
 
 
 def _arms(text: str) -> list[tuple[str, str | None]]:
@@ -291,7 +287,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         "data": str(args.data),
         "machine": {"python": platform.python_version(), "processor": platform.processor() or platform.machine(),
                     "cpus": os.cpu_count(), "load_average_1_5_15_min_before": list(os.getloadavg()),
-                    "busiest_processes_before": _busiest()},  # fmt: skip
+                    "busiest_processes_before": busiest_processes()},  # fmt: skip
         "complete": False,
         "cases": [],
     }

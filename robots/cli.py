@@ -29,7 +29,7 @@ _HELP = {
 
 def _run(args: argparse.Namespace) -> int:
     module = importlib.import_module(f"robots.demos.{args.demo}")
-    return int(run_live(module.run, args))  # with --live inside a live view (cdsp.cli._live)
+    return int(run_live(module.run, args, check=options.check_out))  # with --live inside a live view (cdsp.cli._live)
 
 
 def register(subparsers: Any) -> None:

@@ -65,7 +65,11 @@ class LiveView:
         self._next_frame = 0.0
         self._clock: float | None = None  # wall time of the current run's t = 0
         waiting = text_command("title", "task", "cdsp live view: waiting for the runs (the primitive is being learned or loaded)")
-        send_command(self._visualizer, waiting)
+        try:
+            send_command(self._visualizer, waiting)
+        except BaseException:  # no `with` block to leave yet: stop the server here
+            self.close()
+            raise
 
     @property
     def url(self) -> str:

@@ -146,6 +146,7 @@ def write_scene(
     """
     scene = PlaybackScene(arm, max_faces=max_faces)
     first = reports[RUNS[0]]
+    page_title = None if title is None else f"cdsp: {title}"  # None: the scene's own (PlaybackScene.page_title)
     title = title or f"{arm.title} playback"
     add_task(scene, title=title, start=(first.position[0], first.quaternion[0]),
              goal=(first.goal_position[0], first.goal_quaternion[0]), props=props, demonstrations=demonstrations,
@@ -155,7 +156,7 @@ def write_scene(
             add_run(scene, name, reports[name])
     sequence = ([approach] if approach is not None else []) + [reports[n] for n in RUNS if n in reports]
     scene.animate(sequence, carried_from=0 if approach is None else 1)
-    return scene.save_html(path, title=f"cdsp: {title}")
+    return scene.save_html(path, title=page_title)
 
 
 def summary(result: DemoResult) -> str:

@@ -87,7 +87,10 @@ class Prop:
 
     def corners(self, pose: np.ndarray | None = None) -> np.ndarray:
         """The corners of its bounding box at ``pose`` (default :attr:`pose`), shape (8, 3) [m]."""
-        half = np.array(self.size if self.shape == "box" else (self.size[1], self.size[1], self.size[0])) / 2.0
+        if self.shape == "box":
+            half = np.asarray(self.size, dtype=np.float64) / 2.0
+        else:  # (length, radius): the radius on each side of the axis, half the length along it
+            half = np.array([self.size[1], self.size[1], self.size[0] / 2.0], dtype=np.float64)
         signs = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], dtype=np.float64)
         pose = self.pose if pose is None else pose
         return (signs * half) @ pose[:3, :3].T + pose[:3, 3]

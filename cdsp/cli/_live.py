@@ -45,15 +45,24 @@ def check_live(args: argparse.Namespace) -> None:
         raise UsageError(f"--live-speed {speed:g}: expected {LIVE_SPEEDS[0]:g} to {LIVE_SPEEDS[1]:g} (1: real time)")
 
 
-def run_live(run: Callable[[argparse.Namespace], int], args: argparse.Namespace) -> int:
-    """Run a playback command; with ``--live`` inside a live view, given to it as ``args.live_view`` (else None)."""
+def run_live(
+    run: Callable[[argparse.Namespace], int],
+    args: argparse.Namespace,
+    check: Callable[[argparse.Namespace], object] | None = None,
+) -> int:
+    """Run a playback command; with ``--live`` inside a live view, given to it as ``args.live_view`` (else None).
+
+    ``check``: the command's own checks of its options (default ``--robot`` and ``--arm``), run
+    before the server starts with ``--live``, so that bad input is one line (exit 2) there too.
+    """
     check_live(args)
     if not getattr(args, "live", False):
         args.live_view = None
         return run(args)
-    from cdsp.cli.play import check_robot
+    if check is None:
+        from cdsp.cli.play import check_robot as check
 
-    check_robot(args)  # a wrong --robot: one line before the server starts
+    check(args)  # a wrong option: one line before the server starts
     # Without the robots extra: MissingExtraError, one line.
     from robots.live_view import LiveView
 

@@ -87,7 +87,7 @@ def register(commands: Any) -> None:
                            "around it (with --untimed-field: the compiled field alone)")
     add_tick_arguments(play)
     add_live_arguments(play)
-    play.set_defaults(handler=lambda args: run_live(_run_play, args))  # fmt: skip
+    play.set_defaults(handler=lambda args: run_live(_run_play, args, check=_check_play))  # fmt: skip
 
 
 def add_robot_arguments(parser: argparse.ArgumentParser) -> None:
@@ -199,13 +199,13 @@ def _numbers(text: str, size: int) -> np.ndarray:
     return values
 
 
-def _run_play(args: argparse.Namespace) -> int:
-    import dataclasses
+def _check_play(args: argparse.Namespace) -> Any:
+    """The options' checks before any work (one line, exit 2); returns the parsed ``--place``.
 
-    import numpy as np
-
-    from cdsp.io import load
-
+    Raises:
+        UsageError: naming the option.
+        CompilerError: ``--compiled`` without a C compiler.
+    """
     check_robot(args)
     if args.event_time >= args.duration:
         raise UsageError(f"--event-time {args.event_time:g} s is not before --duration {args.duration:g} s: "
@@ -218,7 +218,17 @@ def _run_play(args: argparse.Namespace) -> int:
         from cdsp.export.compiler import find_compiler
 
         find_compiler()
-    place_mode = parse_place(args.place)
+    return parse_place(args.place)
+
+
+def _run_play(args: argparse.Namespace) -> int:
+    import dataclasses
+
+    import numpy as np
+
+    from cdsp.io import load
+
+    place_mode = _check_play(args)
     primitive = load(args.model)
     # Without the robots extra, importing robots raises MissingExtraError (exit 2, one line).
     from cdsp.primitives.pose import PosePrimitive

@@ -68,7 +68,7 @@ def exit_code(run: Callable[[argparse.Namespace], int], args: argparse.Namespace
     """Run a demo as a script (with ``--live`` in a live view: :func:`cdsp.cli._live.run_live`): a usage or
     cdsp error is one line on stderr and exit code 2, Ctrl-C one line and 130."""
     try:
-        return run_live(run, args)
+        return run_live(run, args, check=check_out)
     except CdspError as error:  # UsageError included
         print(f"error: {_one_line(error)}", file=sys.stderr)
         return 2

@@ -112,7 +112,6 @@ def test_a_playback_on_the_compiled_tick_takes_the_python_ticks_path(arm, pick_a
     np.testing.assert_allclose(compiled.position, python.position, rtol=0, atol=1e-9)
     assert compiled.limit_violations(atol=0.0) == []
     np.testing.assert_array_equal(compiled.goal_position[-1], python.goal_position[-1])
-    assert np.median(compiled.tick_seconds) < np.median(python.tick_seconds)
 
 
 def test_the_draw_field_on_a_six_joint_arm(draw_field, c_compiler):

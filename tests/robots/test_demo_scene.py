@@ -137,3 +137,14 @@ def test_scene_options_pick_props_by_name(arm, pour_poses):
     assert {p.name for p in options["props"]} >= {"bottle", "shelf", "table"}
     assert options["title"] == "pick_and_place on Baxter's right arm, method cdsp" and options["live"] is None
     assert scene_options(arm, task="draw Sshape", method="cdsp")["props"] == []
+
+
+def test_the_default_page_title_is_the_scenes(tmp_path):
+    """Without a title, write_scene's page is titled as PlaybackScene's (``cdsp: Franka Panda playback``, no "the")."""
+    from robots.arm import load_arm
+
+    panda = load_arm("panda")
+    position, quaternion = panda.forward_kinematics(panda.neutral)
+    run = reach(panda, position + [0.0, 0.0, -0.02], quaternion, panda.neutral)
+    html = write_scene(panda, {"playback": run}, tmp_path / "panda.html", max_faces=300).read_text()
+    assert "<title>cdsp: Franka Panda playback</title>" in html

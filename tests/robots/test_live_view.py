@@ -157,7 +157,9 @@ def test_play_streams_every_tick_batch_before_the_run_returns(arm):
         report = play(arm, PointAttractor(goal, quaternion), on_tick=live.tick)
         returned = time.monotonic()
         live.end_run("playback", report)
-        time.sleep(0.5)
+        deadline = time.monotonic() + 30.0  # the last messages reach the client through the server: wait for them, not a fixed time
+        while time.monotonic() < deadline and not any(text.startswith("playback: converged") for _, _, text in client.texts("runs")):
+            time.sleep(0.05)
     assert report.converged and report.duration > 1.0
     wrist = client.transforms("right_wrist")
     before = [t for t in wrist if t < returned]
@@ -177,3 +179,42 @@ def test_live_speed_without_live_or_out_of_range_is_one_line_exit_2(capsys):
     assert err.count("\n") == 1 and "expected 0.1 to 10" in err
     with pytest.raises(ParameterError, match="speed must be within"):
         LiveView(speed=0.0)
+
+
+def test_bad_options_with_live_are_one_line_before_the_server_starts(capsys, tmp_path):
+    """--live with another bad option: the usual one-line error (exit 2), no live view URL, no server started."""
+    assert main(["play", "missing.json", "--live", "--event-time", "50", "--duration", "10"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "live view:" not in err and "--event-time 50 s is not before --duration" in err
+    a_file = tmp_path / "a_file"
+    a_file.write_text("")
+    assert main(["demo", "pour", "--live", "--out", str(a_file)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "live view:" not in err and "--out" in err
+
+
+def test_a_live_view_that_fails_to_start_stops_its_server(monkeypatch):
+    """The server is started first: when what follows fails (the first message), the server is stopped, not left running."""
+    import robots.live_view
+
+    original, started = robots.live_view.live_visualizer, []
+
+    def recording_visualizer(*args, **kwargs):
+        visualizer, process = original(*args, **kwargs)
+        started.append(process)
+        return visualizer, process
+
+    def refused(visualizer, command):
+        raise ParameterError("the server refused the message")
+
+    monkeypatch.setattr(robots.live_view, "live_visualizer", recording_visualizer)
+    monkeypatch.setattr(robots.live_view, "send_command", refused)
+    try:
+        with pytest.raises(ParameterError, match="refused"):
+            LiveView()
+        assert started and started[0].poll() is not None
+    finally:
+        for process in started:
+            if process.poll() is None:
+                process.kill()
+                process.wait()

@@ -134,3 +134,17 @@ def test_props_follow_the_placement(arm, kind):
             continue
         np.testing.assert_allclose(after[name].pose[:3, 3], placement.apply_position(prop.pose[:3, 3]), atol=1e-9)
         np.testing.assert_allclose(after[name].pose[:3, :3], turn @ prop.pose[:3, :3], atol=1e-9)
+
+
+def test_a_cylinders_corners_bound_its_radius():
+    """A cylinder (length, radius) spans its radius on each side of its axis, half its length along it."""
+    from robots.scene_props import Prop
+
+    length, radius = 0.2, 0.035
+    corners = Prop("bottle", "cylinder", (length, radius), PROP_COLORS["bottle"], np.eye(4)).corners()
+    np.testing.assert_allclose(corners.max(axis=0), [radius, radius, length / 2.0])
+    np.testing.assert_allclose(corners.min(axis=0), [-radius, -radius, -length / 2.0])
+    lying = np.eye(4)
+    lying[:3, :3] = quat.to_matrix(quat.from_rotation_vector([np.pi / 2.0, 0.0, 0.0]))  # its axis along -y
+    lowest = Prop("bottle", "cylinder", (length, radius), PROP_COLORS["bottle"], lying).corners()[:, 2].min()
+    assert lowest == pytest.approx(-radius)  # a bottle lying on its side touches the table with its radius
