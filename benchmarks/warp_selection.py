@@ -42,6 +42,10 @@ CONFIGS: dict[str, tuple[str, dict | None]] = {
     # third round: the weight of the trajectory problem (0: cdsp-warp without it), each latent fit
     # scored in x (run into benchmarks/results/trajectory_selection/)
     **{f"trajectory {w:g}": ("cdsp-warp", {"trajectory_weight": float(w)}) for w in (0, 1, 10, 100)},
+    # fourth round, from weight 10: more shooting nodes, more warp steps, both
+    "trajectory 10 + 50 nodes": ("cdsp-warp", {"trajectory_nodes": 50}),
+    "trajectory 10 + 200 steps": ("cdsp-warp", {"steps": 200}),
+    "trajectory 10 + 50 nodes + 200 steps": ("cdsp-warp", {"trajectory_nodes": 50, "steps": 200}),
 }  # fmt: skip
 
 

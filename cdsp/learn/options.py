@@ -29,6 +29,8 @@ DEFAULT_REFINE_ITERATIONS = 25
 #: (:mod:`cdsp.learn.constant_metric.shooting`); chosen by leave-one-demonstration-out
 #: (``benchmarks/warp_selection.py``, docs/certified_accuracy.md).
 TRAJECTORY_WEIGHT = 10.0
+#: Shooting nodes per training path in that problem (50 chosen over 25 by the same cross-validation).
+TRAJECTORY_NODES = 50
 
 
 @dataclasses.dataclass(frozen=True)
@@ -74,7 +76,7 @@ class ConstantMetricOptions:
     refine_samples: int
     refine_iterations: int
     trajectory_weight: float = 0.0
-    trajectory_nodes: int = 25
+    trajectory_nodes: int = TRAJECTORY_NODES
     trajectory_substeps: int = 4
     trajectory_iterations: int = 30
 
@@ -265,7 +267,7 @@ class WarpOptions:
     sample_every: int = 10
     keep_plain: bool = True
     trajectory_weight: float = TRAJECTORY_WEIGHT
-    trajectory_nodes: int = 25
+    trajectory_nodes: int = TRAJECTORY_NODES
     trajectory_substeps: int = 4
     trajectory_iterations: int = 30
 
