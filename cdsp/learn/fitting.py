@@ -194,6 +194,9 @@ def _info(demos: list[Demonstration], data: TrainingData, options: FitOptions, s
             "ridge": solver.ridge, "refine": solver.refine, "refine_samples": solver.refine_samples,
             "refine_iterations": solver.refine_iterations, "em_samples": options.em.samples,
             "max_iter": solver.max_iter,
+            **({"trajectory_weight": solver.trajectory_weight, "trajectory_nodes": solver.trajectory_nodes,
+                "trajectory_substeps": solver.trajectory_substeps, "trajectory_iterations": solver.trajectory_iterations}
+               if solver.trajectory_weight > 0 else {}),
         },
     }  # fmt: skip
 

@@ -94,3 +94,4 @@ def test_cdsp_traj_is_cdsp_with_the_trajectory_problem_among_its_candidates(curl
     assert stages.count("trajectory") == 1 and "trajectory" not in [s["problem"] for s in plain.info["stages"]]
     assert model.info["selected"].startswith("trajectory")
     assert model.info["reproduction_sea_scaled"] < plain.info["reproduction_sea_scaled"]
+    assert model.info["hyper_parameters"]["trajectory_weight"] == 10.0 and "trajectory_weight" not in plain.info["hyper_parameters"]
