@@ -41,6 +41,7 @@ that arm.
 
 from __future__ import annotations
 
+import abc
 import ctypes
 from typing import Any
 
@@ -181,18 +182,20 @@ def quaternion_of_rotation(m: list[list[Any]]) -> list[Any]:
 # --- the fields the tick can compile -------------------------------------------------------------
 
 
-class _TickField:
+class _TickField(abc.ABC):
     """A field's twist as an expression, and the run-time parameters it takes from a Python field of its kind."""
 
     #: the export's model (the learned primitive) and the parameters' names and sizes
     model: Any
     parameters: tuple[tuple[str, int, str], ...]
 
+    @abc.abstractmethod
     def twist(self, position: list[Any], quaternion: list[Any], values: dict[str, ca.SX]) -> list[Any]:
-        raise NotImplementedError
+        """The twist ``[v; omega]`` at the pose, as expressions of the run-time parameters ``values``."""
 
+    @abc.abstractmethod
     def values(self, field: Any) -> dict[str, np.ndarray]:
-        raise NotImplementedError
+        """The run-time parameters' values for a Python field of this kind."""
 
 
 def _exportable_position(field: Any, warped: bool = False) -> bool:

@@ -25,6 +25,7 @@ from pathlib import Path
 
 import casadi as ca
 
+from cdsp.exceptions import ExportError
 from cdsp.export.entry_points import Argument, EntryPoint
 
 #: Bumped when the generated API's calling convention changes; the Python loader checks it.
@@ -59,7 +60,7 @@ def write_casadi_code(name: str, entries: list[EntryPoint], directory: Path) -> 
                                       function.name_in(), function.name_out(), {"cse": True}))  # fmt: skip
             written.append(function_name)
     if len(set(written)) != len(written):
-        raise ValueError(f"two generated functions of the export {name!r} have the same name: {sorted(written)}")
+        raise ExportError(f"two generated functions of the export {name!r} have the same name: {sorted(written)}")
     generator.generate(f"{directory}/")
     source = Path(directory) / f"{name}_casadi.c"
     text = internal_helpers(source.read_text())

@@ -61,7 +61,7 @@ def fit_warped(data: TrainingData, options: FitOptions, record: FitRecord) -> Wa
             bases.append(("plain, trajectory", refit))
     identity = GaussianWarp.identity(data.dim)
     candidates: list[tuple[str, WarpedPrimitive, float]] = []
-    errors, match_s, matched = [], 0.0, []
+    errors, match_s, matched, failure = [], 0.0, [], None
     for label, base in bases:
         candidates.append((label, WarpedPrimitive(latent=base, warp=identity), _reproduction_sea(base, data)))
         source, target = _matching_points(data, base, warp_options)
@@ -77,16 +77,17 @@ def fit_warped(data: TrainingData, options: FitOptions, record: FitRecord) -> Wa
             latent = fit_constant_metric(warped_data(data, warp), latent_options, _sub_record(record), learn_metric=True)
         except (SolverError, FitError, CertificateError) as exc:
             record.log(f"the latent fit failed ({exc}); candidate skipped")
-            errors.append(exc)
+            errors.append(str(exc))
+            failure = exc
             continue
         warped = WarpedPrimitive(latent=latent, warp=warp)
         candidates.append((f"warped from {label}", warped, _reproduction_sea(warped, data)))
     if errors:
-        record.info["latent_fit_error"] = "; ".join(map(str, errors))
+        record.info["latent_fit_error"] = "; ".join(errors)
     eligible = candidates if warp_options.keep_plain else [c for c in candidates if c[1].warp.n_steps]
     if not eligible:
-        if errors:
-            raise errors[-1]
+        if failure is not None:
+            raise failure
         eligible = candidates  # nothing to warp: the plain field is the model
     label, chosen, sea = min(eligible, key=lambda c: c[2])
     plain_sea = min(c[2] for c in candidates if not c[1].warp.n_steps)
