@@ -132,6 +132,18 @@ def parse_place(text: str) -> str | tuple[float, float, float, float, float]:
     return (values[0], values[1], values[2], values[3], values[4])
 
 
+def check_extent(args: argparse.Namespace) -> None:
+    """Refuse ``--extent`` with a placement it cannot change (``--place none`` or a given one): it would be ignored.
+
+    Raises:
+        UsageError: naming both options.
+    """
+    place = str(getattr(args, "place", "auto")).strip().lower()
+    if getattr(args, "extent", None) is not None and place != "auto":
+        raise UsageError(f"--extent applies with --place auto only (it bounds the scale the search chooses); with "
+                         f"--place {args.place} the scale is given: drop --extent or use --place auto")  # fmt: skip
+
+
 def check_robot(args: argparse.Namespace) -> None:
     """Refuse an unknown ``--robot`` (one line listing the choices) or an ``--arm`` the robot lacks, before any work.
 
@@ -207,6 +219,7 @@ def _check_play(args: argparse.Namespace) -> Any:
         CompilerError: ``--compiled`` without a C compiler.
     """
     check_robot(args)
+    check_extent(args)
     if args.event_time >= args.duration:
         raise UsageError(f"--event-time {args.event_time:g} s is not before --duration {args.duration:g} s: "
                          "the push and the goal change would never happen")  # fmt: skip

@@ -15,6 +15,7 @@ from cdsp.cli.play import (
     add_place_argument,
     add_robot_arguments,
     add_tick_arguments,
+    check_extent,
     check_robot,
 )
 from cdsp.exceptions import CdspError
@@ -48,6 +49,7 @@ def check_out(args: argparse.Namespace) -> None:
     """Refuse an unknown --robot or --arm, an --out folder (unless --no-html) or a --save-trajectory file that
     cannot be written, before any work."""
     check_robot(args)
+    check_extent(args)
     if not args.no_html:
         check_destination(Path(args.out), "--out", folder=True)
     if getattr(args, "save_trajectory", None) is not None:

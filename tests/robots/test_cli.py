@@ -45,3 +45,14 @@ def test_handler_reports_a_missing_file_as_usage_error(parser, tmp_path, capsys)
     assert args.handler(args) == 2
     err = capsys.readouterr().err
     assert "no such demonstration file" in err and "Traceback" not in err
+
+
+@pytest.mark.parametrize("place", ["none", "0.6,-0.2,0.1,0,0.005"])
+def test_extent_with_a_placement_it_cannot_change_is_refused(place, capsys):
+    """--extent only bounds the scale the automatic placement chooses: with another --place it would be ignored."""
+    from cdsp.cli import main
+
+    for command in (["demo", "pour"], ["play", "model.json"]):
+        assert main([*command, "--place", place, "--extent", "0.3"]) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and "--extent applies with --place auto only" in err and "Traceback" not in err
