@@ -222,16 +222,7 @@ class _PoseTick(_TickField):
 
 def _rotation_vector_of_product(q: list[Any], held: list[Any]) -> list[Any]:
     """``2 log(q * conj(held))`` on the shortest arc, as :func:`cdsp.spaces.quaternion.to_rotation_vector`."""
-    r = symbolic.quaternion_product(q, [held[0], -held[1], -held[2], -held[3]])
-    flip = r[0] < 0.0
-    r = [ca.if_else(flip, -value, value) for value in r]
-    w = ca.fmin(ca.fmax(r[0], -1.0), 1.0)
-    u = r[1:]
-    s = ca.sqrt(_sum([value * value for value in u]))
-    angle = ca.atan2(s, w)
-    small = s < symbolic.LOG_SMALL
-    scale = ca.if_else(small, 1.0 / ca.fmax(w, symbolic.LOG_SMALL), angle / ca.if_else(small, 1.0, s))
-    return [2.0 * (scale * value) for value in u]
+    return symbolic.rotation_vector(symbolic.quaternion_product(q, [held[0], -held[1], -held[2], -held[3]]))
 
 
 class _HeldTick(_TickField):

@@ -36,6 +36,8 @@ from cdsp.exceptions import DemonstrationError, ParameterError, UsageError
 from cdsp.spaces import quaternion as quat
 
 METHODS = ("cdsp", "cdsp-traj", "dmp")
+#: The methods fitted as pose primitives (:func:`cdsp.fit_pose`); the DMP is the Cartesian baseline.
+POSE_METHODS = tuple(m for m in METHODS if m != "dmp")
 HOLDOUT_TRAIN = 6
 HORIZON = 5  # final errors after this many times the duration
 POSITION_TOL = 0.1  # [cm]
@@ -76,7 +78,7 @@ def run_task(folder: str, task: str, protocol: str, method: str, fit_options: di
     demos = load_robottasks(folder, task)
     train, test = (demos, demos) if protocol == "all" else (demos[:HOLDOUT_TRAIN], demos[HOLDOUT_TRAIN:])
     scores, fit_s = [], 0.0
-    if method in ("cdsp", "cdsp-traj"):
+    if method in POSE_METHODS:
         from cdsp.learn.pose import fit_pose
 
         tic = time.perf_counter()

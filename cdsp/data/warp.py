@@ -127,7 +127,7 @@ class GaussianWarp:
             x = self._functions.inverse(z.T)[0].T
             # The fixed iterations reach rounding except for steps near the margin floor: a state
             # that does not map back onto y is inverted again by the iteration that runs to convergence.
-            missed = np.abs(self._functions.forward(x.T)[0].T - z).max(axis=1) > 1e-12 * (1.0 + np.abs(z).max(axis=1))
+            missed = np.abs(self._functions.value(x.T)[0].T - z).max(axis=1) > 1e-12 * (1.0 + np.abs(z).max(axis=1))
             if np.any(missed):
                 x[missed] = self._converged_inverse(z[missed])
             return x
@@ -176,6 +176,7 @@ class _Functions:
 
     forward: _Batched
     inverse: _Batched
+    value: _Batched  # phi alone, without its Jacobian: the inverse's check, at a third of forward's cost
 
     @classmethod
     def of(cls, warp: GaussianWarp) -> _Functions:
@@ -193,7 +194,8 @@ class _Functions:
         for c, v, rho in zip(warp.centres[::-1], warp.vectors[::-1], warp.radii[::-1], strict=True):
             x = x - _symbolic_step_amount(x, c, v, float(rho)) * ca.DM(v)
         # column-wise maps over a batch of states ("serial": one thread, as every fit runs)
-        return cls(_Batched(ca.Function("phi", [z], [y, ca.vec(jac)])), _Batched(ca.Function("phi_inverse", [w], [x])))
+        return cls(_Batched(ca.Function("phi", [z], [y, ca.vec(jac)])), _Batched(ca.Function("phi_inverse", [w], [x])),
+                   _Batched(ca.Function("phi_value", [z], [y])))
 
 
 class _Batched:

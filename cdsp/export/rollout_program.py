@@ -164,10 +164,12 @@ def _option(option: str, variable: str, size: int | str, quaternion: bool = Fals
     return text.replace("OPTION", option).replace("VARIABLE", variable).replace("SIZE", str(size))
 
 
-_POSITION_MAIN = r"""
+# A position program's main: the declarations, the options and the timing loop, then the Euler
+# steps (in x, or in a warped model's latent coordinates), then the summary line.
+_MAIN_HEAD = r"""
 int main(int argc, char **argv) {
   double x[NAME_STATE_DIM] = NAME_DEFAULT_START, goal[NAME_STATE_DIM] = NAME_GOAL, v[NAME_STATE_DIM];
-  long step, j, n_sub;
+LATENT_DECLARATION  long step, j, n_sub;
   double h, start_time;
   int k, converged = 0;
 OPTIONS_BLOCK
@@ -183,15 +185,9 @@ OPTIONS_BLOCK
   n_sub = substeps(dt, NAME_EULER_DT_LIMIT);
   if (n_sub < 0) return usage(argv[0], "--dt is too large for this field's explicit-Euler step limit");
   h = dt / (double)n_sub;
-  for (step = 0; step < steps; ++step) {
-    if (distance(x, goal, NAME_STATE_DIM) <= tol) break;
-    for (j = 0; j < n_sub; ++j) {
-      if (NAME_velocity(x, goal, v)) return 1;
-      for (k = 0; k < NAME_STATE_DIM; ++k) x[k] = x[k] + h * v[k];
-    }
-    if (!(distance(x, goal, NAME_STATE_DIM) < INFINITY)) break;  /* diverged */
-  }
-  converged = distance(x, goal, NAME_STATE_DIM) <= tol;
+"""
+
+_MAIN_TAIL = r"""  converged = distance(x, goal, NAME_STATE_DIM) <= tol;
   printf("steps=%ld substeps=%ld final_distance=%.17g converged=%d\nx=", step, n_sub,
          distance(x, goal, NAME_STATE_DIM), converged);
   for (k = 0; k < NAME_STATE_DIM; ++k) printf(k ? ",%.17g" : "%.17g", x[k]);
@@ -200,27 +196,17 @@ OPTIONS_BLOCK
 }
 """
 
-_WARP_MAIN = r"""
-int main(int argc, char **argv) {
-  double x[NAME_STATE_DIM] = NAME_DEFAULT_START, goal[NAME_STATE_DIM] = NAME_GOAL, v[NAME_STATE_DIM];
-  double y[NAME_STATE_DIM];
-  long step, j, n_sub;
-  double h, start_time;
-  int k, converged = 0;
-OPTIONS_BLOCK
-  if (timed) {
-    start_time = seconds();
-    for (step = 0; step < timed; ++step) {
-      x[step % NAME_STATE_DIM] += 1e-12;  /* a new state each time */
+_POSITION_MAIN = _MAIN_HEAD.replace("LATENT_DECLARATION", "") + r"""  for (step = 0; step < steps; ++step) {
+    if (distance(x, goal, NAME_STATE_DIM) <= tol) break;
+    for (j = 0; j < n_sub; ++j) {
       if (NAME_velocity(x, goal, v)) return 1;
+      for (k = 0; k < NAME_STATE_DIM; ++k) x[k] = x[k] + h * v[k];
     }
-    printf("ns_per_eval=%.6g evaluations=%ld\n", 1e9 * (seconds() - start_time) / (double)timed, timed);
-    return 0;
+    if (!(distance(x, goal, NAME_STATE_DIM) < INFINITY)) break;  /* diverged */
   }
-  n_sub = substeps(dt, NAME_EULER_DT_LIMIT);
-  if (n_sub < 0) return usage(argv[0], "--dt is too large for this field's explicit-Euler step limit");
-  h = dt / (double)n_sub;
-  /* Euler steps on the latent coordinates y, where the field is the certified latent field (as cdsp's rollouts). */
+""" + _MAIN_TAIL
+
+_WARP_MAIN = _MAIN_HEAD.replace("LATENT_DECLARATION", "  double y[NAME_STATE_DIM];\n") + r"""  /* Euler steps on the latent coordinates y, where the field is the certified latent field (as cdsp's rollouts). */
   if (NAME_latent(x, goal, y)) return 1;
   for (step = 0; step < steps; ++step) {
     if (distance(x, goal, NAME_STATE_DIM) <= tol) break;
@@ -231,14 +217,7 @@ OPTIONS_BLOCK
     if (NAME_state(y, goal, x)) return 1;
     if (!(distance(x, goal, NAME_STATE_DIM) < INFINITY)) break;  /* diverged */
   }
-  converged = distance(x, goal, NAME_STATE_DIM) <= tol;
-  printf("steps=%ld substeps=%ld final_distance=%.17g converged=%d\nx=", step, n_sub,
-         distance(x, goal, NAME_STATE_DIM), converged);
-  for (k = 0; k < NAME_STATE_DIM; ++k) printf(k ? ",%.17g" : "%.17g", x[k]);
-  printf("\n");
-  return converged ? 0 : 1;
-}
-"""
+""" + _MAIN_TAIL
 
 _ORIENTATION_MAIN = r"""
 int main(int argc, char **argv) {

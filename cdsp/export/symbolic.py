@@ -154,7 +154,11 @@ def quaternion_product(p: list[ca.SX], q: list[ca.SX]) -> list[ca.SX]:
 def rotation_vector_at_goal(q: list[ca.SX], goal: list[ca.SX]) -> list[ca.SX]:
     """``e = 2 log(conj(q*) q)`` on the shortest arc [rad] (:meth:`UnitQuaternionSpace.to_tangent`)."""
     gw, gx, gy, gz = goal
-    r = quaternion_product([gw, -gx, -gy, -gz], q)
+    return rotation_vector(quaternion_product([gw, -gx, -gy, -gz], q))
+
+
+def rotation_vector(r: list[ca.SX]) -> list[ca.SX]:
+    """``2 log(r)`` of a unit quaternion ``r`` [w, x, y, z] on the shortest arc [rad]."""
     flip = r[0] < 0.0
     r = [ca.if_else(flip, -value, value) for value in r]
     w = ca.fmin(ca.fmax(r[0], -1.0), 1.0)

@@ -217,19 +217,28 @@ def joint_problem(n_components: int, dim: int, n_samples: int, learn_metric: boo
         quad = sum(r**2 for r in rows)
         log_det_half = sum(chol[idx] for idx in diag_index)
         log_weights.append(xv["logits"][c] - 0.5 * quad - log_det_half)
-    # Softmax over components per sample, shifted by the per-sample maximum for stability.
-    shift = log_weights[0]
-    for w in log_weights[1:]:
-        shift = ca.fmax(shift, w)
-    expw = [ca.exp(w - shift) for w in log_weights]
-    total = sum(expw)
-    velocity = 0
-    for c in range(k):
-        velocity = velocity + ca.repmat(expw[c] / total, d, 1) * (a_list[c] @ z)
+    velocity = mixture_velocity(log_weights, a_list, z)
     objective = ca.sumsqr(velocity - v) / n + pv["ridge"] * ca.sumsqr(xv["a"])
     g = _metric_constraints(a_list, xv, pv, d, learn_metric, ca.MX)
     nlp = {"x": x, "p": p, "f": objective, "g": ca.vertcat(*g)}
     return BuiltProblem("joint (mixture, A_k and metric)", nlp, variables, parameters, len(g))
+
+
+def mixture_velocity(log_weights: list, a_list: list, z):
+    """``sum_k h_k A_k z`` for the columns of ``z`` (d, n), ``h`` the softmax of the per-column log weights (1, n).
+
+    The softmax is shifted by each column's largest log weight, so no exponent overflows.
+    """
+    shift = log_weights[0]
+    for w in log_weights[1:]:
+        shift = ca.fmax(shift, w)
+    weights = [ca.exp(w - shift) for w in log_weights]
+    total = sum(weights)
+    d = z.shape[0]
+    velocity = 0
+    for w, a_k in zip(weights, a_list, strict=True):
+        velocity = velocity + ca.repmat(w / total, d, 1) * (a_k @ z)
+    return velocity
 
 
 def metric_from_factor(factor_entries: np.ndarray | None, dim: int) -> np.ndarray:

@@ -117,11 +117,9 @@ def _add_regression_candidate(search: CandidateSearch, joint, position: str, dat
         f"{cand.reproduction_sea:.4g}" + ("; worse than the baseline, skipped" if cand.worse_than_baseline else ""))  # fmt: skip
 
 
-def _add_trajectory_candidate(search: CandidateSearch, data: TrainingData, options: FitOptions, record: FitRecord,
-                              learn_metric: bool, check_method: str) -> None:  # fmt: skip
-    """Step 4: the trajectory problem from the feasible candidate that reproduces best (its mixture kept)."""
-    base = min(search.feasible, key=lambda c: c.reproduction_sea)
-    cand, entry = refit_trajectories(base, data, learn_metric, options.solver)
+def _compete(search: CandidateSearch, cand: Candidate | None, entry: dict[str, Any], data: TrainingData,
+             options: FitOptions, check_method: str) -> None:  # fmt: skip
+    """Record a solve's stage; its candidate (if any, with negative LMIs) scored, and competing when it passes."""
     search.solve_s += entry["seconds"]
     if cand is not None and cand.worst < 0:
         cand.score(data, options.solver.gamma, check_method)
@@ -131,6 +129,14 @@ def _add_trajectory_candidate(search: CandidateSearch, data: TrainingData, optio
         if cand.certifiable and not cand.worse_than_baseline:
             search.feasible.append(cand)
     search.stages.append(entry)
+
+
+def _add_trajectory_candidate(search: CandidateSearch, data: TrainingData, options: FitOptions, record: FitRecord,
+                              learn_metric: bool, check_method: str) -> None:  # fmt: skip
+    """Step 4: the trajectory problem from the feasible candidate that reproduces best (its mixture kept)."""
+    base = min(search.feasible, key=lambda c: c.reproduction_sea)
+    cand, entry = refit_trajectories(base, data, learn_metric, options.solver)
+    _compete(search, cand, entry, data, options, check_method)
     record.log(f"trajectory problem K={entry['n_components']} (from {base.label}, {entry['n_nodes']} nodes): "
                f"{entry['status']} in {entry['iterations']} it ({entry['seconds']:.2f} s), reproduction SEA "
                f"{base.reproduction_sea:.4g} -> {entry.get('reproduction_sea_scaled', float('nan')):.4g}"
@@ -143,15 +149,7 @@ def _add_refined_candidate(search: CandidateSearch, data: TrainingData, options:
     base = min(search.feasible, key=lambda c: c.reproduction_sea)
     record.log(f"joint problem from {base.label} ...")
     cand, entry = refine(base, data.z, data.v, learn_metric, options.solver)
-    search.solve_s += entry["seconds"]
-    if cand is not None and cand.worst < 0:
-        cand.score(data, options.solver.gamma, check_method)
-        entry.update(velocity_mse_scaled=cand.mse, reproduction_sea_scaled=cand.reproduction_sea)
-        cand.compare_with_baseline(entry, data.baseline)
-        search.candidates.append(cand)
-        if cand.certifiable and not cand.worse_than_baseline:
-            search.feasible.append(cand)
-    search.stages.append(entry)
+    _compete(search, cand, entry, data, options, check_method)
     polish = "" if "polish_status" not in entry else (f", then regression problem K={entry['n_components']} on the refined "
                                                       f"mixture: {entry['polish_status']} in {entry.get('polish_iterations', '?')} it")
     record.log(f"joint problem K={entry['n_components']} (from {base.label}, capped at {options.solver.refine_iterations} it): "

@@ -65,7 +65,7 @@ def trajectory_problem(n_components: int, dim: int, n_columns: int, substeps: in
     means = problems._matrix_from_rows(pv["means"], k, d)
     precisions = [problems._matrix_from_rows(pv["precisions"][c * d * d : (c + 1) * d * d], d, d) for c in range(k)]
     for _ in range(substeps):
-        state = state + dt * _field(state, a_list, means, precisions, pv["log_weights"], k, d)
+        state = state + dt * _field(state, a_list, means, precisions, pv["log_weights"])
     targets = problems._matrix_from_rows(pv["targets"], d, n)
     gram = problems._matrix_from_rows(pv["gram"], k * d, k * d)
     cross = problems._matrix_from_rows(pv["cross"], k * d, d)
@@ -80,21 +80,13 @@ def trajectory_problem(n_components: int, dim: int, n_columns: int, substeps: in
     return problems.BuiltProblem("trajectory (multiple shooting, mixture fixed)", nlp, variables, parameters, n_g)
 
 
-def _field(state, a_list, means, precisions, log_weights, k: int, d: int):
+def _field(state, a_list, means, precisions, log_weights):
     """``sum_k h_k(z) A_k z`` for the columns of ``state`` (d, n), the responsibilities from fixed Gaussians."""
     logs = []
-    for c in range(k):
+    for c, precision in enumerate(precisions):
         offset = state - ca.repmat(means[c, :].T, 1, state.shape[1])
-        logs.append(log_weights[c] - 0.5 * ca.sum1(offset * (precisions[c] @ offset)))
-    shift = logs[0]
-    for w in logs[1:]:
-        shift = ca.fmax(shift, w)
-    weights = [ca.exp(w - shift) for w in logs]
-    total = sum(weights)
-    out = 0
-    for c in range(k):
-        out = out + ca.repmat(weights[c] / total, d, 1) * (a_list[c] @ state)
-    return out
+        logs.append(log_weights[c] - 0.5 * ca.sum1(offset * (precision @ offset)))
+    return problems.mixture_velocity(logs, a_list, state)
 
 
 def shooting_targets(data: TrainingData, n_nodes: int):
