@@ -46,6 +46,11 @@ CONFIGS: dict[str, tuple[str, dict | None]] = {
     "trajectory 10 + 50 nodes": ("cdsp-warp", {"trajectory_nodes": 50}),
     "trajectory 10 + 200 steps": ("cdsp-warp", {"steps": 200}),
     "trajectory 10 + 50 nodes + 200 steps": ("cdsp-warp", {"trajectory_nodes": 50, "steps": 200}),
+    # fifth round, from the defaults (weight 10, 50 nodes): how matching steps are proposed (run into
+    # benchmarks/results/matching_selection/)
+    "worst-points": ("cdsp-warp", {"search": "worst-points"}),
+    **{f"{search} from {r:g}": ("cdsp-warp", {"search": search, "pursuit_min_radius": r})
+       for search in ("pursuit", "both") for r in (0.05, 0.15)},
 }  # fmt: skip
 
 

@@ -99,6 +99,10 @@ class StateDependentOptions:
             the sample and the pool.
         region_margin: the default region is the demonstrations' bounding box (goal
             included) enlarged by this fraction of its size per side.
+        tight_region_margin: when no convex step on the region beats the constant-metric
+            candidates with every demonstration start in its certified region, the convex
+            scheme runs once more, with half of ``max_solves``, on the demonstrations' bounding
+            box enlarged by this fraction (if that box lies inside the region; 0: never).
         metric_bandwidth: s of the metric mixture (covariances Sigma_j + s^2 I), scaled units.
         correction_gain: the reproduction-aware part of the objective (see
             :func:`cdsp.learn.state_dependent.training.corrective_samples`): gain kappa of the
@@ -136,6 +140,7 @@ class StateDependentOptions:
     check_per_axis: int | None = None
     margin: float = 1e-3
     region_margin: float = DEFAULT_REGION_MARGIN
+    tight_region_margin: float = 0.5
     metric_bandwidth: float = 0.25
     correction_gain: float = 10.0
     correction_spread: float = 0.03
@@ -178,7 +183,7 @@ class StateDependentOptions:
         for name in ("metric_bandwidth", "convex_seconds"):
             _check_option(name, getattr(out, name), "a finite number > 0", ok=lambda x: x > 0)
         _check_option("background_rate", out.background_rate, "a finite number > 0.5", ok=lambda x: x > 0.5)
-        for name in ("margin", "region_margin", "correction_gain", "correction_spread", "min_metric_eigenvalue",
+        for name in ("margin", "region_margin", "tight_region_margin", "correction_gain", "correction_spread", "min_metric_eigenvalue",
                      "field_ridge", "field_margin", "step_weight", "background_prior", "background_scale"):  # fmt: skip
             _check_option(name, getattr(out, name), "a finite number >= 0", ok=lambda x: x >= 0)
         return out
@@ -246,6 +251,10 @@ class WarpOptions:
             the x field ``J^-1 f`` is then at most this many times faster than the latent field
             there (0: no bound).
         sample_every: every this many-th point of each demonstration is matched (with the goal).
+        search: how matching steps are proposed (:mod:`cdsp.learn.warp.matching`): ``"worst-points"``
+            (centred on a worst-matched point, Perrin and Schlehuber-Caissier's), ``"pursuit"``
+            (anywhere, with the least-squares translation) or ``"both"`` (each step the better).
+        pursuit_min_radius: the smallest radius the pursuit search tries.
         keep_plain: the plain ``cdsp`` field (no warp) competes too: the one whose reproductions of the
             training demonstrations sweep the least error area is returned.
         trajectory_weight: weight of the reproductions' distance to the demonstrations in the
@@ -265,6 +274,8 @@ class WarpOptions:
     margin: float = 0.1
     min_singular_value: float = 0.1
     sample_every: int = 10
+    search: str = "worst-points"
+    pursuit_min_radius: float = 0.05
     keep_plain: bool = True
     trajectory_weight: float = TRAJECTORY_WEIGHT
     trajectory_nodes: int = TRAJECTORY_NODES
@@ -272,6 +283,7 @@ class WarpOptions:
     trajectory_iterations: int = 30
 
     TARGETS = ("reproduction", "lines")
+    SEARCHES = ("worst-points", "pursuit", "both")
 
     @classmethod
     def from_value(cls, value: Any) -> WarpOptions:
@@ -287,6 +299,8 @@ class WarpOptions:
     def _check(self) -> None:
         if self.target not in self.TARGETS:
             raise ParameterError(f"warp option target must be one of {', '.join(self.TARGETS)}, got {self.target!r}")
+        if self.search not in self.SEARCHES:
+            raise ParameterError(f"warp option search must be one of {', '.join(self.SEARCHES)}, got {self.search!r}")
         for name in ("steps", "sample_every"):
             _check_option(name, getattr(self, name), "an integer >= 0" if name == "steps" else "a positive integer",
                           integer=True, ok=(lambda x: x >= 0) if name == "steps" else (lambda x: x >= 1), group="warp")  # fmt: skip
@@ -296,6 +310,8 @@ class WarpOptions:
                       group="warp")  # fmt: skip
         _check_option("max_radius", self.max_radius, "a finite number > 0", ok=lambda x: x > 0, group="warp")
         _check_option("margin", self.margin, "a number in (0, 1)", ok=lambda x: 0 < x < 1, group="warp")
+        _check_option("pursuit_min_radius", self.pursuit_min_radius, f"a number in (0, max_radius = {self.max_radius:g})",
+                      ok=lambda x: 0 < x < self.max_radius, group="warp")  # fmt: skip
         _check_option("min_singular_value", self.min_singular_value, "a number in [0, 1)", ok=lambda x: 0 <= x < 1,
                       group="warp")  # fmt: skip
         if not self.betas:

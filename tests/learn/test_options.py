@@ -59,7 +59,7 @@ def test_options_come_from_none_a_dict_or_themselves():
 def test_the_retired_options_are_gone():
     """The retired IPOPT path's options are no fields any more, and a dict naming one is refused."""
     names = {f.name for f in dataclasses.fields(StateDependentOptions)}
-    assert not names & set(RETIRED) and len(names) == 21
+    assert not names & set(RETIRED) and len(names) == 22
     for name in RETIRED:
         with pytest.raises(ParameterError, match="unknown state-dependent option"):
             StateDependentOptions.from_value({name: 1})

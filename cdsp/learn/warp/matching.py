@@ -1,11 +1,24 @@
 """Greedy diffeomorphic matching: a :class:`~cdsp.data.warp.GaussianWarp` that moves source points onto targets.
 
-After Perrin and Schlehuber-Caissier (2016): each step takes one of the worst-matched points,
-moves it a fraction ``beta`` of the way to its target and chooses, among radii above the
-invertibility bound, the one whose Gaussian-weighted translation lowers the total squared
-mismatch most. Every step is built with an invertibility margin of at least ``margin``, so the
-result is a diffeomorphism however many steps it takes. All candidate steps of one iteration are
-scored in one array operation.
+Each step adds one Gaussian-weighted translation ``z -> z + exp(-|z - c|^2 / rho^2) v`` chosen
+among candidates to lower the total squared mismatch most. Two searches propose candidates
+(:attr:`~cdsp.learn.options.WarpOptions.search`):
+
+- ``"worst-points"``, after Perrin and Schlehuber-Caissier (2016): centred on one of the worst-matched
+  points, moving it a fraction ``beta`` of the way to its target, with radii above the
+  invertibility bound;
+- ``"pursuit"``: centred on any of up to :data:`PURSUIT_CENTRES` evenly spaced points, with radii
+  from ``pursuit_min_radius`` to ``max_radius``, each with the translation that minimises the
+  mismatch of every point at once (least squares: ``v = sum k_i r_i / sum k_i^2`` for the weights
+  ``k_i`` and residuals ``r_i``), shortened to the invertibility bound. The worst-points search
+  moves one point and drags its neighbours along whatever their own residuals; where neighbouring
+  residuals disagree (Sshape: 2 steps, mismatch 14.39 -> 14.28) no such step helps, while a
+  translation that averages them does (100 steps, 14.39 -> 10.4);
+- ``"both"``: each step the better of the two.
+
+Every step keeps an invertibility margin of at least ``margin``, so the result is a
+diffeomorphism however many steps it takes. All candidate steps of one search are scored in one
+array operation.
 """
 
 from __future__ import annotations
@@ -18,6 +31,14 @@ from cdsp.learn.options import WarpOptions
 #: The smallest radius a step is given (scaled units, the motion's size is 1): a tinier correction
 #: would be finer than the samples, and the certificate refuses radii below 1e-6.
 MIN_RADIUS = 1e-3
+#: The pursuit search tries at most this many centres (every k-th matched point), so its cost per
+#: step (centres x radii x points) stays bounded on long recordings.
+PURSUIT_CENTRES = 256
+#: The pursuit search checks the conditioning of at most this many of its best candidates per step
+#: (each also at half and a quarter of its translation) before giving up on the step.
+PURSUIT_TRIES = 20
+
+_Step = tuple[np.ndarray, np.ndarray, float]  # centre, translation, radius
 
 
 def match(source: np.ndarray, target: np.ndarray, options: WarpOptions) -> GaussianWarp:
@@ -30,40 +51,78 @@ def match(source: np.ndarray, target: np.ndarray, options: WarpOptions) -> Gauss
     to separate crossing demonstrations made it 1000 times the demonstrated speed at a few samples).
     """
     dim = source.shape[1]
-    centres, vectors, radii = [], [], []
+    steps: list[_Step] = []
     current = source.copy()
     jac = np.broadcast_to(np.eye(dim), (len(source), dim, dim)).copy()
     det = np.ones(len(source))
-    betas = np.asarray(options.betas)
-    grid = np.linspace(0.0, 1.0, options.radii)
     for _ in range(options.steps):
         residual = target - current
-        errors = np.sum(residual**2, axis=1)
-        best_error, best = errors.sum(), None
-        for p in np.argsort(errors)[::-1][: options.top]:
-            v = betas[:, None] * residual[p]  # (B, d)
-            bound = np.maximum(np.linalg.norm(v, axis=1) * SLOPE / (1.0 - options.margin), MIN_RADIUS)
-            rho = bound[:, None] * (np.maximum(options.max_radius, 1.01 * bound) / bound)[:, None] ** grid  # (B, R)
-            offset = current - current[p]
-            k = np.exp(-np.sum(offset**2, axis=1)[None, None, :] / rho[..., None] ** 2)  # (B, R, n)
-            moved = current + k[..., None] * v[:, None, None, :]
-            error = np.sum((target - moved) ** 2, axis=(2, 3))
-            error[~_conditioned(jac, det, offset, k, v, rho, options.min_singular_value)] = np.inf
-            b, r = np.unravel_index(np.argmin(error), error.shape)
-            if error[b, r] < best_error:
-                best_error, best = error[b, r], (current[p].copy(), v[b], float(rho[b, r]))
+        best_error, best = float(np.sum(residual**2)), None
+        searches = (_worst_point_step, _pursuit_step) if options.search == "both" else (
+            (_worst_point_step,) if options.search == "worst-points" else (_pursuit_step,))  # fmt: skip
+        for search in searches:
+            found = search(current, residual, jac, det, options)
+            if found is not None and found[0] < best_error:
+                best_error, best = found
         if best is None:
             break  # no step lowers the mismatch
         centre, vector, radius = best
-        centres.append(centre), vectors.append(vector), radii.append(radius)
+        steps.append(best)
         k = np.exp(-np.sum((current - centre) ** 2, axis=1) / radius**2)
         grad = (-2.0 / radius**2) * k[:, None] * (current - centre)
         det = det * (1.0 + grad @ vector)
         jac = jac + vector[:, None] * np.einsum("ni,nij->nj", grad, jac)[:, None, :]
         current = current + k[:, None] * vector
-    if not radii:
+    if not steps:
         return GaussianWarp.identity(dim)
+    centres, vectors, radii = zip(*steps, strict=True)
     return GaussianWarp(np.array(centres), np.array(vectors), np.array(radii))
+
+
+def _worst_point_step(current, residual, jac, det, options: WarpOptions) -> tuple[float, _Step] | None:
+    """The best step centred on one of the ``top`` worst-matched points (mismatch after it, step), or None."""
+    errors = np.sum(residual**2, axis=1)
+    betas = np.asarray(options.betas)
+    grid = np.linspace(0.0, 1.0, options.radii)
+    best_error, best = np.inf, None
+    for p in np.argsort(errors)[::-1][: options.top]:
+        v = betas[:, None] * residual[p]  # (B, d)
+        bound = np.maximum(np.linalg.norm(v, axis=1) * SLOPE / (1.0 - options.margin), MIN_RADIUS)
+        rho = bound[:, None] * (np.maximum(options.max_radius, 1.01 * bound) / bound)[:, None] ** grid  # (B, R)
+        offset = current - current[p]
+        k = np.exp(-np.sum(offset**2, axis=1)[None, None, :] / rho[..., None] ** 2)  # (B, R, n)
+        moved = current + k[..., None] * v[:, None, None, :]
+        error = np.sum((current + residual - moved) ** 2, axis=(2, 3))
+        error[~_conditioned(jac, det, offset, k, v, rho, options.min_singular_value)] = np.inf
+        b, r = np.unravel_index(np.argmin(error), error.shape)
+        if error[b, r] < best_error:
+            best_error, best = float(error[b, r]), (current[p].copy(), v[b].copy(), float(rho[b, r]))
+    return None if best is None else (best_error, best)
+
+
+def _pursuit_step(current, residual, jac, det, options: WarpOptions) -> tuple[float, _Step] | None:
+    """The step whose least-squares translation lowers the mismatch most (mismatch after it, step), or None."""
+    centres = current[:: max(1, -(-len(current) // PURSUIT_CENTRES))]  # (C, d)
+    rho = options.pursuit_min_radius * (options.max_radius / options.pursuit_min_radius) ** np.linspace(
+        0.0, 1.0, options.radii)  # (R,)  # fmt: skip
+    k = np.exp(-np.sum((centres[:, None, :] - current[None]) ** 2, axis=-1)[:, None, :] / rho[None, :, None] ** 2)
+    s = np.einsum("crn,nd->crd", k, residual)  # (C, R, d)
+    q = np.maximum(np.sum(k**2, axis=-1), 1e-300)  # (C, R)
+    v = s / q[..., None]
+    length = np.linalg.norm(v, axis=-1)
+    v = v * np.minimum(1.0, (1.0 - options.margin) * rho / SLOPE / np.maximum(length, 1e-300))[..., None]
+    gain = 2.0 * np.sum(v * s, axis=-1) - np.sum(v**2, axis=-1) * q  # the mismatch's decrease
+    total = float(np.sum(residual**2))
+    for index in np.argsort(gain, axis=None)[::-1][:PURSUIT_TRIES]:
+        c, r = np.unravel_index(index, gain.shape)
+        if not gain[c, r] > 0:
+            return None
+        offset, weights, radius = current - centres[c], k[c, r][None, None, :], np.array([[rho[r]]])
+        for fraction in (1.0, 0.5, 0.25):  # shorter steps compress less
+            vector = fraction * v[c, r]
+            if _conditioned(jac, det, offset, weights, vector[None, :], radius, options.min_singular_value)[0, 0]:
+                return total - float(2.0 * vector @ s[c, r] - (vector @ vector) * q[c, r]), (centres[c].copy(), vector, float(rho[r]))
+    return None
 
 
 def _conditioned(jac: np.ndarray, det: np.ndarray, offset: np.ndarray, k: np.ndarray, v: np.ndarray, rho: np.ndarray,
