@@ -218,7 +218,8 @@ def _region_record(primitive: Any, test: Sequence[Demonstration], info: Mapping[
         "certified_margin": float(primitive.certified_margin),
         "lipschitz_margin": info.get("lipschitz_margin"),
         "certified_box": primitive.certified_region.box.to_dict(),
-        "certified_level": primitive.certified_region.level,
+        "certified_level": None if primitive.certified_region.is_global else primitive.certified_region.level,
+        "certified_scope": primitive.certified_region.scope,
         "state_dependent": info.get("state_dependent"),
         "starts_in_region": int(np.sum(primitive.in_certified_region(np.array([d.x[0] for d in test])))),
         "demo_region_warnings": sum(issubclass(w.category, RegionWarning) for w in caught),
@@ -380,6 +381,8 @@ def summarize(records: Sequence[Mapping[str, Any]], methods: Sequence[str]) -> d
             entry["region_starts_converged"] = sum(int(r.get("region_starts_converged") or 0) for r in ok)
             entry["region_starts"] = sum(int(r.get("region_starts") or 0) for r in ok)
             entry["n_state_dependent"] = sum(bool(r.get("state_dependent")) for r in ok)
+            entry["demo_starts_in_region"] = sum(int(r.get("starts_in_region") or 0) for r in ok)
+            entry["demo_starts"] = sum(int(r.get("n_test") or 0) for r in ok)
         summary[method] = entry
     return summary
 

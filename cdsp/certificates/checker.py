@@ -14,7 +14,8 @@ is checked (docs/certificate.md says why):
   model states it was certified with (``info["lmi_max_eig"]``);
 - state-dependent metric (``cdsp-sd``; :mod:`cdsp.certificates.pointwise`): each ``M_j`` as M,
   the metric mixture as the field's, ``gamma > 0``, ``b_k = 0``, a usable region whose stored
-  margin, Lipschitz estimate and level the dense re-verification on its grid confirms.
+  margin, Lipschitz estimate and level the dense re-verification on its grid confirms; or a
+  global region: every ``M_j`` one matrix M whose LMIs hold, as for a constant metric.
 
 A ``gmr`` model carries no certificate: its numbers must still be finite, and :func:`certify`
 returns None. Failures raise :class:`~cdsp.exceptions.CertificateError` naming the condition;
@@ -78,4 +79,4 @@ def certify(field: PositionPrimitive) -> FieldCertificate | None:
         return certificate
     return check_pointwise(gamma=field.gamma, metric_mixture=field.metric_mixture, metrics=field.metrics,
                            region=field.certified_region, goal=field.goal, length_scale=field.length_scale,
-                           verify=field.verify, info=info)  # fmt: skip
+                           verify=field.verify, a=field.a, info=info)  # fmt: skip

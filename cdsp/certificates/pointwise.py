@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 
+from cdsp.certificates.constant_metric import check_lmis
 from cdsp.certificates.numbers import (
     REVERIFY_TOL,
     check_metric,
@@ -30,6 +31,10 @@ MAX_CHECK_STATES = 2_000_000
 
 CONDITIONS = ("finite numbers", "mixtures", "b = 0", "every M_j symmetric positive definite", "gamma > 0",
               "pointwise condition < 0 on the stored region's grid", "stored margin and level re-verified")  # fmt: skip
+#: What is checked for a global region (one constant metric: its LMIs, not a grid).
+GLOBAL_CONDITIONS = ("finite numbers", "mixtures", "b = 0", "every M_j symmetric positive definite", "gamma > 0",
+                     "every M_j the same M", "A_k^T M + M A_k + gamma M < 0 for every k",
+                     "stored margin re-verified")  # fmt: skip
 
 
 @dataclasses.dataclass(frozen=True)
@@ -82,12 +87,17 @@ def check_pointwise(
     goal: np.ndarray,
     length_scale: float,
     verify: Callable[[], Mapping[str, Any]],
+    a: np.ndarray | None = None,
     info: Mapping[str, Any] | None = None,
 ) -> PointwiseCertificate:
     """The state-dependent conditions, the dense re-verification of the stored region included.
 
+    A global region (:attr:`CertifiedRegion.is_global`) is checked by :func:`check_global`
+    instead of the grid.
+
     Args:
         verify: runs the dense check on the region's grid (:meth:`StateDependentPrimitive.verify`).
+        a: the field's A_k, shape (K, d, d) (needed for a global region).
 
     Raises:
         CertificateError: naming the condition that fails.
@@ -96,6 +106,8 @@ def check_pointwise(
     check_mixture(metric_mixture, "metric mixture")
     for j, m_j in enumerate(metrics):
         check_metric(m_j, f"M_{j}", info)
+    if region.is_global:
+        return check_global(gamma=gamma, a=a, metrics=metrics, region=region, goal=goal, info=info)
     check_region(region, goal, info)
     check = verify()
     margin = float(check["margin"])
@@ -115,3 +127,37 @@ def check_pointwise(
                       "the certified region was edited or is stale", info, margin)  # fmt: skip
     return PointwiseCertificate(gamma, float(region.margin), float(region.lipschitz_margin), float(region.level),
                                 int(region.per_axis))  # fmt: skip
+
+
+def check_global(*, gamma: float, a: np.ndarray | None, metrics: np.ndarray, region: CertifiedRegion, goal: np.ndarray,
+                 info: Mapping[str, Any] | None = None) -> PointwiseCertificate:  # fmt: skip
+    """A global region: every M_j the same matrix M, its LMIs negative, the stored margin theirs.
+
+    With ``M_j = M`` for every j, Mdot = 0 and ``J^T M + M J + gamma M`` is the convex
+    combination ``sum_k h_k (A_k^T M + M A_k + gamma M)`` at every state: negative definite
+    everywhere when each LMI is.
+
+    Raises:
+        CertificateError: the M_j differ, an LMI fails, the goal is outside the stored box, or
+            the stored margins are not the LMIs' largest eigenvalue.
+    """
+    if a is None:
+        raise refused("global region", "a global region needs the field's matrices A_k to re-verify", info)
+    if not region.box.strictly_contains(goal):
+        raise refused("goal inside the region", f"the region box {region.box.to_dict()} does not contain the goal", info)
+    metrics = np.asarray(metrics, dtype=np.float64)
+    differ = [j for j in range(1, len(metrics)) if not np.array_equal(metrics[j], metrics[0])]
+    if differ:
+        raise refused("global region: one constant metric",
+                      f"a global region needs every M_j equal, but M_{differ[0]} differs from M_0 "
+                      f"(largest difference {np.abs(metrics[differ[0]] - metrics[0]).max():.3g})", info)  # fmt: skip
+    lmis = check_lmis(a, metrics[0], gamma, info)
+    worst = float(lmis.lmi_max_eig)
+    for name in ("margin", "lipschitz_margin"):
+        stored = float(getattr(region, name))
+        if abs(stored - worst) > REVERIFY_TOL * max(abs(stored), abs(worst)):
+            raise refused("stored region re-verified",
+                          f"the stored {name} {stored:.6g} of the global region is not the LMIs' largest eigenvalue "
+                          f"({worst:.6g}): the certified region was edited or is stale", info, worst)  # fmt: skip
+    return PointwiseCertificate(gamma, worst, worst, float("inf"), int(region.per_axis),
+                                conditions=GLOBAL_CONDITIONS)  # fmt: skip

@@ -30,6 +30,9 @@ from cdsp.exceptions import ParameterError
 #: 23 of the 210 LASA demonstration starts).
 DEFAULT_REGION_MARGIN = 2.0
 
+#: Where a certified region's certificate holds: the sublevel in its box, or all of R^d.
+SCOPES = ("box", "global")
+
 
 @dataclasses.dataclass(frozen=True, eq=False)
 class Box:
@@ -196,15 +199,24 @@ class CertifiedRegion:
     box, so ``{x in box : V(x - goal) <= level}`` (level = minimum of V on the box's faces,
     shrunk by a safety factor) is forward invariant and every start in it converges.
 
+    A *global* region (``scope="global"``) is what a model whose M_j are all one constant
+    metric M records when ``A_k^T M + M A_k + gamma M < 0`` for every k: the condition's matrix
+    is then a convex combination of those LMI matrices at every state (Mdot = 0), so it holds
+    on all of R^d and every start converges. ``level`` is then inf, ``margin`` and
+    ``lipschitz_margin`` are the LMIs' largest eigenvalue (a bound, not an estimate), and
+    ``box`` is only the box the fit worked on (reported, not a limit). The check on load
+    (:func:`cdsp.certificates.pointwise.check_pointwise`) re-verifies the LMIs instead of the grid.
+
     Attributes:
         box: the verified box for ``goal`` [data units].
         goal: shape (d,); the region moves with the goal (:meth:`with_goal`).
-        level: the sublevel c of V [data units^2].
+        level: the sublevel c of V [data units^2] (inf for a global region).
         margin: largest eigenvalue of ``J^T M + M J + Mdot + gamma M`` over the check grid
-            (scaled units; negative means verified).
+            (scaled units; negative means verified); for a global region, of the LMIs.
         per_axis: the check grid has ``per_axis``^d cell centres.
         lipschitz_margin: ``margin`` plus an estimated Lipschitz constant times half a grid
             cell per axis: an estimate (not a bound) of the worst value between check points.
+        scope: ``"box"`` (the sublevel inside ``box``) or ``"global"`` (all of R^d).
     """
 
     box: Box
@@ -213,11 +225,29 @@ class CertifiedRegion:
     margin: float
     per_axis: int
     lipschitz_margin: float
+    scope: str = "box"
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "goal", readonly_copy(self.goal))
         if self.goal.shape != (self.box.dim,):
             raise ParameterError(f"certified region: goal of shape {self.goal.shape} for a box of dimension {self.box.dim}")
+        if self.scope not in SCOPES:
+            raise ParameterError(f"certified region: scope {self.scope!r} is not one of {list(SCOPES)}")
+        if self.scope == "global":
+            object.__setattr__(self, "level", float("inf"))
+
+    @property
+    def is_global(self) -> bool:
+        """Whether the certificate holds on all of R^d (one constant metric, its LMIs)."""
+        return self.scope == "global"
+
+    def describe(self) -> str:
+        """One line: where the certificate holds."""
+        if self.is_global:
+            return (f"global: all of R^{self.box.dim} (one constant metric, A_k^T M + M A_k + gamma M < 0 for every k; "
+                    f"largest eigenvalue {self.margin:.3g})")
+        return (f"box {np.round(self.box.lower, 6).tolist()} .. {np.round(self.box.upper, 6).tolist()}, "
+                f"V(x) <= {self.level:.4g} (dense check on {self.n_checked} states, margin {self.margin:.3g})")
 
     @property
     def n_checked(self) -> int:
@@ -228,15 +258,28 @@ class CertifiedRegion:
         return dataclasses.replace(self, box=self.box.translated(goal - self.goal), goal=goal)
 
     def to_dict(self) -> dict[str, Any]:
+        """JSON-able; a global region stores ``"scope": "global"`` and ``"level": null``."""
         return {
-            "box": self.box.to_dict(), "goal": self.goal.tolist(), "level": self.level, "margin": self.margin,
-            "per_axis": self.per_axis, "lipschitz_margin": self.lipschitz_margin,
+            "box": self.box.to_dict(), "goal": self.goal.tolist(), "level": None if self.is_global else self.level,
+            "margin": self.margin, "per_axis": self.per_axis, "lipschitz_margin": self.lipschitz_margin,
+            "scope": self.scope,
         }  # fmt: skip
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> CertifiedRegion:
+        """Inverse of :meth:`to_dict` (a file without ``"scope"`` holds a box region).
+
+        Raises:
+            ParameterError: an unknown scope, or a box region without a numeric level.
+        """
+        scope = data.get("scope", "box")
+        if scope not in SCOPES:
+            raise ParameterError(f"certified region: scope {scope!r} is not one of {list(SCOPES)}")
+        level = data["level"]
+        if scope == "box" and (level is None or isinstance(level, bool)):
+            raise ParameterError(f"certified region: a box region needs a numeric level, got {level!r}")
         return cls(
             box=Box.from_value(data["box"]), goal=np.asarray(data["goal"], dtype=np.float64),
-            level=float(data["level"]), margin=float(data["margin"]), per_axis=int(data["per_axis"]),
-            lipschitz_margin=float(data["lipschitz_margin"]),
+            level=float("inf") if scope == "global" else float(level), margin=float(data["margin"]),
+            per_axis=int(data["per_axis"]), lipschitz_margin=float(data["lipschitz_margin"]), scope=scope,
         )  # fmt: skip

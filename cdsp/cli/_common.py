@@ -213,10 +213,21 @@ def _region_rows(prefix: str, part: Any) -> list[tuple[str, str]]:
     """``cdsp fit`` / ``cdsp info``: a cdsp-sd part's pointwise certificate and its region."""
     region = part.certified_region
     return [
-        (f"{prefix}certified margin", f"{part.certified_margin:.3e} (largest eigenvalue of the pointwise "
-                                      "condition on the dense check grid; < 0: certified)"),
-        (f"{prefix}certified region", f"box {_vec(region.box.lower)} .. {_vec(region.box.upper)}, V(x) <= {region.level:.4g}"),
-    ]
+        (f"{prefix}certified margin", f"{part.certified_margin:.3e} (largest eigenvalue of "
+                                      + ("the LMIs of the one constant metric" if region.is_global
+                                         else "the pointwise condition on the dense check grid") + "; < 0: certified)"),
+        (f"{prefix}certified region", region.describe() if region.is_global
+         else f"box {_vec(region.box.lower)} .. {_vec(region.box.upper)}, V(x) <= {region.level:.4g}"),
+    ] + _starts_rows(prefix, part.info)
+
+
+def _starts_rows(prefix: str, info: Any) -> list[tuple[str, str]]:
+    """``cdsp fit`` / ``cdsp info``: how many demonstration starts the cdsp-sd fit found in its region."""
+    inside, total = (info or {}).get("starts_in_region"), (info or {}).get("n_starts")
+    if inside is None or total is None:
+        return []
+    return [(f"{prefix}demonstration starts", f"{inside} of {total} inside the certified region"
+             + ("" if (info or {}).get("state_dependent") else "; constant-metric candidate selected"))]
 
 
 def _warp_rows(prefix: str, part: Any) -> list[tuple[str, str]]:

@@ -76,6 +76,18 @@ def _field_lines(field: PositionPrimitive, what: str, units: str, functions: str
         ]
     elif isinstance(certificate, PointwiseCertificate):
         region = field.certified_region if isinstance(field, StateDependentPrimitive) else None
+        if region is not None and region.is_global:
+            lines += [
+                f"  certificate: {certificate.kind} with every M_j one constant metric M, checked by cdsp when the",
+                "  model was fitted and again when it was loaded for this export:",
+                (f"    A_k^T M + M A_k + gamma M < 0 for every k, gamma = {number(certificate.gamma)} (scaled time); "
+                 f"rate = gamma / T = {number(certificate.gamma / field.time_scale)} 1/s"),
+                f"    largest eigenvalue {certificate.margin:.6g}",
+                "    certified region: global (every state converges to the goal);",
+                f"    {functions}region reports 1.0 for every state.",
+                "    conditions checked: " + "; ".join(certificate.conditions),
+            ]
+            return lines
         lines += [
             f"  certificate: {certificate.kind} on a region, checked by cdsp when the model was fitted and",
             "  again (the dense re-verification) when it was loaded for this export:",

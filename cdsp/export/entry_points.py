@@ -158,9 +158,10 @@ def _position(field: PositionPrimitive, prefix: str = "") -> list[EntryPoint]:
         offset = x - goal
         lower, upper = region.box.lower - region.goal, region.box.upper - region.goal
         inside = ca.SX(1.0)
-        for i in range(d):
-            inside = ca.logic_and(inside, ca.logic_and(offset[i] >= float(lower[i]), offset[i] <= float(upper[i])))
-        inside = ca.logic_and(inside, v <= float(region.level))
+        if not region.is_global:  # a global region (one constant metric, its LMIs) holds every state
+            for i in range(d):
+                inside = ca.logic_and(inside, ca.logic_and(offset[i] >= float(lower[i]), offset[i] <= float(upper[i])))
+            inside = ca.logic_and(inside, v <= float(region.level))
         result = Argument("v_inside", 2, True, "{V [data units^2], 1.0 if x is in the certified region else 0.0}")
         entries += _entry(f"{prefix}region", [(state, x), (target, goal)], [(result, ca.vertcat(v, ca.if_else(inside, 1.0, 0.0)))],
                           "whether x lies in the certified region: the box (relative to the goal) and V <= level")  # fmt: skip

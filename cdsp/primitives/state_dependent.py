@@ -5,7 +5,8 @@ the certificate is different (docs/design.md#the-state-dependent-metric): with `
 pointwise condition ``J^T M + M J + Mdot <= -gamma M`` was verified on a dense grid over a box,
 and ``V(x) = (x - x*)^T M(z) (x - x*)`` decays like ``exp(-gamma t / T)`` while the state stays
 in the box. The certified region is the sublevel ``{x in box : V(x) <= level}`` inside it
-(:class:`cdsp.certificates.region.CertifiedRegion`). Outside it the model has no guarantee, and
+(:class:`cdsp.certificates.region.CertifiedRegion`), or all of R^d when every M_j is one
+constant metric whose LMIs hold (a *global* region). Outside it the model has no guarantee, and
 :meth:`StateDependentPrimitive.rollout` warns (:class:`~cdsp.exceptions.RegionWarning`) when a
 state leaves it.
 """
@@ -146,6 +147,8 @@ class StateDependentPrimitive(PositionPrimitive):
     def sample_certified_region(self, n: int, seed: int = 0) -> np.ndarray:
         """``n`` uniform random states of the certified region (rejection from its box), shape (n, d).
 
+        A global region is sampled in the box the fit worked on.
+
         Raises:
             ParameterError: the region holds (almost) none of the box (fewer than 1 in 10^5 draws).
         """
@@ -199,8 +202,10 @@ class StateDependentPrimitive(PositionPrimitive):
         return run
 
     def _inside_many(self, x: np.ndarray, goals: np.ndarray) -> np.ndarray:
-        """:meth:`_inside` with one goal per state."""
+        """:meth:`_inside` with one goal per state (every state, for a global region)."""
         region = self._region
+        if region.is_global:
+            return np.ones(len(x), dtype=bool)
         in_box = region.box.contains(x - goals + region.goal)
         inside = np.zeros(len(x), dtype=bool)
         if np.any(in_box):

@@ -147,6 +147,66 @@ def test_a_broken_state_dependent_file_is_refused(files, tmp_path, edit, match):
     assert_refused(broken(files, tmp_path, "cdsp-sd", edit), match)
 
 
+# --- cdsp-sd with a global region (a constant-metric candidate selected) -----------------------
+
+
+@pytest.fixture(scope="module")
+def global_sd_file(tmp_path_factory):
+    """A cdsp-sd model whose selected candidate is a constant metric (no convex steps): a global region."""
+    from tests.certificates.certificate_models import FAST, SD_FAST
+    from tests.conftest import spiral_demonstrations
+
+    model = cdsp.fit(spiral_demonstrations(2, n_samples=120), method="cdsp-sd",
+                     sd_options={**SD_FAST, "convex_steps": 0}, **FAST)  # fmt: skip
+    assert model.certified_region.is_global
+    return cdsp.save(model, tmp_path_factory.mktemp("global") / "cdsp-sd-global.json")
+
+
+def broken_global(path, tmp_path, edit):
+    document = read_model(path)
+    edit(document["model"])
+    return write_model(document, tmp_path / "broken-global.json")
+
+
+def test_a_global_region_round_trips_and_holds_every_state(global_sd_file):
+    model = cdsp.load(global_sd_file)
+    region = model.certified_region
+    assert region.is_global and region.level == np.inf and model.certified
+    far = model.goal + 1e6 * np.ones((3, 2))
+    assert np.all(model.in_certified_region(far))
+    assert model.certificate.conditions[-2] == "A_k^T M + M A_k + gamma M < 0 for every k"
+    assert read_model(global_sd_file)["model"]["region"]["level"] is None
+
+
+def unequal_metrics(model):
+    m = np.asarray(model["metrics"])
+    m[1] = 1.5 * m[1]  # still symmetric positive definite: only "one constant metric" fails
+    model["metrics"] = m.tolist()
+
+
+def unstable_field(model):
+    model["a"] = (np.asarray(model["a"]) + 5.0 * np.eye(2)).tolist()
+
+
+@pytest.mark.parametrize("edit, match", [
+    (unequal_metrics, r"one constant metric"),
+    (unstable_field, r"A_k\^T M \+ M A_k \+ gamma M < 0"),
+    (lambda m: m["region"].update(margin=m["region"]["margin"] * 2), r"stored region re-verified"),
+    (lambda m: m["region"].update(lipschitz_margin=m["region"]["lipschitz_margin"] * 3), r"stored region re-verified"),
+    (lambda m: m["region"].update(scope="everywhere"), r"scope 'everywhere'"),
+    (lambda m: m["region"].update(scope="box"), r"numeric level"),
+], ids=["unequal M_j", "unstable A", "edited margin", "edited lipschitz margin", "unknown scope",
+        "box without a level"])  # fmt: skip
+def test_a_broken_global_region_file_is_refused(global_sd_file, tmp_path, edit, match):
+    assert_refused(broken_global(global_sd_file, tmp_path, edit), match)
+
+
+def test_a_box_region_claimed_global_is_refused(files, tmp_path):
+    """A state-dependent model (M_j differ) edited to claim a global region: the M_j are compared."""
+    path = broken(files, tmp_path, "cdsp-sd", lambda m: m["region"].update(scope="global", level=None))
+    assert_refused(path, r"one constant metric|A_k\^T M \+ M A_k")
+
+
 # --- orientation, pose, time laws -------------------------------------------------------------
 
 

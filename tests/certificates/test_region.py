@@ -70,3 +70,25 @@ def test_certified_region_moves_with_the_goal_and_round_trips():
     back = CertifiedRegion.from_dict(moved.to_dict())
     np.testing.assert_array_equal(back.box.upper, moved.box.upper)
     assert (back.level, back.margin, back.per_axis) == (0.5, -0.1, 20)
+
+
+def test_a_global_region_round_trips_with_a_null_level():
+    """scope 'global': level inf in memory, null in the file; a box region keeps its level; bad scopes are refused."""
+    box = Box([-1.0, -1.0], [1.0, 1.0])
+    region = CertifiedRegion(box=box, goal=np.zeros(2), level=3.0, margin=-0.1, per_axis=16, lipschitz_margin=-0.1,
+                             scope="global")  # fmt: skip
+    assert region.is_global and region.level == np.inf and "global" in region.describe()
+    stored = region.to_dict()
+    assert stored["scope"] == "global" and stored["level"] is None
+    again = CertifiedRegion.from_dict(stored)
+    assert again.is_global and again.with_goal(np.ones(2)).is_global
+    boxed = CertifiedRegion.from_dict({**stored, "scope": "box", "level": 2.0})
+    assert not boxed.is_global and boxed.level == 2.0 and "V(x) <= 2" in boxed.describe()
+    old_file = {k: v for k, v in stored.items() if k != "scope"}  # written before scopes: a box region
+    assert CertifiedRegion.from_dict({**old_file, "level": 2.0}).scope == "box"
+    with pytest.raises(ParameterError, match="numeric level"):
+        CertifiedRegion.from_dict({**stored, "scope": "box"})
+    with pytest.raises(ParameterError, match="scope 'everywhere'"):
+        CertifiedRegion.from_dict({**stored, "scope": "everywhere"})
+    with pytest.raises(ParameterError, match="scope 'x'"):
+        CertifiedRegion(box=box, goal=np.zeros(2), level=1.0, margin=-0.1, per_axis=16, lipschitz_margin=-0.1, scope="x")

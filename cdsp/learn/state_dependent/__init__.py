@@ -19,7 +19,7 @@ Why the background component: without it the widest demonstration components dom
 from the demonstrations, their A_k must then be contracting on their own there, and on Sharpc
 even 5 % of the step towards the least-squares field violated the condition on 92 % of the
 box (3 % with the background, all within ~0.1 of the demonstrations). Measured on LASA
-(``cdsp bench lasa --methods cdsp,cdsp-sd,seds``, benchmarks/results/lasa_all_sd): mean SEA
+(``cdsp bench lasa --methods cdsp,cdsp-sd,seds``, before the region changes below): mean SEA
 211.4 against cdsp's 219.1, a state-dependent model selected on 12 of 30 motions (Sharpc
 225 -> 158, JShape_2 451 -> 385, PShape 360 -> 311), never worse than cdsp (the selection
 keeps the constant-metric candidates), 6000 of 6000 region starts converged, median fit
@@ -57,7 +57,42 @@ positive.
 
 The default box is the demonstrations' bounding box enlarged by twice its size per side
 (``region_margin`` 2): with 25 % the goal sat close to a face and the sublevel held 23 of the
-210 LASA demonstration starts; with the larger box the constant-metric certificates (which hold
-everywhere) reach the starts. The price: the state-dependent candidates must satisfy the
+210 LASA demonstration starts. The price: the state-dependent candidates must satisfy the
 condition on a larger box.
+
+**Every demonstration start is certified** (fit.py). A constant-metric candidate (all M_j = M)
+is certified by its LMIs on all of R^d (Mdot = 0, the condition is a convex combination of the
+LMI matrices), so its region is *global* (``CertifiedRegion.scope``; no grid, re-verified on
+load from the LMIs): before, it reported a box sublevel, and on LASA Spoon that sublevel held
+0 of its 7 starts (7 of 210 starts outside over the 30 motions). A state-dependent candidate
+is selected only if its certified region (box and sublevel) holds every demonstration start;
+if no candidate that passes its check does, the fit raises CertificateError naming the starts.
+The region, its scope and the starts inside are in ``info`` (``certified_region``,
+``certified_scope``, ``starts_in_region`` / ``n_starts``, ``selection``), the fit log and
+``cdsp info``.
+
+**Outside LASA** (benchmarks/sd_outside_lasa.py, results in benchmarks/results/sd_outside_lasa:
+the three robottasks recordings in 3-D and projected on two axes, four synthetic motions).
+Why the state-dependent candidates fell back, measured on the recordings: (1) on the default
+box (5x the demonstrations' extent per axis, 125x their volume in 3-D) the convex steps barely
+move: the condition over the whole box binds, the training SEA changed by < 1e-3 scaled (pouring
+3-D 0.0339 -> 0.0341), and on openbox 3-D no step passed the 36^3 grid although each passed the
+16384-state pool; (2) the objective (velocity least squares with corrective samples) does not
+follow SEA: on bottle2shelf x-z the first step from the joint candidate raised the training SEA
+from 0.0733 to 0.0896; (3) raising ``max_solves`` 10 -> 30 changed nothing on those four sets
+(pouring 3-D, openbox 3-D, pouring x-y, bottle2shelf x-z) and tripled the fit time. On a box of
+half the extent per side (``region_margin`` 0.5) the steps do lower the training SEA (pouring
+3-D 0.0339 -> 0.0321, openbox 3-D 0.0239 -> 0.0229) but the sublevel (capped by the faces
+where the field leaves the box) held 1 of 9 pouring starts. Hence the second pass
+(``tight_region_margin`` 0.5, half the solves) on that box when the first engages nowhere,
+refused wherever its region misses a start. The tight margin is the one value tried; selection
+between the passes is by training SEA, as for K. Measured with it (``--jobs 1``): LASA protocol
+all mean SEA 210.8 (211.4 before), state-dependent on 14 of 30 motions (Multi_Models_1 14.8 ->
+14.6 and heee 384.7 -> 365.7 from the tight box), 210 of 210 starts certified, median fit 2.7 s,
+max 4.8 s; outside LASA state-dependent on 5 of 10 sets (openbox 3-D 66.7 -> 64.0 cm²,
+bottle2shelf 3-D 97.7 -> 97.2, two x-y projections by < 1 %, the synthetic swing 0.1002 ->
+0.0991 m²), 78 of 78 starts certified, median fit 5.1 s, max 12.4 s (3-D). Where it falls back,
+every certified step that holds the starts reproduces worse than the constant metric on the
+training data (or, helix 3-D, none holds them): the selection engages wherever a certified
+step lowers the training error, but the steps rarely lower it by much.
 """

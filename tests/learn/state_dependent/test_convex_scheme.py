@@ -20,7 +20,8 @@ SD_CONVEX = dict(demo_points=40, region_points=32, spare_points=16, check_per_ax
 
 
 def _convex_stage(model) -> dict:
-    (stage,) = [s for s in model.info["stages"] if s["problem"] == "convex sequential"]
+    """The convex scheme on the region (not its second pass on the tight box)."""
+    (stage,) = [s for s in model.info["stages"] if s["problem"] == "convex sequential" and s.get("box") != "tight"]
     return stage
 
 

@@ -187,13 +187,13 @@ def test_demonstration_starts_lie_in_the_certified_region(sd_model, spiral2d):
 
 
 def test_a_candidate_failing_the_dense_check_is_never_selected(spiral2d, monkeypatch):
-    """Constant-metric candidates that fail the dense check are refused (counted); a convex step is selected."""
-    real = sd_fit.certificate
+    """Constant-metric candidates that fail their check are refused (counted); a convex step is selected."""
+    real = sd_fit.global_certificate
 
     def failing(*args, **kwargs):
-        return {**real(*args, **kwargs), "margin": 1.0}  # every constant-M candidate violates the check
+        return {**real(*args, **kwargs), "margin": 1.0}  # every constant-M candidate violates its LMIs
 
-    monkeypatch.setattr(sd_fit, "certificate", failing)
+    monkeypatch.setattr(sd_fit, "global_certificate", failing)
     p = cdsp.fit(spiral2d, method="cdsp-sd", sd_options=SD_FAST, **FAST)
     n_bases = sum(1 for s in p.info["stages"] if s["problem"] in ("regression", "joint") and not {"refused", "error"} & set(s))
     assert p.info["n_refused"] == n_bases >= 1
@@ -202,7 +202,7 @@ def test_a_candidate_failing_the_dense_check_is_never_selected(spiral2d, monkeyp
 
 def test_no_candidate_passing_the_dense_check_raises(spiral2d, monkeypatch):
     """When neither a constant-metric candidate nor a convex step passes the dense check: CertificateError, no model."""
-    monkeypatch.setattr(sd_fit, "certificate", lambda *args, **kwargs: {"margin": 0.5})
+    monkeypatch.setattr(sd_fit, "global_certificate", lambda *args, **kwargs: {"margin": 0.5})
     with pytest.raises(CertificateError, match="pointwise contraction condition") as info:
         cdsp.fit(spiral2d, method="cdsp-sd", sd_options={**SD_FAST, "convex_steps": 0}, **FAST)
     assert info.value.worst_eigenvalue == 0.5
@@ -236,3 +236,71 @@ def test_retired_options_are_refused_by_fit(spiral2d, name):
     """An option of the retired IPOPT path (or the old name of convex_steps) is a ParameterError, before any solving."""
     with pytest.raises(ParameterError, match="unknown state-dependent option"):
         cdsp.fit(spiral2d, method="cdsp-sd", sd_options={name: 1}, **FAST)
+
+
+# --- the certified region holds every demonstration start ------------------------------------
+
+
+def test_a_constant_metric_selection_reports_a_global_region(spiral2d):
+    """With only constant-metric candidates the model's region is global: every state, every start, reported."""
+    p = cdsp.fit(spiral2d, method="cdsp-sd", sd_options={**SD_FAST, "convex_steps": 0}, **FAST)
+    region = p.certified_region
+    assert region.is_global and not p.info["state_dependent"]
+    assert p.info["certified_scope"] == "global" and p.info["certified_level"] is None
+    assert p.info["starts_in_region"] == p.info["n_starts"] == len(spiral2d)
+    assert "global" in p.info["certified_region"] and "global" in region.describe()
+    # The margin is the LMIs' largest eigenvalue, and no rollout from anywhere warns.
+    from cdsp.certificates.contraction import lmi_max_eigenvalue
+
+    assert region.margin == pytest.approx(lmi_max_eigenvalue(p.a, p.metrics[0], p.gamma), rel=1e-9)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RegionWarning)
+        p.rollout(region.box.upper + 1e3, 0.01, 10)
+
+
+def test_every_demonstration_start_is_in_the_selected_region(sd_model, spiral2d):
+    """The fit reports the starts inside its certified region, and that is all of them."""
+    starts = np.array([d.x[0] for d in spiral2d])
+    assert sd_model.info["starts_in_region"] == sd_model.info["n_starts"] == len(spiral2d)
+    assert np.all(sd_model.in_certified_region(starts))
+    assert sd_model.info["selection"]["state_dependent_passed"] >= sd_model.info["selection"]["state_dependent_hold_starts"]
+
+
+def test_a_candidate_whose_region_misses_a_start_is_never_selected(spiral2d, monkeypatch):
+    """State-dependent candidates that miss a start are refused: the global constant metric is selected."""
+    real = sd_fit.starts_inside
+
+    def missing_first(candidate, starts):
+        inside = real(candidate, starts)
+        if candidate.verification.get("scope") != "global":
+            inside = inside.copy()
+            inside[0] = False
+        return inside
+
+    monkeypatch.setattr(sd_fit, "starts_inside", missing_first)
+    p = cdsp.fit(spiral2d, method="cdsp-sd", sd_options={**SD_FAST, "tight_region_margin": 0.0}, **FAST)
+    assert p.certified_region.is_global and p.info["selected"].endswith("(constant M)")
+    assert p.info["selection"]["state_dependent_hold_starts"] == 0
+
+
+def test_no_candidate_holding_every_start_raises(spiral2d, monkeypatch):
+    """When every candidate that passes its check misses a start: CertificateError naming the starts, no model."""
+    real = sd_fit.global_certificate
+    monkeypatch.setattr(sd_fit, "global_certificate", lambda *a, **k: {**real(*a, **k), "margin": 1.0})
+    monkeypatch.setattr(sd_fit, "starts_inside", lambda candidate, starts: np.arange(len(starts)) != 1)
+    with pytest.raises(CertificateError, match=r"contains every demonstration start.*demonstration\(s\) \[1\] start outside"):
+        cdsp.fit(spiral2d, method="cdsp-sd", sd_options={**SD_FAST, "tight_region_margin": 0.0}, **FAST)
+
+
+def test_the_tight_box_lies_inside_the_region_or_is_not_used():
+    """The second convex pass's box: the demonstrations' box + the margin, only if inside the region and smaller."""
+    from cdsp.learn.training_data import TrainingData
+
+    t = np.linspace(0, 1, 50)
+    demo = cdsp.Demonstration.from_positions(t, np.column_stack([1 - t, (1 - t) * 0.5]))
+    data = TrainingData.from_demonstrations([demo])
+    region = Box.around(np.vstack(data.paths + [np.zeros((1, 2))]), 2.0)
+    tight = sd_fit._tight_box(data, 0.5, region)
+    assert tight is not None and np.all(tight.lower >= region.lower) and np.all(tight.upper <= region.upper)
+    assert sd_fit._tight_box(data, 0.0, region) is None
+    assert sd_fit._tight_box(data, 3.0, region) is None  # larger than the region: not inside
