@@ -1,11 +1,12 @@
-"""Cross-validation of ``cdsp-warp``'s hyper-parameters on training demonstrations only.
+"""Cross-validation of ``cdsp-warp``'s (and ``cdsp-sd``'s) hyper-parameters on training demonstrations only.
 
 For every LASA motion, the training demonstrations of the holdout protocol (the first 4 of 7;
 the 3 test demonstrations are never read) are split leave-one-out: each configuration is fitted
 on 3 and scored by the SEA of its reproduction of the 4th from its start (a reproduction that
 does not end within 0.1 mm of the goal after 5x its duration scores inf). The configuration
 with the least mean over motions of the mean leave-one-out SEA becomes the default of
-:class:`cdsp.learn.options.WarpOptions` (docs/certified_accuracy.md has the table).
+:class:`cdsp.learn.options.WarpOptions` (or of the method's fit options; docs/certified_accuracy.md has the
+tables).
 
     python benchmarks/warp_selection.py --out benchmarks/results/warp_selection
 """
@@ -28,9 +29,9 @@ from cdsp.datasets.lasa import load_lasa, resolve_shapes
 from cdsp.exceptions import CdspError
 from cdsp.io import write_json_atomic
 
-#: name -> (method, warp options); "cdsp" is the plain constant-metric fit.
+#: name -> (method, warp options[, other fit options]); "cdsp" is the plain constant-metric fit.
 #: The first round had no bound on the warp's compression (min_singular_value 0); the second varies it.
-CONFIGS: dict[str, tuple[str, dict | None]] = {
+CONFIGS: dict[str, tuple] = {
     "cdsp": ("cdsp", None),
     **{f"reproduction@{n}": ("cdsp-warp", {"target": "reproduction", "steps": n, "min_singular_value": 0.0})
        for n in (25, 50, 100, 200)},
@@ -51,6 +52,11 @@ CONFIGS: dict[str, tuple[str, dict | None]] = {
     "worst-points": ("cdsp-warp", {"search": "worst-points"}),
     **{f"{search} from {r:g}": ("cdsp-warp", {"search": search, "pursuit_min_radius": r})
        for search in ("pursuit", "both") for r in (0.05, 0.15)},
+    # sixth round, from the defaults: the contraction rate gamma of every field cdsp-warp fits (1: the seed's)
+    **{f"gamma {g:g}": ("cdsp-warp", None, {"gamma": float(g)}) for g in (2, 3)},
+    "pursuit from 0.05 + gamma 2": ("cdsp-warp", {"search": "pursuit", "pursuit_min_radius": 0.05}, {"gamma": 2.0}),
+    # cdsp-sd's second convex pass on the demonstrations' box + this much per side (0: none)
+    **{f"cdsp-sd tight {m:g}": ("cdsp-sd", None, {"sd_options": {"tight_region_margin": float(m)}}) for m in (0, 0.5, 1)},
 }  # fmt: skip
 
 
@@ -63,13 +69,14 @@ def run(shapes: list[str], configs: list[str], path: Path) -> None:
         for name in configs:
             if (shape, name) in have:
                 continue
-            method, options = CONFIGS[name]
+            method, options, *extra = CONFIGS[name]
             seas, fits = [], []
             for left in range(len(train)):
                 rest = [dm for i, dm in enumerate(train) if i != left]
                 tic = time.perf_counter()
                 try:
-                    model = cdsp.fit(rest, method=method, **({} if options is None else {"warp_options": options}))
+                    model = cdsp.fit(rest, method=method, **({} if options is None else {"warp_options": options}),
+                                      **(extra[0] if extra else {}))
                 except CdspError as exc:
                     print(f"{shape:16s} {name:24s} fold {left} failed: {exc}", flush=True)
                     seas.append(float("inf"))

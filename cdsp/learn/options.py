@@ -102,7 +102,9 @@ class StateDependentOptions:
         tight_region_margin: when no convex step on the region beats the constant-metric
             candidates with every demonstration start in its certified region, the convex
             scheme runs once more, with half of ``max_solves``, on the demonstrations' bounding
-            box enlarged by this fraction (if that box lies inside the region; 0: never).
+            box enlarged by this fraction (if that box lies inside the region; 0: never). 0.5
+            was chosen over 0 and 1 by leave-one-out on LASA's holdout training demonstrations
+            (``benchmarks/warp_selection.py``, benchmarks/results/sd_selection).
         metric_bandwidth: s of the metric mixture (covariances Sigma_j + s^2 I), scaled units.
         correction_gain: the reproduction-aware part of the objective (see
             :func:`cdsp.learn.state_dependent.training.corrective_samples`): gain kappa of the

@@ -85,8 +85,10 @@ half the extent per side (``region_margin`` 0.5) the steps do lower the training
 3-D 0.0339 -> 0.0321, openbox 3-D 0.0239 -> 0.0229) but the sublevel (capped by the faces
 where the field leaves the box) held 1 of 9 pouring starts. Hence the second pass
 (``tight_region_margin`` 0.5, half the solves) on that box when the first engages nowhere,
-refused wherever its region misses a start. The tight margin is the one value tried; selection
-between the passes is by training SEA, as for K. Measured with it (``--jobs 1``): LASA protocol
+refused wherever its region misses a start. The tight margin 0.5 was cross-validated against 0
+(no second pass) and 1 by leave-one-out on LASA's holdout training demonstrations
+(benchmarks/results/sd_selection: mean 227.2 against 227.3 and 227.6 mm²); selection between
+the passes is by training SEA, as for K. Measured with it (``--jobs 1``): LASA protocol
 all mean SEA 210.8 (211.4 before), state-dependent on 14 of 30 motions (Multi_Models_1 14.8 ->
 14.6 and heee 384.7 -> 365.7 from the tight box), 210 of 210 starts certified, median fit 2.7 s,
 max 4.8 s; outside LASA state-dependent on 5 of 10 sets (openbox 3-D 66.7 -> 64.0 cm²,
