@@ -31,30 +31,35 @@ from cdsp.io import write_json_atomic
 
 #: name -> (method, warp options[, other fit options]); "cdsp" is the plain constant-metric fit.
 #: The first round had no bound on the warp's compression (min_singular_value 0); the second varies it.
+#: Rounds 1-4 ran before the pursuit search existed: their configurations keep the worst-points search.
+_WORST = {"search": "worst-points", "radii": 16}
 CONFIGS: dict[str, tuple] = {
     "cdsp": ("cdsp", None),
-    **{f"reproduction@{n}": ("cdsp-warp", {"target": "reproduction", "steps": n, "min_singular_value": 0.0})
+    **{f"reproduction@{n}": ("cdsp-warp", {**_WORST, "target": "reproduction", "steps": n, "min_singular_value": 0.0})
        for n in (25, 50, 100, 200)},
-    "reproduction@50 no plain": ("cdsp-warp", {"target": "reproduction", "steps": 50, "keep_plain": False,
+    "reproduction@50 no plain": ("cdsp-warp", {**_WORST, "target": "reproduction", "steps": 50, "keep_plain": False,
                                                "min_singular_value": 0.0}),
-    "lines@100": ("cdsp-warp", {"target": "lines", "steps": 100, "min_singular_value": 0.0}),
-    **{f"reproduction@100 sigma>={f:g}": ("cdsp-warp", {"target": "reproduction", "steps": 100, "min_singular_value": f})
+    "lines@100": ("cdsp-warp", {**_WORST, "target": "lines", "steps": 100, "min_singular_value": 0.0}),
+    **{f"reproduction@100 sigma>={f:g}": ("cdsp-warp", {**_WORST, "target": "reproduction", "steps": 100, "min_singular_value": f})
        for f in (0.1, 0.3)},
     # third round: the weight of the trajectory problem (0: cdsp-warp without it), each latent fit
     # scored in x (run into benchmarks/results/trajectory_selection/)
-    **{f"trajectory {w:g}": ("cdsp-warp", {"trajectory_weight": float(w)}) for w in (0, 1, 10, 100)},
+    **{f"trajectory {w:g}": ("cdsp-warp", {**_WORST, "trajectory_weight": float(w)}) for w in (0, 1, 10, 100)},
     # fourth round, from weight 10: more shooting nodes, more warp steps, both
-    "trajectory 10 + 50 nodes": ("cdsp-warp", {"trajectory_nodes": 50}),
-    "trajectory 10 + 200 steps": ("cdsp-warp", {"steps": 200}),
-    "trajectory 10 + 50 nodes + 200 steps": ("cdsp-warp", {"trajectory_nodes": 50, "steps": 200}),
+    "trajectory 10 + 50 nodes": ("cdsp-warp", {**_WORST, "trajectory_nodes": 50}),
+    "trajectory 10 + 200 steps": ("cdsp-warp", {**_WORST, "steps": 200}),
+    "trajectory 10 + 50 nodes + 200 steps": ("cdsp-warp", {**_WORST, "trajectory_nodes": 50, "steps": 200}),
     # fifth round, from the defaults (weight 10, 50 nodes): how matching steps are proposed (run into
     # benchmarks/results/matching_selection/)
-    "worst-points": ("cdsp-warp", {"search": "worst-points"}),
-    **{f"{search} from {r:g}": ("cdsp-warp", {"search": search, "pursuit_min_radius": r})
+    "worst-points": ("cdsp-warp", _WORST),
+    **{f"{search} from {r:g}": ("cdsp-warp", {"search": search, "pursuit_min_radius": r, "radii": 16, "pursuit_centres": 256})
        for search in ("pursuit", "both") for r in (0.05, 0.15)},
-    # sixth round, from the defaults: the contraction rate gamma of every field cdsp-warp fits (1: the seed's)
-    **{f"gamma {g:g}": ("cdsp-warp", None, {"gamma": float(g)}) for g in (2, 3)},
-    "pursuit from 0.05 + gamma 2": ("cdsp-warp", {"search": "pursuit", "pursuit_min_radius": 0.05}, {"gamma": 2.0}),
+    # sixth round, from the fifth's starting point (run beside it into benchmarks/results/gamma_selection/):
+    # the contraction rate gamma of every field cdsp-warp fits (1: the seed's)
+    **{f"gamma {g:g}": ("cdsp-warp", _WORST, {"gamma": float(g)}) for g in (2, 3)},
+    "pursuit from 0.05 on 128 centres x 8 radii": ("cdsp-warp", {"search": "pursuit", "pursuit_centres": 128, "radii": 8}),
+    "pursuit from 0.05 + gamma 2": ("cdsp-warp", {"search": "pursuit", "pursuit_min_radius": 0.05, "radii": 16,
+                                                  "pursuit_centres": 256}, {"gamma": 2.0}),
     # cdsp-sd's second convex pass on the demonstrations' box + this much per side (0: none)
     **{f"cdsp-sd tight {m:g}": ("cdsp-sd", None, {"sd_options": {"tight_region_margin": float(m)}}) for m in (0, 0.5, 1)},
 }  # fmt: skip

@@ -245,7 +245,9 @@ class WarpOptions:
             training demonstrations (``benchmarks/warp_selection.py``, docs/certified_accuracy.md).
         top: the worst-matched points tried as a step's centre.
         betas: fractions of a point's residual tried as a step's translation.
-        radii: radii tried per translation (geometric, from the invertibility bound to ``max_radius``).
+        radii: radii tried per candidate (geometric: from the invertibility bound, worst-points
+            search, or ``pursuit_min_radius``, pursuit, to ``max_radius``); 8 (16 before the pursuit
+            search, and in the worst-points rounds of the cross-validation).
         max_radius: the largest radius tried.
         margin: every step's invertibility margin is at least this (in (0, 1)).
         min_singular_value: the warp's Jacobian at every matched point keeps a smallest singular
@@ -253,10 +255,17 @@ class WarpOptions:
             the x field ``J^-1 f`` is then at most this many times faster than the latent field
             there (0: no bound).
         sample_every: every this many-th point of each demonstration is matched (with the goal).
-        search: how matching steps are proposed (:mod:`cdsp.learn.warp.matching`): ``"worst-points"``
-            (centred on a worst-matched point, Perrin and Schlehuber-Caissier's), ``"pursuit"``
-            (anywhere, with the least-squares translation) or ``"both"`` (each step the better).
+        search: how matching steps are proposed (:mod:`cdsp.learn.warp.matching`): ``"pursuit"``
+            (anywhere, with the least-squares translation), ``"worst-points"`` (centred on a
+            worst-matched point, Perrin and Schlehuber-Caissier's) or ``"both"`` (each step the
+            better). ``"pursuit"`` from radius 0.05 on 128 centres x 8 radii was chosen by the
+            fifth round of leave-one-demonstration-out (``benchmarks/warp_selection.py``): mean
+            SEA 162.1 against 191.2 for worst-points; on 256 centres x 16 radii it scored 150.7
+            but its median fit alone on LASA was 5.7 s, over the 5 s goal; "both" left a fold
+            unconverged.
         pursuit_min_radius: the smallest radius the pursuit search tries.
+        pursuit_centres: the pursuit search tries at most this many centres (every k-th matched
+            point): its cost per step is centres x radii x matched points.
         keep_plain: the plain ``cdsp`` field (no warp) competes too: the one whose reproductions of the
             training demonstrations sweep the least error area is returned.
         trajectory_weight: weight of the reproductions' distance to the demonstrations in the
@@ -271,13 +280,14 @@ class WarpOptions:
     steps: int = 100
     top: int = 5
     betas: tuple[float, ...] = (0.1, 0.25, 0.5, 0.8, 1.0)
-    radii: int = 16
+    radii: int = 8
     max_radius: float = 2.0
     margin: float = 0.1
     min_singular_value: float = 0.1
     sample_every: int = 10
-    search: str = "worst-points"
+    search: str = "pursuit"
     pursuit_min_radius: float = 0.05
+    pursuit_centres: int = 128
     keep_plain: bool = True
     trajectory_weight: float = TRAJECTORY_WEIGHT
     trajectory_nodes: int = TRAJECTORY_NODES
@@ -306,7 +316,7 @@ class WarpOptions:
         for name in ("steps", "sample_every"):
             _check_option(name, getattr(self, name), "an integer >= 0" if name == "steps" else "a positive integer",
                           integer=True, ok=(lambda x: x >= 0) if name == "steps" else (lambda x: x >= 1), group="warp")  # fmt: skip
-        for name in ("top", "radii", "trajectory_nodes", "trajectory_substeps", "trajectory_iterations"):
+        for name in ("top", "radii", "pursuit_centres", "trajectory_nodes", "trajectory_substeps", "trajectory_iterations"):
             _check_option(name, getattr(self, name), "a positive integer", integer=True, ok=lambda x: x >= 1, group="warp")
         _check_option("trajectory_weight", self.trajectory_weight, "a finite number >= 0", ok=lambda x: x >= 0,
                       group="warp")  # fmt: skip

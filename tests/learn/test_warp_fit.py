@@ -26,14 +26,14 @@ def bent_demonstrations():
 
 
 @pytest.fixture(scope="module")
-def angle():
+def multi_models_3():
     from cdsp.datasets.lasa import load_lasa
 
-    return load_lasa("Angle")
+    return load_lasa("Multi_Models_3")
 
 
-def test_the_warp_lowers_the_training_error_of_a_lasa_motion(angle):
-    demos = angle
+def test_the_warp_lowers_the_training_error_of_a_lasa_motion(multi_models_3):
+    demos = multi_models_3
     model = cdsp.fit(demos, method="cdsp-warp")
     assert isinstance(model, WarpedPrimitive) and model.certified and model.method == "cdsp-warp"
     info = model.info
@@ -132,3 +132,27 @@ def test_every_candidate_is_scored_and_the_least_area_wins():
     earlier = cdsp.fit(demos, method="cdsp-warp", warp_options={"trajectory_weight": 0.0}, **FAST)
     assert set(earlier.info["candidates"]) == {"plain", "warped from plain"}
     assert min(seas.values()) <= min(earlier.info["candidates"].values())
+
+
+def test_a_candidate_too_slow_to_reach_the_goal_is_passed_over(monkeypatch):
+    """Candidates are tried by training SEA; one whose reproductions are not near the goal after 5 lengths is skipped."""
+    from cdsp.learn.record import FitRecord
+    from cdsp.learn.warp import fit as warp_fit
+
+    finals = {"fast": 1e-9, "slow": 1e-2, "slower": 1.0}
+    monkeypatch.setattr(warp_fit, "_final_distance", lambda model, data: finals[model])
+    record = FitRecord({}, lambda message: None, 0.0)
+    chosen = warp_fit._least_error_that_converges([("slow", "slow", 0.1), ("fast", "fast", 0.2)], None, record)
+    assert chosen[0] == "fast" and record.info["slow_candidates"][0]["candidate"] == "slow"
+    record = FitRecord({}, lambda message: None, 0.0)
+    assert warp_fit._least_error_that_converges([("slower", "slower", 0.3), ("slow", "slow", 0.1)], None,
+                                                record)[0] == "slow"  # none in time: the least SEA  # fmt: skip
+
+
+def test_the_final_distance_of_a_fitted_field_is_small(multi_models_3):
+    from cdsp.learn.training_data import TrainingData
+    from cdsp.learn.warp import fit as warp_fit
+
+    data = TrainingData.from_demonstrations(multi_models_3[:2])
+    model = cdsp.fit(multi_models_3[:2], method="cdsp")
+    assert warp_fit._final_distance(model, data) < warp_fit.CONVERGED

@@ -15,7 +15,9 @@
    mapped back by ``phi^-1``: :class:`~cdsp.learn.training_data.ScoringFrame`).
 5. Of the candidates (each base field with an empty warp when ``keep_plain``, each warped field),
    the one whose reproductions of the training demonstrations (in x) sweep the least error area
-   is returned, the rule every ``cdsp`` fit applies to its candidates.
+   is returned, the rule every ``cdsp`` fit applies to its candidates, provided those
+   reproductions end within :data:`CONVERGED` of the goal after :data:`HORIZON` times the
+   demonstrations' length (the next one otherwise).
 """
 
 from __future__ import annotations
@@ -89,7 +91,7 @@ def fit_warped(data: TrainingData, options: FitOptions, record: FitRecord) -> Wa
         if failure is not None:
             raise failure
         eligible = candidates  # nothing to warp: the plain field is the model
-    label, chosen, sea = min(eligible, key=lambda c: c[2])
+    label, chosen, sea = _least_error_that_converges(eligible, data, record)
     plain_sea = min(c[2] for c in candidates if not c[1].warp.n_steps)
     warped_seas = [c[2] for c in candidates if c[1].warp.n_steps]
     latent_info = chosen.latent.info
@@ -108,6 +110,53 @@ def fit_warped(data: TrainingData, options: FitOptions, record: FitRecord) -> Wa
     record.log(f"selected the {label} field: training SEA (scaled) "
                + ", ".join(f"{c[0]} {c[2]:.4g}" for c in candidates) + f"; fit {record.info['fit_s']:.2f} s")  # fmt: skip
     return WarpedPrimitive(latent=chosen.latent, warp=chosen.warp, info=record.info)
+
+
+def _least_error_that_converges(candidates, data: TrainingData, record: FitRecord):
+    """The candidate with the least training SEA whose reproductions reach the goal in time; else the least SEA.
+
+    A certified field converges from every start, but the certificate's rate (gamma) bounds the
+    decay only loosely: on heee (LASA holdout) the warped field with the least training SEA was
+    still 0.4 mm (1e-2 L) from the goal after 5 demonstration durations from its own training
+    starts. Candidates are tried in order of training SEA; the first whose reproductions of every
+    training path are within :data:`CONVERGED` of the goal after :data:`HORIZON` times the path's
+    length is returned.
+    """
+    ordered = sorted(candidates, key=lambda c: c[2])
+    slow = []
+    for label, model, sea in ordered:
+        final = _final_distance(model, data)
+        if final <= CONVERGED:
+            if slow:
+                record.info["slow_candidates"] = slow
+                record.log(f"cdsp-warp: {', '.join(s['candidate'] for s in slow)} not within {CONVERGED:g} L of the "
+                           f"goal after {HORIZON}x the demonstrations' length: the {label} field instead")  # fmt: skip
+            return label, model, sea
+        slow.append({"candidate": label, "final_distance_scaled": final})
+    record.info["slow_candidates"] = slow
+    record.log("cdsp-warp: no candidate reaches the goal in time; the least training error is kept")
+    return ordered[0]
+
+
+#: A candidate's reproductions must end within this distance of the goal (scaled units: a fraction of
+#: the motion's size L; 0.1 mm is 2.5e-3 L on LASA) after ``HORIZON`` times each training path's length.
+CONVERGED = 1e-3
+HORIZON = 5
+
+
+def _final_distance(model: PositionPrimitive | WarpedPrimitive, data: TrainingData) -> float:
+    """The largest distance to the goal (scaled) of the reproductions from the training starts after HORIZON lengths."""
+    latent = model.latent if isinstance(model, WarpedPrimitive) else model
+    warp = model.warp if isinstance(model, WarpedPrimitive) else GaussianWarp.identity(data.dim)
+    origin = warp(np.zeros((1, data.dim)))[0]
+    field = MixtureField(latent.mixture, latent.a)
+    state = warp(np.array([path[0] for path in data.paths])) - origin
+    dts = np.asarray(data.dts)[:, None]
+    for _ in range(HORIZON * max(len(path) for path in data.paths)):
+        state = state + dts * field.velocity(state)
+    if not np.all(np.isfinite(state)):
+        return float("inf")
+    return float(np.linalg.norm(warp.inverse(state + origin), axis=1).max())
 
 
 def _sub_record(record: FitRecord) -> FitRecord:

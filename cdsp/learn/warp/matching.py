@@ -7,8 +7,8 @@ among candidates to lower the total squared mismatch most. Two searches propose 
 - ``"worst-points"``, after Perrin and Schlehuber-Caissier (2016): centred on one of the worst-matched
   points, moving it a fraction ``beta`` of the way to its target, with radii above the
   invertibility bound;
-- ``"pursuit"``: centred on any of up to :data:`PURSUIT_CENTRES` evenly spaced points, with radii
-  from ``pursuit_min_radius`` to ``max_radius``, each with the translation that minimises the
+- ``"pursuit"``: centred on any of up to ``pursuit_centres`` evenly spaced points, with ``radii``
+  radii from ``pursuit_min_radius`` to ``max_radius``, each with the translation that minimises the
   mismatch of every point at once (least squares: ``v = sum k_i r_i / sum k_i^2`` for the weights
   ``k_i`` and residuals ``r_i``), shortened to the invertibility bound. The worst-points search
   moves one point and drags its neighbours along whatever their own residuals; where neighbouring
@@ -31,9 +31,6 @@ from cdsp.learn.options import WarpOptions
 #: The smallest radius a step is given (scaled units, the motion's size is 1): a tinier correction
 #: would be finer than the samples, and the certificate refuses radii below 1e-6.
 MIN_RADIUS = 1e-3
-#: The pursuit search tries at most this many centres (every k-th matched point), so its cost per
-#: step (centres x radii x points) stays bounded on long recordings.
-PURSUIT_CENTRES = 256
 #: The pursuit search checks the conditioning of at most this many of its best candidates per step
 #: (each also at half and a quarter of its translation) before giving up on the step.
 PURSUIT_TRIES = 20
@@ -102,7 +99,7 @@ def _worst_point_step(current, residual, jac, det, options: WarpOptions) -> tupl
 
 def _pursuit_step(current, residual, jac, det, options: WarpOptions) -> tuple[float, _Step] | None:
     """The step whose least-squares translation lowers the mismatch most (mismatch after it, step), or None."""
-    centres = current[:: max(1, -(-len(current) // PURSUIT_CENTRES))]  # (C, d)
+    centres = current[:: max(1, -(-len(current) // options.pursuit_centres))]  # (C, d): every k-th point
     rho = options.pursuit_min_radius * (options.max_radius / options.pursuit_min_radius) ** np.linspace(
         0.0, 1.0, options.radii)  # (R,)  # fmt: skip
     k = np.exp(-np.sum((centres[:, None, :] - current[None]) ** 2, axis=-1)[:, None, :] / rho[None, :, None] ** 2)
