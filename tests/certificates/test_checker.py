@@ -404,6 +404,14 @@ def test_saved_files_still_round_trip(files):
 # --- cdsp-warp -------------------------------------------------------------------------------
 
 
+def overstated_warp_margin(warp: dict) -> float:
+    """A stated margin just above the file's least step margin (what the fit's pursuit steps really have)."""
+    from cdsp.data.warp import GaussianWarp
+
+    margins = GaussianWarp.from_dict(warp, len(warp["centres"][0])).step_margins()
+    return float(margins.min() + 0.5 * (1.0 - margins.min()))
+
+
 def widen_step(model):
     """Step 0's translation made so long that its Jacobian can become singular."""
     warp = model["warp"]
@@ -418,7 +426,7 @@ def widen_step(model):
     (lambda m: m["warp"]["radii"].__setitem__(2, 0.0), r"warp radii > 0"),
     (lambda m: m["warp"]["centres"][0].__setitem__(0, float("nan")), r"warp steps finite"),
     (lambda m: m["warp"]["vectors"][3].__setitem__(1, float("inf")), r"warp steps finite"),
-    (lambda m: m["info"].update(warp_margin=0.5), r"stated warp margin"),
+    (lambda m: m["info"].update(warp_margin=overstated_warp_margin(m["warp"])), r"stated warp margin"),
     (lambda m: negate_metric(m["latent"]), r"M positive definite"),
     (lambda m: m["latent"].update(gamma=0.0), r"gamma > 0"),
     (lambda m: m["latent"].update(a=(np.asarray(m["latent"]["a"]) + 50.0 * np.eye(2)).tolist()), r"A_k\^T M"),
