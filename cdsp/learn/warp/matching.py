@@ -100,8 +100,8 @@ def _worst_point_step(current, residual, jac, det, options: WarpOptions) -> tupl
 def _pursuit_step(current, residual, jac, det, options: WarpOptions) -> tuple[float, _Step] | None:
     """The step whose least-squares translation lowers the mismatch most (mismatch after it, step), or None."""
     centres = current[:: max(1, -(-len(current) // options.pursuit_centres))]  # (C, d): every k-th point
-    rho = options.pursuit_min_radius * (options.max_radius / options.pursuit_min_radius) ** np.linspace(
-        0.0, 1.0, options.radii)  # (R,)  # fmt: skip
+    smallest = max(options.pursuit_min_radius, MIN_RADIUS)
+    rho = smallest * (options.max_radius / smallest) ** np.linspace(0.0, 1.0, options.radii)  # (R,)
     k = np.exp(-np.sum((centres[:, None, :] - current[None]) ** 2, axis=-1)[:, None, :] / rho[None, :, None] ** 2)
     s = np.einsum("crn,nd->crd", k, residual)  # (C, R, d)
     q = np.maximum(np.sum(k**2, axis=-1), 1e-300)  # (C, R)
@@ -118,7 +118,8 @@ def _pursuit_step(current, residual, jac, det, options: WarpOptions) -> tuple[fl
         for fraction in (1.0, 0.5, 0.25):  # shorter steps compress less
             vector = fraction * v[c, r]
             if _conditioned(jac, det, offset, weights, vector[None, :], radius, options.min_singular_value)[0, 0]:
-                return total - float(2.0 * vector @ s[c, r] - (vector @ vector) * q[c, r]), (centres[c].copy(), vector, float(rho[r]))
+                after = total - float(2.0 * vector @ s[c, r] - (vector @ vector) * q[c, r])
+                return after, (centres[c].copy(), vector, float(rho[r]))
     return None
 
 
