@@ -64,7 +64,10 @@ class Client:
 
 def _start(command: list[str]) -> tuple[subprocess.Popen, str, list[str]]:
     """Start the command; returns it, the live view's URL from its stderr and the lines read."""
-    process = subprocess.Popen(command, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    # A shell without job control starts background commands with SIGINT ignored, and children inherit
+    # that (then Python installs no KeyboardInterrupt handler): give the command the default, as a terminal does.
+    process = subprocess.Popen(command, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                               preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))  # fmt: skip
     lines = []
     while (line := process.stderr.readline()) != "":
         lines.append(line)
