@@ -146,10 +146,7 @@ HORIZON = 5
 
 def _final_distance(model: PositionPrimitive | WarpedPrimitive, data: TrainingData) -> float:
     """The largest distance to the goal (scaled) of the reproductions from the training starts after HORIZON lengths."""
-    latent = model.latent if isinstance(model, WarpedPrimitive) else model
-    warp = model.warp if isinstance(model, WarpedPrimitive) else GaussianWarp.identity(data.dim)
-    origin = warp(np.zeros((1, data.dim)))[0]
-    field = MixtureField(latent.mixture, latent.a)
+    field, warp, origin = _latent_parts(model, data.dim)
     state = warp(np.array([path[0] for path in data.paths])) - origin
     dts = np.asarray(data.dts)[:, None]
     for _ in range(HORIZON * max(len(path) for path in data.paths)):
@@ -176,16 +173,20 @@ def warped_data(data: TrainingData, warp: GaussianWarp) -> TrainingData:
                         frame)
 
 
+def _latent_parts(model: PositionPrimitive | WarpedPrimitive, dim: int) -> tuple[MixtureField, GaussianWarp, np.ndarray]:
+    """A candidate's latent mixture field, its warp (the identity for a plain field) and ``phi(0)``."""
+    latent = model.latent if isinstance(model, WarpedPrimitive) else model
+    warp = model.warp if isinstance(model, WarpedPrimitive) else GaussianWarp.identity(dim)
+    return MixtureField(latent.mixture, latent.a), warp, warp(np.zeros((1, dim)))[0]
+
+
 def _reproductions(model: PositionPrimitive | WarpedPrimitive, data: TrainingData) -> list[np.ndarray]:
     """The model's Euler reproductions of the training paths from their starts (scaled units), all at once.
 
     The field is run as candidates are scored (:func:`cdsp.learn.scoring.reproductions`), in the
     latent coordinates for a warped model, whose states are then mapped back by ``phi^-1``.
     """
-    latent = model.latent if isinstance(model, WarpedPrimitive) else model
-    warp = model.warp if isinstance(model, WarpedPrimitive) else GaussianWarp.identity(data.dim)
-    origin = warp(np.zeros((1, data.dim)))[0]
-    field = MixtureField(latent.mixture, latent.a)
+    field, warp, origin = _latent_parts(model, data.dim)
     repros = reproductions(field, [warp(path) - origin for path in data.paths], data.dts)
     if repros is None:  # a certified field cannot diverge: a numerical accident, say it plainly
         raise FitError("the cdsp-warp fit is refused: a reproduction of the training demonstrations diverged")
