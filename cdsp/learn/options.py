@@ -246,8 +246,7 @@ class WarpOptions:
         top: the worst-matched points tried as a step's centre.
         betas: fractions of a point's residual tried as a step's translation.
         radii: radii tried per candidate (geometric: from the invertibility bound, worst-points
-            search, or ``pursuit_min_radius``, pursuit, to ``max_radius``); 8 (16 before the pursuit
-            search, and in the worst-points rounds of the cross-validation).
+            search, or ``pursuit_min_radius``, pursuit, to ``max_radius``).
         max_radius: the largest radius tried.
         margin: every step's invertibility margin is at least this (in (0, 1)).
         min_singular_value: the warp's Jacobian at every matched point keeps a smallest singular
@@ -258,11 +257,11 @@ class WarpOptions:
         search: how matching steps are proposed (:mod:`cdsp.learn.warp.matching`): ``"pursuit"``
             (anywhere, with the least-squares translation), ``"worst-points"`` (centred on a
             worst-matched point, Perrin and Schlehuber-Caissier's) or ``"both"`` (each step the
-            better). ``"pursuit"`` from radius 0.05 on 128 centres x 8 radii was chosen by the
+            better). ``"pursuit"`` from radius 0.05 on 256 centres x 16 radii was chosen by the
             fifth round of leave-one-demonstration-out (``benchmarks/warp_selection.py``): mean
-            SEA 162.1 against 191.2 for worst-points; on 256 centres x 16 radii it scored 150.7
-            but its median fit alone on LASA was 5.7 s, over the 5 s goal; "both" left a fold
-            unconverged.
+            SEA 150.7 against 191.2 for worst-points and 162.1 on 128 centres x 8 radii (the
+            default while the pursuit step was too slow for 256 x 16 within the 5 s fit goal);
+            "both" left a fold unconverged.
         pursuit_min_radius: the smallest radius the pursuit search tries.
         pursuit_centres: the pursuit search tries at most this many centres (every k-th matched
             point): its cost per step is centres x radii x matched points.
@@ -280,14 +279,14 @@ class WarpOptions:
     steps: int = 100
     top: int = 5
     betas: tuple[float, ...] = (0.1, 0.25, 0.5, 0.8, 1.0)
-    radii: int = 8
+    radii: int = 16
     max_radius: float = 2.0
     margin: float = 0.1
     min_singular_value: float = 0.1
     sample_every: int = 10
     search: str = "pursuit"
     pursuit_min_radius: float = 0.05
-    pursuit_centres: int = 128
+    pursuit_centres: int = 256
     keep_plain: bool = True
     trajectory_weight: float = TRAJECTORY_WEIGHT
     trajectory_nodes: int = TRAJECTORY_NODES

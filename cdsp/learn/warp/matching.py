@@ -52,11 +52,12 @@ def match(source: np.ndarray, target: np.ndarray, options: WarpOptions) -> Gauss
     current = source.copy()
     jac = np.broadcast_to(np.eye(dim), (len(source), dim, dim)).copy()
     det = np.ones(len(source))
+    pursuit = _PursuitSearch(len(source), options)
+    searches = (_worst_point_step, pursuit) if options.search == "both" else (
+        (_worst_point_step,) if options.search == "worst-points" else (pursuit,))  # fmt: skip
     for _ in range(options.steps):
         residual = target - current
         best_error, best = float(np.sum(residual**2)), None
-        searches = (_worst_point_step, _pursuit_step) if options.search == "both" else (
-            (_worst_point_step,) if options.search == "worst-points" else (_pursuit_step,))  # fmt: skip
         for search in searches:
             found = search(current, residual, jac, det, options)
             if found is not None and found[0] < best_error:
@@ -97,30 +98,50 @@ def _worst_point_step(current, residual, jac, det, options: WarpOptions) -> tupl
     return None if best is None else (best_error, best)
 
 
-def _pursuit_step(current, residual, jac, det, options: WarpOptions) -> tuple[float, _Step] | None:
-    """The step whose least-squares translation lowers the mismatch most (mismatch after it, step), or None."""
-    centres = current[:: max(1, -(-len(current) // options.pursuit_centres))]  # (C, d): every k-th point
-    smallest = max(options.pursuit_min_radius, MIN_RADIUS)
-    rho = smallest * (options.max_radius / smallest) ** np.linspace(0.0, 1.0, options.radii)  # (R,)
-    k = np.exp(-np.sum((centres[:, None, :] - current[None]) ** 2, axis=-1)[:, None, :] / rho[None, :, None] ** 2)
-    s = np.einsum("crn,nd->crd", k, residual)  # (C, R, d)
-    q = np.maximum(np.sum(k**2, axis=-1), 1e-300)  # (C, R)
-    v = s / q[..., None]
-    length = np.linalg.norm(v, axis=-1)
-    v = v * np.minimum(1.0, (1.0 - options.margin) * rho / SLOPE / np.maximum(length, 1e-300))[..., None]
-    gain = 2.0 * np.sum(v * s, axis=-1) - np.sum(v**2, axis=-1) * q  # the mismatch's decrease
-    total = float(np.sum(residual**2))
-    for index in np.argsort(gain, axis=None)[::-1][:PURSUIT_TRIES]:
-        c, r = np.unravel_index(index, gain.shape)
-        if not gain[c, r] > 0:
-            return None
-        offset, weights, radius = current - centres[c], k[c, r][None, None, :], np.array([[rho[r]]])
-        for fraction in (1.0, 0.5, 0.25):  # shorter steps compress less
-            vector = fraction * v[c, r]
-            if _conditioned(jac, det, offset, weights, vector[None, :], radius, options.min_singular_value)[0, 0]:
-                after = total - float(2.0 * vector @ s[c, r] - (vector @ vector) * q[c, r])
-                return after, (centres[c].copy(), vector, float(rho[r]))
-    return None
+class _PursuitSearch:
+    """The pursuit search's step (called like :func:`_worst_point_step`), with its weights' buffer kept between steps.
+
+    Its cost is the weights of every candidate at every point, ``centres x radii x points``
+    exponentials a step (2.9 million for 256 x 16 on LASA's 701 matched points). They are computed
+    in place in one buffer allocated once (a fresh 23 MB array each step spent more time on page
+    faults than on the exponentials), from squared distances expanded as ``|c|^2 + |z|^2 - 2 c.z``,
+    and the weighted residual sums are one matrix product: 5 times faster than the broadcast
+    differences and ``einsum`` it replaced, with the same candidates and scores (to rounding).
+    """
+
+    def __init__(self, n_points: int, options: WarpOptions):
+        self.options = options
+        self.every = max(1, -(-n_points // options.pursuit_centres))  # centres: every k-th point
+        smallest = max(options.pursuit_min_radius, MIN_RADIUS)
+        self.rho = smallest * (options.max_radius / smallest) ** np.linspace(0.0, 1.0, options.radii)  # (R,)
+        self.weights = np.empty((-(-n_points // self.every), options.radii, n_points)) if options.search != "worst-points" else None
+
+    def __call__(self, current, residual, jac, det, options: WarpOptions) -> tuple[float, _Step] | None:
+        """The step whose least-squares translation lowers the mismatch most (mismatch after it, step), or None."""
+        rho, centres = self.rho, current[:: self.every]  # (C, d)
+        squares = np.sum(current**2, axis=1)
+        distance = np.maximum(squares[:: self.every, None] + squares[None] - 2.0 * centres @ current.T, 0.0)  # (C, n)
+        k = self.weights
+        np.multiply(distance[:, None, :], (-1.0 / rho**2)[None, :, None], out=k)
+        np.exp(k, out=k)  # (C, R, n)
+        s = k @ residual  # (C, R, d)
+        q = np.maximum(np.einsum("crn,crn->cr", k, k), 1e-300)  # (C, R)
+        v = s / q[..., None]
+        length = np.linalg.norm(v, axis=-1)
+        v = v * np.minimum(1.0, (1.0 - options.margin) * rho / SLOPE / np.maximum(length, 1e-300))[..., None]
+        gain = 2.0 * np.sum(v * s, axis=-1) - np.sum(v**2, axis=-1) * q  # the mismatch's decrease
+        total = float(np.sum(residual**2))
+        for index in np.argsort(gain, axis=None)[::-1][:PURSUIT_TRIES]:
+            c, r = np.unravel_index(index, gain.shape)
+            if not gain[c, r] > 0:
+                return None
+            offset, weights, radius = current - centres[c], k[c, r][None, None, :], np.array([[rho[r]]])
+            for fraction in (1.0, 0.5, 0.25):  # shorter steps compress less
+                vector = fraction * v[c, r]
+                if _conditioned(jac, det, offset, weights, vector[None, :], radius, options.min_singular_value)[0, 0]:
+                    after = total - float(2.0 * vector @ s[c, r] - (vector @ vector) * q[c, r])
+                    return after, (centres[c].copy(), vector, float(rho[r]))
+        return None
 
 
 def _conditioned(jac: np.ndarray, det: np.ndarray, offset: np.ndarray, k: np.ndarray, v: np.ndarray, rho: np.ndarray,
