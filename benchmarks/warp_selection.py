@@ -32,7 +32,9 @@ from cdsp.io import write_json_atomic
 #: name -> (method, warp options[, other fit options]); "cdsp" is the plain constant-metric fit.
 #: The first round had no bound on the warp's compression (min_singular_value 0); the second varies it.
 #: Rounds 1-4 ran before the pursuit search existed: their configurations keep the worst-points search.
-_WORST = {"search": "worst-points", "radii": 16}
+#: Rounds 1-6 ran before the probe's refit at a faster rate (refit_rate): their configurations keep none.
+_WORST = {"search": "worst-points", "radii": 16, "refit_rate": 1.0}
+_PURSUIT = {"search": "pursuit", "pursuit_min_radius": 0.05, "radii": 16, "pursuit_centres": 256, "refit_rate": 1.0}
 CONFIGS: dict[str, tuple] = {
     "cdsp": ("cdsp", None),
     **{f"reproduction@{n}": ("cdsp-warp", {**_WORST, "target": "reproduction", "steps": n, "min_singular_value": 0.0})
@@ -52,14 +54,23 @@ CONFIGS: dict[str, tuple] = {
     # fifth round, from the defaults (weight 10, 50 nodes): how matching steps are proposed (run into
     # benchmarks/results/matching_selection/)
     "worst-points": ("cdsp-warp", _WORST),
-    **{f"{search} from {r:g}": ("cdsp-warp", {"search": search, "pursuit_min_radius": r, "radii": 16, "pursuit_centres": 256})
+    **{f"{search} from {r:g}": ("cdsp-warp", {**_PURSUIT, "search": search, "pursuit_min_radius": r})
        for search in ("pursuit", "both") for r in (0.05, 0.15)},
     # sixth round, from the fifth's starting point (run beside it into benchmarks/results/gamma_selection/):
     # the contraction rate gamma of every field cdsp-warp fits (1: the seed's)
     **{f"gamma {g:g}": ("cdsp-warp", _WORST, {"gamma": float(g)}) for g in (2, 3)},
-    "pursuit from 0.05 on 128 centres x 8 radii": ("cdsp-warp", {"search": "pursuit", "pursuit_centres": 128, "radii": 8}),
-    "pursuit from 0.05 + gamma 2": ("cdsp-warp", {"search": "pursuit", "pursuit_min_radius": 0.05, "radii": 16,
-                                                  "pursuit_centres": 256}, {"gamma": 2.0}),
+    "pursuit from 0.05 on 128 centres x 8 radii": ("cdsp-warp", {**_PURSUIT, "pursuit_centres": 128, "radii": 8}),
+    "pursuit from 0.05 + gamma 2": ("cdsp-warp", _PURSUIT, {"gamma": 2.0}),
+    # seventh round, from the fifth's choice (pursuit, 256 x 16; the convergence rule of the selection
+    # since): a model that fails the probe (cdsp.learn.warp.fit.probe_distance) refitted at twice gamma
+    # (run into benchmarks/results/refit_selection/, beside the fifth's choice re-run)
+    "pursuit without refit": ("cdsp-warp", _PURSUIT),
+    "pursuit with refit at 2 gamma": ("cdsp-warp", {**_PURSUIT, "refit_rate": 2.0}),
+    # eighth round, from the seventh's choice (no refit): the candidates whose conditioning the pursuit checks
+    "pursuit tries 200": ("cdsp-warp", {**_PURSUIT, "pursuit_tries": 200}),
+    # ninth round, the fifth's trends continued: a smaller least radius, more centres
+    "pursuit from 0.025": ("cdsp-warp", {**_PURSUIT, "pursuit_min_radius": 0.025}),
+    "pursuit on 512 centres": ("cdsp-warp", {**_PURSUIT, "pursuit_centres": 512}),
     # cdsp-sd's second convex pass on the demonstrations' box + this much per side (0: none)
     **{f"cdsp-sd tight {m:g}": ("cdsp-sd", None, {"sd_options": {"tight_region_margin": float(m)}}) for m in (0, 0.5, 1)},
 }  # fmt: skip

@@ -241,7 +241,21 @@ def _warp_rows(prefix: str, part: Any) -> list[tuple[str, str]]:
                           + ("" if chosen is None else f"; selected the {chosen} field by training SEA")),
         (f"{prefix}certificate", "contraction of the latent field in M (the LMIs) and every warp step's margin, "
                                  "re-checked on load: every start reaches the goal"),
-    ]  # fmt: skip
+    ] + _probe_rows(prefix, info.get("probe"))  # fmt: skip
+
+
+def _probe_rows(prefix: str, probe: Any) -> list[tuple[str, str]]:
+    """The fit's probe (cdsp.learn.warp.fit.probe_distance): how near the goal runs from starts around it ended."""
+    if not isinstance(probe, dict) or "distance_scaled" not in probe:
+        return []  # a model saved before the probe existed
+    kept_refit = probe.get("kept") == "refit"
+    distance = probe["refit_distance_scaled"] if kept_refit else probe["distance_scaled"]
+    text = (f"runs from starts all around the goal at half the demonstrations' reach end {distance:.2g} L from it "
+            f"in half their time")  # fmt: skip
+    if "refit_gamma" in probe:
+        text += (f"; refitted at gamma {probe['refit_gamma']:g} (the gamma {probe['gamma']:g} fit ended "
+                 f"{probe['distance_scaled']:.2g} L), the {'refit' if kept_refit else 'first fit'} kept")  # fmt: skip
+    return [(f"{prefix}probe", text)]
 
 
 def _print_rows(rows: Sequence[tuple[str, Any]]) -> None:

@@ -265,6 +265,17 @@ class WarpOptions:
         pursuit_min_radius: the smallest radius the pursuit search tries.
         pursuit_centres: the pursuit search tries at most this many centres (every k-th matched
             point): its cost per step is centres x radii x matched points.
+        pursuit_tries: the pursuit search checks the conditioning of at most this many of its
+            best candidates per step (each also at half and a quarter of its translation) before
+            the matching stops.
+        refit_rate: when the selected model does not reach the goal from the probe starts in time
+            (:func:`cdsp.learn.warp.fit.probe_distance`: starts all around the goal at half the
+            farthest demonstration start's distance, given half the time; the outcome is in
+            ``info["probe"]`` either way), the fit is repeated with the contraction rate gamma
+            times this, and the refit is kept if it reaches the goal (or ends nearer); 1: never.
+            1 was chosen against 2 by leave-one-demonstration-out (``benchmarks/warp_selection.py``,
+            seventh round: mean SEA 150.8 against 154.7); 2 makes far starts converge in time
+            where the demonstrations do not show the way (LASA holdout: Multi_Models_1 and _2).
         keep_plain: the plain ``cdsp`` field (no warp) competes too: the one whose reproductions of the
             training demonstrations sweep the least error area is returned.
         trajectory_weight: weight of the reproductions' distance to the demonstrations in the
@@ -287,6 +298,8 @@ class WarpOptions:
     search: str = "pursuit"
     pursuit_min_radius: float = 0.05
     pursuit_centres: int = 256
+    pursuit_tries: int = 20
+    refit_rate: float = 1.0
     keep_plain: bool = True
     trajectory_weight: float = TRAJECTORY_WEIGHT
     trajectory_nodes: int = TRAJECTORY_NODES
@@ -315,10 +328,11 @@ class WarpOptions:
         for name in ("steps", "sample_every"):
             _check_option(name, getattr(self, name), "an integer >= 0" if name == "steps" else "a positive integer",
                           integer=True, ok=(lambda x: x >= 0) if name == "steps" else (lambda x: x >= 1), group="warp")  # fmt: skip
-        for name in ("top", "radii", "pursuit_centres", "trajectory_nodes", "trajectory_substeps", "trajectory_iterations"):
+        for name in ("top", "radii", "pursuit_centres", "pursuit_tries", "trajectory_nodes", "trajectory_substeps", "trajectory_iterations"):
             _check_option(name, getattr(self, name), "a positive integer", integer=True, ok=lambda x: x >= 1, group="warp")
         _check_option("trajectory_weight", self.trajectory_weight, "a finite number >= 0", ok=lambda x: x >= 0,
                       group="warp")  # fmt: skip
+        _check_option("refit_rate", self.refit_rate, "a finite number >= 1", ok=lambda x: x >= 1, group="warp")
         _check_option("max_radius", self.max_radius, "a finite number > 0", ok=lambda x: x > 0, group="warp")
         _check_option("margin", self.margin, "a number in (0, 1)", ok=lambda x: 0 < x < 1, group="warp")
         _check_option("pursuit_min_radius", self.pursuit_min_radius, f"a number in (0, max_radius = {self.max_radius:g})",

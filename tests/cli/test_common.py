@@ -174,3 +174,14 @@ def test_demo_out_that_is_a_file_is_refused_before_the_fit(tmp_path, capsys, no_
     assert code == 2 and f"--out {path}: expected a folder" in one_line(err)
     code, out, err = run(capsys, "demo", "pour", "--fast", "--out", path / "sub")
     assert code == 2 and "cannot create the folder" in one_line(err)
+
+
+def test_the_probe_row_says_what_the_fit_found_and_whether_it_refitted():
+    from cdsp.cli._common import _probe_rows
+
+    assert _probe_rows("", None) == [] and _probe_rows("", {}) == []  # a model saved before the probe
+    (name, text), = _probe_rows("", {"distance_scaled": 2e-6, "within": 1e-3, "gamma": 1.0})
+    assert name == "probe" and "end 2e-06 L" in text and "refitted" not in text
+    (_, text), = _probe_rows("", {"distance_scaled": 0.12, "within": 1e-3, "gamma": 1.0, "refit_gamma": 2.0,
+                                  "refit_distance_scaled": 4e-5, "kept": "refit"})  # fmt: skip
+    assert "end 4e-05 L" in text and "refitted at gamma 2 (the gamma 1 fit ended 0.12 L), the refit kept" in text

@@ -71,6 +71,9 @@ def test_lines_as_targets():
     ({"keep_plain": "yes"}, r"keep_plain must be True or False"),
     ({"min_singular_value": 1.0}, r"min_singular_value must be a number in \[0, 1\)"),
     ({"min_singular_value": -0.1}, r"min_singular_value"),
+    ({"refit_rate": 0.5}, r"warp option refit_rate must be a finite number >= 1"),
+    ({"refit_rate": float("inf")}, r"refit_rate"),
+    ({"pursuit_tries": 0}, r"warp option pursuit_tries must be a positive integer"),
     ("fast", r"expected warp options as a dict"),
 ])  # fmt: skip
 def test_bad_warp_options_are_refused_before_fitting(options, match):
@@ -156,3 +159,62 @@ def test_the_final_distance_of_a_fitted_field_is_small(multi_models_3):
     data = TrainingData.from_demonstrations(multi_models_3[:2])
     model = cdsp.fit(multi_models_3[:2], method="cdsp")
     assert warp_fit._final_distance(model, data) < warp_fit.CONVERGED
+
+
+def test_probe_directions_surround_the_goal():
+    from cdsp.learn.warp.fit import _probe_directions
+
+    for dim, count in ((2, 16), (3, 98), (5, 10)):
+        directions = _probe_directions(dim)
+        assert directions.shape == (count, dim)
+        np.testing.assert_allclose(np.linalg.norm(directions, axis=1), 1.0)
+        np.testing.assert_allclose(directions.mean(axis=0), 0.0, atol=1e-12)  # every direction and its opposite
+
+
+def test_the_probe_sees_a_field_too_slow_on_the_far_side():
+    """The fitted field reaches the goal from every probe start; the same mixture slow across the demonstrations does not."""
+    from types import SimpleNamespace
+
+    from cdsp.learn.training_data import TrainingData
+    from cdsp.learn.warp import fit as warp_fit
+
+    demos = spiral_demonstrations(2, n_samples=120)
+    data = TrainingData.from_demonstrations(demos)
+    model = cdsp.fit(demos, method="cdsp", **FAST)
+    assert warp_fit.probe_distance(model, data) < warp_fit.CONVERGED
+    slow = SimpleNamespace(mixture=model.mixture, a=np.full_like(np.asarray(model.a), 0.0) - 1e-3 * np.eye(2))
+    assert warp_fit.probe_distance(slow, data) > warp_fit.CONVERGED
+
+
+def test_a_model_that_fails_the_probe_is_refitted_at_a_faster_rate(monkeypatch):
+    from cdsp.learn.warp import fit as warp_fit
+
+    rates = []
+    real = warp_fit._fit_at_rate
+
+    def spy(data, options, record):
+        rates.append(options.solver.gamma)
+        return real(data, options, record)
+
+    monkeypatch.setattr(warp_fit, "_fit_at_rate", spy)
+    monkeypatch.setattr(warp_fit, "probe_distance", lambda model, data: 1.0 / model.gamma**8)  # gamma 1 fails, 2: 4e-3
+    demos = spiral_demonstrations(2, n_samples=60)
+    model = cdsp.fit(demos, method="cdsp-warp", warp_options={"refit_rate": 2.0}, **FAST)
+    assert rates == [1.0, 2.0] and model.gamma == 2.0 and model.info["gamma"] == 2.0
+    probe = model.info["probe"]
+    assert probe["kept"] == "refit" and probe["refit_gamma"] == 2.0 and probe["distance_scaled"] == 1.0
+    assert model.info["hyper_parameters"]["gamma"] == 2.0 and model.certified
+    assert WarpedPrimitive.from_dict(model.to_dict()).gamma == 2.0  # its certificate holds at gamma 2 on load
+    rates.clear()
+    first = cdsp.fit(demos, method="cdsp-warp", **FAST)  # the default: never refitted, the probe reported
+    assert rates == [1.0] and first.gamma == 1.0 and "refit_gamma" not in first.info["probe"]
+    assert first.info["probe"]["distance_scaled"] == 1.0
+
+
+def test_a_refit_that_ends_farther_keeps_the_first_model(monkeypatch):
+    from cdsp.learn.warp import fit as warp_fit
+
+    monkeypatch.setattr(warp_fit, "probe_distance", lambda model, data: 0.1 * model.gamma)
+    model = cdsp.fit(spiral_demonstrations(2, n_samples=60), method="cdsp-warp", warp_options={"refit_rate": 3.0},
+                     **FAST)  # fmt: skip
+    assert model.gamma == 1.0 and model.info["probe"]["kept"] == "first" and model.info["probe"]["refit_gamma"] == 3.0 and model.info["gamma"] == 1.0

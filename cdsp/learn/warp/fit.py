@@ -18,6 +18,9 @@
    is returned, the rule every ``cdsp`` fit applies to its candidates, provided those
    reproductions end within :data:`CONVERGED` of the goal after :data:`HORIZON` times the
    demonstrations' length (the next one otherwise).
+6. The returned model is run from probe starts all around the goal (:func:`probe_distance`); if it
+   does not reach the goal from them in time, steps 1-5 are repeated with a faster contraction
+   rate (``refit_rate`` times gamma), and the refit is kept if it does (or ends nearer).
 """
 
 from __future__ import annotations
@@ -48,6 +51,40 @@ def fit_warped(data: TrainingData, options: FitOptions, record: FitRecord) -> Wa
             latent field without ``keep_plain`` (with it, a plain field is returned and
             ``info["latent_fit_error"]`` says why).
     """
+    before = dict(record.info)  # the data and hyper-parameters, for a refit's record
+    model = _fit_at_rate(data, options, record)
+    factor = options.warp.refit_rate
+    distance = probe_distance(model, data)
+    probe = {"distance_scaled": distance, "within": CONVERGED, "gamma": options.solver.gamma}
+    if distance <= CONVERGED or factor == 1:
+        return _with_probe(model, probe, record)
+    gamma = options.solver.gamma * factor
+    record.log(f"cdsp-warp: {distance:.2g} L from the goal after the probe's time from starts around it (more than "
+               f"{CONVERGED:g} L): fitted again at gamma {gamma:g}")  # fmt: skip
+    faster = dataclasses.replace(options, solver=dataclasses.replace(options.solver, gamma=gamma))
+    info = {**before, "gamma": gamma, "hyper_parameters": {**before.get("hyper_parameters", {}), "gamma": gamma}}
+    probe["refit_gamma"] = gamma
+    try:
+        refit = _fit_at_rate(data, faster, FitRecord(info, record.log, record.started))
+    except (SolverError, FitError, CertificateError) as exc:
+        record.log(f"the refit at gamma {gamma:g} failed ({exc}); the first model is kept")
+        return _with_probe(model, {**probe, "refit_error": str(exc), "kept": "first"}, record)
+    refit_distance = probe_distance(refit, data)
+    kept = "refit" if refit_distance <= CONVERGED or refit_distance < distance else "first"
+    record.log(f"cdsp-warp: the refit at gamma {gamma:g} ends {refit_distance:.2g} L from the goal; the {kept} "
+               "model is kept")  # fmt: skip
+    probe.update(refit_distance_scaled=refit_distance, kept=kept)
+    return _with_probe(refit if kept == "refit" else model, probe, record)
+
+
+def _with_probe(model: WarpedPrimitive, probe: dict, record: FitRecord) -> WarpedPrimitive:
+    """The model with the probe's outcome and the whole fit's time (a refit's included) in its info."""
+    info = {**model.info, "probe": probe, "fit_s": record.elapsed()}
+    return WarpedPrimitive(latent=model.latent, warp=model.warp, info=info)
+
+
+def _fit_at_rate(data: TrainingData, options: FitOptions, record: FitRecord) -> WarpedPrimitive:
+    """Steps 1-5 of the module docstring at the contraction rate of ``options``."""
     warp_options = options.warp
     seed_options = dataclasses.replace(options, method="cdsp", warp=None)
     latent_options = dataclasses.replace(seed_options, solver=dataclasses.replace(
@@ -154,6 +191,36 @@ def _final_distance(model: PositionPrimitive | WarpedPrimitive, data: TrainingDa
     if not np.all(np.isfinite(state)):
         return float("inf")
     return float(np.linalg.norm(warp.inverse(state + origin), axis=1).max())
+
+
+def probe_distance(model: PositionPrimitive | WarpedPrimitive, data: TrainingData) -> float:
+    """The largest distance to the goal (scaled) of runs from probe starts after the time they are given.
+
+    The probe starts lie all around the goal (:func:`_probe_directions`) at half the distance of
+    the farthest training start, and are given half of :data:`HORIZON` times the longest
+    training path's steps: a motion half as long, at the demonstrations' pace. The training
+    starts alone miss what a push or an unseen start meets: in LASA's holdout protocol
+    Multi_Models_2's test demonstrations start on the other side of the goal, and are shorter.
+    """
+    field, warp, origin = _latent_parts(model, data.dim)
+    reach = max(float(np.linalg.norm(path[0])) for path in data.paths)
+    state = warp(0.5 * reach * _probe_directions(data.dim)) - origin
+    dt = float(np.mean(data.dts))
+    for _ in range(HORIZON * max(len(path) for path in data.paths) // 2):
+        state = state + dt * field.velocity(state)
+    if not np.all(np.isfinite(state)):
+        return float("inf")
+    return float(np.linalg.norm(warp.inverse(state + origin), axis=1).max())
+
+
+def _probe_directions(dim: int) -> np.ndarray:
+    """Unit vectors all around the origin: the directions of the nonzero points of {-2, ..., 2}^d (16 in 2-D, 98 in
+    3-D), or the 2d axis directions above 3-D."""
+    if dim > 3:
+        return np.concatenate([np.eye(dim), -np.eye(dim)])
+    grid = np.stack(np.meshgrid(*[np.arange(-2, 3)] * dim, indexing="ij"), axis=-1).reshape(-1, dim)
+    grid = grid[np.any(grid != 0, axis=1)]
+    return np.unique(np.round(grid / np.linalg.norm(grid, axis=1, keepdims=True), 12), axis=0)
 
 
 def _sub_record(record: FitRecord) -> FitRecord:

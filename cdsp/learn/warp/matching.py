@@ -31,9 +31,6 @@ from cdsp.learn.options import WarpOptions
 #: The smallest radius a step is given (scaled units, the motion's size is 1): a tinier correction
 #: would be finer than the samples, and the certificate refuses radii below 1e-6.
 MIN_RADIUS = 1e-3
-#: The pursuit search checks the conditioning of at most this many of its best candidates per step
-#: (each also at half and a quarter of its translation) before giving up on the step.
-PURSUIT_TRIES = 20
 
 _Step = tuple[np.ndarray, np.ndarray, float]  # centre, translation, radius
 
@@ -131,7 +128,7 @@ class _PursuitSearch:
         v = v * np.minimum(1.0, (1.0 - options.margin) * rho / SLOPE / np.maximum(length, 1e-300))[..., None]
         gain = 2.0 * np.sum(v * s, axis=-1) - np.sum(v**2, axis=-1) * q  # the mismatch's decrease
         total = float(np.sum(residual**2))
-        for index in np.argsort(gain, axis=None)[::-1][:PURSUIT_TRIES]:
+        for index in np.argsort(gain, axis=None)[::-1][: options.pursuit_tries]:
             c, r = np.unravel_index(index, gain.shape)
             if not gain[c, r] > 0:
                 return None
