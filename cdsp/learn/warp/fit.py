@@ -57,6 +57,9 @@ def fit_warped(data: TrainingData, options: FitOptions, record: FitRecord) -> Wa
     distance = probe_distance(model, data)
     probe = {"distance_scaled": distance, "within": CONVERGED, "gamma": options.solver.gamma}
     if distance <= CONVERGED or factor == 1:
+        record.log(f"cdsp-warp: from probe starts all around the goal the model ends {distance:.2g} L from it"
+                   + ("" if distance <= CONVERGED else f" (more than {CONVERGED:g} L; warp option refit_rate > 1 "
+                      "refits such a model at a faster contraction rate)"))  # fmt: skip
         return _with_probe(model, probe, record)
     gamma = options.solver.gamma * factor
     record.log(f"cdsp-warp: {distance:.2g} L from the goal after the probe's time from starts around it (more than "
