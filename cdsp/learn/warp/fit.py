@@ -186,10 +186,15 @@ HORIZON = 5
 
 def _final_distance(model: PositionPrimitive | WarpedPrimitive, data: TrainingData) -> float:
     """The largest distance to the goal (scaled) of the reproductions from the training starts after HORIZON lengths."""
+    starts = np.array([path[0] for path in data.paths])
+    return _distance_after(model, data, starts, np.asarray(data.dts)[:, None], HORIZON * max(len(p) for p in data.paths))
+
+
+def _distance_after(model, data: TrainingData, starts: np.ndarray, dts, steps: int) -> float:
+    """The largest distance to the goal (scaled) of Euler runs of the latent field from ``starts`` (in x) after ``steps``."""
     field, warp, origin = _latent_parts(model, data.dim)
-    state = warp(np.array([path[0] for path in data.paths])) - origin
-    dts = np.asarray(data.dts)[:, None]
-    for _ in range(HORIZON * max(len(path) for path in data.paths)):
+    state = warp(starts) - origin
+    for _ in range(steps):
         state = state + dts * field.velocity(state)
     if not np.all(np.isfinite(state)):
         return float("inf")
@@ -205,15 +210,9 @@ def probe_distance(model: PositionPrimitive | WarpedPrimitive, data: TrainingDat
     starts alone miss what a push or an unseen start meets: in LASA's holdout protocol
     Multi_Models_2's test demonstrations start on the other side of the goal, and are shorter.
     """
-    field, warp, origin = _latent_parts(model, data.dim)
     reach = max(float(np.linalg.norm(path[0])) for path in data.paths)
-    state = warp(0.5 * reach * _probe_directions(data.dim)) - origin
-    dt = float(np.mean(data.dts))
-    for _ in range(HORIZON * max(len(path) for path in data.paths) // 2):
-        state = state + dt * field.velocity(state)
-    if not np.all(np.isfinite(state)):
-        return float("inf")
-    return float(np.linalg.norm(warp.inverse(state + origin), axis=1).max())
+    steps = HORIZON * max(len(path) for path in data.paths) // 2
+    return _distance_after(model, data, 0.5 * reach * _probe_directions(data.dim), float(np.mean(data.dts)), steps)
 
 
 def _probe_directions(dim: int) -> np.ndarray:

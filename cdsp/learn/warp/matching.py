@@ -102,16 +102,16 @@ class _PursuitSearch:
     exponentials a step (2.9 million for 256 x 16 on LASA's 701 matched points). They are computed
     in place in one buffer allocated once (a fresh 23 MB array each step spent more time on page
     faults than on the exponentials), from squared distances expanded as ``|c|^2 + |z|^2 - 2 c.z``,
-    and the weighted residual sums are one matrix product: 5 times faster than the broadcast
+    and the weighted residual sums are one matrix product: about 4 times faster than the broadcast
     differences and ``einsum`` it replaced, with the same candidates and scores (to rounding).
     """
 
     def __init__(self, n_points: int, options: WarpOptions):
-        self.options = options
         self.every = max(1, -(-n_points // options.pursuit_centres))  # centres: every k-th point
         smallest = max(options.pursuit_min_radius, MIN_RADIUS)
         self.rho = smallest * (options.max_radius / smallest) ** np.linspace(0.0, 1.0, options.radii)  # (R,)
-        self.weights = np.empty((-(-n_points // self.every), options.radii, n_points)) if options.search != "worst-points" else None
+        used = options.search != "worst-points"
+        self.weights = np.empty((-(-n_points // self.every), options.radii, n_points) if used else (0, 0, 0))
 
     def __call__(self, current, residual, jac, det, options: WarpOptions) -> tuple[float, _Step] | None:
         """The step whose least-squares translation lowers the mismatch most (mismatch after it, step), or None."""
