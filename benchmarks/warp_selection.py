@@ -71,6 +71,8 @@ CONFIGS: dict[str, tuple] = {
     # ninth round, the fifth's trends continued: a smaller least radius, more centres
     "pursuit from 0.025": ("cdsp-warp", {**_PURSUIT, "pursuit_min_radius": 0.025}),
     "pursuit on 512 centres": ("cdsp-warp", {**_PURSUIT, "pursuit_centres": 512}),
+    # tenth round: a candidate that fails the conditioning check shortened further (down to 1/64 against 1/4)
+    "pursuit halvings 6": ("cdsp-warp", {**_PURSUIT, "pursuit_halvings": 6}),
     # cdsp-sd's second convex pass on the demonstrations' box + this much per side (0: none)
     **{f"cdsp-sd tight {m:g}": ("cdsp-sd", None, {"sd_options": {"tight_region_margin": float(m)}}) for m in (0, 0.5, 1)},
 }  # fmt: skip

@@ -266,8 +266,10 @@ class WarpOptions:
         pursuit_centres: the pursuit search tries at most this many centres (every k-th matched
             point): its cost per step is centres x radii x matched points.
         pursuit_tries: the pursuit search checks the conditioning of at most this many of its
-            best candidates per step (each also at half and a quarter of its translation) before
-            the matching stops.
+            best candidates per step (each also with its translation halved ``pursuit_halvings``
+            times) before the matching stops.
+        pursuit_halvings: how many times a candidate's translation is halved when it fails the
+            conditioning check (2: half and a quarter).
         refit_rate: when the selected model does not reach the goal from the probe starts in time
             (:func:`cdsp.learn.warp.fit.probe_distance`: starts all around the goal at half the
             farthest demonstration start's distance, given half the time; the outcome is in
@@ -299,6 +301,7 @@ class WarpOptions:
     pursuit_min_radius: float = 0.05
     pursuit_centres: int = 256
     pursuit_tries: int = 20
+    pursuit_halvings: int = 2
     refit_rate: float = 1.0
     keep_plain: bool = True
     trajectory_weight: float = TRAJECTORY_WEIGHT
@@ -325,9 +328,10 @@ class WarpOptions:
             raise ParameterError(f"warp option target must be one of {', '.join(self.TARGETS)}, got {self.target!r}")
         if self.search not in self.SEARCHES:
             raise ParameterError(f"warp option search must be one of {', '.join(self.SEARCHES)}, got {self.search!r}")
-        for name in ("steps", "sample_every"):
-            _check_option(name, getattr(self, name), "an integer >= 0" if name == "steps" else "a positive integer",
-                          integer=True, ok=(lambda x: x >= 0) if name == "steps" else (lambda x: x >= 1), group="warp")  # fmt: skip
+        for name in ("steps", "sample_every", "pursuit_halvings"):
+            at_least = 1 if name == "sample_every" else 0
+            _check_option(name, getattr(self, name), "a positive integer" if at_least else "an integer >= 0",
+                          integer=True, ok=lambda x, low=at_least: x >= low, group="warp")  # fmt: skip
         for name in ("top", "radii", "pursuit_centres", "pursuit_tries", "trajectory_nodes", "trajectory_substeps", "trajectory_iterations"):
             _check_option(name, getattr(self, name), "a positive integer", integer=True, ok=lambda x: x >= 1, group="warp")
         _check_option("trajectory_weight", self.trajectory_weight, "a finite number >= 0", ok=lambda x: x >= 0,

@@ -74,6 +74,8 @@ def test_lines_as_targets():
     ({"refit_rate": 0.5}, r"warp option refit_rate must be a finite number >= 1"),
     ({"refit_rate": float("inf")}, r"refit_rate"),
     ({"pursuit_tries": 0}, r"warp option pursuit_tries must be a positive integer"),
+    ({"pursuit_halvings": -1}, r"warp option pursuit_halvings must be an integer >= 0"),
+    ({"sample_every": 0}, r"warp option sample_every must be a positive integer"),
     ("fast", r"expected warp options as a dict"),
 ])  # fmt: skip
 def test_bad_warp_options_are_refused_before_fitting(options, match):

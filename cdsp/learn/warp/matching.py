@@ -133,7 +133,7 @@ class _PursuitSearch:
             if not gain[c, r] > 0:
                 return None
             offset, weights, radius = current - centres[c], k[c, r][None, None, :], np.array([[rho[r]]])
-            for fraction in (1.0, 0.5, 0.25):  # shorter steps compress less
+            for fraction in 0.5 ** np.arange(options.pursuit_halvings + 1):  # shorter steps compress less
                 vector = fraction * v[c, r]
                 if _conditioned(jac, det, offset, weights, vector[None, :], radius, options.min_singular_value)[0, 0]:
                     after = total - float(2.0 * vector @ s[c, r] - (vector @ vector) * q[c, r])
