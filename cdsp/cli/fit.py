@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import inspect
+import json
 import os
 import time
 from pathlib import Path
@@ -77,9 +78,17 @@ def register(commands: Any) -> None:
                      help="what to learn (default: pose when every recording holds "
                      "quaternions, else position)")
     fit.add_argument("--method", choices=NAMES, default="cdsp",
-                     help="cdsp: learned constant contraction metric (default); cdsp-sd: "
-                     "state-dependent metric, certified on a region; seds: metric fixed to "
-                     "the identity; gmr: unconstrained regression, no convergence guarantee")
+                     help="cdsp: learned constant contraction metric (default); cdsp-traj: cdsp "
+                     "refitted to its reproductions; cdsp-warp: cdsp in learned coordinates (the "
+                     "most accurate on LASA); cdsp-sd: state-dependent metric, certified on a region; "
+                     "seds: metric fixed to the identity; gmr: unconstrained regression, no "
+                     "convergence guarantee")
+    fit.add_argument("--warp-option", action="append", type=_option, default=[], metavar="NAME=VALUE",
+                     help="cdsp-warp only, repeatable: one of cdsp.learn.options.WarpOptions, e.g. "
+                     "refit_rate=2 (refit a model too slow from starts around the goal at twice gamma)")
+    fit.add_argument("--sd-option", action="append", type=_option, default=[], metavar="NAME=VALUE",
+                     help="cdsp-sd only, repeatable: one of cdsp.learn.options.StateDependentOptions, "
+                     "e.g. region_margin=0.5")
     fit.add_argument("--components", type=components, default=None, metavar="K|K1,K2|auto",
                      help="number of Gaussian components K; candidates K1,K2,... (the best "
                      "reproduction is kept); or 'auto' to choose K by BIC (default: "
@@ -201,6 +210,11 @@ def _run_fit(args: argparse.Namespace) -> int:
         options["n_components"] = args.components
     if args.gamma is not None:
         options["gamma"] = args.gamma
+    for flag, given, key in (("--warp-option", args.warp_option, "warp_options"), ("--sd-option", args.sd_option, "sd_options")):
+        if given and kind != "position":
+            raise UsageError(f"{flag} applies to position primitives (--method cdsp-warp or cdsp-sd) only")
+        if given:
+            options[key] = dict(given)  # the fit refuses unknown names and bad values, naming them
     if args.align_goals:  # the fit aligns (the rule the reader checked) and records the spread in the model
         options["align_goals"] = True
         if args.max_goal_spread is not None and kind != "orientation":
@@ -231,6 +245,17 @@ def _run_fit(args: argparse.Namespace) -> int:
     save(primitive, args.output)
     _print_rows(_summary(kind, primitive, demos, args.output, fit_s))
     return EXIT_OK
+
+
+def _option(text: str) -> tuple[str, Any]:
+    """``NAME=VALUE`` of ``--warp-option`` / ``--sd-option``: the value as JSON (a number, true, [0.5, 1]) or a word."""
+    name, sep, value = text.partition("=")
+    if not sep or not name.strip() or not value.strip():
+        raise argparse.ArgumentTypeError(f"expected NAME=VALUE, e.g. refit_rate=2, got {text!r}")
+    try:
+        return name.strip(), json.loads(value)
+    except json.JSONDecodeError:
+        return name.strip(), value.strip()  # a word, e.g. search=pursuit
 
 
 def _read(args: argparse.Namespace) -> tuple[list[Any], Any]:

@@ -286,3 +286,36 @@ def test_fit_cdsp_sd_reports_its_region(tmp_path, capsys):
     out = capsys.readouterr().out
     assert "position-sd, d = 2" in out and "certified margin" in out and "certified region" in out
     assert out_path.is_file()
+
+
+def test_fit_passes_warp_and_sd_options_to_the_fit(tmp_path, capsys, monkeypatch):
+    """--warp-option / --sd-option NAME=VALUE reach cdsp.fit as dicts, values read as JSON (else words)."""
+    import cdsp.learn
+    from cdsp.exceptions import ParameterError
+
+    seen = {}
+
+    def no_fit(demos, n_components=None, **options):  # the command reads its default K from the signature
+        seen.update(options)
+        raise ParameterError("stopped by the test")
+
+    monkeypatch.setattr(cdsp.learn, "fit", no_fit)
+    code, _, err = run(capsys, "fit", "--lasa", "Angle", "--method", "cdsp-warp", "--warp-option", "refit_rate=2",
+                       "--warp-option", "search=pursuit", "--warp-option", "betas=[0.5, 1]", "-o", tmp_path / "m.json")  # fmt: skip
+    assert code == 2 and "stopped by the test" in err and not (tmp_path / "m.json").exists()
+    assert seen["warp_options"] == {"refit_rate": 2, "search": "pursuit", "betas": [0.5, 1]}
+    seen.clear()
+    run(capsys, "fit", "--lasa", "Angle", "--method", "cdsp-sd", "--sd-option", "region_margin=0.5", "-o", tmp_path / "m.json")
+    assert seen["sd_options"] == {"region_margin": 0.5} and "warp_options" not in seen
+
+
+@pytest.mark.parametrize(("argv", "fragments"), [
+    (["--method", "cdsp-warp", "--warp-option", "refit_rate=0.5"], ["warp option refit_rate must be a finite number >= 1"]),
+    (["--method", "cdsp-warp", "--warp-option", "bogus=1"], ["unknown warp option(s) ['bogus']"]),
+    (["--method", "cdsp", "--warp-option", "refit_rate=2"], ["warp_options apply to method 'cdsp-warp' only"]),
+    (["--method", "cdsp-warp", "--warp-option", "refit"], ["--warp-option: expected NAME=VALUE"]),
+])  # fmt: skip
+def test_bad_warp_options_on_the_command_line_are_refused_before_fitting(capsys, tmp_path, argv, fragments):
+    code, _, err = run(capsys, "fit", "--lasa", "Angle", *argv, "-o", tmp_path / "m.json")
+    assert code == 2 and "Traceback" not in err and not (tmp_path / "m.json").exists()
+    assert all(fragment in err for fragment in fragments), err
