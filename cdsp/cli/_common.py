@@ -5,6 +5,7 @@ The value types of options are in :mod:`cdsp._argument_types` (the benchmark sui
 
 from __future__ import annotations
 
+import math
 import sys
 import tempfile
 from collections.abc import Sequence
@@ -249,13 +250,22 @@ def _probe_rows(prefix: str, probe: Any) -> list[tuple[str, str]]:
     if not isinstance(probe, dict) or "distance_scaled" not in probe:
         return []  # a model saved before the probe existed
     kept_refit = probe.get("kept") == "refit"
-    distance = probe["refit_distance_scaled"] if kept_refit else probe["distance_scaled"]
-    text = (f"runs from starts all around the goal at half the demonstrations' reach end {distance:.2g} L from it "
+    distance = probe.get("refit_distance_scaled") if kept_refit else probe["distance_scaled"]
+    text = (f"runs from starts all around the goal at half the demonstrations' reach end {_distance(distance)} "
             f"in half their time")  # fmt: skip
-    if "refit_gamma" in probe:
+    if "refit_error" in probe:
+        text += f"; the refit at gamma {probe['refit_gamma']:g} failed ({probe['refit_error']}), the first fit kept"
+    elif "refit_gamma" in probe:
         text += (f"; refitted at gamma {probe['refit_gamma']:g} (the gamma {probe['gamma']:g} fit ended "
-                 f"{probe['distance_scaled']:.2g} L), the {'refit' if kept_refit else 'first fit'} kept")  # fmt: skip
+                 f"{_distance(probe['distance_scaled'])}), the {'refit' if kept_refit else 'first fit'} kept")  # fmt: skip
     return [(f"{prefix}probe", text)]
+
+
+def _distance(value: Any) -> str:
+    """A probe distance (scaled units) as text; a file without a finite number says so rather than failing."""
+    if isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value):
+        return f"{value:.2g} L from it"
+    return "not near the goal (the run diverged)"
 
 
 def _print_rows(rows: Sequence[tuple[str, Any]]) -> None:

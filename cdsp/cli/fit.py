@@ -85,7 +85,8 @@ def register(commands: Any) -> None:
                      "convergence guarantee")
     fit.add_argument("--warp-option", action="append", type=_option, default=[], metavar="NAME=VALUE",
                      help="cdsp-warp only, repeatable: one of cdsp.learn.options.WarpOptions, e.g. "
-                     "refit_rate=2 (refit a model too slow from starts around the goal at twice gamma)")
+                     "refit_rate=2 (refit a model too slow from starts around the goal at twice gamma); "
+                     "VALUE is a number, true/false, a JSON list such as [0.5,1], or a word")
     fit.add_argument("--sd-option", action="append", type=_option, default=[], metavar="NAME=VALUE",
                      help="cdsp-sd only, repeatable: one of cdsp.learn.options.StateDependentOptions, "
                      "e.g. region_margin=0.5")
@@ -247,15 +248,25 @@ def _run_fit(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+#: Words read as Python's constants whatever their case (True, true, TRUE; JSON knows only true).
+_CONSTANTS = {"true": True, "false": False, "none": None, "null": None}
+
+
 def _option(text: str) -> tuple[str, Any]:
-    """``NAME=VALUE`` of ``--warp-option`` / ``--sd-option``: the value as JSON (a number, true, [0.5, 1]) or a word."""
+    """``NAME=VALUE`` of ``--warp-option`` / ``--sd-option``: the value as JSON (2, 1e-3, [0.5, 1]), true / false, or a word."""
     name, sep, value = text.partition("=")
-    if not sep or not name.strip() or not value.strip():
+    name, value = name.strip(), value.strip()
+    if not sep or not name or not value:
         raise argparse.ArgumentTypeError(f"expected NAME=VALUE, e.g. refit_rate=2, got {text!r}")
+    if value.lower() in _CONSTANTS:
+        return name, _CONSTANTS[value.lower()]
     try:
-        return name.strip(), json.loads(value)
+        parsed = json.loads(value)
     except json.JSONDecodeError:
-        return name.strip(), value.strip()  # a word, e.g. search=pursuit
+        return name, value  # a word, e.g. search=pursuit
+    if isinstance(parsed, float) and parsed.is_integer() and "." not in value:
+        parsed = int(parsed)  # 1e2: a count written in exponent notation
+    return name, parsed
 
 
 def _read(args: argparse.Namespace) -> tuple[list[Any], Any]:

@@ -319,3 +319,25 @@ def test_bad_warp_options_on_the_command_line_are_refused_before_fitting(capsys,
     code, _, err = run(capsys, "fit", "--lasa", "Angle", *argv, "-o", tmp_path / "m.json")
     assert code == 2 and "Traceback" not in err and not (tmp_path / "m.json").exists()
     assert all(fragment in err for fragment in fragments), err
+
+
+@pytest.mark.parametrize(("text", "expected"), [
+    ("refit_rate=2", ("refit_rate", 2)), ("margin=1e-3", ("margin", 1e-3)), ("steps=1e2", ("steps", 100)),
+    ("keep_plain=True", ("keep_plain", True)), ("keep_plain=false", ("keep_plain", False)),
+    ("betas=[0.5, 1]", ("betas", [0.5, 1])), ("search=pursuit", ("search", "pursuit")),
+    (" target = lines ", ("target", "lines")), ("target=a=b", ("target", "a=b")),
+])  # fmt: skip
+def test_method_option_values_are_read_as_json_or_words(text, expected):
+    from cdsp.cli.fit import _option
+
+    assert _option(text) == expected
+
+
+@pytest.mark.parametrize("text", ["refit", "=2", "refit_rate=", "  =  "])
+def test_a_method_option_needs_a_name_and_a_value(text):
+    import argparse
+
+    from cdsp.cli.fit import _option
+
+    with pytest.raises(argparse.ArgumentTypeError, match="expected NAME=VALUE"):
+        _option(text)

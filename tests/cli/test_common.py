@@ -184,4 +184,9 @@ def test_the_probe_row_says_what_the_fit_found_and_whether_it_refitted():
     assert name == "probe" and "end 2e-06 L" in text and "refitted" not in text
     (_, text), = _probe_rows("", {"distance_scaled": 0.12, "within": 1e-3, "gamma": 1.0, "refit_gamma": 2.0,
                                   "refit_distance_scaled": 4e-5, "kept": "refit"})  # fmt: skip
-    assert "end 4e-05 L" in text and "refitted at gamma 2 (the gamma 1 fit ended 0.12 L), the refit kept" in text
+    assert "end 4e-05 L" in text and "refitted at gamma 2 (the gamma 1 fit ended 0.12 L from it), the refit kept" in text
+    (_, text), = _probe_rows("", {"distance_scaled": 0.12, "within": 1e-3, "gamma": 1.0, "refit_gamma": 2.0,
+                                  "refit_error": "IPOPT failed", "kept": "first"})  # fmt: skip
+    assert "end 0.12 L" in text and "the refit at gamma 2 failed (IPOPT failed), the first fit kept" in text
+    (_, text), = _probe_rows("", {"distance_scaled": None, "within": 1e-3, "gamma": 1.0})  # not finite when fitted
+    assert "diverged" in text

@@ -173,8 +173,8 @@ def test_probe_directions_surround_the_goal():
         np.testing.assert_allclose(directions.mean(axis=0), 0.0, atol=1e-12)  # every direction and its opposite
 
 
-def test_the_probe_sees_a_field_too_slow_on_the_far_side():
-    """The fitted field reaches the goal from every probe start; the same mixture slow across the demonstrations does not."""
+def test_the_probe_sees_a_field_too_slow_to_reach_the_goal_in_time():
+    """The fitted field reaches the goal from every probe start; the same mixture made slow everywhere does not."""
     from types import SimpleNamespace
 
     from cdsp.learn.training_data import TrainingData
@@ -205,7 +205,8 @@ def test_a_model_that_fails_the_probe_is_refitted_at_a_faster_rate(monkeypatch):
     assert rates == [1.0, 2.0] and model.gamma == 2.0 and model.info["gamma"] == 2.0
     probe = model.info["probe"]
     assert probe["kept"] == "refit" and probe["refit_gamma"] == 2.0 and probe["distance_scaled"] == 1.0
-    assert model.info["hyper_parameters"]["gamma"] == 2.0 and model.certified
+    assert model.info["hyper_parameters"]["gamma"] == 1.0 and model.certified  # as asked: with refit_rate, reproducible
+    assert 0 < probe["first_fit_s"] <= model.info["fit_s"]
     assert WarpedPrimitive.from_dict(model.to_dict()).gamma == 2.0  # its certificate holds at gamma 2 on load
     rates.clear()
     first = cdsp.fit(demos, method="cdsp-warp", **FAST)  # the default: never refitted, the probe reported
@@ -220,3 +221,24 @@ def test_a_refit_that_ends_farther_keeps_the_first_model(monkeypatch):
     model = cdsp.fit(spiral_demonstrations(2, n_samples=60), method="cdsp-warp", warp_options={"refit_rate": 3.0},
                      **FAST)  # fmt: skip
     assert model.gamma == 1.0 and model.info["probe"]["kept"] == "first" and model.info["probe"]["refit_gamma"] == 3.0 and model.info["gamma"] == 1.0
+
+
+def test_a_refit_that_fails_keeps_the_first_model_and_says_why(monkeypatch):
+    from cdsp.exceptions import SolverError
+    from cdsp.learn.warp import fit as warp_fit
+
+    real, calls = warp_fit._fit_at_rate, []
+
+    def second_fails(data, options, record):
+        calls.append(options.solver.gamma)
+        if len(calls) == 2:
+            raise SolverError("IPOPT did not converge (forced by the test)", status="forced", iterations=0)
+        return real(data, options, record)
+
+    monkeypatch.setattr(warp_fit, "_fit_at_rate", second_fails)
+    monkeypatch.setattr(warp_fit, "probe_distance", lambda model, data: float("inf"))  # and a run that overflowed
+    model = cdsp.fit(spiral_demonstrations(2, n_samples=60), method="cdsp-warp", warp_options={"refit_rate": 2.0},
+                     **FAST)  # fmt: skip
+    probe = model.info["probe"]
+    assert calls == [1.0, 2.0] and model.gamma == 1.0 and probe["kept"] == "first"
+    assert "forced by the test" in probe["refit_error"] and probe["distance_scaled"] is None  # strict JSON

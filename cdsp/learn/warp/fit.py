@@ -65,10 +65,9 @@ def fit_warped(data: TrainingData, options: FitOptions, record: FitRecord) -> Wa
     record.log(f"cdsp-warp: {distance:.2g} L from the goal after the probe's time from starts around it (more than "
                f"{CONVERGED:g} L): fitted again at gamma {gamma:g}")  # fmt: skip
     faster = dataclasses.replace(options, solver=dataclasses.replace(options.solver, gamma=gamma))
-    info = {**before, "gamma": gamma, "hyper_parameters": {**before.get("hyper_parameters", {}), "gamma": gamma}}
-    probe["refit_gamma"] = gamma
-    try:
-        refit = _fit_at_rate(data, faster, FitRecord(info, record.log, record.started))
+    probe.update(refit_gamma=gamma, first_fit_s=record.elapsed())
+    try:  # info["gamma"] is the rate fitted; hyper_parameters keep the one asked for (with refit_rate: reproducible)
+        refit = _fit_at_rate(data, faster, FitRecord({**before, "gamma": gamma}, record.log, record.started))
     except (SolverError, FitError, CertificateError) as exc:
         record.log(f"the refit at gamma {gamma:g} failed ({exc}); the first model is kept")
         return _with_probe(model, {**probe, "refit_error": str(exc), "kept": "first"}, record)
@@ -81,7 +80,13 @@ def fit_warped(data: TrainingData, options: FitOptions, record: FitRecord) -> Wa
 
 
 def _with_probe(model: WarpedPrimitive, probe: dict, record: FitRecord) -> WarpedPrimitive:
-    """The model with the probe's outcome and the whole fit's time (a refit's included) in its info."""
+    """The model with the probe's outcome and the whole fit's time (a refit's included) in its info.
+
+    The model's other entries (candidates, ``match_s``, ``iterations``) are those of the fit that
+    made it; a distance that is not finite (a numerical accident: a certified field cannot diverge)
+    is stored as None, so the model file stays strict JSON.
+    """
+    probe = {k: None if isinstance(v, float) and not np.isfinite(v) else v for k, v in probe.items()}
     info = {**model.info, "probe": probe, "fit_s": record.elapsed()}
     return WarpedPrimitive(latent=model.latent, warp=model.warp, info=info)
 
