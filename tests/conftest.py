@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import importlib.util
+from pathlib import Path
+
 import numpy as np
 import pytest
 from scipy.linalg import expm
@@ -9,6 +12,14 @@ from scipy.linalg import expm
 from cdsp import Demonstration
 from cdsp.exceptions import CompilerError
 from cdsp.export.compiler import find_compiler
+
+
+def benchmark_script(name: str):
+    """The module of ``benchmarks/<name>.py`` (the benchmark scripts are files, not a package)."""
+    spec = importlib.util.spec_from_file_location(name, Path(__file__).resolve().parents[1] / "benchmarks" / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
 
 
 def spiral_demonstrations(dim: int = 2, n_demos: int = 3, n_samples: int = 200, goal=None, seed: int = 0):

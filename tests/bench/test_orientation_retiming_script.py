@@ -1,20 +1,13 @@
 """benchmarks/orientation_retiming.py: the best monotone re-timing of a rollout."""
 
-import importlib.util
-from pathlib import Path
-
 import numpy as np
 
 from cdsp.spaces import quaternion as quat
-
-_SCRIPT = Path(__file__).resolve().parents[2] / "benchmarks" / "orientation_retiming.py"
+from tests.conftest import benchmark_script
 
 
 def _script():
-    spec = importlib.util.spec_from_file_location("orientation_retiming", _SCRIPT)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return benchmark_script("orientation_retiming")
 
 
 def _turn(angles):

@@ -1,20 +1,13 @@
 """benchmarks/robottasks_timing_bound.py: a test path replayed on the training demonstrations' mean timing."""
 
-import importlib.util
-from pathlib import Path
-
 import numpy as np
 
 from cdsp.spaces import quaternion as quat
-
-_SCRIPT = Path(__file__).resolve().parents[2] / "benchmarks" / "robottasks_timing_bound.py"
+from tests.conftest import benchmark_script
 
 
 def _script():
-    spec = importlib.util.spec_from_file_location("robottasks_timing_bound", _SCRIPT)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return benchmark_script("robottasks_timing_bound")
 
 
 def _turn(angles, axis=(0.0, 0.0, 1.0)):
