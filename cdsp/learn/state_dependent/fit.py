@@ -65,7 +65,8 @@ def fit_state_dependent(data: TrainingData, options: FitOptions, record: FitReco
                                                           sd, options.em.seed, log=record.log)  # fmt: skip
     starts = np.array([path[0] for path in data.paths])
     tight = _tight_box(data, sd.tight_region_margin, scaled_box)
-    if sd.convex_steps and tight is not None and not _any_better(sd_candidates, bases, data, starts):
+    seas: dict[str, float] = {}  # reproduction SEA per candidate label: scored once, by _any_better or _select
+    if sd.convex_steps and tight is not None and not _any_better(sd_candidates, bases, data, starts, seas):
         record.log(f"no convex step on the region beats the constant metric with every start inside: the convex "
                    f"scheme again on the tight box (the demonstrations' box + {sd.tight_region_margin:g} per side)")
         half = dataclasses.replace(sd, max_solves=max(1, sd.max_solves // 2))  # the second pass: half the budget
@@ -77,7 +78,7 @@ def fit_state_dependent(data: TrainingData, options: FitOptions, record: FitReco
         sd_stages.append({**tight_record, "box": "tight"})
     stages = search.stages + sd_stages
     solve_s = search.solve_s + sum(s["seconds"] for s in sd_stages)
-    chosen, (sea, mse), selection = _select(sd_candidates, bases, data, stages, starts)
+    chosen, (sea, mse), selection = _select(sd_candidates, bases, data, stages, starts, seas)
     check = chosen.verification
     fit_s = record.elapsed()
     scope = check.get("scope", "box")
@@ -127,16 +128,24 @@ def _tight_box(data: TrainingData, margin: float, region: Box) -> Box | None:
     return tight if inside and smaller else None
 
 
-def _any_better(sd_candidates, bases, data: TrainingData, starts: np.ndarray) -> bool:
+def _candidate_sea(cand: StateDependentCandidate, by_label: dict, data: TrainingData, seas: dict[str, float]) -> float:
+    """The candidate's reproduction SEA: a constant-metric one's as it was scored, the others' scored once here."""
+    if cand.label not in seas:
+        base = by_label.get(cand.label)
+        seas[cand.label] = (base.reproduction_sea if base is not None
+                            else reproduction_sea(MixtureField(cand.mixture, cand.a), data.paths, data.dts))  # fmt: skip
+    return seas[cand.label]
+
+
+def _any_better(sd_candidates, bases, data: TrainingData, starts: np.ndarray, seas: dict[str, float]) -> bool:
     """Whether a state-dependent candidate passes, holds every start and reproduces better than every base."""
-    labels = {f"{c.label} (constant M)" for c in bases}
+    by_label = {f"{c.label} (constant M)": c for c in bases}
     best = min(c.reproduction_sea for c in bases)
-    return any(c.passed and c.label not in labels and starts_inside(c, starts).all()
-               and reproduction_sea(MixtureField(c.mixture, c.a), data.paths, data.dts) < best
-               for c in sd_candidates)  # fmt: skip
+    return any(c.passed and c.label not in by_label and starts_inside(c, starts).all()
+               and _candidate_sea(c, by_label, data, seas) < best for c in sd_candidates)  # fmt: skip
 
 
-def _select(sd_candidates: list[StateDependentCandidate], bases, data: TrainingData, stages, starts):
+def _select(sd_candidates: list[StateDependentCandidate], bases, data: TrainingData, stages, starts, seas: dict[str, float]):
     """The passing candidate whose region holds every start, better than the baseline, with the least reproduction error.
 
     A constant-metric candidate keeps the reproduction error it was scored with (and its region
@@ -160,10 +169,8 @@ def _select(sd_candidates: list[StateDependentCandidate], bases, data: TrainingD
         raise refuse_starts(passed, inside)
     scores = {}
     for cand in holding:
-        base = by_label.get(cand.label)
-        field = MixtureField(cand.mixture, cand.a)
-        scores[cand.label] = (base.reproduction_sea if base is not None else reproduction_sea(field, data.paths, data.dts),
-                              velocity_mse(field, data.z, data.v))  # fmt: skip
+        scores[cand.label] = (_candidate_sea(cand, by_label, data, seas),
+                              velocity_mse(MixtureField(cand.mixture, cand.a), data.z, data.v))  # fmt: skip
     if not any(scores[c.label][1] <= data.baseline for c in holding):
         raise worse_than_baseline("cdsp-sd", min(scores[c.label][1] for c in holding), data.baseline)
     holding = [c for c in holding if scores[c.label][1] <= data.baseline]
