@@ -85,7 +85,7 @@ def register(commands: Any) -> None:
                      "convergence guarantee")
     fit.add_argument("--warp-option", action="append", type=_option, default=[], metavar="NAME=VALUE",
                      help="cdsp-warp only, repeatable: one of cdsp.learn.options.WarpOptions, e.g. "
-                     "refit_rate=2 (refit a model too slow from starts around the goal at twice gamma); "
+                     "refit_rate=1 (never refit a model too slow from starts around the goal; default 2: at twice gamma); "
                      "VALUE is a number, true/false, a JSON list such as [0.5,1], or a word")
     fit.add_argument("--sd-option", action="append", type=_option, default=[], metavar="NAME=VALUE",
                      help="cdsp-sd only, repeatable: one of cdsp.learn.options.StateDependentOptions, "

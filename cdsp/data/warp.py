@@ -34,6 +34,8 @@ SLOPE = float(np.sqrt(2.0) * np.exp(-0.5))
 #: stops when converged). Newton converges in a few from the start used; bisection halves the bracket.
 _INVERSE_ITERATIONS = 8
 _MAX_INVERSE_ITERATIONS = 60
+#: States at least this many radii from a step's centre keep the amount at y itself (see :func:`_step_amount`).
+_FAR = 8.0
 #: Batches of at most this many states are evaluated by the warp's CasADi functions, larger ones by
 #: NumPy: per state CasADi's virtual machine took 16 us for a 50-step warp and its Jacobian, NumPy
 #: 1 us on 35000 states but 600 us on one (its per-call overhead, paid per step and operation).
@@ -105,6 +107,19 @@ class GaussianWarp:
             out, jac = self._functions.forward(y.T)
             # ca.vec stacks the Jacobian's columns: row-major (n, d, d) is the transpose of each
             return out.T, np.swapaxes(jac.T.reshape(len(y), self.dim, self.dim), 1, 2)
+        return self._steps_with_jacobian(y)
+
+    @functools.cached_property
+    def at_origin(self) -> tuple[np.ndarray, np.ndarray]:
+        """``phi(0)`` and ``J_phi(0)``, shapes (d,) and (d, d).
+
+        By NumPy: a fit needs them for every candidate warp, and building the CasADi functions of
+        one state (what a rollout runs) took longer than the rest of a candidate's scoring.
+        """
+        y, jac = self._steps_with_jacobian(np.zeros((1, self.dim)))
+        return readonly_copy(y[0]), readonly_copy(jac[0])
+
+    def _steps_with_jacobian(self, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         jac = np.broadcast_to(np.eye(self.dim), (*y.shape, self.dim)).copy()
         for c, v, rho in zip(self.centres, self.vectors, self.radii, strict=True):
             k = np.exp(-np.sum((y - c) ** 2, axis=-1) / rho**2)
@@ -239,20 +254,27 @@ def _step_amount(y: np.ndarray, c: np.ndarray, v: np.ndarray, rho: float) -> np.
     when no state's amount changes any more.
     """
     a = y - c
-    av, vv = np.sum(a * v, axis=-1), float(v @ v)
     aa = np.sum(a * a, axis=-1)
+    amount = np.exp(-aa / rho**2)  # the amount at y itself: a good start
+    # Only states whose amount is not yet settled are iterated: at |y - c| >= FAR rho (with |v| <
+    # rho / SLOPE) the root differs from the start by a relative 1e-19, and a state leaves the set
+    # once its iterate stops changing (most in a few Newton steps, a few after bisection).
+    live = np.flatnonzero(aa < (_FAR * rho) ** 2)
+    a, aa, s = a[live], aa[live], amount[live]
+    av, vv = a @ v, float(v @ v)
     low, high = np.zeros(aa.shape), np.ones(aa.shape)
-    s = np.exp(-aa / rho**2)  # the amount at y itself: a good start
     for _ in range(_MAX_INVERSE_ITERATIONS):
+        if not live.size:
+            break
         k = np.exp(-(aa - 2.0 * s * av + s * s * vv) / rho**2)
         g = s - k
         low, high = np.where(g < 0, s, low), np.where(g >= 0, s, high)
         newton = s - g / (1.0 + k * (2.0 / rho**2) * (s * vv - av))
         step = np.where((newton >= low) & (newton <= high), newton, 0.5 * (low + high))
-        if np.all(np.abs(step - s) <= 4e-16):
-            return step
-        s = step
-    return s
+        amount[live] = step
+        moving = np.abs(step - s) > 4e-16
+        live, aa, av, low, high, s = live[moving], aa[moving], av[moving], low[moving], high[moving], step[moving]
+    return amount
 
 
 def _symbolic_step_amount(y: ca.SX, c: np.ndarray, v: np.ndarray, rho: float) -> ca.SX:

@@ -275,9 +275,11 @@ class WarpOptions:
             farthest demonstration start's distance, given half the time; the outcome is in
             ``info["probe"]`` either way), the fit is repeated with the contraction rate gamma
             times this, and the refit is kept if it reaches the goal (or ends nearer); 1: never.
-            1 was chosen against 2 by leave-one-demonstration-out (``benchmarks/warp_selection.py``,
-            seventh round: mean SEA 150.8 against 154.7); 2 makes far starts converge in time
-            where the demonstrations do not show the way (LASA holdout: Multi_Models_1 and _2).
+            2 is the default because the promise is convergence from any start in time, which the
+            cross-validation cannot see (its held-out demonstrations start where the training ones
+            do): there it costs 2.6 % (``benchmarks/warp_selection.py``, seventh round: mean SEA
+            154.7 against 150.8 with 1), and it makes far starts converge where the demonstrations
+            do not show the way (LASA holdout: Multi_Models_1 and _2).
         keep_plain: the plain ``cdsp`` field (no warp) competes too: the one whose reproductions of the
             training demonstrations sweep the least error area is returned.
         trajectory_weight: weight of the reproductions' distance to the demonstrations in the
@@ -302,7 +304,7 @@ class WarpOptions:
     pursuit_centres: int = 256
     pursuit_tries: int = 20
     pursuit_halvings: int = 2
-    refit_rate: float = 1.0
+    refit_rate: float = 2.0
     keep_plain: bool = True
     trajectory_weight: float = TRAJECTORY_WEIGHT
     trajectory_nodes: int = TRAJECTORY_NODES

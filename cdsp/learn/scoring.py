@@ -10,7 +10,8 @@ import dataclasses
 
 import numpy as np
 
-from cdsp.data.gaussian_mixture import GaussianMixture
+from cdsp._arrays import map_rows_of_each
+from cdsp.data.gaussian_mixture import GaussianMixture, blend_linear_maps
 from cdsp.exceptions import FitError
 from cdsp.learn.options import DEFAULT_GAMMA
 from cdsp.metrics import swept_error_area
@@ -34,7 +35,7 @@ class MixtureField:
         """The field at states z, shape (n, d)."""
         b = np.zeros((self.mixture.n_components, self.mixture.dim)) if self.b is None else self.b
         h = self.mixture.responsibilities(z)
-        return np.einsum("nk,kij,nj->ni", h, self.a, z) + h @ b
+        return blend_linear_maps(h, self.a, z) + h @ b
 
 
 def baseline_velocity_mse(z: np.ndarray, v: np.ndarray) -> float:
@@ -89,7 +90,8 @@ def data_reproduction_sea(field: MixtureField, data) -> float:
     repros = reproductions(field, data.paths, data.dts)
     if repros is None:
         return np.inf
-    return float(np.mean([swept_error_area(path, frame.unmap(r)) for path, r in zip(frame.paths, repros, strict=True)]))
+    unmapped = map_rows_of_each(frame.unmap, repros)
+    return float(np.mean([swept_error_area(path, r) for path, r in zip(frame.paths, unmapped, strict=True)]))
 
 
 def worse_than_baseline(method: str, mse: float, baseline: float) -> FitError:

@@ -34,9 +34,8 @@ class WarpedSpace(EuclideanSpace):
         super().__init__(warp.dim)
         self.warp = warp
         self.length_scale = float(length_scale)
-        origin, jac = warp.with_jacobian(np.zeros((1, warp.dim)))
-        self.origin = origin[0]
-        self._goal_gain = float(np.linalg.norm(jac[0], 2))
+        self.origin, jac = warp.at_origin
+        self._goal_gain = float(np.linalg.norm(jac, 2))
 
     def to_field(self, x: np.ndarray, goal: np.ndarray) -> np.ndarray:
         """The latent coordinates of states ``x`` (d,) or (n, d)."""

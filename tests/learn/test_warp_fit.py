@@ -201,7 +201,7 @@ def test_a_model_that_fails_the_probe_is_refitted_at_a_faster_rate(monkeypatch):
     monkeypatch.setattr(warp_fit, "_fit_at_rate", spy)
     monkeypatch.setattr(warp_fit, "probe_distance", lambda model, data: 1.0 / model.gamma**8)  # gamma 1 fails, 2: 4e-3
     demos = spiral_demonstrations(2, n_samples=60)
-    model = cdsp.fit(demos, method="cdsp-warp", warp_options={"refit_rate": 2.0}, **FAST)
+    model = cdsp.fit(demos, method="cdsp-warp", **FAST)  # the default refit_rate: 2
     assert rates == [1.0, 2.0] and model.gamma == 2.0 and model.info["gamma"] == 2.0
     probe = model.info["probe"]
     assert probe["kept"] == "refit" and probe["refit_gamma"] == 2.0 and probe["distance_scaled"] == 1.0
@@ -209,7 +209,7 @@ def test_a_model_that_fails_the_probe_is_refitted_at_a_faster_rate(monkeypatch):
     assert 0 < probe["first_fit_s"] <= model.info["fit_s"]
     assert WarpedPrimitive.from_dict(model.to_dict()).gamma == 2.0  # its certificate holds at gamma 2 on load
     rates.clear()
-    first = cdsp.fit(demos, method="cdsp-warp", **FAST)  # the default: never refitted, the probe reported
+    first = cdsp.fit(demos, method="cdsp-warp", warp_options={"refit_rate": 1.0}, **FAST)  # never refitted, reported
     assert rates == [1.0] and first.gamma == 1.0 and "refit_gamma" not in first.info["probe"]
     assert first.info["probe"]["distance_scaled"] == 1.0
 

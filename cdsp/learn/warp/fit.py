@@ -30,6 +30,7 @@ import time
 
 import numpy as np
 
+from cdsp._arrays import map_rows_of_each
 from cdsp.data.warp import GaussianWarp
 from cdsp.exceptions import CertificateError, FitError, SolverError
 from cdsp.learn.constant_metric.fit import fit_constant_metric, refit_primitive
@@ -58,8 +59,8 @@ def fit_warped(data: TrainingData, options: FitOptions, record: FitRecord) -> Wa
     probe = {"distance_scaled": distance, "within": CONVERGED, "gamma": options.solver.gamma}
     if distance <= CONVERGED or factor == 1:
         record.log(f"cdsp-warp: from probe starts all around the goal the model ends {distance:.2g} L from it"
-                   + ("" if distance <= CONVERGED else f" (more than {CONVERGED:g} L; warp option refit_rate > 1 "
-                      "refits such a model at a faster contraction rate)"))  # fmt: skip
+                   + ("" if distance <= CONVERGED else f" (more than {CONVERGED:g} L; not refitted: warp option "
+                      "refit_rate is 1)"))  # fmt: skip
         return _with_probe(model, probe, record)
     gamma = options.solver.gamma * factor
     record.log(f"cdsp-warp: {distance:.2g} L from the goal after the probe's time from starts around it (more than "
@@ -237,7 +238,7 @@ def _sub_record(record: FitRecord) -> FitRecord:
 
 def warped_data(data: TrainingData, warp: GaussianWarp) -> TrainingData:
     """The training data in the warped coordinates ``phi(z) - phi(0)``: positions mapped, velocities by the Jacobian."""
-    origin = warp(np.zeros((1, data.dim)))[0]
+    origin = warp.at_origin[0]
     y, jac = warp.with_jacobian(data.z)
     z = y - origin
     v = np.einsum("nij,nj->ni", jac, data.v)
@@ -251,7 +252,7 @@ def _latent_parts(model: PositionPrimitive | WarpedPrimitive, dim: int) -> tuple
     """A candidate's latent mixture field, its warp (the identity for a plain field) and ``phi(0)``."""
     latent = model.latent if isinstance(model, WarpedPrimitive) else model
     warp = model.warp if isinstance(model, WarpedPrimitive) else GaussianWarp.identity(dim)
-    return MixtureField(latent.mixture, latent.a), warp, warp(np.zeros((1, dim)))[0]
+    return MixtureField(latent.mixture, latent.a), warp, warp.at_origin[0]
 
 
 def _reproductions(model: PositionPrimitive | WarpedPrimitive, data: TrainingData) -> list[np.ndarray]:
@@ -264,7 +265,7 @@ def _reproductions(model: PositionPrimitive | WarpedPrimitive, data: TrainingDat
     repros = reproductions(field, [warp(path) - origin for path in data.paths], data.dts)
     if repros is None:  # a certified field cannot diverge: a numerical accident, say it plainly
         raise FitError("the cdsp-warp fit is refused: a reproduction of the training demonstrations diverged")
-    return [warp.inverse(r + origin) for r in repros]
+    return map_rows_of_each(lambda y: warp.inverse(y + origin), repros)
 
 
 def _reproduction_sea(model: PositionPrimitive | WarpedPrimitive, data: TrainingData) -> float:
