@@ -59,10 +59,6 @@ class GaussianMixture:
         log_norm = np.log(priors + 1e-300) - np.log(np.diagonal(chol, axis1=1, axis2=2)).sum(axis=1)
         object.__setattr__(self, "_inv_chol", _readonly(inv_chol))
         object.__setattr__(self, "_log_norm", _readonly(log_norm))
-        # L_k^-1 (x - mu_k) = W x - L_k^-1 mu_k with W the K factors stacked: one matrix product for every k
-        # (einsum's loop over (n, K, d) took 3 ms on 7000 states, this 0.1 ms; 5 us on one state, this 3 us)
-        object.__setattr__(self, "_stacked_inv_chol", _readonly(inv_chol.reshape(k * d, d)))
-        object.__setattr__(self, "_whitened_means", _readonly(np.einsum("kij,kj->ki", inv_chol, means)))
 
     @property
     def n_components(self) -> int:
@@ -81,7 +77,8 @@ class GaussianMixture:
         Returns:
             shape (n, K).
         """
-        y = (x @ self._stacked_inv_chol.T).reshape(len(x), *self._whitened_means.shape) - self._whitened_means  # (n, K, d)
+        diff = x[:, None, :] - self.means[None, :, :]  # (n, K, d)
+        y = np.einsum("kij,nkj->nki", self._inv_chol, diff)
         return self._log_norm[None, :] - 0.5 * np.einsum("nki,nki->nk", y, y)
 
     def responsibilities(self, x: np.ndarray) -> np.ndarray:
@@ -115,15 +112,3 @@ class GaussianMixture:
             means=np.asarray(data["means"], dtype=np.float64),
             covariances=np.asarray(data["covariances"], dtype=np.float64),
         )
-
-
-def blend_linear_maps(h: np.ndarray, a: np.ndarray, z: np.ndarray) -> np.ndarray:
-    """``sum_k h_k A_k z`` for states ``z`` (n, d), weights ``h`` (n, K) and matrices ``a`` (K, d, d): shape (n, d).
-
-    Every ``A_k z`` by one matrix product, then blended (the three-operand einsum took 3.2 ms on
-    7000 states and 5 us on one, this 0.17 ms and 2.3 us: a rollout step and a fit's scoring run it).
-    """
-    n, (k, d, _) = len(z), a.shape
-    maps = (z @ a.reshape(k * d, d).T).reshape(n, k, d)
-    return np.matmul(h[:, None, :], maps)[:, 0]
-

@@ -11,7 +11,7 @@ import dataclasses
 import numpy as np
 
 from cdsp._arrays import map_rows_of_each
-from cdsp.data.gaussian_mixture import GaussianMixture, blend_linear_maps
+from cdsp.data.gaussian_mixture import GaussianMixture
 from cdsp.exceptions import FitError
 from cdsp.learn.options import DEFAULT_GAMMA
 from cdsp.metrics import swept_error_area
@@ -35,7 +35,7 @@ class MixtureField:
         """The field at states z, shape (n, d)."""
         b = np.zeros((self.mixture.n_components, self.mixture.dim)) if self.b is None else self.b
         h = self.mixture.responsibilities(z)
-        return blend_linear_maps(h, self.a, z) + h @ b
+        return np.einsum("nk,kij,nj->ni", h, self.a, z) + h @ b
 
 
 def baseline_velocity_mse(z: np.ndarray, v: np.ndarray) -> float:

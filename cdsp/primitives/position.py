@@ -13,7 +13,7 @@ from cdsp._arrays import readonly_copy
 from cdsp.certificates import euler
 from cdsp.certificates.checker import FieldCertificate, certify
 from cdsp.certificates.constant_metric import ConstantMetricCertificate
-from cdsp.data.gaussian_mixture import GaussianMixture, blend_linear_maps
+from cdsp.data.gaussian_mixture import GaussianMixture
 from cdsp.exceptions import ParameterError
 from cdsp.io import to_jsonable
 from cdsp.primitives.rollout import (
@@ -279,7 +279,7 @@ class PositionPrimitive(TimeLawHolder):
         """f translated to ``goal``, at states ``x`` of shape (n, d), unchecked (the rollout loop's evaluation)."""
         z = (x - goal) / self._length
         h = self._mixture.responsibilities(z)
-        zdot = blend_linear_maps(h, self._a, z) + h @ self._b
+        zdot = np.einsum("nk,kij,nj->ni", h, self._a, z) + h @ self._b
         return zdot * (self._length / self._time)
 
     def velocity(self, x: Any) -> np.ndarray:
