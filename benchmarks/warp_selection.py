@@ -32,9 +32,11 @@ from cdsp.io import write_json_atomic
 #: name -> (method, warp options[, other fit options]); "cdsp" is the plain constant-metric fit.
 #: The first round had no bound on the warp's compression (min_singular_value 0); the second varies it.
 #: Rounds 1-4 ran before the pursuit search existed: their configurations keep the worst-points search.
-#: Rounds 1-6 ran before the probe's refit at a faster rate (refit_rate): their configurations keep none.
-_WORST = {"search": "worst-points", "radii": 16, "refit_rate": 1.0}
-_PURSUIT = {"search": "pursuit", "pursuit_min_radius": 0.05, "radii": 16, "pursuit_centres": 256, "refit_rate": 1.0}
+#: Rounds 1-6 ran before the probe's refit at a faster rate (refit_rate), rounds 1-10 before the probe
+#: judged every candidate (select_by_probe): their configurations keep neither.
+_BEFORE_PROBE = {"refit_rate": 1.0, "select_by_probe": False}
+_WORST = {"search": "worst-points", "radii": 16, **_BEFORE_PROBE}
+_PURSUIT = {"search": "pursuit", "pursuit_min_radius": 0.05, "radii": 16, "pursuit_centres": 256, **_BEFORE_PROBE}
 CONFIGS: dict[str, tuple] = {
     "cdsp": ("cdsp", None),
     **{f"reproduction@{n}": ("cdsp-warp", {**_WORST, "target": "reproduction", "steps": n, "min_singular_value": 0.0})
@@ -73,6 +75,10 @@ CONFIGS: dict[str, tuple] = {
     "pursuit on 512 centres": ("cdsp-warp", {**_PURSUIT, "pursuit_centres": 512}),
     # tenth round: a candidate that fails the conditioning check shortened further (down to 1/64 against 1/4)
     "pursuit halvings 6": ("cdsp-warp", {**_PURSUIT, "pursuit_halvings": 6}),
+    # eleventh round, after the fit was made faster (the seventh's two re-run beside it, into
+    # benchmarks/results/refit_default/): every candidate judged by the probe, the refit when none passes
+    "pursuit with probe selection and refit at 2 gamma": ("cdsp-warp", {**_PURSUIT, "refit_rate": 2.0,
+                                                                       "select_by_probe": True}),
     # cdsp-sd's second convex pass on the demonstrations' box + this much per side (0: none)
     **{f"cdsp-sd tight {m:g}": ("cdsp-sd", None, {"sd_options": {"tight_region_margin": float(m)}}) for m in (0, 0.5, 1)},
 }  # fmt: skip

@@ -280,6 +280,9 @@ class WarpOptions:
             do): there it costs 2.6 % (``benchmarks/warp_selection.py``, seventh round: mean SEA
             154.7 against 150.8 with 1), and it makes far starts converge where the demonstrations
             do not show the way (LASA holdout: Multi_Models_1 and _2).
+        select_by_probe: a candidate must also pass the probe to be selected (the next by training
+            SEA is tried; if none passes, the least-SEA one that reaches the goal from the training
+            starts, which ``refit_rate`` then refits); False: the probe judges the selected model only.
         keep_plain: the plain ``cdsp`` field (no warp) competes too: the one whose reproductions of the
             training demonstrations sweep the least error area is returned.
         trajectory_weight: weight of the reproductions' distance to the demonstrations in the
@@ -305,6 +308,7 @@ class WarpOptions:
     pursuit_tries: int = 20
     pursuit_halvings: int = 2
     refit_rate: float = 2.0
+    select_by_probe: bool = True
     keep_plain: bool = True
     trajectory_weight: float = TRAJECTORY_WEIGHT
     trajectory_nodes: int = TRAJECTORY_NODES
@@ -349,8 +353,9 @@ class WarpOptions:
             raise ParameterError("warp option betas must be a non-empty sequence of numbers in (0, 1]")
         for beta in self.betas:
             _check_option("betas", beta, "a sequence of numbers in (0, 1]", ok=lambda x: 0 < x <= 1, group="warp")
-        if not isinstance(self.keep_plain, (bool, np.bool_)):
-            raise ParameterError(f"warp option keep_plain must be True or False, got {self.keep_plain!r}")
+        for name in ("keep_plain", "select_by_probe"):
+            if not isinstance(getattr(self, name), (bool, np.bool_)):
+                raise ParameterError(f"warp option {name} must be True or False, got {getattr(self, name)!r}")
 
     def to_dict(self) -> dict[str, Any]:
         """The options as JSON-able values (the model's ``info["hyper_parameters"]["warp"]``)."""

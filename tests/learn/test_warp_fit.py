@@ -69,6 +69,7 @@ def test_lines_as_targets():
     ({"betas": [0.5, 2.0]}, r"betas must be a sequence of numbers in \(0, 1\]"),
     ({"betas": 3}, r"betas must be a sequence"),
     ({"keep_plain": "yes"}, r"keep_plain must be True or False"),
+    ({"select_by_probe": 1}, r"select_by_probe must be True or False"),
     ({"min_singular_value": 1.0}, r"min_singular_value must be a number in \[0, 1\)"),
     ({"min_singular_value": -0.1}, r"min_singular_value"),
     ({"refit_rate": 0.5}, r"warp option refit_rate must be a finite number >= 1"),
@@ -131,8 +132,13 @@ def test_every_candidate_is_scored_and_the_least_area_wins():
     seas = model.info["candidates"]
     assert set(seas) <= {"plain", "plain, trajectory", "warped from plain", "warped from plain, trajectory"}
     assert {"plain", "warped from plain"} <= set(seas) and len(seas) >= 3
-    assert model.info["selected_candidate"] == min(seas, key=seas.get)
-    assert model.info["reproduction_sea_scaled"] == min(seas.values())
+    # the least area among the candidates that reach the goal in time (here the least fails the probe)
+    passed_over = {c["candidate"] for c in model.info.get("slow_candidates", [])}
+    in_time = {label: sea for label, sea in seas.items() if label not in passed_over}
+    assert model.info["selected_candidate"] == min(in_time, key=in_time.get)
+    assert model.info["reproduction_sea_scaled"] == min(in_time.values())
+    judged_alone = cdsp.fit(demos, method="cdsp-warp", warp_options={"select_by_probe": False, "refit_rate": 1.0}, **FAST)
+    assert judged_alone.info["selected_candidate"] == min(seas, key=seas.get)
     # without the trajectory problem: the plain field and its warp only (cdsp-warp before the trajectory problem)
     earlier = cdsp.fit(demos, method="cdsp-warp", warp_options={"trajectory_weight": 0.0}, **FAST)
     assert set(earlier.info["candidates"]) == {"plain", "warped from plain"}
@@ -146,6 +152,7 @@ def test_a_candidate_too_slow_to_reach_the_goal_is_passed_over(monkeypatch):
 
     finals = {"fast": 1e-9, "slow": 1e-2, "slower": 1.0}
     monkeypatch.setattr(warp_fit, "_final_distance", lambda model, data: finals[model])
+    monkeypatch.setattr(warp_fit, "probe_distance", lambda model, data: 0.0)
     record = FitRecord({}, lambda message: None, 0.0)
     chosen = warp_fit._least_error_that_converges([("slow", "slow", 0.1), ("fast", "fast", 0.2)], None, record)
     assert chosen[0] == "fast" and record.info["slow_candidates"][0]["candidate"] == "slow"
@@ -186,6 +193,26 @@ def test_the_probe_sees_a_field_too_slow_to_reach_the_goal_in_time():
     assert warp_fit.probe_distance(model, data) < warp_fit.CONVERGED
     slow = SimpleNamespace(mixture=model.mixture, a=np.full_like(np.asarray(model.a), 0.0) - 1e-3 * np.eye(2))
     assert warp_fit.probe_distance(slow, data) > warp_fit.CONVERGED
+
+
+def test_a_candidate_that_fails_the_probe_is_passed_over(monkeypatch):
+    """With select_by_probe (the default) a candidate must also pass the probe; if none does, the first in time."""
+    from cdsp.learn.record import FitRecord
+    from cdsp.learn.warp import fit as warp_fit
+
+    probes = {"best": 0.5, "next": 1e-6, "third": 1e-6}
+    monkeypatch.setattr(warp_fit, "_final_distance", lambda model, data: 1e-9)
+    monkeypatch.setattr(warp_fit, "probe_distance", lambda model, data: probes[model])
+    candidates = [("third", "third", 0.3), ("best", "best", 0.1), ("next", "next", 0.2)]
+    record = FitRecord({}, lambda message: None, 0.0)
+    assert warp_fit._least_error_that_converges(candidates, None, record)[0] == "next"
+    assert record.info["slow_candidates"] == [{"candidate": "best", "probe_distance_scaled": 0.5}]
+    record = FitRecord({}, lambda message: None, 0.0)
+    assert warp_fit._least_error_that_converges(candidates, None, record, by_probe=False)[0] == "best"
+    probes.update(next=0.2, third=0.3)
+    record = FitRecord({}, lambda message: None, 0.0)
+    assert warp_fit._least_error_that_converges(candidates, None, record)[0] == "best"  # none passes: least SEA in time
+    assert [s["candidate"] for s in record.info["slow_candidates"]] == ["best", "next", "third"]
 
 
 def test_a_model_that_fails_the_probe_is_refitted_at_a_faster_rate(monkeypatch):

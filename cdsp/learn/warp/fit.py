@@ -17,7 +17,7 @@
    the one whose reproductions of the training demonstrations (in x) sweep the least error area
    is returned, the rule every ``cdsp`` fit applies to its candidates, provided those
    reproductions end within :data:`CONVERGED` of the goal after :data:`HORIZON` times the
-   demonstrations' length (the next one otherwise).
+   demonstrations' length and the candidate passes the probe of step 6 (the next one otherwise).
 6. The returned model is run from probe starts all around the goal (:func:`probe_distance`); if it
    does not reach the goal from them in time, steps 1-5 are repeated with a faster contraction
    rate (``refit_rate`` times gamma), and the refit is kept if it does (or ends nearer).
@@ -137,7 +137,7 @@ def _fit_at_rate(data: TrainingData, options: FitOptions, record: FitRecord) -> 
         if failure is not None:
             raise failure
         eligible = candidates  # nothing to warp: the plain field is the model
-    label, chosen, sea = _least_error_that_converges(eligible, data, record)
+    label, chosen, sea = _least_error_that_converges(eligible, data, record, warp_options.select_by_probe)
     plain_sea = min(c[2] for c in candidates if not c[1].warp.n_steps)
     warped_seas = [c[2] for c in candidates if c[1].warp.n_steps]
     latent_info = chosen.latent.info
@@ -158,28 +158,40 @@ def _fit_at_rate(data: TrainingData, options: FitOptions, record: FitRecord) -> 
     return WarpedPrimitive(latent=chosen.latent, warp=chosen.warp, info=record.info)
 
 
-def _least_error_that_converges(candidates, data: TrainingData, record: FitRecord):
-    """The candidate with the least training SEA whose reproductions reach the goal in time; else the least SEA.
+def _least_error_that_converges(candidates, data: TrainingData, record: FitRecord, by_probe: bool = True):
+    """The candidate with the least training SEA that reaches the goal in time; else the least SEA.
 
     A certified field converges from every start, but the certificate's rate (gamma) bounds the
     decay only loosely: on heee (LASA holdout) the warped field with the least training SEA was
     still 0.4 mm (1e-2 L) from the goal after 5 demonstration durations from its own training
     starts. Candidates are tried in order of training SEA; the first whose reproductions of every
     training path are within :data:`CONVERGED` of the goal after :data:`HORIZON` times the path's
-    length is returned.
+    length and, with ``by_probe``, that passes the probe (:func:`probe_distance`: starts all
+    around the goal) is returned. If none passes the probe, the first that reaches the goal from
+    the training starts is (the fit's step 6 then refits it); if none does, the least SEA.
     """
     ordered = sorted(candidates, key=lambda c: c[2])
-    slow = []
+    slow, in_time = [], None
     for label, model, sea in ordered:
         final = _final_distance(model, data)
-        if final <= CONVERGED:
+        if final > CONVERGED:
+            slow.append({"candidate": label, "final_distance_scaled": final})
+            continue
+        probe = probe_distance(model, data) if by_probe else 0.0
+        if probe <= CONVERGED:
             if slow:
                 record.info["slow_candidates"] = slow
                 record.log(f"cdsp-warp: {', '.join(s['candidate'] for s in slow)} not within {CONVERGED:g} L of the "
-                           f"goal after {HORIZON}x the demonstrations' length: the {label} field instead")  # fmt: skip
+                           f"goal in time (from the training starts after {HORIZON}x the demonstrations' length, or "
+                           f"from the probe's): the {label} field instead")  # fmt: skip
             return label, model, sea
-        slow.append({"candidate": label, "final_distance_scaled": final})
+        slow.append({"candidate": label, "probe_distance_scaled": probe})
+        in_time = in_time or (label, model, sea)
     record.info["slow_candidates"] = slow
+    if in_time is not None:
+        record.log(f"cdsp-warp: no candidate passes the probe; the {in_time[0]} field reaches the goal from the "
+                   "training starts")  # fmt: skip
+        return in_time
     record.log("cdsp-warp: no candidate reaches the goal in time; the least training error is kept")
     return ordered[0]
 
