@@ -275,14 +275,13 @@ class WarpOptions:
             farthest demonstration start's distance, given half the time; the outcome is in
             ``info["probe"]`` either way), the fit is repeated with the contraction rate gamma
             times this, and the refit is kept if it reaches the goal (or ends nearer); 1: never.
-            2 is the default because the promise is convergence from any start in time, which the
-            cross-validation cannot see (its held-out demonstrations start where the training ones
-            do): there it costs 2.6 % (``benchmarks/warp_selection.py``, seventh round: mean SEA
-            154.7 against 150.8 with 1), and it makes far starts converge where the demonstrations
-            do not show the way (LASA holdout: Multi_Models_1 and _2).
         select_by_probe: a candidate must also pass the probe to be selected (the next by training
             SEA is tried; if none passes, the least-SEA one that reaches the goal from the training
             starts, which ``refit_rate`` then refits); False: the probe judges the selected model only.
+            Both on (2 and True) was chosen by leave-one-demonstration-out
+            (``benchmarks/warp_selection.py``, eleventh round: mean SEA 150.6, against 150.8 with
+            neither and 154.7 with the refit alone); they make far starts converge where the
+            demonstrations do not show the way (LASA holdout: Multi_Models_1 and _2).
         keep_plain: the plain ``cdsp`` field (no warp) competes too: the one whose reproductions of the
             training demonstrations sweep the least error area is returned.
         trajectory_weight: weight of the reproductions' distance to the demonstrations in the

@@ -87,9 +87,14 @@ def _with_probe(model: WarpedPrimitive, probe: dict, record: FitRecord) -> Warpe
     made it; a distance that is not finite (a numerical accident: a certified field cannot diverge)
     is stored as None, so the model file stays strict JSON.
     """
-    probe = {k: None if isinstance(v, float) and not np.isfinite(v) else v for k, v in probe.items()}
+    probe = {k: _finite_or_none(v) for k, v in probe.items()}
     info = {**model.info, "probe": probe, "fit_s": record.elapsed()}
     return WarpedPrimitive(latent=model.latent, warp=model.warp, info=info)
+
+
+def _finite_or_none(value):
+    """A distance as the model file stores it: a non-finite float (a numerical accident) as None, strict JSON."""
+    return None if isinstance(value, float) and not np.isfinite(value) else value
 
 
 def _fit_at_rate(data: TrainingData, options: FitOptions, record: FitRecord) -> WarpedPrimitive:
@@ -175,7 +180,7 @@ def _least_error_that_converges(candidates, data: TrainingData, record: FitRecor
     for label, model, sea in ordered:
         final = _final_distance(model, data)
         if final > CONVERGED:
-            slow.append({"candidate": label, "final_distance_scaled": final})
+            slow.append({"candidate": label, "final_distance_scaled": _finite_or_none(final)})
             continue
         probe = probe_distance(model, data) if by_probe else 0.0
         if probe <= CONVERGED:
@@ -185,7 +190,7 @@ def _least_error_that_converges(candidates, data: TrainingData, record: FitRecor
                            f"goal in time (from the training starts after {HORIZON}x the demonstrations' length, or "
                            f"from the probe's): the {label} field instead")  # fmt: skip
             return label, model, sea
-        slow.append({"candidate": label, "probe_distance_scaled": probe})
+        slow.append({"candidate": label, "probe_distance_scaled": _finite_or_none(probe)})
         in_time = in_time or (label, model, sea)
     record.info["slow_candidates"] = slow
     if in_time is not None:
