@@ -21,6 +21,8 @@ def map_rows_of_each(function: Callable[[np.ndarray], np.ndarray], arrays: Seque
     A map whose NumPy operations cost per call as much as per row (a warp's inverse on a
     demonstration's 1000 states) runs once instead of once per array.
     """
+    if not len(arrays):
+        return []
     stacked = function(np.concatenate(arrays))
     return np.split(stacked, np.cumsum([len(a) for a in arrays])[:-1])
 

@@ -278,10 +278,10 @@ class WarpOptions:
         select_by_probe: a candidate must also pass the probe to be selected (the next by training
             SEA is tried; if none passes, the least-SEA one that reaches the goal from the training
             starts, which ``refit_rate`` then refits); False: the probe judges the selected model only.
-            Both on (2 and True) was chosen by leave-one-demonstration-out
-            (``benchmarks/warp_selection.py``, eleventh round: mean SEA 150.6, against 150.8 with
-            neither and 154.7 with the refit alone); they make far starts converge where the
-            demonstrations do not show the way (LASA holdout: Multi_Models_1 and _2).
+            Both are on (2 and True) because they make far starts converge where the demonstrations
+            do not show the way (LASA holdout: Multi_Models_1 and _2), and leave-one-demonstration-out
+            does not object (``benchmarks/warp_selection.py``, eleventh round: mean SEA 150.6, against
+            150.8 with neither and 154.7 with the refit alone).
         keep_plain: the plain ``cdsp`` field (no warp) competes too: the one whose reproductions of the
             training demonstrations sweep the least error area is returned.
         trajectory_weight: weight of the reproductions' distance to the demonstrations in the

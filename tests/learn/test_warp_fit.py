@@ -212,7 +212,7 @@ def test_a_candidate_that_fails_the_probe_is_passed_over(monkeypatch):
     probes.update(next=0.2, third=0.3)
     record = FitRecord({}, lambda message: None, 0.0)
     assert warp_fit._least_error_that_converges(candidates, None, record)[0] == "best"  # none passes: least SEA in time
-    assert [s["candidate"] for s in record.info["slow_candidates"]] == ["best", "next", "third"]
+    assert [s["candidate"] for s in record.info["slow_candidates"]] == ["next", "third"]  # "best" is returned
 
 
 def test_a_model_that_fails_the_probe_is_refitted_at_a_faster_rate(monkeypatch):

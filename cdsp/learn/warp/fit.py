@@ -17,7 +17,8 @@
    the one whose reproductions of the training demonstrations (in x) sweep the least error area
    is returned, the rule every ``cdsp`` fit applies to its candidates, provided those
    reproductions end within :data:`CONVERGED` of the goal after :data:`HORIZON` times the
-   demonstrations' length and the candidate passes the probe of step 6 (the next one otherwise).
+   demonstrations' length and the candidate passes the probe of step 6 (the next one otherwise; if
+   none passes the probe, the least-error one that reaches the goal from the training starts).
 6. The returned model is run from probe starts all around the goal (:func:`probe_distance`); if it
    does not reach the goal from them in time, steps 1-5 are repeated with a faster contraction
    rate (``refit_rate`` times gamma), and the refit is kept if it does (or ends nearer).
@@ -53,9 +54,8 @@ def fit_warped(data: TrainingData, options: FitOptions, record: FitRecord) -> Wa
             ``info["latent_fit_error"]`` says why).
     """
     before = dict(record.info)  # the data and hyper-parameters, for a refit's record
-    model = _fit_at_rate(data, options, record)
+    model, distance = _fit_at_rate(data, options, record)
     factor = options.warp.refit_rate
-    distance = probe_distance(model, data)
     probe = {"distance_scaled": distance, "within": CONVERGED, "gamma": options.solver.gamma}
     if distance <= CONVERGED or factor == 1:
         record.log(f"cdsp-warp: from probe starts all around the goal the model ends {distance:.2g} L from it"
@@ -68,11 +68,10 @@ def fit_warped(data: TrainingData, options: FitOptions, record: FitRecord) -> Wa
     faster = dataclasses.replace(options, solver=dataclasses.replace(options.solver, gamma=gamma))
     probe.update(refit_gamma=gamma, first_fit_s=record.elapsed())
     try:  # info["gamma"] is the rate fitted; hyper_parameters keep the one asked for (with refit_rate: reproducible)
-        refit = _fit_at_rate(data, faster, FitRecord({**before, "gamma": gamma}, record.log, record.started))
+        refit, refit_distance = _fit_at_rate(data, faster, FitRecord({**before, "gamma": gamma}, record.log, record.started))
     except (SolverError, FitError, CertificateError) as exc:
         record.log(f"the refit at gamma {gamma:g} failed ({exc}); the first model is kept")
         return _with_probe(model, {**probe, "refit_error": str(exc), "kept": "first"}, record)
-    refit_distance = probe_distance(refit, data)
     kept = "refit" if refit_distance <= CONVERGED or refit_distance < distance else "first"
     record.log(f"cdsp-warp: the refit at gamma {gamma:g} ends {refit_distance:.2g} L from the goal; the {kept} "
                "model is kept")  # fmt: skip
@@ -97,8 +96,8 @@ def _finite_or_none(value):
     return None if isinstance(value, float) and not np.isfinite(value) else value
 
 
-def _fit_at_rate(data: TrainingData, options: FitOptions, record: FitRecord) -> WarpedPrimitive:
-    """Steps 1-5 of the module docstring at the contraction rate of ``options``."""
+def _fit_at_rate(data: TrainingData, options: FitOptions, record: FitRecord) -> tuple[WarpedPrimitive, float]:
+    """Steps 1-5 of the module docstring at the contraction rate of ``options``: the model and its probe distance."""
     warp_options = options.warp
     seed_options = dataclasses.replace(options, method="cdsp", warp=None)
     latent_options = dataclasses.replace(seed_options, solver=dataclasses.replace(
@@ -142,7 +141,7 @@ def _fit_at_rate(data: TrainingData, options: FitOptions, record: FitRecord) -> 
         if failure is not None:
             raise failure
         eligible = candidates  # nothing to warp: the plain field is the model
-    label, chosen, sea = _least_error_that_converges(eligible, data, record, warp_options.select_by_probe)
+    label, chosen, sea, probed = _least_error_that_converges(eligible, data, record, warp_options.select_by_probe)
     plain_sea = min(c[2] for c in candidates if not c[1].warp.n_steps)
     warped_seas = [c[2] for c in candidates if c[1].warp.n_steps]
     latent_info = chosen.latent.info
@@ -160,7 +159,8 @@ def _fit_at_rate(data: TrainingData, options: FitOptions, record: FitRecord) -> 
     record.info["hyper_parameters"] = {**record.info.get("hyper_parameters", {}), "warp": warp_options.to_dict()}
     record.log(f"selected the {label} field: training SEA (scaled) "
                + ", ".join(f"{c[0]} {c[2]:.4g}" for c in candidates) + f"; fit {record.info['fit_s']:.2f} s")  # fmt: skip
-    return WarpedPrimitive(latent=chosen.latent, warp=chosen.warp, info=record.info)
+    model = WarpedPrimitive(latent=chosen.latent, warp=chosen.warp, info=record.info)
+    return model, probe_distance(model, data) if probed is None else probed
 
 
 def _least_error_that_converges(candidates, data: TrainingData, record: FitRecord, by_probe: bool = True):
@@ -174,31 +174,44 @@ def _least_error_that_converges(candidates, data: TrainingData, record: FitRecor
     length and, with ``by_probe``, that passes the probe (:func:`probe_distance`: starts all
     around the goal) is returned. If none passes the probe, the first that reaches the goal from
     the training starts is (the fit's step 6 then refits it); if none does, the least SEA.
+    ``info["slow_candidates"]`` lists the candidates passed over and the distance each ended at.
+
+    Returns:
+        (label, model, training SEA, the model's probe distance or None where it was not run).
     """
     ordered = sorted(candidates, key=lambda c: c[2])
     slow, in_time = [], None
     for label, model, sea in ordered:
         final = _final_distance(model, data)
-        if final > CONVERGED:
+        if not final <= CONVERGED:  # a NaN distance is not "in time" either
             slow.append({"candidate": label, "final_distance_scaled": _finite_or_none(final)})
             continue
-        probe = probe_distance(model, data) if by_probe else 0.0
-        if probe <= CONVERGED:
+        probe = probe_distance(model, data) if by_probe else None
+        if probe is None or probe <= CONVERGED:
             if slow:
                 record.info["slow_candidates"] = slow
-                record.log(f"cdsp-warp: {', '.join(s['candidate'] for s in slow)} not within {CONVERGED:g} L of the "
-                           f"goal in time (from the training starts after {HORIZON}x the demonstrations' length, or "
-                           f"from the probe's): the {label} field instead")  # fmt: skip
-            return label, model, sea
+                record.log("cdsp-warp: passed over, not within {:g} L of the goal in time: {}; the {} field "
+                           "instead".format(CONVERGED, ", ".join(_why_slow(s) for s in slow), label))  # fmt: skip
+            return label, model, sea, probe
         slow.append({"candidate": label, "probe_distance_scaled": _finite_or_none(probe)})
-        in_time = in_time or (label, model, sea)
-    record.info["slow_candidates"] = slow
-    if in_time is not None:
-        record.log(f"cdsp-warp: no candidate passes the probe; the {in_time[0]} field reaches the goal from the "
-                   "training starts")  # fmt: skip
+        in_time = in_time or (label, model, sea, probe)
+    if in_time is not None:  # returned although it fails the probe: not passed over
+        slow = [entry for entry in slow if entry["candidate"] != in_time[0]]
+        if slow:
+            record.info["slow_candidates"] = slow
+        record.log(f"cdsp-warp: no candidate passes the probe; the {in_time[0]} field, the least training error "
+                   "that reaches the goal from the training starts")  # fmt: skip
         return in_time
+    record.info["slow_candidates"] = slow
     record.log("cdsp-warp: no candidate reaches the goal in time; the least training error is kept")
-    return ordered[0]
+    return (*ordered[0], None)
+
+
+def _why_slow(entry: dict) -> str:
+    """One passed-over candidate for the fit log: its label and which test it failed."""
+    if "probe_distance_scaled" in entry:
+        return f"{entry['candidate']} (from the probe's starts)"
+    return f"{entry['candidate']} (from the training starts after {HORIZON}x their length)"
 
 
 #: A candidate's reproductions must end within this distance of the goal (scaled units: a fraction of
