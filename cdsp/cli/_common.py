@@ -239,7 +239,8 @@ def _warp_rows(prefix: str, part: Any) -> list[tuple[str, str]]:
     return [
         (f"{prefix}warp", f"{certificate.warp_steps} Gaussian-weighted translations (diffeomorphism of R^{part.dim}), "
                           f"least invertibility margin {certificate.warp_margin:.3g} (> 0: invertible everywhere)"
-                          + ("" if chosen is None else f"; selected the {chosen} field by training SEA among those reaching the goal in time")),
+                          + ("" if chosen is None else f"; selected the {chosen} field by training SEA among "
+                                                        "those reaching the goal in time")),
         (f"{prefix}certificate", "contraction of the latent field in M (the LMIs) and every warp step's margin, "
                                  "re-checked on load: every start reaches the goal"),
     ] + _probe_rows(prefix, info.get("probe"))  # fmt: skip

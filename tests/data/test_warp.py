@@ -87,3 +87,25 @@ def test_a_few_states_are_inverted_to_rounding_next_to_the_margin_floor():
     # the step's derivative is 1e-3 there: a residual at rounding is 1e3 times that in the state
     assert np.abs(warp(few) - y).max() < 1e-12
     assert np.abs(few - warp.inverse(y)).max() < 1e-9
+
+
+def test_phi_and_its_jacobian_at_the_origin_agree_with_the_rollout_functions():
+    """``at_origin`` (NumPy, what a fit uses) gives what the CasADi functions of one state (a rollout's) give."""
+    warp = random_warp(3, 25, 0.1, seed=4)
+    origin, jac = warp.at_origin
+    y, jac_casadi = warp.with_jacobian(np.zeros((1, 3)))  # one state: the CasADi path
+    assert np.abs(origin - y[0]).max() < 1e-13 and np.abs(jac - jac_casadi[0]).max() < 1e-12
+    assert not origin.flags.writeable and not jac.flags.writeable
+    assert np.array_equal(GaussianWarp.identity(2).at_origin[0], np.zeros(2))
+
+
+def test_a_step_far_from_a_state_leaves_its_amount_at_the_start_and_near_ones_are_solved():
+    """States 8 radii or more from a step's centre keep exp(-|y - c|^2 / rho^2); the others solve s = k(y - s v)."""
+    rho, c = 0.2, np.array([0.3, -0.1])
+    v = np.array([1.0, 0.5]) / np.sqrt(1.25) * 0.9 * rho / SLOPE
+    y = c + np.array([[0.0, 0.0], [0.1, 0.05], [0.25, -0.1], [8.0 * rho, 0.0], [3.0, 3.0]])
+    amount = warp_module._step_amount(y, c, v, rho)
+    assert np.abs(amount - np.exp(-np.sum((y - amount[:, None] * v - c) ** 2, axis=1) / rho**2)).max() < 1e-15
+    far = np.sum((y - c) ** 2, axis=1) >= (warp_module._FAR * rho) ** 2
+    assert far.sum() == 2 and np.array_equal(amount[far], np.exp(-np.sum((y[far] - c) ** 2, axis=1) / rho**2))
+    assert warp_module._step_amount(np.zeros((0, 2)), c, v, rho).shape == (0,)
