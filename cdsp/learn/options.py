@@ -290,6 +290,10 @@ class WarpOptions:
         trajectory_nodes: shooting nodes per training path of that problem.
         trajectory_substeps: Euler steps per shooting interval.
         trajectory_iterations: iteration cap of that problem.
+        threads: 2 (or more): the two base fields' warps and latent fits (the plain field's, and its
+            trajectory refit's) run at once, in two threads; 1: one after the other. The model is the
+            same either way (``cdsp.learn.warp.fit.side_by_side``); 1 suits fits already run in
+            parallel, one per core.
     """
 
     target: str = "reproduction"
@@ -313,6 +317,7 @@ class WarpOptions:
     trajectory_nodes: int = TRAJECTORY_NODES
     trajectory_substeps: int = 4
     trajectory_iterations: int = 30
+    threads: int = 2
 
     TARGETS = ("reproduction", "lines")
     SEARCHES = ("worst-points", "pursuit", "both")
@@ -337,7 +342,8 @@ class WarpOptions:
             at_least = 1 if name == "sample_every" else 0
             _check_option(name, getattr(self, name), "a positive integer" if at_least else "an integer >= 0",
                           integer=True, ok=lambda x, low=at_least: x >= low, group="warp")  # fmt: skip
-        for name in ("top", "radii", "pursuit_centres", "pursuit_tries", "trajectory_nodes", "trajectory_substeps", "trajectory_iterations"):
+        for name in ("top", "radii", "pursuit_centres", "pursuit_tries", "trajectory_nodes", "trajectory_substeps", "trajectory_iterations",
+                     "threads"):
             _check_option(name, getattr(self, name), "a positive integer", integer=True, ok=lambda x: x >= 1, group="warp")
         _check_option("trajectory_weight", self.trajectory_weight, "a finite number >= 0", ok=lambda x: x >= 0,
                       group="warp")  # fmt: skip

@@ -77,6 +77,8 @@ def test_lines_as_targets():
     ({"pursuit_tries": 0}, r"warp option pursuit_tries must be a positive integer"),
     ({"pursuit_halvings": -1}, r"warp option pursuit_halvings must be an integer >= 0"),
     ({"sample_every": 0}, r"warp option sample_every must be a positive integer"),
+    ({"threads": 0}, r"warp option threads must be a positive integer"),
+    ({"threads": 1.5}, r"warp option threads"),
     ("fast", r"expected warp options as a dict"),
 ])  # fmt: skip
 def test_bad_warp_options_are_refused_before_fitting(options, match):
@@ -269,3 +271,54 @@ def test_a_refit_that_fails_keeps_the_first_model_and_says_why(monkeypatch):
     probe = model.info["probe"]
     assert calls == [1.0, 2.0] and model.gamma == 1.0 and probe["kept"] == "first"
     assert "forced by the test" in probe["refit_error"] and probe["distance_scaled"] is None  # strict JSON
+
+
+def test_the_two_bases_in_two_threads_give_the_same_model_and_log():
+    demos = bent_demonstrations()
+    logs = {1: [], 2: []}
+    models = {threads: cdsp.fit(demos, method="cdsp-warp", warp_options={"threads": threads},
+                                progress=logs[threads].append, **FAST) for threads in (1, 2)}  # fmt: skip
+    assert set(models[1].info["candidates"]) == {"plain", "plain, trajectory", "warped from plain",
+                                                 "warped from plain, trajectory"}  # both branches ran  # fmt: skip
+    assert models[1].info["candidates"] == models[2].info["candidates"]
+    assert models[1].info["selected_candidate"] == models[2].info["selected_candidate"]
+    np.testing.assert_array_equal(models[1].latent.a, models[2].latent.a)
+    np.testing.assert_array_equal(models[1].warp.vectors, models[2].warp.vectors)
+
+    def untimed(lines):  # the same lines in the same order; only the seconds differ
+        import re
+
+        return [re.sub(r"\d+\.\d+ s\b", "s", line) for line in lines]
+
+    assert untimed(logs[1]) == untimed(logs[2])
+
+
+def test_side_by_side_keeps_the_order_of_results_log_lines_and_errors():
+    import threading
+
+    from cdsp.learn.warp.fit import side_by_side
+
+    lines, seen = [], []
+
+    def task(name, fails=False):
+        def run(log):
+            seen.append(threading.current_thread().name)
+            log(f"{name} started")
+            if fails:
+                raise RuntimeError(f"{name} failed")
+            log(f"{name} done")
+            return name
+
+        return run
+
+    assert side_by_side([task("a"), task("b")], lines.append, 2) == ["a", "b"]
+    assert lines == ["a started", "a done", "b started", "b done"] and len(set(seen)) == 2
+    lines.clear()
+    with pytest.raises(RuntimeError, match="b failed"):
+        side_by_side([task("a"), task("b", fails=True)], lines.append, 2)
+    assert lines == ["a started", "a done", "b started"]
+    lines.clear()
+    with pytest.raises(RuntimeError, match="a failed"):  # the first error in order, after both have ended
+        side_by_side([task("a", fails=True), task("b")], lines.append, 2)
+    seen.clear()
+    assert side_by_side([task("a"), task("b")], lines.append, 1) == ["a", "b"] and len(set(seen)) == 1

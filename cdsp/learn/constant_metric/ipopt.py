@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import collections
+import contextlib
 import dataclasses
-import functools
+import threading
 import time
 from typing import Any
 
@@ -91,9 +93,39 @@ def stalled(status: str, objectives: Any, constraint_violation: float) -> bool:
     return change <= STALL_RELATIVE_CHANGE and constraint_violation <= STALL_CONSTRAINT_VIOLATION
 
 
-@functools.lru_cache(maxsize=32)
-def _solver(problem: BuiltProblem, max_iter: int, tol: float, max_seconds: float) -> ca.Function:
-    # Cached per problem and options: creating the solver also builds the exact Hessian.
+#: Solvers are kept for this many problems and options (creating one builds the exact Hessian).
+POOLED_PROBLEMS = 32
+
+_idle: collections.OrderedDict[tuple, list[ca.Function]] = collections.OrderedDict()
+_pool_lock = threading.Lock()
+
+
+@contextlib.contextmanager
+def _checked_out(problem: BuiltProblem, max_iter: int, tol: float, max_seconds: float):
+    """An IPOPT solver of ``problem`` that no other thread uses until it is given back.
+
+    A CasADi solver reports the statistics (status, iterations) of one memory slot only, so two
+    threads solving with one solver at once could read each other's: each solve checks out its
+    own. Solvers are kept and reused (the most recently used ``POOLED_PROBLEMS`` problems), so a
+    thread builds a new one only when every built one is in use.
+    """
+    key = (problem, max_iter, tol, max_seconds)
+    with _pool_lock:
+        idle = _idle.get(key)
+        solver = idle.pop() if idle else None
+    if solver is None:  # built outside the lock: another thread's solve need not wait for it
+        solver = _new_solver(problem, max_iter, tol, max_seconds)
+    try:
+        yield solver
+    finally:
+        with _pool_lock:
+            _idle.setdefault(key, []).append(solver)
+            _idle.move_to_end(key)
+            while len(_idle) > POOLED_PROBLEMS:
+                _idle.popitem(last=False)
+
+
+def _new_solver(problem: BuiltProblem, max_iter: int, tol: float, max_seconds: float) -> ca.Function:
     options = {
         "print_time": False,
         # a NaN at a trial point makes IPOPT shorten its step (and a NaN result is an error here):
@@ -131,19 +163,20 @@ def solve_problem(
             ...), keeping its status and iteration count; or the solve hit the ``max_seconds``
             safety stop (status :data:`WALL_TIME_STATUS`).
     """
-    solver = _solver(problem, int(max_iter), float(tol), float(max_seconds))
     n = problem.variables.size
     lbx = np.full(n, -np.inf) if lbx is None else lbx
     ubx = np.full(n, np.inf) if ubx is None else ubx
-    start = time.perf_counter()
-    try:
-        lbg = 0.0 if problem.lbg is None else problem.lbg
-        ubg = 0.0 if problem.ubg is None else problem.ubg
-        solution = solver(x0=x0, p=parameters, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
-    except RuntimeError as exc:  # CasADi raises RuntimeError for evaluation failures
-        raise SolverError(f"IPOPT failed on the {problem.name} problem: {exc}", status="Exception", iterations=0) from None
-    seconds = time.perf_counter() - start
-    stats = solver.stats()
+    lbg = 0.0 if problem.lbg is None else problem.lbg
+    ubg = 0.0 if problem.ubg is None else problem.ubg
+    with _checked_out(problem, int(max_iter), float(tol), float(max_seconds)) as solver:
+        start = time.perf_counter()
+        try:
+            solution = solver(x0=x0, p=parameters, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
+        except RuntimeError as exc:  # CasADi raises RuntimeError for evaluation failures
+            raise SolverError(f"IPOPT failed on the {problem.name} problem: {exc}", status="Exception",
+                              iterations=0) from None  # fmt: skip
+        seconds = time.perf_counter() - start
+        stats = solver.stats()
     status = str(stats.get("return_status", "Unknown"))
     iterations = int(stats.get("iter_count", 0))
     x = np.asarray(solution["x"], dtype=np.float64).ravel()

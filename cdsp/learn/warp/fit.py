@@ -27,6 +27,7 @@
 from __future__ import annotations
 
 import dataclasses
+import threading
 import time
 
 import numpy as np
@@ -35,7 +36,7 @@ from cdsp._arrays import map_rows_of_each
 from cdsp.data.warp import GaussianWarp
 from cdsp.exceptions import CertificateError, FitError, SolverError
 from cdsp.learn.constant_metric.fit import fit_constant_metric, refit_primitive
-from cdsp.learn.options import FitOptions
+from cdsp.learn.options import FitOptions, WarpOptions
 from cdsp.learn.record import FitRecord
 from cdsp.learn.scoring import MixtureField, baseline_velocity_mse, reproductions
 from cdsp.learn.training_data import ScoringFrame, TrainingData
@@ -106,34 +107,22 @@ def _fit_at_rate(data: TrainingData, options: FitOptions, record: FitRecord) -> 
         trajectory_iterations=warp_options.trajectory_iterations))  # fmt: skip
     record.log("cdsp-warp: the plain cdsp field (the seed's method)")
     plain = fit_constant_metric(data, seed_options, _sub_record(record), learn_metric=True)
-    bases = [("plain", plain)]
-    if warp_options.trajectory_weight > 0:
-        refit = refit_primitive(plain, data, latent_options.solver, "cdsp", record.log)
-        if refit is not None:
-            bases.append(("plain, trajectory", refit))
-    identity = GaussianWarp.identity(data.dim)
-    candidates: list[tuple[str, WarpedPrimitive, float]] = []
-    errors, match_s, matched, failure = [], 0.0, [], None
-    for label, base in bases:
-        candidates.append((label, WarpedPrimitive(latent=base, warp=identity), _reproduction_sea(base, data)))
-        source, target = _matching_points(data, base, warp_options)
-        tic = time.perf_counter()
-        warp = match(source, target, warp_options)
-        match_s += time.perf_counter() - tic
-        matched.append(warp.n_steps)
-        record.log(f"cdsp-warp: warp of {warp.n_steps} steps onto the {label} field's reproductions "
-                   f"(least invertibility margin {warp.step_margins().min(initial=1.0):.3g}); the latent field")  # fmt: skip
-        if not warp.n_steps:
-            continue
-        try:
-            latent = fit_constant_metric(warped_data(data, warp), latent_options, _sub_record(record), learn_metric=True)
-        except (SolverError, FitError, CertificateError) as exc:
-            record.log(f"the latent fit failed ({exc}); candidate skipped")
-            errors.append(str(exc))
-            failure = exc
-            continue
-        warped = WarpedPrimitive(latent=latent, warp=warp)
-        candidates.append((f"warped from {label}", warped, _reproduction_sea(warped, data)))
+
+    def from_plain(log) -> _Branch:
+        return _warped_candidates("plain", plain, data, latent_options, warp_options, record, log)
+
+    def from_trajectory_refit(log) -> _Branch | None:
+        refit = refit_primitive(plain, data, latent_options.solver, "cdsp", log)
+        return None if refit is None else _warped_candidates("plain, trajectory", refit, data, latent_options,
+                                                             warp_options, record, log)  # fmt: skip
+
+    tasks = [from_plain] + ([from_trajectory_refit] if warp_options.trajectory_weight > 0 else [])
+    branches = [b for b in side_by_side(tasks, record.log, warp_options.threads) if b is not None]
+    candidates = [c for b in branches for c in b.candidates]
+    errors = [str(b.failure) for b in branches if b.failure is not None]
+    failure = next((b.failure for b in reversed(branches) if b.failure is not None), None)
+    match_s = sum(b.match_s for b in branches)
+    matched = [b.matched_steps for b in branches]
     if errors:
         record.info["latent_fit_error"] = "; ".join(errors)
     eligible = candidates if warp_options.keep_plain else [c for c in candidates if c[1].warp.n_steps]
@@ -161,6 +150,87 @@ def _fit_at_rate(data: TrainingData, options: FitOptions, record: FitRecord) -> 
                + ", ".join(f"{c[0]} {c[2]:.4g}" for c in candidates) + f"; fit {record.info['fit_s']:.2f} s")  # fmt: skip
     model = WarpedPrimitive(latent=chosen.latent, warp=chosen.warp, info=record.info)
     return model, probe_distance(model, data) if probed is None else probed
+
+
+@dataclasses.dataclass
+class _Branch:
+    """What one base field gives (steps 2-4): its candidates, as ``(label, model, training SEA)``, and the matching.
+
+    Attributes:
+        candidates: the base field with the empty warp, then the warped field (unless its latent fit failed).
+        failure: why the latent fit failed, if it did.
+        match_s: seconds spent in the matching.
+        matched_steps: the warp's steps.
+    """
+
+    candidates: list[tuple[str, WarpedPrimitive, float]]
+    failure: Exception | None
+    match_s: float
+    matched_steps: int
+
+
+def _warped_candidates(label: str, base: PositionPrimitive, data: TrainingData, latent_options: FitOptions,
+                       warp_options: WarpOptions, record: FitRecord, log) -> _Branch:  # fmt: skip
+    """Steps 2-4 for one base field: the warp onto its reproductions and the latent fit, progress lines to ``log``.
+
+    ``latent_options`` are the latent ``cdsp`` fit's, ``warp_options`` the matching's; ``record`` is
+    the whole fit's (read, not changed: its info seeds the latent fit's).
+    """
+    plain = (label, WarpedPrimitive(latent=base, warp=GaussianWarp.identity(data.dim)), _reproduction_sea(base, data))
+    source, target = _matching_points(data, base, warp_options)
+    tic = time.perf_counter()
+    warp = match(source, target, warp_options)
+    branch = _Branch([plain], None, time.perf_counter() - tic, warp.n_steps)
+    log(f"cdsp-warp: warp of {warp.n_steps} steps onto the {label} field's reproductions "
+        f"(least invertibility margin {warp.step_margins().min(initial=1.0):.3g}); the latent field")  # fmt: skip
+    if not warp.n_steps:
+        return branch
+    try:
+        latent = fit_constant_metric(warped_data(data, warp), latent_options, _sub_record(record, log),
+                                     learn_metric=True)  # fmt: skip
+    except (SolverError, FitError, CertificateError) as exc:
+        log(f"the latent fit failed ({exc}); candidate skipped")
+        branch.failure = exc
+        return branch
+    warped = WarpedPrimitive(latent=latent, warp=warp)
+    branch.candidates.append((f"warped from {label}", warped, _reproduction_sea(warped, data)))
+    return branch
+
+
+def side_by_side(tasks, log, threads: int) -> list:
+    """Each task's result (``task(log)``), in order; with ``threads`` 2 the tasks after the first run in another thread.
+
+    The fit's numbers do not depend on it: every task works on its own objects, and each IPOPT
+    solve checks out its own solver (:mod:`cdsp.learn.constant_metric.ipopt`); CasADi releases
+    Python's lock while it solves, so two solves use both cores. A task's progress lines are held
+    and given to ``log`` after the previous task's, on the calling thread, so the log reads as if
+    the tasks ran one after the other; so do errors: the first task's, in order, is raised, after
+    every task has ended.
+    """
+    if threads < 2 or len(tasks) < 2:
+        return [task(log) for task in tasks]
+    results, failures, lines = [None] * len(tasks), [None] * len(tasks), [[] for _ in tasks]
+
+    def run(i: int) -> None:
+        try:
+            results[i] = tasks[i](lines[i].append)
+        except BaseException as exc:  # re-raised on the calling thread, in order
+            failures[i] = exc
+
+    helpers = [threading.Thread(target=run, args=(i,), name=f"cdsp-fit-{i}", daemon=True) for i in range(1, len(tasks))]
+    for helper in helpers:
+        helper.start()
+    try:
+        results[0] = tasks[0](log)
+    finally:
+        for helper in helpers:
+            helper.join()
+    for i in range(1, len(tasks)):
+        for line in lines[i]:
+            log(line)
+        if failures[i] is not None:
+            raise failures[i]
+    return results
 
 
 def _least_error_that_converges(candidates, data: TrainingData, record: FitRecord, by_probe: bool = True):
@@ -261,9 +331,9 @@ def _probe_directions(dim: int) -> np.ndarray:
     return np.unique(np.round(grid / np.linalg.norm(grid, axis=1, keepdims=True), 12), axis=0)
 
 
-def _sub_record(record: FitRecord) -> FitRecord:
-    """A record for one inner ``cdsp`` fit: the outer info's data entries, the same log."""
-    return FitRecord({**record.info, "method": "cdsp"}, record.log, time.perf_counter())
+def _sub_record(record: FitRecord, log=None) -> FitRecord:
+    """A record for one inner ``cdsp`` fit: the outer info's data entries, the same log (or ``log``)."""
+    return FitRecord({**record.info, "method": "cdsp"}, record.log if log is None else log, time.perf_counter())
 
 
 def warped_data(data: TrainingData, warp: GaussianWarp) -> TrainingData:

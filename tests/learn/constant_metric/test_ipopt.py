@@ -67,3 +67,44 @@ def test_a_capped_solve_on_a_flat_objective_within_the_constraint_tolerance_has_
     assert not stalled("Maximum_Iterations_Exceeded", np.linspace(1.0, 0.9, STALL_WINDOW), 0.0)  # still moving
     assert not stalled("Maximum_Iterations_Exceeded", flat[: STALL_WINDOW - 1], 0.0)  # too few iterations
     assert not stalled("Restoration_Failed", flat, 0.0)
+
+
+def test_solves_in_two_threads_at_once_each_report_their_own_outcome():
+    """Each solve checks out its own solver: one solver's statistics would mix the two threads' solves."""
+    import threading
+
+    from cdsp.learn.constant_metric import ipopt
+
+    x, p = ca.SX.sym("x", 2), ca.SX.sym("p", 1)
+    nlp = {"x": x, "p": p, "f": p * (x[1] - x[0] ** 2) ** 2 + (1 - x[0]) ** 2, "g": x[0] + x[1] - 10.0}
+    problem = BuiltProblem("rosenbrock", nlp, Layout((("x", (2,)),)), Layout((("p", (1,)),)), 1)
+    starts = {"near": np.array([2.0, 8.0]), "far": np.array([-30.0, 40.0])}
+    alone = {name: solve_problem(problem, start, np.array([100.0])) for name, start in starts.items()}
+    assert alone["near"].iterations != alone["far"].iterations
+    together = {}
+
+    def solve(name):
+        together[name] = [solve_problem(problem, starts[name], np.array([100.0])) for _ in range(20)]
+
+    threads = [threading.Thread(target=solve, args=(name,)) for name in starts]
+    for thread in threads:
+        thread.start()
+    for thread in threads:
+        thread.join()
+    for name, results in together.items():
+        for result in results:
+            assert result.iterations == alone[name].iterations and result.status == alone[name].status
+            np.testing.assert_array_equal(result.x, alone[name].x)
+    key = next(k for k in ipopt._idle if k[0] is problem)
+    assert 1 <= len(ipopt._idle[key]) <= 2  # a second solver only while the first was in use
+
+
+def test_the_solver_pool_keeps_the_most_recent_problems(monkeypatch):
+    from cdsp.learn.constant_metric import ipopt
+
+    monkeypatch.setattr(ipopt, "POOLED_PROBLEMS", 2)
+    problems = [_problem(lambda x, p, k=k: ca.sumsqr(x - k) * p) for k in range(3)]
+    for problem in problems:
+        assert solve_problem(problem, np.zeros(2), np.array([1.0])).success
+    kept = [k[0] for k in ipopt._idle]
+    assert problems[0] not in kept and problems[1] in kept and problems[2] in kept
