@@ -12,7 +12,9 @@
 4. The demonstrations in the warped coordinates (positions through ``phi``, velocities through its
    Jacobian) and a ``cdsp`` fit on them, with the trajectory problem among its candidates: the
    latent field. Its candidates are scored where the model is used, in x (the reproductions
-   mapped back by ``phi^-1``: :class:`~cdsp.learn.training_data.ScoringFrame`).
+   mapped back by ``phi^-1``: :class:`~cdsp.learn.training_data.ScoringFrame`). Steps 2-4 run
+   for the two base fields at once, in two threads (:func:`side_by_side`), unless the warp option
+   ``threads`` is 1; the model is the same either way.
 5. Of the candidates (each base field with an empty warp when ``keep_plain``, each warped field),
    the one whose reproductions of the training demonstrations (in x) sweep the least error area
    is returned, the rule every ``cdsp`` fit applies to its candidates, provided those
