@@ -28,15 +28,15 @@
 
 from __future__ import annotations
 
+import concurrent.futures
 import dataclasses
-import threading
 import time
 
 import numpy as np
 
 from cdsp._arrays import map_rows_of_each
 from cdsp.data.warp import GaussianWarp
-from cdsp.exceptions import CertificateError, FitError, SolverError
+from cdsp.exceptions import CdspError, CertificateError, FitError, SolverError
 from cdsp.learn.constant_metric.fit import fit_constant_metric, refit_primitive
 from cdsp.learn.options import FitOptions, WarpOptions
 from cdsp.learn.record import FitRecord
@@ -122,15 +122,14 @@ def _fit_at_rate(data: TrainingData, options: FitOptions, record: FitRecord) -> 
     branches = [b for b in side_by_side(tasks, record.log, warp_options.threads) if b is not None]
     candidates = [c for b in branches for c in b.candidates]
     errors = [str(b.failure) for b in branches if b.failure is not None]
-    failure = next((b.failure for b in reversed(branches) if b.failure is not None), None)
     match_s = sum(b.match_s for b in branches)
     matched = [b.matched_steps for b in branches]
     if errors:
         record.info["latent_fit_error"] = "; ".join(errors)
     eligible = candidates if warp_options.keep_plain else [c for c in candidates if c[1].warp.n_steps]
     if not eligible:
-        if failure is not None:
-            raise failure
+        if errors:
+            raise _last_failure(branches)
         eligible = candidates  # nothing to warp: the plain field is the model
     label, chosen, sea, probed = _least_error_that_converges(eligible, data, record, warp_options.select_by_probe)
     plain_sea = min(c[2] for c in candidates if not c[1].warp.n_steps)
@@ -166,7 +165,7 @@ class _Branch:
     """
 
     candidates: list[tuple[str, WarpedPrimitive, float]]
-    failure: Exception | None
+    failure: CdspError | None
     match_s: float
     matched_steps: int
 
@@ -199,6 +198,11 @@ def _warped_candidates(label: str, base: PositionPrimitive, data: TrainingData, 
     return branch
 
 
+def _last_failure(branches: list[_Branch]) -> CdspError:
+    """The last latent fit's error (the one a fit without the plain field raises when every latent fit failed)."""
+    return [b.failure for b in branches if b.failure is not None][-1]
+
+
 def side_by_side(tasks, log, threads: int) -> list:
     """Each task's result (``task(log)``), in order; with ``threads`` 2 the tasks after the first run in another thread.
 
@@ -211,27 +215,15 @@ def side_by_side(tasks, log, threads: int) -> list:
     """
     if threads < 2 or len(tasks) < 2:
         return [task(log) for task in tasks]
-    results, failures, lines = [None] * len(tasks), [None] * len(tasks), [[] for _ in tasks]
-
-    def run(i: int) -> None:
-        try:
-            results[i] = tasks[i](lines[i].append)
-        except BaseException as exc:  # re-raised on the calling thread, in order
-            failures[i] = exc
-
-    helpers = [threading.Thread(target=run, args=(i,), name=f"cdsp-fit-{i}", daemon=True) for i in range(1, len(tasks))]
-    for helper in helpers:
-        helper.start()
-    try:
-        results[0] = tasks[0](log)
-    finally:
-        for helper in helpers:
-            helper.join()
-    for i in range(1, len(tasks)):
-        for line in lines[i]:
+    lines: list[list[str]] = [[] for _ in tasks]
+    with concurrent.futures.ThreadPoolExecutor(max_workers=1, thread_name_prefix="cdsp-fit") as helper:
+        later = [helper.submit(task, held.append) for task, held in zip(tasks[1:], lines[1:], strict=True)]
+        first = tasks[0](log)  # leaving the block waits for the other tasks, also when this one raises
+    results = [first]
+    for future, held in zip(later, lines[1:], strict=True):
+        for line in held:
             log(line)
-        if failures[i] is not None:
-            raise failures[i]
+        results.append(future.result())  # raises what the task raised
     return results
 
 
