@@ -164,3 +164,29 @@ def test_every_argument_is_checked(spiral2d, kwargs, name):
     """A bad argument of cdsp.fit is a ParameterError that names it and what it accepts, never a TypeError."""
     with pytest.raises(ParameterError, match=f"^{name} must be"):
         cdsp.fit(spiral2d, **kwargs)
+
+
+def test_fits_in_several_threads_at_once_give_the_models_fitted_one_at_a_time():
+    """Every IPOPT solve checks out a solver of its own: fits may run in threads (one shared solver crashed)."""
+    import threading
+
+    from threadpoolctl import threadpool_limits
+
+    datasets = [spiral_demonstrations(2, n_samples=120, seed=seed) for seed in range(4)]
+    alone = [cdsp.fit(demos, method="cdsp", n_components=2) for demos in datasets]
+    together = [None] * len(datasets)
+
+    def fit(i):
+        together[i] = cdsp.fit(datasets[i], method="cdsp", n_components=2)
+
+    threads = [threading.Thread(target=fit, args=(i,)) for i in range(len(datasets))]
+    # BLAS's thread count is one per process: the first fit to end would restore it under the others
+    with threadpool_limits(limits=1):
+        for thread in threads:
+            thread.start()
+        for thread in threads:
+            thread.join()
+    for one, other in zip(alone, together, strict=True):
+        np.testing.assert_array_equal(one.a, other.a)
+        np.testing.assert_array_equal(one.metric, other.metric)
+        assert one.info["iterations"] == other.info["iterations"]
