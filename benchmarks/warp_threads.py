@@ -2,8 +2,9 @@
 
 On each LASA motion (protocol all: the 7 demonstrations), ``cdsp.fit(method="cdsp-warp")`` with
 warp option ``threads`` 1 and 2, in alternating order from motion to motion, and plain ``cdsp``
-as the reference. The two cdsp-warp fits must give the same model (training SEA of every
-candidate, selected candidate, latent A_k, warp), or the script fails. Writes per-motion times,
+as the reference. The two cdsp-warp fits must give the same model (the whole
+model file apart from its timings and ``threads``), or the script fails. Every fit runs with one
+BLAS thread, as in the benchmarks (``cdsp.bench.runner.single_blas_thread``). Writes per-motion times,
 medians and the median of the per-motion ratios.
 
     python benchmarks/warp_threads.py --out benchmarks/results/warp_threads.json
@@ -12,6 +13,7 @@ medians and the median of the per-motion ratios.
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import platform
 import time
@@ -20,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 import cdsp
+from cdsp.bench.runner import single_blas_thread
 from cdsp.datasets.lasa import LASA_SHAPES, load_lasa
 from cdsp.io import write_json_atomic
 
@@ -30,9 +33,21 @@ def _timed_fit(demos, method: str, **kwargs):
     return model, time.perf_counter() - tic
 
 
+#: What the fits with one thread and with two may differ in: their timings and the option itself.
+TIMINGS_AND_THREADS = frozenset({"seconds", "fit_s", "solve_s", "match_s", "first_fit_s", "threads"})
+
+
+def _without_timings(value):
+    if isinstance(value, dict):
+        return {k: _without_timings(v) for k, v in value.items() if k not in TIMINGS_AND_THREADS}
+    if isinstance(value, list):
+        return [_without_timings(v) for v in value]
+    return value
+
+
 def _same_model(a, b) -> bool:
-    return (a.info["candidates"] == b.info["candidates"] and a.info["selected_candidate"] == b.info["selected_candidate"]
-            and np.array_equal(a.latent.a, b.latent.a) and np.array_equal(a.warp.vectors, b.warp.vectors))  # fmt: skip
+    """Whether two models' files are the same, in the same order, apart from timings and ``threads``."""
+    return json.dumps(_without_timings(a.to_dict())) == json.dumps(_without_timings(b.to_dict()))
 
 
 def main() -> None:
@@ -41,6 +56,13 @@ def main() -> None:
     parser.add_argument("--shapes", default=",".join(LASA_SHAPES), help="comma-separated LASA motions (default: all 30)")
     args = parser.parse_args()
     shapes = [s for s in args.shapes.split(",") if s]
+    started = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
+    with single_blas_thread():  # as the benchmarks run every fit (IPOPT's own OpenBLAS included)
+        rows = _run(shapes)
+    _write(rows, args.out, started)
+
+
+def _run(shapes: list[str]) -> list[dict]:
     _timed_fit(load_lasa(shapes[0]), "cdsp-warp")  # builds the solvers once, as a benchmark's first fit does
     rows = []
     for i, shape in enumerate(shapes):
@@ -55,7 +77,10 @@ def main() -> None:
                      "ratio": seconds[2] / seconds[1]})  # fmt: skip
         print(f"{shape:18s} cdsp {cdsp_s:5.2f} s  cdsp-warp 1 thread {seconds[1]:5.2f} s, 2 threads {seconds[2]:5.2f} s",
               flush=True)  # fmt: skip
+    return rows
 
+
+def _write(rows: list[dict], out: Path, started: str) -> None:
     def median(key: str) -> float:
         return float(np.median([r[key] for r in rows]))
 
@@ -65,10 +90,10 @@ def main() -> None:
                "max_warp_2_threads_s": max(r["warp_2_threads_s"] for r in rows), "same_models": True}  # fmt: skip
     write_json_atomic({"summary": summary, "motions": rows, "cpus": os.cpu_count(),
                        "machine": platform.processor() or platform.machine(),
-                       "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())}, args.out)  # fmt: skip
+                       "started": started, "finished": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())}, out)  # fmt: skip
     print(f"median: cdsp {summary['median_cdsp_s']:.2f} s, cdsp-warp {summary['median_warp_1_thread_s']:.2f} s "
           f"(1 thread) and {summary['median_warp_2_threads_s']:.2f} s (2 threads), ratio {summary['median_ratio']:.2f}; "
-          f"wrote {args.out}")  # fmt: skip
+          f"wrote {out}")  # fmt: skip
 
 
 if __name__ == "__main__":

@@ -9,6 +9,7 @@ and the Gaussian-mixture-regression matrices A_k, b_k of ``xdot = sum_k h_k(x) (
 from __future__ import annotations
 
 import dataclasses
+import threading
 import warnings
 
 import numpy as np
@@ -18,6 +19,10 @@ from cdsp.exceptions import DemonstrationError, ParameterError
 
 #: Candidate numbers of components tried when K is chosen by BIC.
 DEFAULT_BIC_RANGE = tuple(range(3, 11))
+
+#: catch_warnings changes the process's warning filters (not thread-safe before Python 3.14): two
+#: EM fits in threads at once (cdsp-warp's two branches) could leave the other's filter behind.
+_WARNINGS_LOCK = threading.Lock()
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -108,7 +113,7 @@ def fit_joint_mixture(
     best: JointMixture | None = None
     for k in candidates:
         model = SkGaussianMixture(k, covariance_type="full", reg_covar=reg_covar, random_state=seed, n_init=n_init, max_iter=200)
-        with warnings.catch_warnings():
+        with _WARNINGS_LOCK, warnings.catch_warnings():
             warnings.simplefilter("ignore", ConvergenceWarning)
             model.fit(data)
         fitted = JointMixture(

@@ -4,26 +4,24 @@ import json
 import sys
 from types import SimpleNamespace
 
-import numpy as np
 import pytest
 
 from tests.conftest import benchmark_script
 
 
-def _model(candidates, a, vectors, selected="warped from plain"):
-    return SimpleNamespace(info={"candidates": candidates, "selected_candidate": selected}, latent=SimpleNamespace(a=a),
-                           warp=SimpleNamespace(vectors=vectors))  # fmt: skip
+def _model(**info):
+    return SimpleNamespace(to_dict=lambda: {"kind": "position-warp", "warp": {"vectors": [[0.0, 1.0]]},
+                                            "info": {"candidates": {"plain": 0.1}, **info}})  # fmt: skip
 
 
-def test_models_differing_anywhere_are_not_the_same():
+def test_models_differing_anywhere_but_in_timings_and_threads_are_not_the_same():
     same_model = benchmark_script("warp_threads")._same_model
-    a, v = np.ones((2, 2, 2)), np.zeros((3, 2))
-    base = _model({"plain": 0.1}, a, v)
-    assert same_model(base, _model({"plain": 0.1}, a.copy(), v.copy()))
-    assert not same_model(base, _model({"plain": 0.1 + 1e-16}, a, v))
-    assert not same_model(base, _model({"plain": 0.1}, a, v, selected="plain"))
-    assert not same_model(base, _model({"plain": 0.1}, a + np.finfo(float).eps, v))
-    assert not same_model(base, _model({"plain": 0.1}, a, np.zeros((4, 2))))
+    base = _model(fit_s=1.0, hyper_parameters={"warp": {"threads": 1, "steps": 100}})
+    assert same_model(base, _model(fit_s=2.5, hyper_parameters={"warp": {"threads": 2, "steps": 100}}))
+    assert not same_model(base, _model(fit_s=1.0, hyper_parameters={"warp": {"threads": 1, "steps": 99}}))
+    assert not same_model(base, _model(fit_s=1.0, selected="plain", hyper_parameters={"warp": {"threads": 1, "steps": 100}}))
+    moved = SimpleNamespace(to_dict=lambda: {**base.to_dict(), "warp": {"vectors": [[0.0, 1.0 + 1e-16 * 4]]}})
+    assert not same_model(base, moved)
 
 
 @pytest.mark.slow

@@ -273,40 +273,71 @@ def test_a_refit_that_fails_keeps_the_first_model_and_says_why(monkeypatch):
     assert "forced by the test" in probe["refit_error"] and probe["distance_scaled"] is None  # strict JSON
 
 
-def test_the_two_bases_in_two_threads_give_the_same_model_and_log():
+#: What two fits of one model may differ in: their timings, and the threads they ran in.
+_TIMINGS_AND_THREADS = frozenset({"seconds", "fit_s", "solve_s", "match_s", "first_fit_s", "threads"})
+
+
+def _model_without_timings(model) -> str:
+    """The model file's JSON, in its order, without timing fields and the warp option ``threads`` (at any depth)."""
+    import json
+
+    def strip(value):
+        if isinstance(value, dict):
+            return {k: strip(v) for k, v in value.items() if k not in _TIMINGS_AND_THREADS}
+        if isinstance(value, list):
+            return [strip(v) for v in value]
+        return value
+
+    return json.dumps(strip(model.to_dict()))
+
+
+def test_the_two_bases_in_two_threads_give_the_same_model_and_log(monkeypatch):
+    import re
+    import threading
+
+    from cdsp.learn.warp import fit as warp_fit
+
     demos = bent_demonstrations()
-    logs = {1: [], 2: []}
-    models = {threads: cdsp.fit(demos, method="cdsp-warp", warp_options={"threads": threads},
-                                progress=logs[threads].append, **FAST) for threads in (1, 2)}  # fmt: skip
+    logs, callers, asked = {1: [], 2: []}, set(), []
+    real = warp_fit.side_by_side
+    monkeypatch.setattr(warp_fit, "side_by_side", lambda tasks, log, threads: asked.append(threads) or real(tasks, log, threads))
+
+    def progress(threads):
+        def line(message):
+            callers.add(threading.current_thread().name)
+            logs[threads].append(re.sub(r"\d+\.\d+ s\b", "s", message))  # the same lines; only the seconds differ
+        return line
+
+    models = {threads: cdsp.fit(demos, method="cdsp-warp", warp_options={"threads": threads}, progress=progress(threads),
+                                **FAST) for threads in (1, 2)}  # fmt: skip
+    assert asked[-2:] == [1, 2]  # the option reaches the fit
     assert set(models[1].info["candidates"]) == {"plain", "plain, trajectory", "warped from plain",
                                                  "warped from plain, trajectory"}  # both branches ran  # fmt: skip
-    assert models[1].info["candidates"] == models[2].info["candidates"]
-    assert models[1].info["selected_candidate"] == models[2].info["selected_candidate"]
-    np.testing.assert_array_equal(models[1].latent.a, models[2].latent.a)
-    np.testing.assert_array_equal(models[1].warp.vectors, models[2].warp.vectors)
-
-    def untimed(lines):  # the same lines in the same order; only the seconds differ
-        import re
-
-        return [re.sub(r"\d+\.\d+ s\b", "s", line) for line in lines]
-
-    assert untimed(logs[1]) == untimed(logs[2])
+    assert _model_without_timings(models[1]) == _model_without_timings(models[2])  # bit for bit, in the same order
+    assert logs[1] == logs[2] and callers == {threading.main_thread().name}
 
 
 def test_side_by_side_keeps_the_order_of_results_log_lines_and_errors():
     import threading
+    import time
+
+    from threadpoolctl import threadpool_info, threadpool_limits
 
     from cdsp.learn.warp.fit import side_by_side
 
-    lines, seen = [], []
+    lines, seen, finished = [], [], []
 
-    def task(name, fails=False):
+    def task(name, fails=False, steps=1):
         def run(log):
             seen.append(threading.current_thread().name)
             log(f"{name} started")
             if fails:
                 raise RuntimeError(f"{name} failed")
+            for _ in range(steps - 1):
+                time.sleep(0.01)
+                log(f"{name} working")
             log(f"{name} done")
+            finished.append(name)
             return name
 
         return run
@@ -317,8 +348,17 @@ def test_side_by_side_keeps_the_order_of_results_log_lines_and_errors():
     with pytest.raises(RuntimeError, match="b failed"):
         side_by_side([task("a"), task("b", fails=True)], lines.append, 2)
     assert lines == ["a started", "a done", "b started"]
-    lines.clear()
-    with pytest.raises(RuntimeError, match="a failed"):  # the first error in order, after both have ended
-        side_by_side([task("a", fails=True), task("b")], lines.append, 2)
+    lines.clear(), finished.clear()
+    with pytest.raises(RuntimeError, match="a failed"):  # the first error in order; the other stopped and dropped
+        side_by_side([task("a", fails=True), task("b", steps=500)], lines.append, 2)
+    assert lines == ["a started"] and finished == []
     seen.clear()
     assert side_by_side([task("a"), task("b")], lines.append, 1) == ["a", "b"] and len(set(seen)) == 1
+
+    def openmp_threads(log):  # the helper thread keeps the caller's one OpenMP thread
+        import sklearn.cluster  # noqa: F401  (loads OpenMP)
+
+        return sorted({info["num_threads"] for info in threadpool_info() if info["user_api"] == "openmp"})
+
+    with threadpool_limits(limits=1):
+        assert side_by_side([openmp_threads, openmp_threads], lines.append, 2) == [[1], [1]]

@@ -30,9 +30,11 @@ from __future__ import annotations
 
 import concurrent.futures
 import dataclasses
+import threading
 import time
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from cdsp._arrays import map_rows_of_each
 from cdsp.data.warp import GaussianWarp
@@ -203,22 +205,44 @@ def _last_failure(branches: list[_Branch]) -> CdspError:
     return [b.failure for b in branches if b.failure is not None][-1]
 
 
+class _Abandoned(CdspError):
+    """Raised in a helper task at its next progress line once the calling thread's task has failed."""
+
+
 def side_by_side(tasks, log, threads: int) -> list:
     """Each task's result (``task(log)``), in order; with ``threads`` 2 the tasks after the first run in another thread.
 
-    The fit's numbers do not depend on it: every task works on its own objects, and each IPOPT
-    solve checks out its own solver (:mod:`cdsp.learn.constant_metric.ipopt`); CasADi releases
-    Python's lock while it solves, so two solves use both cores. A task's progress lines are held
-    and given to ``log`` after the previous task's, on the calling thread, so the log reads as if
-    the tasks ran one after the other; so do errors: the first task's, in order, is raised, after
-    every task has ended.
+    The fit's numbers do not depend on it: every task works on its own objects, each IPOPT solve
+    checks out its own solver (:mod:`cdsp.learn.constant_metric.ipopt`), and the helper thread
+    runs with one OpenMP thread like the calling one (threadpoolctl's OpenMP limit holds per
+    thread; its BLAS limit, per process). CasADi releases Python's lock while it solves, so two
+    solves use both cores. A task's progress lines are held and given to ``log`` after the
+    previous task's, on the calling thread, so the log reads the same with one thread or two;
+    so do errors: the first task's, in order, is raised once every task has ended. When the
+    first task fails (or is interrupted), the others stop at their next progress line, after
+    one solve at most.
     """
     if threads < 2 or len(tasks) < 2:
         return [task(log) for task in tasks]
     lines: list[list[str]] = [[] for _ in tasks]
+    abandoned = threading.Event()
+
+    def in_helper(task, held: list[str]):
+        def hold(line: str) -> None:
+            if abandoned.is_set():
+                raise _Abandoned("the fit stopped in its other branch; this one is abandoned")
+            held.append(line)
+
+        with threadpool_limits(limits=1, user_api="openmp"):
+            return task(hold)
+
     with concurrent.futures.ThreadPoolExecutor(max_workers=1, thread_name_prefix="cdsp-fit") as helper:
-        later = [helper.submit(task, held.append) for task, held in zip(tasks[1:], lines[1:], strict=True)]
-        first = tasks[0](log)  # leaving the block waits for the other tasks, also when this one raises
+        later = [helper.submit(in_helper, task, held) for task, held in zip(tasks[1:], lines[1:], strict=True)]
+        try:
+            first = tasks[0](log)
+        except BaseException:  # the others' results would be thrown away: stop them (leaving the block waits)
+            abandoned.set()
+            raise
     results = [first]
     for future, held in zip(later, lines[1:], strict=True):
         for line in held:
