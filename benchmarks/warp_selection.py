@@ -34,7 +34,8 @@ from cdsp.io import write_json_atomic
 #: Rounds 1-4 ran before the pursuit search existed: their configurations keep the worst-points search.
 #: Rounds 1-6 ran before the probe's refit at a faster rate (refit_rate), rounds 1-10 before the probe
 #: judged every candidate (select_by_probe): their configurations keep neither.
-_BEFORE_PROBE = {"refit_rate": 1.0, "select_by_probe": False}
+#: Rounds 1-11 (and the twelfth's other arm) ran with the trajectory problem capped at 30 iterations.
+_BEFORE_PROBE = {"refit_rate": 1.0, "select_by_probe": False, "trajectory_iterations": 30}
 _WORST = {"search": "worst-points", "radii": 16, **_BEFORE_PROBE}
 _PURSUIT = {"search": "pursuit", "pursuit_min_radius": 0.05, "radii": 16, "pursuit_centres": 256, **_BEFORE_PROBE}
 CONFIGS: dict[str, tuple] = {
@@ -79,6 +80,11 @@ CONFIGS: dict[str, tuple] = {
     # benchmarks/results/refit_default/): every candidate judged by the probe, the refit when none passes
     "pursuit with probe selection and refit at 2 gamma": ("cdsp-warp", {**_PURSUIT, "refit_rate": 2.0,
                                                                        "select_by_probe": True}),
+    # twelfth round (benchmarks/results/twelfth_round/), from the eleventh's choice, whose folds it does
+    # not re-run (the same code gives them bitwise): matching every 5th point (against every 10th), and
+    # 50 trajectory iterations (against 30; the default since)
+    "default matching every 5th point": ("cdsp-warp", {"sample_every": 5, "trajectory_iterations": 30}),
+    "default with 50 trajectory iterations": ("cdsp-warp", {"trajectory_iterations": 50}),
     # cdsp-sd's second convex pass on the demonstrations' box + this much per side (0: none)
     **{f"cdsp-sd tight {m:g}": ("cdsp-sd", None, {"sd_options": {"tight_region_margin": float(m)}}) for m in (0, 0.5, 1)},
 }  # fmt: skip

@@ -289,7 +289,9 @@ class WarpOptions:
             field and every latent field; 0: none (the velocity-error fits alone, as before).
         trajectory_nodes: shooting nodes per training path of that problem.
         trajectory_substeps: Euler steps per shooting interval.
-        trajectory_iterations: iteration cap of that problem.
+        trajectory_iterations: iteration cap of that problem: 50, chosen over 30 by the twelfth round
+            of leave-one-demonstration-out (``benchmarks/warp_selection.py``: mean SEA 145.4 against
+            150.6, no fold unconverged); ``cdsp-traj``'s own cap stays 30.
         threads: 2 (or more): the two base fields' warps and latent fits (the plain field's, and its
             trajectory refit's) run at once, in two threads; 1: one after the other. The model is the
             same either way (``cdsp.learn.warp.fit.side_by_side``); 1 suits fits already run in
@@ -316,7 +318,7 @@ class WarpOptions:
     trajectory_weight: float = TRAJECTORY_WEIGHT
     trajectory_nodes: int = TRAJECTORY_NODES
     trajectory_substeps: int = 4
-    trajectory_iterations: int = 30
+    trajectory_iterations: int = 50
     threads: int = 2
 
     TARGETS = ("reproduction", "lines")
