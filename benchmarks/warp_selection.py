@@ -85,6 +85,10 @@ CONFIGS: dict[str, tuple] = {
     # 50 trajectory iterations (against 30; the default since)
     "default matching every 5th point": ("cdsp-warp", {"sample_every": 5, "trajectory_iterations": 30}),
     "default with 50 trajectory iterations": ("cdsp-warp", {"trajectory_iterations": 50}),
+    # thirteenth round (benchmarks/results/thirteenth_round/), from the twelfth's choice (50 iterations,
+    # whose folds it does not re-run): 80 iterations, and the trajectory problem's weight 30 (against 10)
+    "default with 80 trajectory iterations": ("cdsp-warp", {"trajectory_iterations": 80, "trajectory_weight": 10.0}),
+    "default with trajectory weight 30": ("cdsp-warp", {"trajectory_iterations": 50, "trajectory_weight": 30.0}),
     # cdsp-sd's second convex pass on the demonstrations' box + this much per side (0: none)
     **{f"cdsp-sd tight {m:g}": ("cdsp-sd", None, {"sd_options": {"tight_region_margin": float(m)}}) for m in (0, 0.5, 1)},
 }  # fmt: skip

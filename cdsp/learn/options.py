@@ -291,7 +291,8 @@ class WarpOptions:
         trajectory_substeps: Euler steps per shooting interval.
         trajectory_iterations: iteration cap of that problem: 50, chosen over 30 by the twelfth round
             of leave-one-demonstration-out (``benchmarks/warp_selection.py``: mean SEA 145.4 against
-            150.6, no fold unconverged); ``cdsp-traj``'s own cap stays 30.
+            150.6, no fold unconverged; the thirteenth's 80 gave 144.8, too little for the longer
+            fits); ``cdsp-traj``'s own cap stays 30.
         threads: 2 (or more): the two base fields' warps and latent fits (the plain field's, and its
             trajectory refit's) run at once, in two threads; 1: one after the other. The model is the
             same either way (``cdsp.learn.warp.fit.side_by_side``); 1 suits fits already run in
