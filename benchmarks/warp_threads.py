@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 import cdsp
+from cdsp.bench.journal import without_timing
 from cdsp.bench.runner import single_blas_thread
 from cdsp.datasets.lasa import LASA_SHAPES, load_lasa
 from cdsp.io import write_json_atomic
@@ -33,21 +34,15 @@ def _timed_fit(demos, method: str, **kwargs):
     return model, time.perf_counter() - tic
 
 
-#: What the fits with one thread and with two may differ in: their timings and the option itself.
-TIMINGS_AND_THREADS = frozenset({"seconds", "fit_s", "solve_s", "match_s", "first_fit_s", "threads"})
-
-
-def _without_timings(value):
-    if isinstance(value, dict):
-        return {k: _without_timings(v) for k, v in value.items() if k not in TIMINGS_AND_THREADS}
-    if isinstance(value, list):
-        return [_without_timings(v) for v in value]
-    return value
-
-
 def _same_model(a, b) -> bool:
-    """Whether two models' files are the same, in the same order, apart from timings and ``threads``."""
-    return json.dumps(_without_timings(a.to_dict())) == json.dumps(_without_timings(b.to_dict()))
+    """Whether two models' files are the same, in the same order, apart from timings and the warp option ``threads``."""
+
+    def document(model) -> str:
+        out = without_timing(model.to_dict())
+        del out["info"]["hyper_parameters"]["warp"]["threads"]
+        return json.dumps(out)
+
+    return document(a) == document(b)
 
 
 def main() -> None:

@@ -46,6 +46,7 @@ from cdsp.exceptions import ParameterError
 TIMING_KEYS = frozenset({
     "wall_s", "started", "started_utc",  # the run
     "fit_s", "solve_s", "seconds", "rollout_s", "rollout_us_per_step",  # a task, primitive.info
+    "match_s", "first_fit_s",  # cdsp-warp's info: its matching, its first fit before a refit
     "median_fit_s", "max_fit_s", "fit_s_median", "fit_s_max",  # summaries
     "median_frame_ms",  # intent: compute time per frame
 })  # fmt: skip

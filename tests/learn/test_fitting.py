@@ -84,22 +84,14 @@ def test_progress_lines_go_to_the_callback(spiral2d, capsys):
 # --------------------------------------------------------------------- determinism
 
 
-TIMING_FIELDS = frozenset({"seconds", "fit_s", "solve_s"})
-
-
 def _saved_without_timings(model, path) -> str:
-    """The saved model file's JSON with every timing field (TIMING_FIELDS, at any depth) removed."""
+    """The saved model file's JSON without its timing fields (:data:`cdsp.bench.journal.TIMING_KEYS`, at any depth)."""
     import json
 
-    def strip(value):
-        if isinstance(value, dict):
-            return {k: strip(v) for k, v in value.items() if k not in TIMING_FIELDS}
-        if isinstance(value, list):
-            return [strip(v) for v in value]
-        return value
+    from cdsp.bench.journal import without_timing
 
     cdsp.save(model, path)
-    return json.dumps(strip(json.loads(path.read_text())), sort_keys=True)
+    return json.dumps(without_timing(json.loads(path.read_text())), sort_keys=True)
 
 
 def _busy(stop):

@@ -273,22 +273,15 @@ def test_a_refit_that_fails_keeps_the_first_model_and_says_why(monkeypatch):
     assert "forced by the test" in probe["refit_error"] and probe["distance_scaled"] is None  # strict JSON
 
 
-#: What two fits of one model may differ in: their timings, and the threads they ran in.
-_TIMINGS_AND_THREADS = frozenset({"seconds", "fit_s", "solve_s", "match_s", "first_fit_s", "threads"})
-
-
 def _model_without_timings(model) -> str:
-    """The model file's JSON, in its order, without timing fields and the warp option ``threads`` (at any depth)."""
+    """The model file's JSON, in its order, without timings and the warp option ``threads`` (all two fits may differ in)."""
     import json
 
-    def strip(value):
-        if isinstance(value, dict):
-            return {k: strip(v) for k, v in value.items() if k not in _TIMINGS_AND_THREADS}
-        if isinstance(value, list):
-            return [strip(v) for v in value]
-        return value
+    from cdsp.bench.journal import without_timing
 
-    return json.dumps(strip(model.to_dict()))
+    document = without_timing(model.to_dict())
+    del document["info"]["hyper_parameters"]["warp"]["threads"]
+    return json.dumps(document)
 
 
 def test_the_two_bases_in_two_threads_give_the_same_model_and_log(monkeypatch):
