@@ -93,10 +93,9 @@ CONFIGS: dict[str, tuple] = {
     # not re-run): the contraction rate gamma of every field (the sixth round tried 2 and 3 only)
     **{f"default with gamma {g:g}": ("cdsp-warp", {"trajectory_iterations": 50, "trajectory_weight": 10.0},
                                      {"gamma": float(g)}) for g in (0.5, 0.25)},
-    # fifteenth round (benchmarks/results/fifteenth_round/), from the twelfth's choice: the trajectory
-    # refit's branch alone at a slower rate (the plain field's branch keeps gamma 1)
-    **{f"default with trajectory rate {r:g}": ("cdsp-warp", {"trajectory_iterations": 50, "trajectory_weight": 10.0,
-                                                             "trajectory_rate": float(r)}) for r in (0.5, 0.25)},
+    # fifteenth round (benchmarks/results/fifteenth_round/): the trajectory refit's branch alone at 0.5 and
+    # 0.25 of gamma, by a warp option trajectory_rate that lost (154.1 and 167.0) and was removed; its
+    # configurations ran at commit c5be867
     # cdsp-sd's second convex pass on the demonstrations' box + this much per side (0: none)
     **{f"cdsp-sd tight {m:g}": ("cdsp-sd", None, {"sd_options": {"tight_region_margin": float(m)}}) for m in (0, 0.5, 1)},
 }  # fmt: skip

@@ -293,9 +293,6 @@ class WarpOptions:
             of leave-one-demonstration-out (``benchmarks/warp_selection.py``: mean SEA 145.4 against
             150.6, no fold unconverged; the thirteenth's 80 gave 144.8, too little for the longer
             fits); ``cdsp-traj``'s own cap stays 30.
-        trajectory_rate: the contraction rate of the trajectory refit's branch (the refit of the plain
-            field, and the latent field fitted in its warp), as a fraction of gamma; 1: gamma, as the
-            plain field's branch. The plain field's branch keeps gamma (the seed's method).
         threads: 2 (or more): the two base fields' warps and latent fits (the plain field's, and its
             trajectory refit's) run at once, in two threads; 1: one after the other. The model is the
             same either way (``cdsp.learn.warp.fit.side_by_side``); 1 suits fits already run in
@@ -323,7 +320,6 @@ class WarpOptions:
     trajectory_nodes: int = TRAJECTORY_NODES
     trajectory_substeps: int = 4
     trajectory_iterations: int = 50
-    trajectory_rate: float = 1.0
     threads: int = 2
 
     TARGETS = ("reproduction", "lines")
@@ -353,8 +349,6 @@ class WarpOptions:
                      "threads"):
             _check_option(name, getattr(self, name), "a positive integer", integer=True, ok=lambda x: x >= 1, group="warp")
         _check_option("trajectory_weight", self.trajectory_weight, "a finite number >= 0", ok=lambda x: x >= 0,
-                      group="warp")  # fmt: skip
-        _check_option("trajectory_rate", self.trajectory_rate, "a number in (0, 1]", ok=lambda x: 0 < x <= 1,
                       group="warp")  # fmt: skip
         _check_option("refit_rate", self.refit_rate, "a finite number >= 1", ok=lambda x: x >= 1, group="warp")
         _check_option("max_radius", self.max_radius, "a finite number > 0", ok=lambda x: x > 0, group="warp")

@@ -115,13 +115,9 @@ def _fit_at_rate(data: TrainingData, options: FitOptions, record: FitRecord) -> 
     def from_plain(log) -> _Branch:
         return _warped_candidates("plain", plain, data, latent_options, warp_options, record, log)
 
-    # the trajectory branch may contract more slowly: its fields are certified at their own rate
-    branch_options = dataclasses.replace(latent_options, solver=dataclasses.replace(
-        latent_options.solver, gamma=latent_options.solver.gamma * warp_options.trajectory_rate))  # fmt: skip
-
     def from_trajectory_refit(log) -> _Branch | None:
-        refit = refit_primitive(plain, data, branch_options.solver, "cdsp", log)
-        return None if refit is None else _warped_candidates("plain, trajectory", refit, data, branch_options,
+        refit = refit_primitive(plain, data, latent_options.solver, "cdsp", log)
+        return None if refit is None else _warped_candidates("plain, trajectory", refit, data, latent_options,
                                                              warp_options, record, log)  # fmt: skip
 
     tasks = [from_plain] + ([from_trajectory_refit] if warp_options.trajectory_weight > 0 else [])
