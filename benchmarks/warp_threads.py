@@ -3,7 +3,7 @@
 On each LASA motion (protocol all: the 7 demonstrations), ``cdsp.fit(method="cdsp-warp")`` with
 warp option ``threads`` 1 and 2, in alternating order from motion to motion, and plain ``cdsp``
 as the reference. The two cdsp-warp fits must give the same model (the whole
-model file apart from its timings and ``threads``), or the script fails. Every fit runs with one
+model file apart from its timings, which do not record ``threads``), or the script fails. Every fit runs with one
 BLAS thread, as in the benchmarks (``cdsp.bench.runner.single_blas_thread``). Writes per-motion times,
 medians and the median of the per-motion ratios.
 
@@ -35,14 +35,8 @@ def _timed_fit(demos, method: str, **kwargs):
 
 
 def _same_model(a, b) -> bool:
-    """Whether two models' files are the same, in the same order, apart from timings and the warp option ``threads``."""
-
-    def document(model) -> str:
-        out = without_timing(model.to_dict())
-        del out["info"]["hyper_parameters"]["warp"]["threads"]
-        return json.dumps(out)
-
-    return document(a) == document(b)
+    """Whether two models' files are the same, in the same order, apart from timings (the files do not record ``threads``)."""
+    return json.dumps(without_timing(a.to_dict())) == json.dumps(without_timing(b.to_dict()))
 
 
 def main() -> None:

@@ -366,8 +366,13 @@ class WarpOptions:
                 raise ParameterError(f"warp option {name} must be True or False, got {getattr(self, name)!r}")
 
     def to_dict(self) -> dict[str, Any]:
-        """The options as JSON-able values (the model's ``info["hyper_parameters"]["warp"]``)."""
-        return {f.name: (list(v) if isinstance(v := getattr(self, f.name), tuple) else v) for f in dataclasses.fields(self)}
+        """The options as JSON-able values (the model's ``info["hyper_parameters"]["warp"]``).
+
+        ``threads`` is left out: it says how the fit runs, not what it fits (the model is the same with
+        any), so two fits that differ only in it write the same model file, timings aside.
+        """
+        return {f.name: (list(v) if isinstance(v := getattr(self, f.name), tuple) else v) for f in dataclasses.fields(self)
+                if f.name != "threads"}
 
 
 @dataclasses.dataclass(frozen=True)

@@ -14,12 +14,12 @@ def _model(**info):
                                             "info": {"candidates": {"plain": 0.1}, **info}})  # fmt: skip
 
 
-def test_models_differing_anywhere_but_in_timings_and_threads_are_not_the_same():
+def test_models_differing_anywhere_but_in_timings_are_not_the_same():
     same_model = benchmark_script("warp_threads")._same_model
-    base = _model(fit_s=1.0, hyper_parameters={"warp": {"threads": 1, "steps": 100}})
-    assert same_model(base, _model(fit_s=2.5, match_s=0.3, hyper_parameters={"warp": {"threads": 2, "steps": 100}}))
-    assert not same_model(base, _model(fit_s=1.0, hyper_parameters={"warp": {"threads": 1, "steps": 99}}))
-    assert not same_model(base, _model(fit_s=1.0, selected="plain", hyper_parameters={"warp": {"threads": 1, "steps": 100}}))
+    base = _model(fit_s=1.0, hyper_parameters={"warp": {"steps": 100}})
+    assert same_model(base, _model(fit_s=2.5, match_s=0.3, hyper_parameters={"warp": {"steps": 100}}))
+    assert not same_model(base, _model(fit_s=1.0, hyper_parameters={"warp": {"steps": 99}}))
+    assert not same_model(base, _model(fit_s=1.0, selected="plain", hyper_parameters={"warp": {"steps": 100}}))
     moved = SimpleNamespace(to_dict=lambda: {**base.to_dict(), "warp": {"vectors": [[0.0, 1.0 + 1e-16 * 4]]}})
     assert not same_model(base, moved)
 

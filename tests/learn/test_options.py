@@ -8,6 +8,7 @@ import pytest
 
 from cdsp.exceptions import ParameterError
 from cdsp.learn import StateDependentOptions
+from cdsp.learn.options import WarpOptions
 
 #: The options of cdsp-sd's retired IPOPT path: refused as unknown, never silently ignored.
 RETIRED = ("rounds", "smoothing", "max_iter", "max_seconds", "n_bases", "sharpness", "group_size", "per_component",
@@ -63,3 +64,11 @@ def test_the_retired_options_are_gone():
     for name in RETIRED:
         with pytest.raises(ParameterError, match="unknown state-dependent option"):
             StateDependentOptions.from_value({name: 1})
+
+
+def test_the_warp_options_recorded_in_a_model_leave_out_how_the_fit_ran():
+    """``threads`` changes how a cdsp-warp fit runs, not the model: a model file does not record it, every other option it does."""
+    recorded = WarpOptions(threads=1).to_dict()
+    assert "threads" not in recorded and recorded == WarpOptions(threads=2).to_dict()
+    assert set(recorded) == {f.name for f in dataclasses.fields(WarpOptions)} - {"threads"}
+    assert WarpOptions.from_value(recorded) == WarpOptions()  # a recorded set of options fits the same model again

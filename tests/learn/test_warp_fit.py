@@ -274,14 +274,12 @@ def test_a_refit_that_fails_keeps_the_first_model_and_says_why(monkeypatch):
 
 
 def _model_without_timings(model) -> str:
-    """The model file's JSON, in its order, without timings and the warp option ``threads`` (all two fits may differ in)."""
+    """The model file's JSON, in its order, without timings (all two fits may differ in)."""
     import json
 
     from cdsp.bench.journal import without_timing
 
-    document = without_timing(model.to_dict())
-    del document["info"]["hyper_parameters"]["warp"]["threads"]
-    return json.dumps(document)
+    return json.dumps(without_timing(model.to_dict()))
 
 
 def test_the_two_bases_in_two_threads_give_the_same_model_and_log(monkeypatch):

@@ -124,7 +124,7 @@ def _fit_at_rate(data: TrainingData, options: FitOptions, record: FitRecord) -> 
     branches = [b for b in side_by_side(tasks, record.log, warp_options.threads) if b is not None]
     candidates = [c for b in branches for c in b.candidates]
     errors = [str(b.failure) for b in branches if b.failure is not None]
-    match_s = sum(b.match_s for b in branches)
+    match_s = sum(b.match_s for b in branches)  # the matchings' own seconds: with two threads they overlap in time
     matched = [b.matched_steps for b in branches]
     if errors:
         record.info["latent_fit_error"] = "; ".join(errors)
