@@ -96,6 +96,10 @@ CONFIGS: dict[str, tuple] = {
     # fifteenth round (benchmarks/results/fifteenth_round/): the trajectory refit's branch alone at 0.5 and
     # 0.25 of gamma, by a warp option trajectory_rate that lost (154.1 and 167.0) and was removed; its
     # configurations ran at commit c5be867
+    # sixteenth round (benchmarks/results/sixteenth_round/), from the twelfth's choice: the warp's bound on
+    # compression with the pursuit (the second round chose 0.1 over 0.3 with worst-points matching)
+    **{f"default with min_singular_value {f:g}": ("cdsp-warp", {"trajectory_iterations": 50, "trajectory_weight": 10.0,
+                                                                "min_singular_value": float(f)}) for f in (0.05, 0.2)},
     # cdsp-sd's second convex pass on the demonstrations' box + this much per side (0: none)
     **{f"cdsp-sd tight {m:g}": ("cdsp-sd", None, {"sd_options": {"tight_region_margin": float(m)}}) for m in (0, 0.5, 1)},
 }  # fmt: skip
