@@ -35,9 +35,7 @@ from cdsp.io import write_json_atomic
 #: Rounds 1-6 ran before the probe's refit at a faster rate (refit_rate), rounds 1-10 before the probe
 #: judged every candidate (select_by_probe): their configurations keep neither.
 #: Rounds 1-11 (and the twelfth's other arm) ran with the trajectory problem capped at 30 iterations.
-#: Rounds 1-16 matched onto the base field's reproductions from the starts themselves (start_spread 1).
-_STARTS = {"start_spread": 1.0}
-_BEFORE_PROBE = {"refit_rate": 1.0, "select_by_probe": False, "trajectory_iterations": 30, **_STARTS}
+_BEFORE_PROBE = {"refit_rate": 1.0, "select_by_probe": False, "trajectory_iterations": 30}
 _WORST = {"search": "worst-points", "radii": 16, **_BEFORE_PROBE}
 _PURSUIT = {"search": "pursuit", "pursuit_min_radius": 0.05, "radii": 16, "pursuit_centres": 256, **_BEFORE_PROBE}
 CONFIGS: dict[str, tuple] = {
@@ -85,15 +83,15 @@ CONFIGS: dict[str, tuple] = {
     # twelfth round (benchmarks/results/twelfth_round/), from the eleventh's choice, whose folds it does
     # not re-run (the same code gives them bitwise): matching every 5th point (against every 10th), and
     # 50 trajectory iterations (against 30; the default since)
-    "default matching every 5th point": ("cdsp-warp", {"sample_every": 5, "trajectory_iterations": 30, **_STARTS}),
-    "default with 50 trajectory iterations": ("cdsp-warp", {"trajectory_iterations": 50, **_STARTS}),
+    "default matching every 5th point": ("cdsp-warp", {"sample_every": 5, "trajectory_iterations": 30}),
+    "default with 50 trajectory iterations": ("cdsp-warp", {"trajectory_iterations": 50}),
     # thirteenth round (benchmarks/results/thirteenth_round/), from the twelfth's choice (50 iterations,
     # whose folds it does not re-run): 80 iterations, and the trajectory problem's weight 30 (against 10)
-    "default with 80 trajectory iterations": ("cdsp-warp", {"trajectory_iterations": 80, "trajectory_weight": 10.0, **_STARTS}),
-    "default with trajectory weight 30": ("cdsp-warp", {"trajectory_iterations": 50, "trajectory_weight": 30.0, **_STARTS}),
+    "default with 80 trajectory iterations": ("cdsp-warp", {"trajectory_iterations": 80, "trajectory_weight": 10.0}),
+    "default with trajectory weight 30": ("cdsp-warp", {"trajectory_iterations": 50, "trajectory_weight": 30.0}),
     # fourteenth round (benchmarks/results/fourteenth_round/), from the twelfth's choice (whose folds it does
     # not re-run): the contraction rate gamma of every field (the sixth round tried 2 and 3 only)
-    **{f"default with gamma {g:g}": ("cdsp-warp", {"trajectory_iterations": 50, "trajectory_weight": 10.0, **_STARTS},
+    **{f"default with gamma {g:g}": ("cdsp-warp", {"trajectory_iterations": 50, "trajectory_weight": 10.0},
                                      {"gamma": float(g)}) for g in (0.5, 0.25)},
     # fifteenth round (benchmarks/results/fifteenth_round/): the trajectory refit's branch alone at 0.5 and
     # 0.25 of gamma, by a warp option trajectory_rate that lost (154.1 and 167.0) and was removed; its
@@ -101,13 +99,10 @@ CONFIGS: dict[str, tuple] = {
     # sixteenth round (benchmarks/results/sixteenth_round/), from the twelfth's choice: the warp's bound on
     # compression with the pursuit (the second round chose 0.1 over 0.3 with worst-points matching)
     **{f"default with min_singular_value {f:g}": ("cdsp-warp", {"trajectory_iterations": 50, "trajectory_weight": 10.0,
-                                                                "min_singular_value": float(f), **_STARTS})
-       for f in (0.05, 0.2)},
-    # seventeenth round (benchmarks/results/seventeenth_round/), from the twelfth's choice: the base field's
-    # reproductions matched onto from starts spread about their mean (1: the starts themselves); 1.5 is
-    # the default since
-    **{f"default with start spread {f:g}": ("cdsp-warp", {"trajectory_iterations": 50, "trajectory_weight": 10.0,
-                                                          "start_spread": float(f)}) for f in (1.5, 2)},
+                                                                "min_singular_value": float(f)}) for f in (0.05, 0.2)},
+    # seventeenth round (benchmarks/results/seventeenth_round/): the base field's reproductions matched onto
+    # from the starts spread 1.5x and 2x about their mean, by a warp option start_spread that the folds could
+    # not tell from 1 (143.3 and 176.9 against 145.4) and was removed; its configurations ran at commit f644997
     # cdsp-sd's second convex pass on the demonstrations' box + this much per side (0: none)
     **{f"cdsp-sd tight {m:g}": ("cdsp-sd", None, {"sd_options": {"tight_region_margin": float(m)}}) for m in (0, 0.5, 1)},
 }  # fmt: skip

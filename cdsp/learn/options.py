@@ -293,12 +293,6 @@ class WarpOptions:
             of leave-one-demonstration-out (``benchmarks/warp_selection.py``: mean SEA 145.4 against
             150.6, no fold unconverged; the thirteenth's 80 gave 144.8, too little for the longer
             fits); ``cdsp-traj``'s own cap stays 30.
-        start_spread: the base field's reproductions that the demonstrations are matched onto start
-            from the demonstrations' starts moved away from their mean by this factor (1: from the
-            starts themselves). A contracting field's reproductions bunch together; from wider starts
-            they keep more of the demonstrations' spread, and the warp need compress less. 1.5, chosen
-            over 1 and 2 by the seventeenth round of leave-one-demonstration-out
-            (``benchmarks/warp_selection.py``: mean SEA 143.3 against 145.4 and 176.9).
         threads: 2 (or more): the two base fields' warps and latent fits (the plain field's, and its
             trajectory refit's) run at once, in two threads; 1: one after the other. The model is the
             same either way (``cdsp.learn.warp.fit.side_by_side``); 1 suits fits already run in
@@ -326,7 +320,6 @@ class WarpOptions:
     trajectory_nodes: int = TRAJECTORY_NODES
     trajectory_substeps: int = 4
     trajectory_iterations: int = 50
-    start_spread: float = 1.5
     threads: int = 2
 
     TARGETS = ("reproduction", "lines")
@@ -357,7 +350,6 @@ class WarpOptions:
             _check_option(name, getattr(self, name), "a positive integer", integer=True, ok=lambda x: x >= 1, group="warp")
         _check_option("trajectory_weight", self.trajectory_weight, "a finite number >= 0", ok=lambda x: x >= 0,
                       group="warp")  # fmt: skip
-        _check_option("start_spread", self.start_spread, "a finite number >= 1", ok=lambda x: x >= 1, group="warp")
         _check_option("refit_rate", self.refit_rate, "a finite number >= 1", ok=lambda x: x >= 1, group="warp")
         _check_option("max_radius", self.max_radius, "a finite number > 0", ok=lambda x: x > 0, group="warp")
         _check_option("margin", self.margin, "a number in (0, 1)", ok=lambda x: 0 < x < 1, group="warp")

@@ -77,8 +77,6 @@ def test_lines_as_targets():
     ({"pursuit_tries": 0}, r"warp option pursuit_tries must be a positive integer"),
     ({"pursuit_halvings": -1}, r"warp option pursuit_halvings must be an integer >= 0"),
     ({"sample_every": 0}, r"warp option sample_every must be a positive integer"),
-    ({"start_spread": 0.5}, r"warp option start_spread must be a finite number >= 1"),
-    ({"start_spread": float("nan")}, r"warp option start_spread"),
     ({"threads": 0}, r"warp option threads must be a positive integer"),
     ({"threads": 1.5}, r"warp option threads"),
     ("fast", r"expected warp options as a dict"),
@@ -86,30 +84,6 @@ def test_lines_as_targets():
 def test_bad_warp_options_are_refused_before_fitting(options, match):
     with pytest.raises(ParameterError, match=match):
         cdsp.fit(spiral_demonstrations(2, n_samples=60), method="cdsp-warp", warp_options=options)
-
-
-@pytest.mark.parametrize("spread", [1.0, 1.5, 2.0])
-def test_the_matching_targets_are_the_base_fields_reproductions_from_the_spread_starts(spread):
-    """Each path's target starts at its start moved from the starts' mean by the spread, and follows the base field."""
-    from cdsp.learn.scoring import MixtureField
-    from cdsp.learn.training_data import TrainingData
-    from cdsp.learn.warp.fit import _matching_points
-
-    demos = spiral_demonstrations(3, n_samples=60)
-    data = TrainingData.from_demonstrations(demos)
-    base = cdsp.fit(demos, method="cdsp", **FAST)
-    source, target = _matching_points(data, base, WarpOptions(start_spread=spread, sample_every=1))
-    starts = np.array([path[0] for path in data.paths])
-    expected = starts.mean(axis=0) + spread * (starts - starts.mean(axis=0))
-    offsets = np.cumsum([0] + [len(path) for path in data.paths])[:-1]
-    np.testing.assert_allclose(target[offsets], expected, atol=1e-12)
-    np.testing.assert_array_equal(source[offsets], starts)  # the demonstrations themselves are matched
-    if spread == 1.0:  # exactly the starts: the matching of the fits before the option
-        assert np.array_equal(target[offsets], starts)
-    field = MixtureField(base.mixture, base.a)  # the next target point is one Euler step of the base field
-    np.testing.assert_allclose(target[offsets + 1], expected + np.asarray(data.dts)[:, None] * field.velocity(expected),
-                               atol=1e-12)  # fmt: skip
-    np.testing.assert_array_equal(target[-1], np.zeros(data.dim))  # the goal onto itself
 
 
 def test_warp_options_apply_to_cdsp_warp_only():

@@ -395,13 +395,7 @@ def _matching_points(data: TrainingData, plain: PositionPrimitive, options) -> t
     """Source and target points of the matching: every ``sample_every``-th point of each path, and the goal onto itself."""
     every = options.sample_every
     if options.target == "reproduction":
-        starts = np.array([path[0] for path in data.paths])
-        spread = starts + (options.start_spread - 1.0) * (starts - starts.mean(axis=0))  # exactly the starts at 1
-        field, _, _ = _latent_parts(plain, data.dim)
-        targets = reproductions(field, [np.vstack([s, path[1:]]) for s, path in zip(spread, data.paths, strict=True)],
-                                data.dts)  # fmt: skip
-        if targets is None:
-            raise FitError("the cdsp-warp fit is refused: a reproduction of the base field diverged")
+        targets = _reproductions(plain, data)
     else:
         targets = [_line(path) for path in data.paths]
     origin = np.zeros((1, data.dim))
