@@ -35,7 +35,9 @@ from cdsp.io import write_json_atomic
 #: Rounds 1-6 ran before the probe's refit at a faster rate (refit_rate), rounds 1-10 before the probe
 #: judged every candidate (select_by_probe): their configurations keep neither.
 #: Rounds 1-11 (and the twelfth's other arm) ran with the trajectory problem capped at 30 iterations.
-_BEFORE_PROBE = {"refit_rate": 1.0, "select_by_probe": False, "trajectory_iterations": 30}
+#: Rounds 1-17 refitted only a model that fails the probe itself (refit_passed_over off).
+_ONLY_FAILED = {"refit_passed_over": False}
+_BEFORE_PROBE = {"refit_rate": 1.0, "select_by_probe": False, "trajectory_iterations": 30, **_ONLY_FAILED}
 _WORST = {"search": "worst-points", "radii": 16, **_BEFORE_PROBE}
 _PURSUIT = {"search": "pursuit", "pursuit_min_radius": 0.05, "radii": 16, "pursuit_centres": 256, **_BEFORE_PROBE}
 CONFIGS: dict[str, tuple] = {
@@ -83,15 +85,15 @@ CONFIGS: dict[str, tuple] = {
     # twelfth round (benchmarks/results/twelfth_round/), from the eleventh's choice, whose folds it does
     # not re-run (the same code gives them bitwise): matching every 5th point (against every 10th), and
     # 50 trajectory iterations (against 30; the default since)
-    "default matching every 5th point": ("cdsp-warp", {"sample_every": 5, "trajectory_iterations": 30}),
-    "default with 50 trajectory iterations": ("cdsp-warp", {"trajectory_iterations": 50}),
+    "default matching every 5th point": ("cdsp-warp", {"sample_every": 5, "trajectory_iterations": 30, **_ONLY_FAILED}),
+    "default with 50 trajectory iterations": ("cdsp-warp", {"trajectory_iterations": 50, **_ONLY_FAILED}),
     # thirteenth round (benchmarks/results/thirteenth_round/), from the twelfth's choice (50 iterations,
     # whose folds it does not re-run): 80 iterations, and the trajectory problem's weight 30 (against 10)
-    "default with 80 trajectory iterations": ("cdsp-warp", {"trajectory_iterations": 80, "trajectory_weight": 10.0}),
-    "default with trajectory weight 30": ("cdsp-warp", {"trajectory_iterations": 50, "trajectory_weight": 30.0}),
+    "default with 80 trajectory iterations": ("cdsp-warp", {"trajectory_iterations": 80, "trajectory_weight": 10.0, **_ONLY_FAILED}),
+    "default with trajectory weight 30": ("cdsp-warp", {"trajectory_iterations": 50, "trajectory_weight": 30.0, **_ONLY_FAILED}),
     # fourteenth round (benchmarks/results/fourteenth_round/), from the twelfth's choice (whose folds it does
     # not re-run): the contraction rate gamma of every field (the sixth round tried 2 and 3 only)
-    **{f"default with gamma {g:g}": ("cdsp-warp", {"trajectory_iterations": 50, "trajectory_weight": 10.0},
+    **{f"default with gamma {g:g}": ("cdsp-warp", {"trajectory_iterations": 50, "trajectory_weight": 10.0, **_ONLY_FAILED},
                                      {"gamma": float(g)}) for g in (0.5, 0.25)},
     # fifteenth round (benchmarks/results/fifteenth_round/): the trajectory refit's branch alone at 0.5 and
     # 0.25 of gamma, by a warp option trajectory_rate that lost (154.1 and 167.0) and was removed; its
@@ -99,10 +101,15 @@ CONFIGS: dict[str, tuple] = {
     # sixteenth round (benchmarks/results/sixteenth_round/), from the twelfth's choice: the warp's bound on
     # compression with the pursuit (the second round chose 0.1 over 0.3 with worst-points matching)
     **{f"default with min_singular_value {f:g}": ("cdsp-warp", {"trajectory_iterations": 50, "trajectory_weight": 10.0,
-                                                                "min_singular_value": float(f)}) for f in (0.05, 0.2)},
+                                                                "min_singular_value": float(f), **_ONLY_FAILED})
+       for f in (0.05, 0.2)},
     # seventeenth round (benchmarks/results/seventeenth_round/): the base field's reproductions matched onto
     # from the starts spread 1.5x and 2x about their mean, by a warp option start_spread that the folds could
     # not tell from 1 (143.3 and 176.9 against 145.4) and was removed; its configurations ran at commit f644997
+    # eighteenth round (benchmarks/results/eighteenth_round/), from the twelfth's choice: the refit at twice
+    # gamma also when a candidate with less training error was passed over for failing the probe (the default since)
+    "default with refit when passed over": ("cdsp-warp", {"trajectory_iterations": 50, "trajectory_weight": 10.0,
+                                                          "refit_passed_over": True}),
     # cdsp-sd's second convex pass on the demonstrations' box + this much per side (0: none)
     **{f"cdsp-sd tight {m:g}": ("cdsp-sd", None, {"sd_options": {"tight_region_margin": float(m)}}) for m in (0, 0.5, 1)},
 }  # fmt: skip

@@ -282,6 +282,11 @@ class WarpOptions:
             do not show the way (LASA holdout: Multi_Models_1 and _2), and leave-one-demonstration-out
             does not object (``benchmarks/warp_selection.py``, eleventh round: mean SEA 150.6, against
             150.8 with neither and 154.7 with the refit alone).
+        refit_passed_over: the refit at ``refit_rate`` times gamma runs also when the returned model
+            passes the probe but a candidate with less training error was passed over for failing it;
+            the refit is kept if it passes the probe with less training error. On by default: the
+            eighteenth round of leave-one-demonstration-out (``benchmarks/warp_selection.py``) gave
+            144.8 against 145.4, changing 6 of 30 motions (5 for the better).
         keep_plain: the plain ``cdsp`` field (no warp) competes too: the one whose reproductions of the
             training demonstrations sweep the least error area is returned.
         trajectory_weight: weight of the reproductions' distance to the demonstrations in the
@@ -320,6 +325,7 @@ class WarpOptions:
     trajectory_nodes: int = TRAJECTORY_NODES
     trajectory_substeps: int = 4
     trajectory_iterations: int = 50
+    refit_passed_over: bool = True
     threads: int = 2
 
     TARGETS = ("reproduction", "lines")
@@ -361,7 +367,7 @@ class WarpOptions:
             raise ParameterError("warp option betas must be a non-empty sequence of numbers in (0, 1]")
         for beta in self.betas:
             _check_option("betas", beta, "a sequence of numbers in (0, 1]", ok=lambda x: 0 < x <= 1, group="warp")
-        for name in ("keep_plain", "select_by_probe"):
+        for name in ("keep_plain", "select_by_probe", "refit_passed_over"):
             if not isinstance(getattr(self, name), (bool, np.bool_)):
                 raise ParameterError(f"warp option {name} must be True or False, got {getattr(self, name)!r}")
 

@@ -70,6 +70,7 @@ def test_lines_as_targets():
     ({"betas": 3}, r"betas must be a sequence"),
     ({"keep_plain": "yes"}, r"keep_plain must be True or False"),
     ({"select_by_probe": 1}, r"select_by_probe must be True or False"),
+    ({"refit_passed_over": "no"}, r"refit_passed_over must be True or False"),
     ({"min_singular_value": 1.0}, r"min_singular_value must be a number in \[0, 1\)"),
     ({"min_singular_value": -0.1}, r"min_singular_value"),
     ({"refit_rate": 0.5}, r"warp option refit_rate must be a finite number >= 1"),
@@ -243,6 +244,35 @@ def test_a_model_that_fails_the_probe_is_refitted_at_a_faster_rate(monkeypatch):
     assert first.info["probe"]["distance_scaled"] == 1.0
 
 
+@pytest.mark.parametrize("refit_sea, kept", [(0.4, "refit"), (0.6, "first")])
+def test_a_model_chosen_over_a_candidate_that_failed_the_probe_is_refitted_at_a_faster_rate(monkeypatch, refit_sea, kept):
+    """The returned model passes the probe, but a candidate with less training error failed it: the refit at twice
+    gamma is kept if it passes the probe with less training error than the first model."""
+    from cdsp.learn.warp import fit as warp_fit
+
+    real, rates = warp_fit._fit_at_rate, []
+
+    def passed_over_then_refit(data, options, record):
+        rates.append(options.solver.gamma)
+        model, _ = real(data, options, record)
+        if options.solver.gamma == 1.0:  # as if the selection had passed over a better candidate
+            record.info["slow_candidates"] = [{"candidate": "warped from plain", "probe_distance_scaled": 2e-3}]
+        sea = 0.5 if options.solver.gamma == 1.0 else refit_sea
+        return WarpedPrimitive(latent=model.latent, warp=model.warp, info={**model.info, "reproduction_sea_scaled": sea}), 1e-9
+
+    monkeypatch.setattr(warp_fit, "_fit_at_rate", passed_over_then_refit)
+    lines = []
+    model = cdsp.fit(spiral_demonstrations(2, n_samples=60), method="cdsp-warp", progress=lines.append, **FAST)
+    probe = model.info["probe"]
+    assert rates == [1.0, 2.0] and probe["kept"] == kept and probe["refit_for"] == ["warped from plain"]
+    assert model.gamma == (2.0 if kept == "refit" else 1.0) and model.certified
+    assert any("the warped from plain field, with less training error, failed the probe" in line for line in lines)
+    rates.clear()
+    off = cdsp.fit(spiral_demonstrations(2, n_samples=60), method="cdsp-warp", warp_options={"refit_passed_over": False},
+                   **FAST)  # fmt: skip
+    assert rates == [1.0] and off.gamma == 1.0 and "refit_gamma" not in off.info["probe"]
+
+
 def test_a_refit_that_ends_farther_keeps_the_first_model(monkeypatch):
     from cdsp.learn.warp import fit as warp_fit
 
@@ -301,7 +331,8 @@ def test_the_two_bases_in_two_threads_give_the_same_model_and_log(monkeypatch):
 
     models = {threads: cdsp.fit(demos, method="cdsp-warp", warp_options={"threads": threads}, progress=progress(threads),
                                 **FAST) for threads in (1, 2)}  # fmt: skip
-    assert asked[-2:] == [1, 2]  # the option reaches the fit
+    half = len(asked) // 2  # the option reaches every fit (a refit too)
+    assert asked and asked == [1] * half + [2] * half
     assert set(models[1].info["candidates"]) == {"plain", "plain, trajectory", "warped from plain",
                                                  "warped from plain, trajectory"}  # both branches ran  # fmt: skip
     assert _model_without_timings(models[1]) == _model_without_timings(models[2])  # bit for bit, in the same order

@@ -23,7 +23,10 @@
    none passes the probe, the least-error one that reaches the goal from the training starts).
 6. The returned model is run from probe starts all around the goal (:func:`probe_distance`); if it
    does not reach the goal from them in time, steps 1-5 are repeated with a faster contraction
-   rate (``refit_rate`` times gamma), and the refit is kept if it does (or ends nearer).
+   rate (``refit_rate`` times gamma), and the refit is kept if it does (or ends nearer). With
+   ``refit_passed_over``, so are they when it passes but a candidate with less training error was
+   passed over for failing the probe; that refit is kept if it passes the probe with less training
+   error than the first model.
 """
 
 from __future__ import annotations
@@ -62,22 +65,33 @@ def fit_warped(data: TrainingData, options: FitOptions, record: FitRecord) -> Wa
     model, distance = _fit_at_rate(data, options, record)
     factor = options.warp.refit_rate
     probe = {"distance_scaled": distance, "within": CONVERGED, "gamma": options.solver.gamma}
+    passed_over = [e["candidate"] for e in record.info.get("slow_candidates", []) if "probe_distance_scaled" in e]
+    retry = distance <= CONVERGED and bool(passed_over) and options.warp.refit_passed_over
     if distance <= CONVERGED or factor == 1:
         record.log(f"cdsp-warp: from probe starts all around the goal the model ends {distance:.2g} L from it"
                    + ("" if distance <= CONVERGED else f" (more than {CONVERGED:g} L; not refitted: warp option "
                       "refit_rate is 1)"))  # fmt: skip
-        return _with_probe(model, probe, record)
+        if not retry or factor == 1:
+            return _with_probe(model, probe, record)
     gamma = options.solver.gamma * factor
-    record.log(f"cdsp-warp: {distance:.2g} L from the goal after the probe's time from starts around it (more than "
-               f"{CONVERGED:g} L): fitted again at gamma {gamma:g}")  # fmt: skip
+    if retry:
+        record.log(f"cdsp-warp: the {', '.join(passed_over)} field, with less training error, failed the probe: "
+                   f"fitted again at gamma {gamma:g}")  # fmt: skip
+    else:
+        record.log(f"cdsp-warp: {distance:.2g} L from the goal after the probe's time from starts around it (more than "
+                   f"{CONVERGED:g} L): fitted again at gamma {gamma:g}")  # fmt: skip
     faster = dataclasses.replace(options, solver=dataclasses.replace(options.solver, gamma=gamma))
-    probe.update(refit_gamma=gamma, first_fit_s=record.elapsed())
+    probe.update(refit_gamma=gamma, first_fit_s=record.elapsed(), **({"refit_for": passed_over} if retry else {}))
     try:  # info["gamma"] is the rate fitted; hyper_parameters keep the one asked for (with refit_rate: reproducible)
         refit, refit_distance = _fit_at_rate(data, faster, FitRecord({**before, "gamma": gamma}, record.log, record.started))
     except (SolverError, FitError, CertificateError) as exc:
         record.log(f"the refit at gamma {gamma:g} failed ({exc}); the first model is kept")
         return _with_probe(model, {**probe, "refit_error": str(exc), "kept": "first"}, record)
-    kept = "refit" if refit_distance <= CONVERGED or refit_distance < distance else "first"
+    if retry:  # the first model passes the probe: the refit must pass it too, with less training error
+        better = refit.info["reproduction_sea_scaled"] < model.info["reproduction_sea_scaled"]
+        kept = "refit" if refit_distance <= CONVERGED and better else "first"
+    else:
+        kept = "refit" if refit_distance <= CONVERGED or refit_distance < distance else "first"
     record.log(f"cdsp-warp: the refit at gamma {gamma:g} ends {refit_distance:.2g} L from the goal; the {kept} "
                "model is kept")  # fmt: skip
     probe.update(refit_distance_scaled=refit_distance, kept=kept)
