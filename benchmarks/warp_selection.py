@@ -110,6 +110,10 @@ CONFIGS: dict[str, tuple] = {
     # gamma also when a candidate with less training error was passed over for failing the probe (the default since)
     "default with refit when passed over": ("cdsp-warp", {"trajectory_iterations": 50, "trajectory_weight": 10.0,
                                                           "refit_passed_over": True}),
+    # nineteenth round (benchmarks/results/nineteenth_round/), from the eighteenth's choice: each base field's
+    # reproduction matched onto at the demonstration's fractions of arc length instead of its instants
+    "default with arc-length targets": ("cdsp-warp", {"trajectory_iterations": 50, "trajectory_weight": 10.0,
+                                                      "refit_passed_over": True, "align": "arc-length"}),
     # cdsp-sd's second convex pass on the demonstrations' box + this much per side (0: none)
     **{f"cdsp-sd tight {m:g}": ("cdsp-sd", None, {"sd_options": {"tight_region_margin": float(m)}}) for m in (0, 0.5, 1)},
 }  # fmt: skip

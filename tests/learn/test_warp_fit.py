@@ -244,8 +244,12 @@ def test_a_model_that_fails_the_probe_is_refitted_at_a_faster_rate(monkeypatch):
     assert first.info["probe"]["distance_scaled"] == 1.0
 
 
-@pytest.mark.parametrize("refit_sea, kept", [(0.4, "refit"), (0.6, "first")])
-def test_a_model_chosen_over_a_candidate_that_failed_the_probe_is_refitted_at_a_faster_rate(monkeypatch, refit_sea, kept):
+@pytest.mark.parametrize("refit_sea, kept, passed_over, said", [
+    (0.4, "refit", ["warped from plain"], "the warped from plain field, with less training error, failed the probe"),
+    (0.6, "first", ["warped from plain", "plain"], "the warped from plain, plain fields, with less training error, failed"),
+])  # fmt: skip
+def test_a_model_chosen_over_a_candidate_that_failed_the_probe_is_refitted_at_a_faster_rate(monkeypatch, refit_sea, kept,
+                                                                                            passed_over, said):  # fmt: skip
     """The returned model passes the probe, but a candidate with less training error failed it: the refit at twice
     gamma is kept if it passes the probe with less training error than the first model."""
     from cdsp.learn.warp import fit as warp_fit
@@ -256,7 +260,7 @@ def test_a_model_chosen_over_a_candidate_that_failed_the_probe_is_refitted_at_a_
         rates.append(options.solver.gamma)
         model, _ = real(data, options, record)
         if options.solver.gamma == 1.0:  # as if the selection had passed over a better candidate
-            record.info["slow_candidates"] = [{"candidate": "warped from plain", "probe_distance_scaled": 2e-3}]
+            record.info["slow_candidates"] = [{"candidate": name, "probe_distance_scaled": 2e-3} for name in passed_over]
         sea = 0.5 if options.solver.gamma == 1.0 else refit_sea
         return WarpedPrimitive(latent=model.latent, warp=model.warp, info={**model.info, "reproduction_sea_scaled": sea}), 1e-9
 
@@ -264,9 +268,9 @@ def test_a_model_chosen_over_a_candidate_that_failed_the_probe_is_refitted_at_a_
     lines = []
     model = cdsp.fit(spiral_demonstrations(2, n_samples=60), method="cdsp-warp", progress=lines.append, **FAST)
     probe = model.info["probe"]
-    assert rates == [1.0, 2.0] and probe["kept"] == kept and probe["refit_for"] == ["warped from plain"]
+    assert rates == [1.0, 2.0] and probe["kept"] == kept and probe["refit_for"] == passed_over
     assert model.gamma == (2.0 if kept == "refit" else 1.0) and model.certified
-    assert any("the warped from plain field, with less training error, failed the probe" in line for line in lines)
+    assert any(said in line for line in lines)
     rates.clear()
     off = cdsp.fit(spiral_demonstrations(2, n_samples=60), method="cdsp-warp", warp_options={"refit_passed_over": False},
                    **FAST)  # fmt: skip

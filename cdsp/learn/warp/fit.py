@@ -71,11 +71,12 @@ def fit_warped(data: TrainingData, options: FitOptions, record: FitRecord) -> Wa
         record.log(f"cdsp-warp: from probe starts all around the goal the model ends {distance:.2g} L from it"
                    + ("" if distance <= CONVERGED else f" (more than {CONVERGED:g} L; not refitted: warp option "
                       "refit_rate is 1)"))  # fmt: skip
-        if not retry or factor == 1:
-            return _with_probe(model, probe, record)
+    if factor == 1 or (distance <= CONVERGED and not retry):
+        return _with_probe(model, probe, record)
     gamma = options.solver.gamma * factor
     if retry:
-        record.log(f"cdsp-warp: the {', '.join(passed_over)} field, with less training error, failed the probe: "
+        noun = "field" if len(passed_over) == 1 else "fields"
+        record.log(f"cdsp-warp: the {', '.join(passed_over)} {noun}, with less training error, failed the probe: "
                    f"fitted again at gamma {gamma:g}")  # fmt: skip
     else:
         record.log(f"cdsp-warp: {distance:.2g} L from the goal after the probe's time from starts around it (more than "
@@ -410,12 +411,26 @@ def _matching_points(data: TrainingData, plain: PositionPrimitive, options) -> t
     every = options.sample_every
     if options.target == "reproduction":
         targets = _reproductions(plain, data)
+        if options.align == "arc-length":
+            targets = [_at_arc_fractions(t, _arc_fractions(path)) for path, t in zip(data.paths, targets, strict=True)]
     else:
         targets = [_line(path) for path in data.paths]
     origin = np.zeros((1, data.dim))
     source = np.concatenate([path[::every] for path in data.paths] + [origin])
     target = np.concatenate([t[::every] for t in targets] + [origin])
     return source, target
+
+
+def _arc_fractions(path: np.ndarray) -> np.ndarray:
+    """Each point's fraction of the path's arc length, shape (n,)."""
+    lengths = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(path, axis=0), axis=1))])
+    return lengths / (lengths[-1] if lengths[-1] > 0 else 1.0)
+
+
+def _at_arc_fractions(curve: np.ndarray, fractions: np.ndarray) -> np.ndarray:
+    """The points of ``curve`` at the given fractions of its arc length (linear between its points)."""
+    own = _arc_fractions(curve)
+    return np.column_stack([np.interp(fractions, own, curve[:, i]) for i in range(curve.shape[1])])
 
 
 def _line(path: np.ndarray) -> np.ndarray:
