@@ -114,6 +114,9 @@ CONFIGS: dict[str, tuple] = {
     # reproduction matched onto at the demonstration's fractions of arc length instead of its instants
     "default with arc-length targets": ("cdsp-warp", {"trajectory_iterations": 50, "trajectory_weight": 10.0,
                                                       "refit_passed_over": True, "align": "arc-length"}),
+    "default with half arc-length targets": ("cdsp-warp", {"trajectory_iterations": 50, "trajectory_weight": 10.0,
+                                                           "refit_passed_over": True, "align": "arc-length",
+                                                           "arc_blend": 0.5}),
     # cdsp-sd's second convex pass on the demonstrations' box + this much per side (0: none)
     **{f"cdsp-sd tight {m:g}": ("cdsp-sd", None, {"sd_options": {"tight_region_margin": float(m)}}) for m in (0, 0.5, 1)},
 }  # fmt: skip

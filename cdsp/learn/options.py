@@ -306,6 +306,7 @@ class WarpOptions:
 
     target: str = "reproduction"
     align: str = "time"
+    arc_blend: float = 1.0
     steps: int = 100
     top: int = 5
     betas: tuple[float, ...] = (0.1, 0.25, 0.5, 0.8, 1.0)

@@ -412,7 +412,9 @@ def _matching_points(data: TrainingData, plain: PositionPrimitive, options) -> t
     if options.target == "reproduction":
         targets = _reproductions(plain, data)
         if options.align == "arc-length":
-            targets = [_at_arc_fractions(t, _arc_fractions(path)) for path, t in zip(data.paths, targets, strict=True)]
+            w = options.arc_blend
+            targets = [_at_arc_fractions(t, w * _arc_fractions(path) + (1 - w) * _arc_fractions(t))
+                       for path, t in zip(data.paths, targets, strict=True)]  # fmt: skip
     else:
         targets = [_line(path) for path in data.paths]
     origin = np.zeros((1, data.dim))
