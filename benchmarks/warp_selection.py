@@ -111,12 +111,9 @@ CONFIGS: dict[str, tuple] = {
     "default with refit when passed over": ("cdsp-warp", {"trajectory_iterations": 50, "trajectory_weight": 10.0,
                                                           "refit_passed_over": True}),
     # nineteenth round (benchmarks/results/nineteenth_round/), from the eighteenth's choice: each base field's
-    # reproduction matched onto at the demonstration's fractions of arc length instead of its instants
-    "default with arc-length targets": ("cdsp-warp", {"trajectory_iterations": 50, "trajectory_weight": 10.0,
-                                                      "refit_passed_over": True, "align": "arc-length"}),
-    "default with half arc-length targets": ("cdsp-warp", {"trajectory_iterations": 50, "trajectory_weight": 10.0,
-                                                           "refit_passed_over": True, "align": "arc-length",
-                                                           "arc_blend": 0.5}),
+    # reproduction matched onto at the demonstration's fractions of arc length instead of its instants (170.2
+    # against 144.8), and halfway between the two (stopped after 5 motions, 3 of them worse), by warp options
+    # align and arc_blend that were removed; the configurations ran at commits f447a8a and 7e59b9f
     # cdsp-sd's second convex pass on the demonstrations' box + this much per side (0: none)
     **{f"cdsp-sd tight {m:g}": ("cdsp-sd", None, {"sd_options": {"tight_region_margin": float(m)}}) for m in (0, 0.5, 1)},
 }  # fmt: skip

@@ -305,8 +305,6 @@ class WarpOptions:
     """
 
     target: str = "reproduction"
-    align: str = "time"
-    arc_blend: float = 1.0
     steps: int = 100
     top: int = 5
     betas: tuple[float, ...] = (0.1, 0.25, 0.5, 0.8, 1.0)
@@ -331,7 +329,6 @@ class WarpOptions:
     threads: int = 2
 
     TARGETS = ("reproduction", "lines")
-    ALIGNS = ("time", "arc-length")
     SEARCHES = ("worst-points", "pursuit", "both")
 
     @classmethod
@@ -348,8 +345,6 @@ class WarpOptions:
     def _check(self) -> None:
         if self.target not in self.TARGETS:
             raise ParameterError(f"warp option target must be one of {', '.join(self.TARGETS)}, got {self.target!r}")
-        if self.align not in self.ALIGNS:
-            raise ParameterError(f"warp option align must be one of {', '.join(self.ALIGNS)}, got {self.align!r}")
         if self.search not in self.SEARCHES:
             raise ParameterError(f"warp option search must be one of {', '.join(self.SEARCHES)}, got {self.search!r}")
         for name in ("steps", "sample_every", "pursuit_halvings"):

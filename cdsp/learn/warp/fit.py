@@ -411,28 +411,12 @@ def _matching_points(data: TrainingData, plain: PositionPrimitive, options) -> t
     every = options.sample_every
     if options.target == "reproduction":
         targets = _reproductions(plain, data)
-        if options.align == "arc-length":
-            w = options.arc_blend
-            targets = [_at_arc_fractions(t, w * _arc_fractions(path) + (1 - w) * _arc_fractions(t))
-                       for path, t in zip(data.paths, targets, strict=True)]  # fmt: skip
     else:
         targets = [_line(path) for path in data.paths]
     origin = np.zeros((1, data.dim))
     source = np.concatenate([path[::every] for path in data.paths] + [origin])
     target = np.concatenate([t[::every] for t in targets] + [origin])
     return source, target
-
-
-def _arc_fractions(path: np.ndarray) -> np.ndarray:
-    """Each point's fraction of the path's arc length, shape (n,)."""
-    lengths = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(path, axis=0), axis=1))])
-    return lengths / (lengths[-1] if lengths[-1] > 0 else 1.0)
-
-
-def _at_arc_fractions(curve: np.ndarray, fractions: np.ndarray) -> np.ndarray:
-    """The points of ``curve`` at the given fractions of its arc length (linear between its points)."""
-    own = _arc_fractions(curve)
-    return np.column_stack([np.interp(fractions, own, curve[:, i]) for i in range(curve.shape[1])])
 
 
 def _line(path: np.ndarray) -> np.ndarray:
