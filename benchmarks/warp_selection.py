@@ -114,6 +114,10 @@ CONFIGS: dict[str, tuple] = {
     # reproduction matched onto at the demonstration's fractions of arc length instead of its instants (170.2
     # against 144.8), and halfway between the two (stopped after 5 motions, 3 of them worse), by warp options
     # align and arc_blend that were removed; the configurations ran at commits f447a8a and 7e59b9f
+    # twentieth round (benchmarks/results/twentieth_round/), from the eighteenth's choice: every 20th point
+    # matched (the twelfth round found every 5th worse than every 10th); 151.0 against 144.8, lost
+    "default matching every 20th point": ("cdsp-warp", {"trajectory_iterations": 50, "trajectory_weight": 10.0,
+                                                         "refit_passed_over": True, "sample_every": 20}),
     # cdsp-sd's second convex pass on the demonstrations' box + this much per side (0: none)
     **{f"cdsp-sd tight {m:g}": ("cdsp-sd", None, {"sd_options": {"tight_region_margin": float(m)}}) for m in (0, 0.5, 1)},
 }  # fmt: skip
