@@ -118,6 +118,10 @@ CONFIGS: dict[str, tuple] = {
     # matched (the twelfth round found every 5th worse than every 10th); 151.0 against 144.8, lost
     "default matching every 20th point": ("cdsp-warp", {"trajectory_iterations": 50, "trajectory_weight": 10.0,
                                                          "refit_passed_over": True, "sample_every": 20}),
+    # twenty-first round (benchmarks/results/twenty_first_round/), from the eighteenth's choice: each matching
+    # step's invertibility margin 0.05 (against 0.1), so that a step may move points farther; 160.8 against 144.8, lost
+    "default with step margin 0.05": ("cdsp-warp", {"trajectory_iterations": 50, "trajectory_weight": 10.0,
+                                                     "refit_passed_over": True, "margin": 0.05}),
     # cdsp-sd's second convex pass on the demonstrations' box + this much per side (0: none)
     **{f"cdsp-sd tight {m:g}": ("cdsp-sd", None, {"sd_options": {"tight_region_margin": float(m)}}) for m in (0, 0.5, 1)},
 }  # fmt: skip
