@@ -248,12 +248,16 @@ class WarpOptions:
         radii: radii tried per candidate (geometric: from the invertibility bound, worst-points
             search, or ``pursuit_min_radius``, pursuit, to ``max_radius``).
         max_radius: the largest radius tried.
-        margin: every step's invertibility margin is at least this (in (0, 1)).
+        margin: every step's invertibility margin is at least this (in (0, 1)). 0.05 (longer steps)
+            lost the twenty-first round of leave-one-demonstration-out (``benchmarks/warp_selection.py``:
+            mean SEA 160.8 against 144.8).
         min_singular_value: the warp's Jacobian at every matched point keeps a smallest singular
             value of at least this (a lower bound of it, :func:`cdsp.learn.warp.matching.match`):
             the x field ``J^-1 f`` is then at most this many times faster than the latent field
             there (0: no bound).
-        sample_every: every this many-th point of each demonstration is matched (with the goal).
+        sample_every: every this many-th point of each demonstration is matched (with the goal). 5 and 20
+            lost to 10 in the twelfth and twentieth rounds of leave-one-demonstration-out (157.7 against
+            145.4; 151.0 against 144.8).
         search: how matching steps are proposed (:mod:`cdsp.learn.warp.matching`): ``"pursuit"``
             (anywhere, with the least-squares translation), ``"worst-points"`` (centred on a
             worst-matched point, Perrin and Schlehuber-Caissier's) or ``"both"`` (each step the
