@@ -257,7 +257,7 @@ class WarpOptions:
             there (0: no bound).
         sample_every: every this many-th point of each demonstration is matched (with the goal). 5 and 20
             lost to 10 in the twelfth and twentieth rounds of leave-one-demonstration-out (157.7 against
-            145.4; 151.0 against 144.8).
+            150.6 with 30 trajectory iterations; 151.0 against 144.8).
         search: how matching steps are proposed (:mod:`cdsp.learn.warp.matching`): ``"pursuit"``
             (anywhere, with the least-squares translation), ``"worst-points"`` (centred on a
             worst-matched point, Perrin and Schlehuber-Caissier's) or ``"both"`` (each step the
