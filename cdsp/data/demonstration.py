@@ -45,13 +45,24 @@ def _as_float64(name: str, value: Any, prefix: str) -> np.ndarray:
         raise DemonstrationError(f"{prefix}{name} must be numeric: {exc}") from None
 
 
-def _check_finite(name: str, array: np.ndarray, prefix: str, unit: str = "sample") -> None:
-    """Raise if ``array`` holds NaN or inf, naming the first bad sample (row)."""
+#: The largest position, velocity or quaternion component accepted, in any unit (1e12 nm is 1 km).
+#: Larger values are corrupted data: their squares overflow, and a motion's extent computed from
+#: them would make its other samples look still ("the motion starts at its goal").
+MAX_MAGNITUDE = 1e12
+
+
+def _check_finite(name: str, array: np.ndarray, prefix: str, unit: str = "sample", bounded: bool = True) -> None:
+    """Raise if ``array`` holds NaN or inf (or, if ``bounded``, beyond MAX_MAGNITUDE), naming the first bad sample (row)."""
     bad = np.argwhere(~np.isfinite(array))
     if bad.size:
         where = tuple(bad[0])
         kind = "NaN" if np.isnan(array[where]) else "inf"
         raise DemonstrationError(f"{prefix}{name} contains {kind} at {unit} {where[0]}")
+    huge = np.argwhere(np.abs(array) > MAX_MAGNITUDE) if bounded else np.empty((0, 1))
+    if huge.size:
+        where = tuple(huge[0])
+        raise DemonstrationError(f"{prefix}{name} contains {array[where]:.6g} at {unit} {where[0]}, beyond "
+                                 f"{MAX_MAGNITUDE:g} in magnitude, which no unit reaches: a corrupted value?")
 
 
 def _checked_t_x(t: Any, x: Any, prefix: str) -> tuple[np.ndarray, np.ndarray]:
@@ -69,7 +80,7 @@ def _checked_t_x(t: Any, x: Any, prefix: str) -> tuple[np.ndarray, np.ndarray]:
         raise DemonstrationError(
             f"{prefix}expected t of shape ({n},) to match x {x.shape}, got {t.shape}"
         )
-    _check_finite("t", t, prefix)
+    _check_finite("t", t, prefix, bounded=False)  # a clock may count nanoseconds since 1970
     _check_finite("x", x, prefix)
     steps = np.flatnonzero(np.diff(t) <= 0.0)
     if steps.size:

@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
+from cdsp.data.demonstration import MAX_MAGNITUDE
 from cdsp.exceptions import RecordingError
 
 
@@ -14,7 +15,9 @@ from cdsp.exceptions import RecordingError
 class Recording:
     """Samples of one recorded motion exactly as the file holds them (converted to float64).
 
-    The arrays are validated for shape and NaN only: time may still be uneven, duplicated,
+    The arrays are validated for shape, NaN and magnitude only (positions and quaternion
+    components beyond 1e12, whose squares overflow the arithmetic downstream,
+    are a corrupted value, not a unit: :data:`cdsp.data.demonstration.MAX_MAGNITUDE`): time may still be uneven, duplicated,
     missing (NaN) or decreasing, and quaternions may be off unit norm. Turning a recording
     into a demonstration is :func:`cdsp.recordings.preprocess.preprocess`'s job.
 
@@ -81,3 +84,8 @@ def _check_finite(recording: Recording, name: str, array: np.ndarray) -> None:
         row, column = (int(v) for v in bad[0])
         kind = "NaN" if np.isnan(array[row, column]) else "inf"
         raise recording.error(f"{name} holds {kind} at sample {row} (component {column})")
+    huge = np.argwhere(np.abs(array) > MAX_MAGNITUDE)
+    if huge.size:
+        row, column = (int(v) for v in huge[0])
+        raise recording.error(f"{name} holds {array[row, column]:.6g} at sample {row} (component {column}), beyond "
+                              f"{MAX_MAGNITUDE:g} in magnitude, which no unit reaches: a corrupted value?")

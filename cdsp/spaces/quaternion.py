@@ -212,12 +212,16 @@ def check_unit(q: Any, name: str = "quaternion", *, tol: float = UNIT_TOL, norma
     bad = np.flatnonzero(~np.all(np.isfinite(flat), axis=1))
     if bad.size:
         raise QuaternionError(f"{name} contains NaN or inf at row {int(bad[0])}")
-    norms = np.linalg.norm(flat, axis=1)
+    norms = np.linalg.norm(np.clip(flat, -1e150, 1e150), axis=1)
+    huge = np.abs(flat).max(axis=1) > 1e150  # (corrupted) rows whose squares would overflow: scaled first
+    if huge.any():
+        scale = np.abs(flat[huge]).max(axis=1)
+        norms[huge] = scale * np.linalg.norm(flat[huge] / scale[:, None], axis=1)
     zero = np.flatnonzero(norms < 1e-12)
     if zero.size:
         raise QuaternionError(f"{name} is zero at row {int(zero[0])}")
     if normalize:
-        return q / np.linalg.norm(q, axis=-1, keepdims=True)
+        return (flat / norms[:, None]).reshape(q.shape)
     off = np.flatnonzero(np.abs(norms - 1.0) > tol)
     if off.size:
         i = int(off[0])

@@ -154,6 +154,22 @@ def test_infinite_timestamps_are_refused(tmp_path):
         read_recording(path)
 
 
+@pytest.mark.parametrize("column", ["x", "qx"])
+def test_values_too_large_for_any_unit_are_refused(tmp_path, column):
+    """A corrupted 1e300 in a position or quaternion column is named, not read as the motion's extent."""
+    from cdsp.recordings import read_recording
+
+    t = np.linspace(0.0, 1.0, 50)
+    columns = {"t": t, "x": 1.0 - t, "y": t**2, "z": 0 * t, "qw": 1 + 0 * t, "qx": 0 * t, "qy": 0 * t, "qz": 0 * t}
+    columns[column] = columns[column].copy()
+    columns[column][7] = 1e300
+    path = tmp_path / "huge.csv"
+    np.savetxt(path, np.column_stack(list(columns.values())), delimiter=",", header=",".join(columns), comments="")
+    name = "position" if column == "x" else "quaternion"
+    with pytest.raises(RecordingError, match=f"{name} holds 1e\\+300 at sample 7 .*beyond 1e\\+12"):
+        read_recording(path)
+
+
 # --- gaps in the clock: an error naming the samples, never a resampling without bound ------------
 
 
