@@ -195,22 +195,44 @@ class _Functions:
 
     @classmethod
     def of(cls, warp: GaussianWarp) -> _Functions:
-        d = warp.dim
-        z = ca.SX.sym("z", d)
-        y, jac = z, ca.SX.eye(d)
-        for c, v, rho in zip(warp.centres, warp.vectors, warp.radii, strict=True):
-            diff = y - ca.DM(c)
-            k = ca.exp(-ca.dot(diff, diff) / rho**2)
-            grad = (-2.0 / rho**2) * k * diff
-            jac = jac + ca.mtimes(ca.DM(v), ca.mtimes(grad.T, jac))  # (I + v grad^T) J
-            y = y + k * ca.DM(v)
-        w = ca.SX.sym("w", d)
-        x = w
-        for c, v, rho in zip(warp.centres[::-1], warp.vectors[::-1], warp.radii[::-1], strict=True):
-            x = x - _symbolic_step_amount(x, c, v, float(rho)) * ca.DM(v)
+        """Each function a fold of one step's function over the warp's steps, expanded to one SX graph.
+
+        Written step by step in Python, the graph of a 100-step warp took 0.6 s to build (the
+        inverse's Newton iterations are 30,000 operations), paid by a fit's last check or by the
+        first control tick after loading a model; the fold builds the same graph in CasADi itself in
+        about 30 ms, with the same operations (bitwise the same values) and the same evaluation cost.
+        """
+        d, n = warp.dim, warp.n_steps
+        forward_step, value_step, inverse_step = _step_functions(d)
+        ahead = (ca.DM(warp.centres.T), ca.DM(warp.vectors.T), ca.DM(warp.radii[None, :]))
+        back = (ca.DM(warp.centres[::-1].T), ca.DM(warp.vectors[::-1].T), ca.DM(warp.radii[::-1][None, :]))
+        z = ca.MX.sym("z", d)
+        if n == 0:  # the identity
+            return cls(_Batched(ca.Function("phi", [z], [z, ca.vec(ca.MX.eye(d))]).expand()),
+                       _Batched(ca.Function("phi_inverse", [z], [z]).expand()), _Batched(ca.Function("phi_value", [z], [z]).expand()))
+        with_jacobian = forward_step.fold(n)(ca.vertcat(z, ca.vec(ca.DM.eye(d))), *ahead)
         # column-wise maps over a batch of states ("serial": one thread, as every fit runs)
-        return cls(_Batched(ca.Function("phi", [z], [y, ca.vec(jac)])), _Batched(ca.Function("phi_inverse", [w], [x])),
-                   _Batched(ca.Function("phi_value", [z], [y])))
+        return cls(_Batched(ca.Function("phi", [z], [with_jacobian[:d], with_jacobian[d:]]).expand()),
+                   _Batched(ca.Function("phi_inverse", [z], [inverse_step.fold(n)(z, *back)]).expand()),
+                   _Batched(ca.Function("phi_value", [z], [value_step.fold(n)(z, *ahead)]).expand()))
+
+
+def _step_functions(d: int) -> tuple[ca.Function, ca.Function, ca.Function]:
+    """One warp step ``y -> y + exp(-|y - c|^2 / rho^2) v`` of centre c, translation v and radius rho, as SX functions.
+
+    ``(y; vec J), c, v, rho -> (y'; vec J')`` (the Jacobian carried along: ``J' = (I + v grad^T) J``),
+    ``y, c, v, rho -> y'``, and the step's inverse ``y', c, v, rho -> y`` by :func:`_symbolic_step_amount`.
+    Built for each warp, not shared: CasADi's reference counts are not safe across threads.
+    """
+    y, jac = ca.SX.sym("y", d), ca.SX.sym("jac", d, d)
+    c, v, rho = ca.SX.sym("c", d), ca.SX.sym("v", d), ca.SX.sym("rho")
+    diff = y - c
+    k = ca.exp(-ca.dot(diff, diff) / rho**2)
+    grad = (-2.0 / rho**2) * k * diff
+    moved = ca.vertcat(y + k * v, ca.vec(jac + ca.mtimes(v, ca.mtimes(grad.T, jac))))
+    return (ca.Function("phi_step", [ca.vertcat(y, ca.vec(jac)), c, v, rho], [moved]),
+            ca.Function("phi_value_step", [y, c, v, rho], [y + k * v]),
+            ca.Function("phi_inverse_step", [y, c, v, rho], [y - _symbolic_step_amount(y, c, v, rho) * v]))
 
 
 class _Batched:
@@ -277,14 +299,14 @@ def _step_amount(y: np.ndarray, c: np.ndarray, v: np.ndarray, rho: float) -> np.
     return amount
 
 
-def _symbolic_step_amount(y: ca.SX, c: np.ndarray, v: np.ndarray, rho: float) -> ca.SX:
-    """:func:`_step_amount` for one symbolic state, with a fixed :data:`_INVERSE_ITERATIONS` iterations.
+def _symbolic_step_amount(y: ca.SX, c: ca.SX, v: ca.SX, rho: ca.SX) -> ca.SX:
+    """:func:`_step_amount` for one symbolic state and step, with a fixed :data:`_INVERSE_ITERATIONS` iterations.
 
     They reach rounding for the margins the certificate accepts (tests/data/test_warp.py checks
     ``phi(phi^-1(y)) = y`` and agreement with :func:`_step_amount`).
     """
-    a = y - ca.DM(c)
-    av, vv, aa = ca.dot(a, ca.DM(v)), float(v @ v), ca.dot(a, a)
+    a = y - c
+    av, vv, aa = ca.dot(a, v), ca.dot(v, v), ca.dot(a, a)
     low, high = ca.SX(0.0), ca.SX(1.0)
     s = ca.exp(-aa / rho**2)  # the amount at y itself: a good start
     for _ in range(_INVERSE_ITERATIONS):
