@@ -57,6 +57,10 @@ def test_the_identity_and_the_round_trip():
     identity = GaussianWarp.identity(2)
     z = np.array([[0.3, -0.4], [2.0, 1.0]])
     assert identity.n_steps == 0 and np.array_equal(identity(z), z) and np.array_equal(identity.inverse(z), z)
+    phi, phi_inverse = identity.casadi_functions()  # what the C export writes
+    value, jacobian = phi(z[0])
+    assert np.array_equal(np.asarray(value).ravel(), z[0]) and np.array_equal(np.asarray(jacobian).ravel(), [1, 0, 0, 1])
+    assert np.array_equal(np.asarray(phi_inverse(z[1])).ravel(), z[1])
     warp = random_warp(2, 5, 0.2)
     again = GaussianWarp.from_dict(warp.to_dict(), 2)
     assert np.array_equal(again(z), warp(z))
