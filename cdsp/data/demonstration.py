@@ -45,9 +45,10 @@ def _as_float64(name: str, value: Any, prefix: str) -> np.ndarray:
         raise DemonstrationError(f"{prefix}{name} must be numeric: {exc}") from None
 
 
-#: The largest position, velocity or quaternion component accepted, in any unit (1e12 nm is 1 km).
-#: Larger values are corrupted data: their squares overflow, and a motion's extent computed from
-#: them would make its other samples look still ("the motion starts at its goal").
+#: The largest component a demonstration's positions, velocities and goal, or a recording's positions
+#: and quaternions, may hold, in any unit (1e12 nm is 1 km). Larger values are corrupted data: their
+#: squares overflow, and a motion's extent computed from them makes its other samples look still
+#: ("the motion starts at its goal").
 MAX_MAGNITUDE = 1e12
 
 

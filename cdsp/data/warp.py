@@ -203,18 +203,20 @@ class _Functions:
         about 30 ms, with the same operations (bitwise the same values) and the same evaluation cost.
         """
         d, n = warp.dim, warp.n_steps
-        forward_step, value_step, inverse_step = _step_functions(d)
-        ahead = (ca.DM(warp.centres.T), ca.DM(warp.vectors.T), ca.DM(warp.radii[None, :]))
-        back = (ca.DM(warp.centres[::-1].T), ca.DM(warp.vectors[::-1].T), ca.DM(warp.radii[::-1][None, :]))
         z = ca.MX.sym("z", d)
         if n == 0:  # the identity
-            return cls(_Batched(ca.Function("phi", [z], [z, ca.vec(ca.MX.eye(d))]).expand()),
-                       _Batched(ca.Function("phi_inverse", [z], [z]).expand()), _Batched(ca.Function("phi_value", [z], [z]).expand()))
-        with_jacobian = forward_step.fold(n)(ca.vertcat(z, ca.vec(ca.DM.eye(d))), *ahead)
+            value, jacobian, inverse = z, ca.vec(ca.MX.eye(d)), z
+        else:
+            forward_step, value_step, inverse_step = _step_functions(d)
+            ahead = (ca.DM(warp.centres.T), ca.DM(warp.vectors.T), ca.DM(warp.radii[None, :]))
+            back = (ca.DM(warp.centres[::-1].T), ca.DM(warp.vectors[::-1].T), ca.DM(warp.radii[::-1][None, :]))
+            with_jacobian = forward_step.fold(n)(ca.vertcat(z, ca.vec(ca.DM.eye(d))), *ahead)
+            value, jacobian = with_jacobian[:d], with_jacobian[d:]
+            inverse = inverse_step.fold(n)(z, *back)
         # column-wise maps over a batch of states ("serial": one thread, as every fit runs)
-        return cls(_Batched(ca.Function("phi", [z], [with_jacobian[:d], with_jacobian[d:]]).expand()),
-                   _Batched(ca.Function("phi_inverse", [z], [inverse_step.fold(n)(z, *back)]).expand()),
-                   _Batched(ca.Function("phi_value", [z], [value_step.fold(n)(z, *ahead)]).expand()))
+        return cls(_Batched(ca.Function("phi", [z], [value, jacobian]).expand()),
+                   _Batched(ca.Function("phi_inverse", [z], [inverse]).expand()),
+                   _Batched(ca.Function("phi_value", [z], [value if n == 0 else value_step.fold(n)(z, *ahead)]).expand()))
 
 
 def _step_functions(d: int) -> tuple[ca.Function, ca.Function, ca.Function]:

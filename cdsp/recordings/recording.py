@@ -15,10 +15,10 @@ from cdsp.exceptions import RecordingError
 class Recording:
     """Samples of one recorded motion exactly as the file holds them (converted to float64).
 
-    The arrays are validated for shape, NaN and magnitude only (positions and quaternion
-    components beyond 1e12, whose squares overflow the arithmetic downstream,
-    are a corrupted value, not a unit: :data:`cdsp.data.demonstration.MAX_MAGNITUDE`): time may still be uneven, duplicated,
-    missing (NaN) or decreasing, and quaternions may be off unit norm. Turning a recording
+    The arrays are validated for shape, NaN and magnitude only (a position or quaternion
+    component beyond :data:`cdsp.data.demonstration.MAX_MAGNITUDE` is a corrupted value, not a
+    unit): time may still be uneven, duplicated, missing (NaN) or decreasing, and quaternions may
+    be off unit norm. Turning a recording
     into a demonstration is :func:`cdsp.recordings.preprocess.preprocess`'s job.
 
     Attributes:
