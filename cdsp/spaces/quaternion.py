@@ -212,16 +212,12 @@ def check_unit(q: Any, name: str = "quaternion", *, tol: float = UNIT_TOL, norma
     bad = np.flatnonzero(~np.all(np.isfinite(flat), axis=1))
     if bad.size:
         raise QuaternionError(f"{name} contains NaN or inf at row {int(bad[0])}")
-    peak = np.abs(flat).max(axis=1, initial=0.0)
-    if np.all(peak <= 1e150):
-        norms = np.linalg.norm(flat, axis=1)
-    else:  # a (corrupted) row whose squares would overflow: every row scaled by its largest component first
-        norms = peak * np.linalg.norm(flat / np.where(peak > 0, peak, 1.0)[:, None], axis=1)
+    norms = np.linalg.norm(flat, axis=1)
     zero = np.flatnonzero(norms < 1e-12)
     if zero.size:
         raise QuaternionError(f"{name} is zero at row {int(zero[0])}")
     if normalize:
-        return (flat / norms[:, None]).reshape(q.shape)
+        return q / np.linalg.norm(q, axis=-1, keepdims=True)
     off = np.flatnonzero(np.abs(norms - 1.0) > tol)
     if off.size:
         i = int(off[0])

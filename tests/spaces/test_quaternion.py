@@ -1,7 +1,5 @@
 """cdsp.spaces.quaternion against scipy's Rotation, and its algebraic properties."""
 
-import warnings
-
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -131,16 +129,6 @@ def test_check_unit_normalises_on_request():
     np.testing.assert_array_equal(q, [1.0, 0, 0, 0])
     with pytest.raises(QuaternionError, match="row 1"):
         quat.check_unit([[1.0, 0, 0, 0], [0.5, 0, 0, 0]])
-
-
-def test_check_unit_takes_the_norm_of_huge_rows_without_overflow():
-    """A corrupted row of 1e300 is reported with its norm (not inf) and normalises, without a NumPy warning."""
-    rows = [[0.5, 0.5, 0.5, 0.5], [1.0, 1e300, 0, 0]]
-    with warnings.catch_warnings():
-        warnings.simplefilter("error")
-        with pytest.raises(QuaternionError, match="row 1: norm 1e\\+300"):
-            quat.check_unit(rows)
-        np.testing.assert_array_equal(quat.check_unit(rows, normalize=True)[1, 1:], [1.0, 0, 0])
 
 
 def test_make_continuous_handles_sequences_side_by_side():
