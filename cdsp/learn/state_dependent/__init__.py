@@ -93,7 +93,8 @@ all mean SEA 210.8 (211.4 before), state-dependent on 14 of 30 motions (Multi_Mo
 14.6 and heee 384.7 -> 365.7 from the tight box), 210 of 210 starts certified, median fit 2.7 s,
 max 4.8 s; outside LASA state-dependent on 5 of 10 sets (openbox 3-D 66.7 -> 64.0 cm²,
 bottle2shelf 3-D 97.7 -> 97.2, two x-y projections by < 1 %, the synthetic swing 0.1002 ->
-0.0991 m²), 78 of 78 starts certified, median fit 5.1 s, max 12.4 s (3-D). Where it falls back,
+0.0991 m²), 78 of 78 starts certified, median fit 5.1 s, max 12.4 s (3-D; 7.0 s and 18.7 s in a
+re-run at a slower hour with every result the same, plain cdsp's median 1.41 s against 0.88 s). Where it falls back,
 every certified step that holds the starts reproduces worse than the constant metric on the
 training data (or, helix 3-D, none holds them): the selection engages wherever a certified
 step lowers the training error, but the steps rarely lower it by much.
