@@ -200,7 +200,10 @@ class _Functions:
         Written step by step in Python, the graph of a 100-step warp took 0.6 s to build (the
         inverse's Newton iterations are 30,000 operations), paid by a fit's last check or by the
         first control tick after loading a model; the fold builds the same graph in CasADi itself in
-        about 30 ms, with the same operations (bitwise the same values) and the same evaluation cost.
+        about 30 ms, with the same operations and the same evaluation cost. Each step's constants
+        (``rho^2``, ``2 / rho^2``, ``|v|^2``) are computed here, in Python, as the step-by-step graph
+        had them: folded inside CasADi they would round differently in the last bit (CasADi squares
+        by ``r * r``, Python by ``pow``), and the values are bitwise those of that graph.
         """
         d, n = warp.dim, warp.n_steps
         z = ca.MX.sym("z", d)
@@ -208,8 +211,11 @@ class _Functions:
             value, jacobian, inverse = z, ca.vec(ca.MX.eye(d)), z
         else:
             forward_step, value_step, inverse_step = _step_functions(d)
-            ahead = (ca.DM(warp.centres.T), ca.DM(warp.vectors.T), ca.DM(warp.radii[None, :]))
-            back = (ca.DM(warp.centres[::-1].T), ca.DM(warp.vectors[::-1].T), ca.DM(warp.radii[::-1][None, :]))
+            radii = [float(rho) for rho in warp.radii]
+            ahead = (ca.DM(warp.centres.T), ca.DM(warp.vectors.T), ca.DM([[r**2 for r in radii]]),
+                     ca.DM([[-2.0 / r**2 for r in radii]]))  # fmt: skip
+            back = (ca.DM(warp.centres[::-1].T), ca.DM(warp.vectors[::-1].T), ca.DM([[r**2 for r in radii[::-1]]]),
+                    ca.DM([[2.0 / r**2 for r in radii[::-1]]]), ca.DM([[float(v @ v) for v in warp.vectors[::-1]]]))  # fmt: skip
             with_jacobian = forward_step.fold(n)(ca.vertcat(z, ca.vec(ca.DM.eye(d))), *ahead)
             value, jacobian = with_jacobian[:d], with_jacobian[d:]
             inverse = inverse_step.fold(n)(z, *back)
@@ -222,19 +228,20 @@ class _Functions:
 def _step_functions(d: int) -> tuple[ca.Function, ca.Function, ca.Function]:
     """One warp step ``y -> y + exp(-|y - c|^2 / rho^2) v`` of centre c, translation v and radius rho, as SX functions.
 
-    ``(y; vec J), c, v, rho -> (y'; vec J')`` (the Jacobian carried along: ``J' = (I + v grad^T) J``),
-    ``y, c, v, rho -> y'``, and the step's inverse ``y', c, v, rho -> y`` by :func:`_symbolic_step_amount`.
-    Built for each warp, not shared: CasADi's reference counts are not safe across threads.
+    ``(y; vec J), c, v, rho^2, -2 / rho^2 -> (y'; vec J')`` (the Jacobian carried along:
+    ``J' = (I + v grad^T) J``), ``y, c, v, rho^2, -2 / rho^2 -> y'``, and the step's inverse
+    ``y', c, v, rho^2, 2 / rho^2, |v|^2 -> y`` by :func:`_symbolic_step_amount`. Built for each warp.
     """
     y, jac = ca.SX.sym("y", d), ca.SX.sym("jac", d, d)
-    c, v, rho = ca.SX.sym("c", d), ca.SX.sym("v", d), ca.SX.sym("rho")
+    c, v, rho2, slope, vv = ca.SX.sym("c", d), ca.SX.sym("v", d), ca.SX.sym("rho2"), ca.SX.sym("slope"), ca.SX.sym("vv")
     diff = y - c
-    k = ca.exp(-ca.dot(diff, diff) / rho**2)
-    grad = (-2.0 / rho**2) * k * diff
+    k = ca.exp(-ca.dot(diff, diff) / rho2)
+    grad = slope * k * diff
     moved = ca.vertcat(y + k * v, ca.vec(jac + ca.mtimes(v, ca.mtimes(grad.T, jac))))
-    return (ca.Function("phi_step", [ca.vertcat(y, ca.vec(jac)), c, v, rho], [moved]),
-            ca.Function("phi_value_step", [y, c, v, rho], [y + k * v]),
-            ca.Function("phi_inverse_step", [y, c, v, rho], [y - _symbolic_step_amount(y, c, v, rho) * v]))
+    return (ca.Function("phi_step", [ca.vertcat(y, ca.vec(jac)), c, v, rho2, slope], [moved]),
+            ca.Function("phi_value_step", [y, c, v, rho2, slope], [y + k * v]),
+            ca.Function("phi_inverse_step", [y, c, v, rho2, slope, vv],
+                        [y - _symbolic_step_amount(y, c, v, rho2, slope, vv) * v]))
 
 
 class _Batched:
@@ -301,20 +308,21 @@ def _step_amount(y: np.ndarray, c: np.ndarray, v: np.ndarray, rho: float) -> np.
     return amount
 
 
-def _symbolic_step_amount(y: ca.SX, c: ca.SX, v: ca.SX, rho: ca.SX) -> ca.SX:
-    """:func:`_step_amount` for one symbolic state and step, with a fixed :data:`_INVERSE_ITERATIONS` iterations.
+def _symbolic_step_amount(y: ca.SX, c: ca.SX, v: ca.SX, rho2: ca.SX, twice_over_rho2: ca.SX, vv: ca.SX) -> ca.SX:
+    """:func:`_step_amount` for one symbolic state and step (``rho^2``, ``2 / rho^2`` and ``|v|^2`` given), with a
+    fixed :data:`_INVERSE_ITERATIONS` iterations.
 
     They reach rounding for the margins the certificate accepts (tests/data/test_warp.py checks
     ``phi(phi^-1(y)) = y`` and agreement with :func:`_step_amount`).
     """
     a = y - c
-    av, vv, aa = ca.dot(a, v), ca.dot(v, v), ca.dot(a, a)
+    av, aa = ca.dot(a, v), ca.dot(a, a)
     low, high = ca.SX(0.0), ca.SX(1.0)
-    s = ca.exp(-aa / rho**2)  # the amount at y itself: a good start
+    s = ca.exp(-aa / rho2)  # the amount at y itself: a good start
     for _ in range(_INVERSE_ITERATIONS):
-        k = ca.exp(-(aa - 2.0 * s * av + s * s * vv) / rho**2)
+        k = ca.exp(-(aa - 2.0 * s * av + s * s * vv) / rho2)
         g = s - k
         low, high = ca.if_else(g < 0, s, low), ca.if_else(g >= 0, s, high)
-        newton = s - g / (1.0 + k * (2.0 / rho**2) * (s * vv - av))
+        newton = s - g / (1.0 + k * twice_over_rho2 * (s * vv - av))
         s = ca.if_else(ca.logic_and(newton >= low, newton <= high), newton, 0.5 * (low + high))
     return s
