@@ -45,8 +45,9 @@ def _as_float64(name: str, value: Any, prefix: str) -> np.ndarray:
         raise DemonstrationError(f"{prefix}{name} must be numeric: {exc}") from None
 
 
-#: The largest component a demonstration's positions, velocities and goal, or a recording's positions
-#: and quaternions, may hold, in any unit (1e12 nm is 1 km). Larger values are corrupted data: their
+#: The largest component a demonstration's positions and goal, or a recording's positions and
+#: quaternions, may hold, in any unit (1e12 nm is 1 km). Velocities are not bounded: they scale with
+#: the clock (positions in nm sampled every ns are 1e15 nm/s). Larger values are corrupted data: their
 #: squares overflow, and a motion's extent computed from them makes its other samples look still
 #: ("the motion starts at its goal").
 MAX_MAGNITUDE = 1e12
@@ -176,7 +177,7 @@ class Demonstration:
             raise DemonstrationError(
                 f"{prefix}expected xdot of shape {x.shape} like x, got {xdot.shape}"
             )
-        _check_finite("xdot", xdot, prefix)
+        _check_finite("xdot", xdot, prefix, bounded=False)
         goal = x[-1].copy() if self.goal is None else _as_float64("goal", self.goal, prefix)
         if goal.shape != (d,):
             raise DemonstrationError(f"{prefix}expected goal of shape ({d},), got {goal.shape}")

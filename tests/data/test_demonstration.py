@@ -143,20 +143,22 @@ def test_non_finite_values_name_field_and_sample(field, bad, kind):
         Demonstration(**arrays_, label="demonstration 3")
 
 
-@pytest.mark.parametrize("field", ["x", "xdot"])
-def test_values_too_large_for_any_unit_are_refused(field):
+def test_positions_too_large_for_any_unit_are_refused():
     """A corrupted 1e300 is named, not mistaken for the motion's extent ("starts at its goal")."""
-    arrays_ = dict(zip(("t", "x", "xdot"), line(n=20), strict=True))
-    arrays_[field] = arrays_[field].copy()
-    arrays_[field][5, 0] = -1e300
-    with raises(f"{field} contains -1e+300 at sample 5, beyond 1e+12 in magnitude"):
-        Demonstration(**arrays_)
+    t, x, xdot = line(n=20)
+    x = x.copy()
+    x[5, 0] = -1e300
+    with raises("x contains -1e+300 at sample 5, beyond 1e+12 in magnitude"):
+        Demonstration(t=t, x=x, xdot=xdot)
 
 
-def test_clock_in_nanoseconds_is_not_a_magnitude_error():
-    """Only positions are bounded: a clock may count nanoseconds since 1970."""
+def test_clock_and_velocities_are_not_bounded():
+    """Only positions are bounded: a clock may count nanoseconds since 1970, and nanometres sampled every
+    nanosecond are 1e15 nm/s."""
     t, x, xdot = line(n=20)
     Demonstration(t=1.7e18 + t * 1e9, x=x, xdot=xdot * 1e-9)
+    fine = Demonstration.from_positions(t * 1e-9 / t[-1], (x - x[-1]) * 1e6, label="nm every ns")
+    assert np.abs(fine.xdot).max() > 1e12
 
 
 def test_non_finite_goal():
