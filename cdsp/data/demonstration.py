@@ -41,7 +41,7 @@ def _as_float64(name: str, value: Any, prefix: str) -> np.ndarray:
     """Return a float64 copy of ``value`` or raise a DemonstrationError naming ``name``."""
     try:
         return np.array(value, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
+    except (TypeError, ValueError, OverflowError) as exc:  # OverflowError: a Python int beyond any float
         raise DemonstrationError(f"{prefix}{name} must be numeric: {exc}") from None
 
 

@@ -152,6 +152,13 @@ def test_positions_too_large_for_any_unit_are_refused():
         Demonstration(t=t, x=x, xdot=xdot)
 
 
+def test_an_integer_beyond_any_float_is_a_demonstration_error():
+    """A Python int of 10**400 cannot become a float: the error names the field, it is not a bare OverflowError."""
+    t, x, _ = line(n=5)
+    with raises("x must be numeric: int too large to convert to float"):
+        Demonstration.from_positions(t, [[10**400, 0.0]] + x[1:].tolist())
+
+
 def test_clock_and_velocities_are_not_bounded():
     """Only positions are bounded: a clock may count nanoseconds since 1970, and nanometres sampled every
     nanosecond are 1e15 nm/s."""
