@@ -51,6 +51,14 @@ def _as_float64(name: str, value: Any, prefix: str) -> np.ndarray:
 #: squares overflow, and a motion's extent computed from them makes its other samples look still
 #: ("the motion starts at its goal").
 MAX_MAGNITUDE = 1e12
+#: How an error names a component beyond MAX_MAGNITUDE (after the value).
+BEYOND_MAGNITUDE = f"beyond {MAX_MAGNITUDE:g} in magnitude, which no unit reaches: a corrupted value?"
+
+
+def first_beyond_magnitude(array: np.ndarray) -> tuple[int, ...] | None:
+    """The index of the first component of ``array`` beyond :data:`MAX_MAGNITUDE` in magnitude, or None."""
+    huge = np.argwhere(np.abs(array) > MAX_MAGNITUDE)
+    return tuple(int(i) for i in huge[0]) if huge.size else None
 
 
 def _check_finite(name: str, array: np.ndarray, prefix: str, unit: str = "sample", bounded: bool = True) -> None:
@@ -60,11 +68,9 @@ def _check_finite(name: str, array: np.ndarray, prefix: str, unit: str = "sample
         where = tuple(bad[0])
         kind = "NaN" if np.isnan(array[where]) else "inf"
         raise DemonstrationError(f"{prefix}{name} contains {kind} at {unit} {where[0]}")
-    huge = np.argwhere(np.abs(array) > MAX_MAGNITUDE) if bounded else np.empty((0, 1))
-    if huge.size:
-        where = tuple(huge[0])
-        raise DemonstrationError(f"{prefix}{name} contains {array[where]:.6g} at {unit} {where[0]}, beyond "
-                                 f"{MAX_MAGNITUDE:g} in magnitude, which no unit reaches: a corrupted value?")
+    where = first_beyond_magnitude(array) if bounded else None
+    if where is not None:
+        raise DemonstrationError(f"{prefix}{name} contains {array[where]:.6g} at {unit} {where[0]}, {BEYOND_MAGNITUDE}")
 
 
 def _checked_t_x(t: Any, x: Any, prefix: str) -> tuple[np.ndarray, np.ndarray]:

@@ -208,21 +208,22 @@ class _Functions:
         d, n = warp.dim, warp.n_steps
         z = ca.MX.sym("z", d)
         if n == 0:  # the identity
-            value, jacobian, inverse = z, ca.vec(ca.MX.eye(d)), z
+            value, jacobian, inverse, value_alone = z, ca.vec(ca.MX.eye(d)), z, z
         else:
             forward_step, value_step, inverse_step = _step_functions(d)
-            radii = [float(rho) for rho in warp.radii]
-            ahead = (ca.DM(warp.centres.T), ca.DM(warp.vectors.T), ca.DM([[r**2 for r in radii]]),
-                     ca.DM([[-2.0 / r**2 for r in radii]]))  # fmt: skip
-            back = (ca.DM(warp.centres[::-1].T), ca.DM(warp.vectors[::-1].T), ca.DM([[r**2 for r in radii[::-1]]]),
-                    ca.DM([[2.0 / r**2 for r in radii[::-1]]]), ca.DM([[float(v @ v) for v in warp.vectors[::-1]]]))  # fmt: skip
+            rho2 = np.array([float(rho) ** 2 for rho in warp.radii])  # Python's pow, as the old graph's constants
+            vv = np.array([float(v @ v) for v in warp.vectors])
+            ahead = [ca.DM(a) for a in (warp.centres.T, warp.vectors.T, rho2[None], -2.0 / rho2[None])]  # a column a step
+            back = [ca.DM(a) for a in (warp.centres[::-1].T, warp.vectors[::-1].T, rho2[None, ::-1], 2.0 / rho2[None, ::-1],
+                                       vv[None, ::-1])]  # fmt: skip
             with_jacobian = forward_step.fold(n)(ca.vertcat(z, ca.vec(ca.DM.eye(d))), *ahead)
             value, jacobian = with_jacobian[:d], with_jacobian[d:]
             inverse = inverse_step.fold(n)(z, *back)
+            value_alone = value_step.fold(n)(z, *ahead)
         # column-wise maps over a batch of states ("serial": one thread, as every fit runs)
         return cls(_Batched(ca.Function("phi", [z], [value, jacobian]).expand()),
                    _Batched(ca.Function("phi_inverse", [z], [inverse]).expand()),
-                   _Batched(ca.Function("phi_value", [z], [value if n == 0 else value_step.fold(n)(z, *ahead)]).expand()))
+                   _Batched(ca.Function("phi_value", [z], [value_alone]).expand()))
 
 
 def _step_functions(d: int) -> tuple[ca.Function, ca.Function, ca.Function]:
@@ -233,15 +234,16 @@ def _step_functions(d: int) -> tuple[ca.Function, ca.Function, ca.Function]:
     ``y', c, v, rho^2, 2 / rho^2, |v|^2 -> y`` by :func:`_symbolic_step_amount`. Built for each warp.
     """
     y, jac = ca.SX.sym("y", d), ca.SX.sym("jac", d, d)
-    c, v, rho2, slope, vv = ca.SX.sym("c", d), ca.SX.sym("v", d), ca.SX.sym("rho2"), ca.SX.sym("slope"), ca.SX.sym("vv")
+    c, v, rho2, vv = ca.SX.sym("c", d), ca.SX.sym("v", d), ca.SX.sym("rho2"), ca.SX.sym("vv")
+    minus_two_over_rho2, two_over_rho2 = ca.SX.sym("minus_two_over_rho2"), ca.SX.sym("two_over_rho2")
     diff = y - c
     k = ca.exp(-ca.dot(diff, diff) / rho2)
-    grad = slope * k * diff
+    grad = minus_two_over_rho2 * k * diff
     moved = ca.vertcat(y + k * v, ca.vec(jac + ca.mtimes(v, ca.mtimes(grad.T, jac))))
-    return (ca.Function("phi_step", [ca.vertcat(y, ca.vec(jac)), c, v, rho2, slope], [moved]),
-            ca.Function("phi_value_step", [y, c, v, rho2, slope], [y + k * v]),
-            ca.Function("phi_inverse_step", [y, c, v, rho2, slope, vv],
-                        [y - _symbolic_step_amount(y, c, v, rho2, slope, vv) * v]))
+    return (ca.Function("phi_step", [ca.vertcat(y, ca.vec(jac)), c, v, rho2, minus_two_over_rho2], [moved]),
+            ca.Function("phi_value_step", [y, c, v, rho2, minus_two_over_rho2], [y + k * v]),
+            ca.Function("phi_inverse_step", [y, c, v, rho2, two_over_rho2, vv],
+                        [y - _symbolic_step_amount(y, c, v, rho2, two_over_rho2, vv) * v]))
 
 
 class _Batched:

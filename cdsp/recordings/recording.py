@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from cdsp.data.demonstration import MAX_MAGNITUDE
+from cdsp.data.demonstration import BEYOND_MAGNITUDE, first_beyond_magnitude
 from cdsp.exceptions import RecordingError
 
 
@@ -18,8 +18,7 @@ class Recording:
     The arrays are validated for shape, NaN and magnitude only (a position or quaternion
     component beyond :data:`cdsp.data.demonstration.MAX_MAGNITUDE` is a corrupted value, not a
     unit): time may still be uneven, duplicated, missing (NaN) or decreasing, and quaternions may
-    be off unit norm. Turning a recording
-    into a demonstration is :func:`cdsp.recordings.preprocess.preprocess`'s job.
+    be off unit norm. Turning a recording into a demonstration is :func:`cdsp.recordings.preprocess.preprocess`'s job.
 
     Attributes:
         path: the file (or ROS 2 bag folder) it came from.
@@ -84,8 +83,7 @@ def _check_finite(recording: Recording, name: str, array: np.ndarray) -> None:
         row, column = (int(v) for v in bad[0])
         kind = "NaN" if np.isnan(array[row, column]) else "inf"
         raise recording.error(f"{name} holds {kind} at sample {row} (component {column})")
-    huge = np.argwhere(np.abs(array) > MAX_MAGNITUDE)
-    if huge.size:
-        row, column = (int(v) for v in huge[0])
-        raise recording.error(f"{name} holds {array[row, column]:.6g} at sample {row} (component {column}), beyond "
-                              f"{MAX_MAGNITUDE:g} in magnitude, which no unit reaches: a corrupted value?")
+    huge = first_beyond_magnitude(array)
+    if huge is not None:
+        row, column = huge
+        raise recording.error(f"{name} holds {array[row, column]:.6g} at sample {row} (component {column}), {BEYOND_MAGNITUDE}")
