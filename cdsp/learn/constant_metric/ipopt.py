@@ -139,6 +139,7 @@ def _new_solver(problem: BuiltProblem, max_iter: int, tol: float, max_seconds: f
         "ipopt.acceptable_iter": 10,
         "ipopt.max_wall_time": max_seconds,
         "ipopt.hessian_approximation": "exact",
+        **problem.solver_options,
     }
     return ca.nlpsol("cdsp_" + problem.name.split()[0], "ipopt", problem.nlp, options)
 

@@ -132,6 +132,8 @@ class BuiltProblem:
         parameters: layout of ``p``.
         n_constraints: size of ``g``.
         lbg, ubg: bounds ``lbg <= g <= ubg``; None means every constraint is an equality ``g = 0``.
+        solver_options: extra ``nlpsol`` options, such as derivative functions written by hand
+            (``jac_g``, ``hess_lag``) in place of CasADi's automatic ones.
     """
 
     name: str
@@ -141,6 +143,7 @@ class BuiltProblem:
     n_constraints: int
     lbg: np.ndarray | None = None
     ubg: np.ndarray | None = None
+    solver_options: dict = dataclasses.field(default_factory=dict)
 
 
 @functools.lru_cache(maxsize=32)

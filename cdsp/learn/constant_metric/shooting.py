@@ -32,6 +32,10 @@ from cdsp.exceptions import SolverError
 from cdsp.learn.constant_metric import problem as problems
 from cdsp.learn.constant_metric.candidate import Candidate
 from cdsp.learn.constant_metric.ipopt import WALL_TIME_STATUS, solve_problem
+from cdsp.learn.constant_metric.shooting_derivatives import (
+    euler_derivatives,
+    sparse_from_triplets,
+)
 from cdsp.learn.options import ConstantMetricOptions
 from cdsp.learn.scoring import MixtureField
 from cdsp.learn.training_data import TrainingData
@@ -39,7 +43,11 @@ from cdsp.learn.training_data import TrainingData
 
 @functools.lru_cache(maxsize=16)
 def trajectory_problem(n_components: int, dim: int, n_columns: int, substeps: int, learn_metric: bool):
-    """The NLP of the module docstring for ``n_columns = P * N`` shooting intervals (all paths' nodes)."""
+    """The NLP of the module docstring for ``n_columns = P * N`` shooting intervals (all paths' nodes).
+
+    Its constraints' Jacobian and its Lagrangian's Hessian are written out by their structure
+    (:mod:`cdsp.learn.constant_metric.shooting_derivatives`) and handed to IPOPT with the problem.
+    """
     k, d, n = n_components, dim, n_columns
     nt = len(problems._tril_indices(d))
     blocks = [("a", (k, d, d))]
@@ -54,30 +62,105 @@ def trajectory_problem(n_components: int, dim: int, n_columns: int, substeps: in
     ))  # fmt: skip
     x = ca.MX.sym("x", variables.size)
     p = ca.MX.sym("p", parameters.size)
-    xv, pv = variables.split(x), parameters.split(p)
-    a_list = [problems._matrix_from_rows(xv["a"][i * d * d : (i + 1) * d * d], d, d) for i in range(k)]
-    nodes = problems._matrix_from_rows(xv["nodes"], d, n)
-    # The state each interval starts from: the path's start for a path's first interval, else the previous node.
-    shifted = ca.horzcat(ca.MX.zeros(d, 1), nodes[:, : n - 1])
-    is_first = problems._matrix_from_rows(pv["is_first"], 1, n)
-    state = ca.repmat(is_first, d, 1) * problems._matrix_from_rows(pv["first"], d, n) + ca.repmat(1 - is_first, d, 1) * shifted
-    dt = ca.repmat(problems._matrix_from_rows(pv["dt"], 1, n), d, 1) / substeps
-    means = problems._matrix_from_rows(pv["means"], k, d)
-    precisions = [problems._matrix_from_rows(pv["precisions"][c * d * d : (c + 1) * d * d], d, d) for c in range(k)]
+    terms = _Terms(x, p, variables, parameters, k, d, n, learn_metric, ca.MX)
+    state = terms.start
     for _ in range(substeps):
-        state = state + dt * _field(state, a_list, means, precisions, pv["log_weights"])
-    targets = problems._matrix_from_rows(pv["targets"], d, n)
-    gram = problems._matrix_from_rows(pv["gram"], k * d, k * d)
-    cross = problems._matrix_from_rows(pv["cross"], k * d, d)
-    objective = pv["weight"] * ca.sumsqr(nodes - targets) / n + pv["ridge"] * ca.sumsqr(xv["a"])
+        state = state + ca.repmat(terms.step / substeps, d, 1) * _field(state, terms.a_list, terms.means,
+                                                                      terms.precisions, terms.log_weights)
+    g = ca.vertcat(*terms.lmis, ca.vec(state - terms.nodes))
+    nlp = {"x": x, "p": p, "f": terms.objective, "g": g}
+    derivatives = _derivatives(x, p, g, terms, variables, parameters, k, d, n, substeps, learn_metric)
+    return problems.BuiltProblem("trajectory (multiple shooting, mixture fixed)", nlp, variables, parameters,
+                                 len(terms.lmis) + d * n, solver_options=derivatives)  # fmt: skip
+
+
+class _Terms:
+    """The trajectory problem's parts in CasADi ``symbolic`` (MX for the NLP, SX for the small parts' derivatives)."""
+
+    def __init__(self, x, p, variables, parameters, k, d, n, learn_metric, symbolic):
+        xv, pv = variables.split(x), parameters.split(p)
+        self.a_list = [problems._matrix_from_rows(xv["a"][i * d * d : (i + 1) * d * d], d, d) for i in range(k)]
+        self.nodes = problems._matrix_from_rows(xv["nodes"], d, n)
+        # The state each interval starts from: the path's start for a path's first interval, else the previous node.
+        shifted = ca.horzcat(symbolic.zeros(d, 1), self.nodes[:, : n - 1])
+        is_first = problems._matrix_from_rows(pv["is_first"], 1, n)
+        self.not_first = 1 - is_first
+        self.start = (ca.repmat(is_first, d, 1) * problems._matrix_from_rows(pv["first"], d, n)
+                      + ca.repmat(self.not_first, d, 1) * shifted)  # fmt: skip
+        self.step = problems._matrix_from_rows(pv["dt"], 1, n)  # each interval's length (substeps of it per step)
+        self.means = problems._matrix_from_rows(pv["means"], k, d)
+        self.precisions = [problems._matrix_from_rows(pv["precisions"][c * d * d : (c + 1) * d * d], d, d)
+                           for c in range(k)]  # fmt: skip
+        self.log_weights = pv["log_weights"]
+        targets = problems._matrix_from_rows(pv["targets"], d, n)
+        gram = problems._matrix_from_rows(pv["gram"], k * d, k * d)
+        cross = problems._matrix_from_rows(pv["cross"], k * d, d)
+        objective = pv["weight"] * ca.sumsqr(self.nodes - targets) / n + pv["ridge"] * ca.sumsqr(xv["a"])
+        for r in range(d):
+            theta = ca.vertcat(*[a_k[r, :].T for a_k in self.a_list])
+            objective += theta.T @ gram @ theta - 2 * theta.T @ cross[:, r]
+        self.objective = objective
+        self.lmis = problems._metric_constraints(self.a_list, xv, pv, d, learn_metric, symbolic)
+
+
+def _derivatives(x, p, g, terms: _Terms, variables, parameters, k, d, n, substeps, learn_metric) -> dict:
+    """``nlpsol``'s ``jac_g`` and ``hess_lag`` for the problem: the small parts by CasADi, the shooting by structure.
+
+    The objective and the LMIs involve few variables each, so CasADi differentiates them (in SX);
+    the shooting equalities, where its colouring needs a sweep per entry of the A_k, by
+    :func:`~cdsp.learn.constant_metric.shooting_derivatives.euler_derivatives`.
+    """
+    nx, n_lmi, nth = variables.size, len(terms.lmis), k * d * d
+    xs, ps = ca.SX.sym("x", nx), ca.SX.sym("p", parameters.size)
+    small = _Terms(xs, ps, variables, parameters, k, d, n, learn_metric, ca.SX)
+    lam_fs, lam_lmis = ca.SX.sym("lam_f"), ca.SX.sym("lam_lmi", n_lmi)
+    lmis = ca.vertcat(*small.lmis)
+    small_hessian = ca.Function("trajectory_small_hessian", [xs, ps, lam_fs, lam_lmis],
+                                [ca.triu(ca.hessian(lam_fs * small.objective + ca.dot(lam_lmis, lmis), xs)[0])])
+    small_jacobian = ca.Function("trajectory_small_jacobian", [xs, ps], [ca.jacobian(lmis, xs)])
+    offsets = variables.slices()
+    a0, node0 = offsets["a"].start, offsets["nodes"].start
+    step = terms.step / substeps
+    model = (terms.a_list, terms.means, terms.precisions, terms.log_weights)
+    lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", n_lmi + d * n)
+    shoot = euler_derivatives(terms.start, step, *model, substeps, ca.reshape(lam_g[n_lmi:], d, n))
+    follows = terms.not_first  # s_i = Z_{i-1} where interval i is not a path's first
+
+    def to_previous(values):  # (rows, n) per interval -> per node: interval i's start is node i - 1
+        masked = values * ca.repmat(follows, values.shape[0], 1)
+        return ca.horzcat(masked[:, 1:], ca.MX.zeros(values.shape[0], 1))
+
+    theta_nodes = ca.horzcat(*[to_previous(shoot["hess_theta_start"][q]) for q in range(d)])
+    node_blocks = [[ca.diag(to_previous(shoot["hess_start"][q][pp]).T) if q <= pp else ca.MX(n, n) for pp in range(d)]
+                   for q in range(d)]  # fmt: skip
+    mid = a0 + nth, node0
+    hessian = ca.blockcat([
+        [ca.triu(shoot["hess_theta"]), ca.MX(nth, mid[1] - mid[0]), theta_nodes],
+        [ca.MX(mid[1] - mid[0], nth), ca.MX(mid[1] - mid[0], mid[1] - mid[0]), ca.MX(mid[1] - mid[0], d * n)],
+        [ca.MX(d * n, nth), ca.MX(d * n, mid[1] - mid[0]), ca.blockcat(node_blocks)],
+    ])  # fmt: skip
+    hessian = small_hessian(x, p, lam_f, lam_g[:n_lmi]) + hessian
+    first = euler_derivatives(terms.start, step, *model, substeps)
+    rows, cols, values = [], [], []
+    i, t = np.repeat(np.arange(n), nth), np.tile(np.arange(nth), n)
     for r in range(d):
-        theta = ca.vertcat(*[a_k[r, :].T for a_k in a_list])
-        objective += theta.T @ gram @ theta - 2 * theta.T @ cross[:, r]
-    g = problems._metric_constraints(a_list, xv, pv, d, learn_metric, ca.MX)
-    g.append(ca.vec(state - nodes))
-    nlp = {"x": x, "p": p, "f": objective, "g": ca.vertcat(*g)}
-    n_g = len(g) - 1 + d * n
-    return problems.BuiltProblem("trajectory (multiple shooting, mixture fixed)", nlp, variables, parameters, n_g)
+        rows.append(r + d * i)
+        cols.append(a0 + t)
+        values.append(ca.vec(first["theta"][r]))
+        rows.append(r + d * np.arange(n))
+        cols.append(node0 + r * n + np.arange(n))
+        values.append(-ca.MX.ones(n, 1))
+        for q in range(d):
+            rows.append(r + d * np.arange(1, n))
+            cols.append(node0 + q * n + np.arange(n - 1))
+            values.append(ca.vec(first["start"][r][q] * follows)[1:])
+    shooting_jacobian = sparse_from_triplets(d * n, nx, np.concatenate(rows), np.concatenate(cols), ca.vertcat(*values))
+    jacobian = ca.vertcat(small_jacobian(x, p), shooting_jacobian)
+    return {
+        "jac_g": ca.Function("trajectory_jac_g", [x, p], [g, jacobian], ["x", "p"], ["g", "jac_g_x"]),
+        "hess_lag": ca.Function("trajectory_hess_lag", [x, p, lam_f, lam_g], [hessian],
+                                ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"]),
+    }
 
 
 def _field(state, a_list, means, precisions, log_weights):
