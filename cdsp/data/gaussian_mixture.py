@@ -68,6 +68,12 @@ class GaussianMixture:
     def dim(self) -> int:
         return int(self.means.shape[1])
 
+    @property
+    def whitening(self) -> tuple[np.ndarray, np.ndarray]:
+        """(K, d, d) inverse Cholesky factors of the covariances and (K,) log normalisers: what
+        :meth:`log_weights` evaluates, for code that evaluates it elsewhere (a CasADi rollout)."""
+        return self._inv_chol, self._log_norm
+
     def log_weights(self, x: np.ndarray) -> np.ndarray:
         """log(pi_k N(x; mu_k, Sigma_k)) up to a constant shared by all components.
 

@@ -7,7 +7,9 @@ certificate: a candidate's certificate is checked separately, before it is score
 from __future__ import annotations
 
 import dataclasses
+import functools
 
+import casadi as ca
 import numpy as np
 
 from cdsp._arrays import map_rows_of_each
@@ -53,6 +55,69 @@ def velocity_mse(field: MixtureField, z: np.ndarray, v: np.ndarray) -> float:
     return float(np.mean(np.sum((field.velocity(z) - v) ** 2, axis=1)))
 
 
+#: A run whose state leaves this box (scaled units: a million times the motion's size) has diverged.
+DIVERGED = 1e6
+
+
+def euler_run(field: MixtureField, starts: np.ndarray, dts, n_steps: int) -> np.ndarray:
+    """The states after each of ``n_steps`` Euler steps of ``field`` from ``starts`` (n, d), each with its dt.
+
+    Run in CasADi (:func:`_euler_steps`): the NumPy loop cost about 40 us a step, and the fits run
+    hundreds of thousands of steps to score their candidates; CasADi's loop also leaves Python's
+    lock to the other thread of a two-thread fit.
+
+    Args:
+        dts: one step length for all starts, or one per start.
+
+    Returns:
+        shape (n_steps, n, d); non-finite where a run overflowed.
+    """
+    starts = np.asarray(starts, dtype=np.float64)
+    n, d = starts.shape
+    if n_steps == 0:
+        return np.empty((0, n, d))
+    mixture = field.mixture
+    inv_chol, log_norm = mixture.whitening
+    b = np.zeros((mixture.n_components, d)) if field.b is None else field.b
+    steps = np.broadcast_to(np.asarray(dts, dtype=np.float64).reshape(-1), (n,))[None, :]
+    run = _euler_steps(mixture.n_components, d, n)
+    constants = (mixture.means.ravel(), inv_chol.ravel(), log_norm, field.a.ravel(), b.ravel())
+    chunks, state = [], starts.T
+    for _ in range(-(-n_steps // EULER_CHUNK)):  # whole chunks; the last one's extra steps are dropped
+        states = np.asarray(run(state, steps, *constants))
+        chunks.append(states)
+        state = states[:, -n:]
+    return np.concatenate(chunks, axis=1).reshape(d, -1, n)[:, :n_steps].transpose(1, 2, 0)
+
+
+#: Euler steps per call of the CasADi loop: building a loop of N steps takes longer the larger N
+#: (7 ms for 64, 55 ms for 1000), so runs are chunked.
+EULER_CHUNK = 64
+
+
+@functools.lru_cache(maxsize=64)
+def _euler_steps(k: int, d: int, n: int) -> ca.Function:
+    """EULER_CHUNK Euler steps of a mixture field from n states: every state after every step, (d, EULER_CHUNK * n)."""
+    z, dt = ca.SX.sym("z", d, n), ca.SX.sym("dt", 1, n)
+    means, inv_chol, log_norm = ca.SX.sym("means", k * d), ca.SX.sym("inv_chol", k * d * d), ca.SX.sym("log_norm", k)
+    a, b = ca.SX.sym("a", k * d * d), ca.SX.sym("b", k * d)
+    logs = []
+    for c in range(k):
+        whitened = ca.reshape(inv_chol[c * d * d : (c + 1) * d * d], d, d).T @ (z - ca.repmat(means[c * d : (c + 1) * d], 1, n))
+        logs.append(log_norm[c] - 0.5 * ca.sum1(whitened * whitened))
+    shift = logs[0]
+    for w in logs[1:]:
+        shift = ca.fmax(shift, w)
+    weights = [ca.exp(w - shift) for w in logs]
+    total = sum(weights)
+    velocity = 0
+    for c, w in enumerate(weights):
+        a_c = ca.reshape(a[c * d * d : (c + 1) * d * d], d, d).T
+        velocity = velocity + ca.repmat(w / total, d, 1) * (a_c @ z + ca.repmat(b[c * d : (c + 1) * d], 1, n))
+    step = ca.Function("euler_step", [z, dt, means, inv_chol, log_norm, a, b], [z + ca.repmat(dt, d, 1) * velocity])
+    return step.mapaccum("euler_run", EULER_CHUNK)
+
+
 def reproductions(field: MixtureField, paths, dts) -> list[np.ndarray] | None:
     """Euler reproductions (scaled units) from each path's start, as many points as it has; None if one diverges.
 
@@ -61,15 +126,10 @@ def reproductions(field: MixtureField, paths, dts) -> list[np.ndarray] | None:
     gives them (at most ``SCORING_POINTS`` steps, whatever the sample rate).
     """
     n_max = max(len(zd) for zd in paths)
-    state = np.array([zd[0] for zd in paths])
-    dts = np.asarray(dts)[:, None]
-    path = np.empty((n_max, len(paths), state.shape[1]))
-    path[0] = state
-    for i in range(1, n_max):
-        state = state + dts * field.velocity(state)
-        if not np.all(np.isfinite(state)) or np.abs(state).max() > 1e6:
-            return None
-        path[i] = state
+    starts = np.array([zd[0] for zd in paths])
+    path = np.concatenate([starts[None], euler_run(field, starts, dts, n_max - 1)])
+    if not np.all(np.isfinite(path)) or np.abs(path).max() > DIVERGED:
+        return None
     return [path[: len(zd), j] for j, zd in enumerate(paths)]
 
 

@@ -46,3 +46,24 @@ def test_a_diverging_reproduction_scores_inf():
     assert reproduction_sea(field, [path], [0.05]) == np.inf
     assert np.isfinite(reproduction_sea(MixtureField(mixture, -np.eye(2)[None]), [path], [0.01]))
 
+
+
+@pytest.mark.parametrize("n_steps", [0, 1, 63, 64, 65, 300])
+def test_euler_run_is_the_euler_loop_of_the_field(spiral2d, n_steps):
+    """The CasADi run gives every state of the Euler loop of MixtureField.velocity, with b and a dt per start."""
+    from cdsp.learn.scoring import EULER_CHUNK, euler_run
+
+    assert EULER_CHUNK == 64  # the cases above straddle a chunk's end
+    p = cdsp.fit(spiral2d, method="gmr", n_components=3)
+    field = MixtureField(p.mixture, p.a, p.b)
+    rng = np.random.default_rng(1)
+    starts, dts = rng.normal(size=(5, 2)), rng.uniform(0.001, 0.01, 5)
+    states = euler_run(field, starts, dts, n_steps)
+    assert states.shape == (n_steps, 5, 2)
+    state = starts
+    for i in range(n_steps):
+        state = state + dts[:, None] * field.velocity(state)
+        np.testing.assert_allclose(states[i], state, rtol=1e-12, atol=1e-12)
+    one_dt = euler_run(field, starts, 0.005, n_steps)
+    same = euler_run(field, starts, np.full(5, 0.005), n_steps)
+    np.testing.assert_array_equal(one_dt, same)

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 import cdsp
-from cdsp.learn import training_data
+from cdsp.learn import scoring, training_data
 from cdsp.learn.constant_metric import candidate
-from cdsp.learn.scoring import MixtureField, reproduction_sea
+from cdsp.learn.scoring import MixtureField
 
 FAST = dict(n_components=3, refine_samples=100, refine_iterations=15)
 
@@ -42,31 +42,24 @@ def _resampled(demos, factor):
     return out
 
 
-class _CountingField:
-    """A field that counts its evaluations (calls and states)."""
-
-    def __init__(self, field):
-        self.field, self.calls, self.states = field, 0, 0
-
-    def velocity(self, z):
-        self.calls += 1
-        self.states += len(z)
-        return self.field.velocity(z)
-
-
-def test_scoring_takes_a_fixed_number_of_steps_at_any_sample_rate(spiral2d):
-    """Scoring a candidate evaluates the field as often for a 100x denser recording (SCORING_POINTS - 1 steps)."""
+def test_scoring_takes_a_fixed_number_of_steps_at_any_sample_rate(spiral2d, monkeypatch):
+    """Scoring a candidate runs as many Euler steps for a 100x denser recording (SCORING_POINTS - 1 steps)."""
     p = cdsp.fit(spiral2d, **FAST)
-    counts, scores = [], []
+    runs, real = [], scoring.euler_run
+
+    def spy(field, starts, dts, n_steps):
+        runs.append((len(starts), n_steps))
+        return real(field, starts, dts, n_steps)
+
+    monkeypatch.setattr(scoring, "euler_run", spy)
+    scores = []
     for factor in (10, 100):  # 1991 and 19901 samples per demonstration, both above SCORING_POINTS
         demos = _resampled(spiral2d, factor)
         data = training_data.TrainingData.from_demonstrations(demos)
         paths, dts = data.paths, data.dts
         assert [len(path) for path in paths] == [training_data.SCORING_POINTS] * len(demos)
-        field = _CountingField(MixtureField(p.mixture, p.a))
-        scores.append(reproduction_sea(field, paths, dts))
-        counts.append((field.calls, field.states))
-    assert counts[0] == counts[1] == (training_data.SCORING_POINTS - 1, (training_data.SCORING_POINTS - 1) * len(spiral2d))
+        scores.append(scoring.reproduction_sea(MixtureField(p.mixture, p.a), paths, dts))
+    assert runs == [(len(spiral2d), training_data.SCORING_POINTS - 1)] * 2
     assert scores[0] == pytest.approx(scores[1], rel=1e-3)
 
 

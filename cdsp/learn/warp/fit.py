@@ -45,7 +45,12 @@ from cdsp.exceptions import CdspError, CertificateError, FitError, SolverError
 from cdsp.learn.constant_metric.fit import fit_constant_metric, refit_primitive
 from cdsp.learn.options import FitOptions, WarpOptions
 from cdsp.learn.record import FitRecord
-from cdsp.learn.scoring import MixtureField, baseline_velocity_mse, reproductions
+from cdsp.learn.scoring import (
+    MixtureField,
+    baseline_velocity_mse,
+    euler_run,
+    reproductions,
+)
 from cdsp.learn.training_data import ScoringFrame, TrainingData
 from cdsp.learn.warp.matching import match
 from cdsp.metrics import swept_error_area
@@ -333,8 +338,8 @@ def _distance_after(model, data: TrainingData, starts: np.ndarray, dts, steps: i
     """The largest distance to the goal (scaled) of Euler runs of the latent field from ``starts`` (in x) after ``steps``."""
     field, warp, origin = _latent_parts(model, data.dim)
     state = warp(starts) - origin
-    for _ in range(steps):
-        state = state + dts * field.velocity(state)
+    if steps:
+        state = euler_run(field, state, dts, steps)[-1]
     if not np.all(np.isfinite(state)):
         return float("inf")
     return float(np.linalg.norm(warp.inverse(state + origin), axis=1).max())
