@@ -16,7 +16,9 @@ checked like any candidate before it competes.
 
 Every Euler step of every node is one vectorised MX operation over all nodes at once (the nodes
 are free variables, not a chain of expressions), so the NLP stays small: ``d * P * N`` node
-variables and as many equalities, a sparse exact Hessian.
+variables and as many equalities, a sparse exact Hessian. IPOPT gets that Hessian and the
+constraints' Jacobian from :mod:`cdsp.learn.constant_metric.shooting_derivatives`, which writes them
+out by their structure: CasADi's own need a sweep through all nodes per entry of the A_k.
 """
 
 from __future__ import annotations
@@ -120,6 +122,7 @@ def _derivatives(x, p, g, terms: _Terms, variables, parameters, k, d, n, substep
     small_jacobian = ca.Function("trajectory_small_jacobian", [xs, ps], [ca.jacobian(lmis, xs)])
     offsets = variables.slices()
     a0, node0 = offsets["a"].start, offsets["nodes"].start
+    assert a0 == 0 and offsets["nodes"].stop == nx, "the blocks below assume x = [A_k, metric, slacks, nodes]"
     step = terms.step / substeps
     model = (terms.a_list, terms.means, terms.precisions, terms.log_weights)
     lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", n_lmi + d * n)
@@ -133,11 +136,11 @@ def _derivatives(x, p, g, terms: _Terms, variables, parameters, k, d, n, substep
     theta_nodes = ca.horzcat(*[to_previous(shoot["hess_theta_start"][q]) for q in range(d)])
     node_blocks = [[ca.diag(to_previous(shoot["hess_start"][q][pp]).T) if q <= pp else ca.MX(n, n) for pp in range(d)]
                    for q in range(d)]  # fmt: skip
-    mid = a0 + nth, node0
+    n_between = node0 - nth  # the metric factor and the slacks, which the shooting does not involve
     hessian = ca.blockcat([
-        [ca.triu(shoot["hess_theta"]), ca.MX(nth, mid[1] - mid[0]), theta_nodes],
-        [ca.MX(mid[1] - mid[0], nth), ca.MX(mid[1] - mid[0], mid[1] - mid[0]), ca.MX(mid[1] - mid[0], d * n)],
-        [ca.MX(d * n, nth), ca.MX(d * n, mid[1] - mid[0]), ca.blockcat(node_blocks)],
+        [ca.triu(shoot["hess_theta"]), ca.MX(nth, n_between), theta_nodes],
+        [ca.MX(n_between, nth), ca.MX(n_between, n_between), ca.MX(n_between, d * n)],
+        [ca.MX(d * n, nth), ca.MX(d * n, n_between), ca.blockcat(node_blocks)],
     ])  # fmt: skip
     hessian = small_hessian(x, p, lam_f, lam_g[:n_lmi]) + hessian
     first = euler_derivatives(terms.start, step, *model, substeps)
