@@ -73,23 +73,22 @@ def _check_finite(name: str, array: np.ndarray, prefix: str, unit: str = "sample
         raise DemonstrationError(f"{prefix}{name} contains {array[where]:.6g} at {unit} {where[0]}, {BEYOND_MAGNITUDE}")
 
 
-def _checked_t_x(t: Any, x: Any, prefix: str) -> tuple[np.ndarray, np.ndarray]:
-    """Validate times and positions; return float64 copies of both."""
-    x = _as_float64("x", x, prefix)
-    if x.ndim != 2 or x.shape[1] not in (2, 3):
-        raise DemonstrationError(
-            f"{prefix}expected x of shape (n, d) with d in (2, 3), got {x.shape}"
-        )
+def _checked_t_x(t: Any, x: Any, prefix: str, name: str = "x", dims: tuple[int, ...] = (2, 3)) -> tuple[np.ndarray, np.ndarray]:
+    """Validate times and positions (called ``name`` in messages, ``d`` in ``dims``); return float64 copies of both."""
+    x = _as_float64(name, x, prefix)
+    if x.ndim != 2 or x.shape[1] not in dims:
+        shape = f"(n, {dims[0]})" if len(dims) == 1 else f"(n, d) with d in {dims}"
+        raise DemonstrationError(f"{prefix}expected {name} of shape {shape}, got {x.shape}")
     n = x.shape[0]
     if n < 2:
         raise DemonstrationError(f"{prefix}expected at least 2 samples, got {n}")
     t = _as_float64("t", t, prefix)
     if t.shape != (n,):
         raise DemonstrationError(
-            f"{prefix}expected t of shape ({n},) to match x {x.shape}, got {t.shape}"
+            f"{prefix}expected t of shape ({n},) to match {name} {x.shape}, got {t.shape}"
         )
     _check_finite("t", t, prefix, bounded=False)  # a clock may count nanoseconds since 1970
-    _check_finite("x", x, prefix)
+    _check_finite(name, x, prefix)
     steps = np.flatnonzero(np.diff(t) <= 0.0)
     if steps.size:
         i = int(steps[0])

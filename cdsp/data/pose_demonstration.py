@@ -46,9 +46,7 @@ class PoseDemonstration:
         if not isinstance(self.label, str):
             raise DemonstrationError(f"expected label to be a str, got {type(self.label).__name__}")
         prefix = f"{self.label}: " if self.label else ""
-        t, position = _checked_t_x(self.t, self.position, prefix)
-        if position.shape[1] != 3:
-            raise DemonstrationError(f"{prefix}expected positions of shape (n, 3), got {position.shape}")
+        t, position = _checked_t_x(self.t, self.position, prefix, name="position", dims=(3,))
         try:
             q = np.asarray(self.quaternion, dtype=np.float64)
         except (TypeError, ValueError) as exc:

@@ -39,8 +39,11 @@ def test_arrays_are_read_only_and_sign_continuous():
         (lambda t, p, q: (t, p, q * 1.1), "not unit"),
         (lambda t, p, q: (t, p, q[:, :3]), "shape"),
         (lambda t, p, q: (t[::-1], p, q), "increasing"),
-        (lambda t, p, q: (t, p[:, :2], q), r"\(n, 3\)"),
-        (lambda t, p, q: (t, np.where(np.arange(50)[:, None] == 3, np.nan, p), q), "NaN"),
+        (lambda t, p, q: (t, p[:, :2], q), r"rec.csv: expected position of shape \(n, 3\), got \(50, 2\)"),
+        (lambda t, p, q: (t, np.c_[p, p[:, :1]], q), r"expected position of shape \(n, 3\), got \(50, 4\)"),
+        (lambda t, p, q: (t[:-1], p, q), r"expected t of shape \(50,\) to match position \(50, 3\)"),
+        (lambda t, p, q: (t, np.where(np.arange(50)[:, None] == 3, np.nan, p), q), "position contains NaN at sample 3"),
+        (lambda t, p, q: (t, np.where(np.arange(50)[:, None] == 7, 1e300, p), q), "position contains 1e[+]300 at sample 7"),
     ],
 )
 def test_bad_input_is_refused(change, match):
