@@ -54,7 +54,7 @@ class PoseDemonstration:
         if q.shape != (len(t), 4):
             raise DemonstrationError(
                 f"{prefix}expected quaternions of shape ({len(t)}, 4) (w, x, y, z) to match "
-                f"positions {position.shape}, got {q.shape}"
+                f"position {position.shape}, got {q.shape}"
             )
         try:
             q = quat.check_unit(q, f"{prefix}quaternion")

@@ -58,6 +58,10 @@ def velocity_mse(field: MixtureField, z: np.ndarray, v: np.ndarray) -> float:
 #: A run whose state leaves this box (scaled units: a million times the motion's size) has diverged.
 DIVERGED = 1e6
 
+#: Euler steps per call of the CasADi loop: building a loop of N steps takes longer the larger N
+#: (7 ms for 64, 55 ms for 1000), so runs are chunked.
+EULER_CHUNK = 64
+
 
 def euler_run(field: MixtureField, starts: np.ndarray, dts, n_steps: int) -> np.ndarray:
     """The states after each of ``n_steps`` Euler steps of ``field`` from ``starts`` (n, d), each with its dt.
@@ -88,11 +92,6 @@ def euler_run(field: MixtureField, starts: np.ndarray, dts, n_steps: int) -> np.
         chunks.append(states)
         state = states[:, -n:]
     return np.concatenate(chunks, axis=1).reshape(d, -1, n)[:, :n_steps].transpose(1, 2, 0)
-
-
-#: Euler steps per call of the CasADi loop: building a loop of N steps takes longer the larger N
-#: (7 ms for 64, 55 ms for 1000), so runs are chunked.
-EULER_CHUNK = 64
 
 
 @functools.lru_cache(maxsize=64)

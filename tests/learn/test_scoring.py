@@ -47,7 +47,6 @@ def test_a_diverging_reproduction_scores_inf():
     assert np.isfinite(reproduction_sea(MixtureField(mixture, -np.eye(2)[None]), [path], [0.01]))
 
 
-
 @pytest.mark.parametrize("n_steps", [0, 1, 63, 64, 65, 300])
 def test_euler_run_is_the_euler_loop_of_the_field(spiral2d, n_steps):
     """The CasADi run gives every state of the Euler loop of MixtureField.velocity, with b and a dt per start."""
@@ -64,6 +63,21 @@ def test_euler_run_is_the_euler_loop_of_the_field(spiral2d, n_steps):
     for i in range(n_steps):
         state = state + dts[:, None] * field.velocity(state)
         np.testing.assert_allclose(states[i], state, rtol=1e-12, atol=1e-12)
-    one_dt = euler_run(field, starts, 0.005, n_steps)
-    same = euler_run(field, starts, np.full(5, 0.005), n_steps)
-    np.testing.assert_array_equal(one_dt, same)
+    column = euler_run(field, starts, dts[:, None], n_steps)  # as the warp fit passes them
+    np.testing.assert_array_equal(column, states)
+
+
+def test_euler_run_in_3d_with_one_dt_for_all_starts(spiral2d):
+    """A 3-D field, one step length for every start: the Euler loop's states."""
+    from cdsp.data.gaussian_mixture import GaussianMixture
+    from cdsp.learn.scoring import euler_run
+
+    rng = np.random.default_rng(2)
+    mixture = GaussianMixture(np.array([0.3, 0.7]), rng.normal(size=(2, 3)), np.array([np.eye(3), 2 * np.eye(3)]))
+    field = MixtureField(mixture, np.array([-np.eye(3), -2 * np.eye(3) + 0.3 * rng.normal(size=(3, 3))]), rng.normal(size=(2, 3)))
+    starts = rng.normal(size=(4, 3))
+    states = euler_run(field, starts, 0.01, 130)
+    state = starts
+    for i in range(130):
+        state = state + 0.01 * field.velocity(state)
+        np.testing.assert_allclose(states[i], state, rtol=1e-12, atol=1e-12)

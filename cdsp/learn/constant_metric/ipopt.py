@@ -1,4 +1,4 @@
-"""Solving a built problem with IPOPT (exact derivatives by CasADi's AD), errors owned by cdsp."""
+"""Solving a built problem with IPOPT (exact derivatives: CasADi's AD, or the problem's own), errors owned by cdsp."""
 
 from __future__ import annotations
 
@@ -127,6 +127,7 @@ def _checked_out(problem: BuiltProblem, max_iter: int, tol: float, max_seconds: 
 
 def _new_solver(problem: BuiltProblem, max_iter: int, tol: float, max_seconds: float) -> ca.Function:
     options = {
+        **problem.solver_options,  # first: the settings below are not the problem's to change
         "print_time": False,
         # a NaN at a trial point makes IPOPT shorten its step (and a NaN result is an error here):
         # CasADi's own stderr warning about it would only alarm the user
@@ -139,7 +140,6 @@ def _new_solver(problem: BuiltProblem, max_iter: int, tol: float, max_seconds: f
         "ipopt.acceptable_iter": 10,
         "ipopt.max_wall_time": max_seconds,
         "ipopt.hessian_approximation": "exact",
-        **problem.solver_options,
     }
     return ca.nlpsol("cdsp_" + problem.name.split()[0], "ipopt", problem.nlp, options)
 

@@ -32,6 +32,8 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
+import types
+from collections.abc import Mapping
 
 import casadi as ca
 import numpy as np
@@ -132,8 +134,8 @@ class BuiltProblem:
         parameters: layout of ``p``.
         n_constraints: size of ``g``.
         lbg, ubg: bounds ``lbg <= g <= ubg``; None means every constraint is an equality ``g = 0``.
-        solver_options: extra ``nlpsol`` options, such as derivative functions written by hand
-            (``jac_g``, ``hess_lag``) in place of CasADi's automatic ones.
+        solver_options: derivative functions written by hand (``nlpsol``'s ``jac_g``, ``hess_lag``)
+            in place of CasADi's automatic ones; read-only.
     """
 
     name: str
@@ -143,7 +145,7 @@ class BuiltProblem:
     n_constraints: int
     lbg: np.ndarray | None = None
     ubg: np.ndarray | None = None
-    solver_options: dict = dataclasses.field(default_factory=dict)
+    solver_options: Mapping[str, ca.Function] = dataclasses.field(default_factory=lambda: types.MappingProxyType({}))
 
 
 @functools.lru_cache(maxsize=32)

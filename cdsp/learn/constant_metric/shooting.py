@@ -24,6 +24,7 @@ out by their structure: CasADi's own need a sweep through all nodes per entry of
 from __future__ import annotations
 
 import functools
+import types
 
 import casadi as ca
 import numpy as np
@@ -105,7 +106,7 @@ class _Terms:
         self.lmis = problems._metric_constraints(self.a_list, xv, pv, d, learn_metric, symbolic)
 
 
-def _derivatives(x, p, g, terms: _Terms, variables, parameters, k, d, n, substeps, learn_metric) -> dict:
+def _derivatives(x, p, g, terms: _Terms, variables, parameters, k, d, n, substeps, learn_metric) -> types.MappingProxyType:
     """``nlpsol``'s ``jac_g`` and ``hess_lag`` for the problem: the small parts by CasADi, the shooting by structure.
 
     The objective and the LMIs involve few variables each, so CasADi differentiates them (in SX);
@@ -129,13 +130,16 @@ def _derivatives(x, p, g, terms: _Terms, variables, parameters, k, d, n, substep
     shoot = euler_derivatives(terms.start, step, *model, substeps, ca.reshape(lam_g[n_lmi:], d, n))
     follows = terms.not_first  # s_i = Z_{i-1} where interval i is not a path's first
 
-    def to_previous(values):  # (rows, n) per interval -> per node: interval i's start is node i - 1
-        masked = values * ca.repmat(follows, values.shape[0], 1)
+    def to_previous(values, order: int):  # (rows, n) per interval -> per node: interval i's start is node i - 1
+        # s_i = is_first * first + follows * Z_{i-1}: d s_i / d Z_{i-1} = follows, once per derivative order
+        masked = values
+        for _ in range(order):
+            masked = masked * ca.repmat(follows, values.shape[0], 1)
         return ca.horzcat(masked[:, 1:], ca.MX.zeros(values.shape[0], 1))
 
-    theta_nodes = ca.horzcat(*[to_previous(shoot["hess_theta_start"][q]) for q in range(d)])
-    node_blocks = [[ca.diag(to_previous(shoot["hess_start"][q][pp]).T) if q <= pp else ca.MX(n, n) for pp in range(d)]
-                   for q in range(d)]  # fmt: skip
+    theta_nodes = ca.horzcat(*[to_previous(shoot["hess_theta_start"][q], 1) for q in range(d)])
+    node_blocks = [[ca.diag(to_previous(shoot["hess_start"][q][pp], 2).T) if q <= pp else ca.MX(n, n)
+                    for pp in range(d)] for q in range(d)]  # fmt: skip
     n_between = node0 - nth  # the metric factor and the slacks, which the shooting does not involve
     hessian = ca.blockcat([
         [ca.triu(shoot["hess_theta"]), ca.MX(nth, n_between), theta_nodes],
@@ -156,14 +160,14 @@ def _derivatives(x, p, g, terms: _Terms, variables, parameters, k, d, n, substep
         for q in range(d):
             rows.append(r + d * np.arange(1, n))
             cols.append(node0 + q * n + np.arange(n - 1))
-            values.append(ca.vec(first["start"][r][q] * follows)[1:])
+            values.append(ca.vec((first["start"][r][q] * follows)[:, 1:]))  # (n - 1, 1), also for n = 1
     shooting_jacobian = sparse_from_triplets(d * n, nx, np.concatenate(rows), np.concatenate(cols), ca.vertcat(*values))
     jacobian = ca.vertcat(small_jacobian(x, p), shooting_jacobian)
-    return {
+    return types.MappingProxyType({
         "jac_g": ca.Function("trajectory_jac_g", [x, p], [g, jacobian], ["x", "p"], ["g", "jac_g_x"]),
         "hess_lag": ca.Function("trajectory_hess_lag", [x, p, lam_f, lam_g], [hessian],
                                 ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"]),
-    }
+    })
 
 
 def _field(state, a_list, means, precisions, log_weights):

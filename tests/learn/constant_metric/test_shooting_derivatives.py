@@ -10,14 +10,15 @@ from cdsp.learn.constant_metric.shooting import trajectory_problem
 from cdsp.learn.constant_metric.shooting_derivatives import sparse_from_triplets
 
 
-def _random_point(built, k, d, n_paths, n_nodes, rng):
+def _random_point(built, k, d, n_paths, n_nodes, rng, firsts=None):
+    """Random variables, parameters and multipliers; ``firsts``: the paths' first columns (default: even paths)."""
     n = n_paths * n_nodes
     precisions = []
     for _ in range(k):
         m = rng.normal(size=(d, d))
         precisions.append(m @ m.T + d * np.eye(d))
     is_first = np.zeros(n)
-    is_first[::n_nodes] = 1.0
+    is_first[np.arange(0, n, n_nodes) if firsts is None else firsts] = 1.0
     gram = rng.normal(size=(k * d, k * d))
     params = built.parameters.pack({
         "gram": gram @ gram.T, "cross": rng.normal(size=(k * d, d)), "gamma": 0.3, "margin": 0.01, "ridge": 1e-3,
@@ -31,7 +32,7 @@ def _random_point(built, k, d, n_paths, n_nodes, rng):
 @pytest.mark.parametrize("k, d, n_paths, n_nodes, substeps, learn_metric", [
     (3, 2, 2, 5, 4, True), (2, 2, 3, 4, 1, True), (3, 3, 2, 4, 3, True), (4, 2, 2, 6, 4, False), (2, 1, 2, 3, 2, True),
 ])  # fmt: skip
-def test_the_jacobian_and_hessian_are_casadis_own(k, d, n_paths, n_nodes, substeps, learn_metric):
+def test_the_jacobian_and_hessian_are_casadis_own(k, d, n_paths, n_nodes, substeps, learn_metric, firsts=None):
     built = trajectory_problem(k, d, n_paths * n_nodes, substeps, learn_metric)
     x, p, f, g = (built.nlp[key] for key in ("x", "p", "f", "g"))
     lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", built.n_constraints)
@@ -39,7 +40,7 @@ def test_the_jacobian_and_hessian_are_casadis_own(k, d, n_paths, n_nodes, subste
     own_hessian = ca.Function("h", [x, p, lam_f, lam_g], [ca.triu(ca.hessian(lam_f * f + ca.dot(lam_g, g), x)[0])])
     rng = np.random.default_rng(k * 100 + d * 10 + substeps)
     for _ in range(3):  # random points, multipliers and Gaussians: far from any solution
-        xv, params, lam = _random_point(built, k, d, n_paths, n_nodes, rng)
+        xv, params, lam = _random_point(built, k, d, n_paths, n_nodes, rng, firsts)
         values, jacobian = built.solver_options["jac_g"](xv, params)
         own_values, own = own_jacobian(xv, params)
         assert np.array_equal(np.array(values), np.array(own_values))
@@ -49,6 +50,15 @@ def test_the_jacobian_and_hessian_are_casadis_own(k, d, n_paths, n_nodes, subste
         own = np.array(own_hessian(xv, params, 1.7, lam))
         assert np.abs(hessian - own).max() <= 1e-12 * max(1.0, float(np.abs(own).max()))
         assert np.abs(hessian).max() > 0 and np.all(np.tril(hessian, -1) == 0)  # IPOPT reads the upper triangle
+
+
+@pytest.mark.parametrize("n_columns, firsts", [
+    (1, [0]),  # one path of one node: no interval starts at a node
+    (7, [0, 1, 5]),  # uneven paths: 1, 4 and 2 nodes
+    (4, [0, 1, 2, 3]),  # every interval a path's first
+])  # fmt: skip
+def test_the_derivatives_hold_for_any_paths(n_columns, firsts):
+    test_the_jacobian_and_hessian_are_casadis_own(2, 2, 1, n_columns, 3, True, firsts)
 
 
 def test_ipopt_reaches_the_same_solution_with_either_derivatives():
