@@ -122,6 +122,10 @@ CONFIGS: dict[str, tuple] = {
     # step's invertibility margin 0.05 (against 0.1), so that a step may move points farther; 160.8 against 144.8, lost
     "default with step margin 0.05": ("cdsp-warp", {"trajectory_iterations": 50, "trajectory_weight": 10.0,
                                                      "refit_passed_over": True, "margin": 0.05}),
+    # after stop 33's rounding changes (benchmarks/results/baseline_stop33/ re-ran "default with refit when passed
+    # over", the default): the cdsp fits' candidate K 6-14 (against 6, 8, 10), for the plain and the latent fields
+    "default with K 6-14": ("cdsp-warp", {"trajectory_iterations": 50, "trajectory_weight": 10.0, "refit_passed_over": True},
+                            {"n_components": [6, 8, 10, 12, 14]}),
     # cdsp-sd's second convex pass on the demonstrations' box + this much per side (0: none)
     **{f"cdsp-sd tight {m:g}": ("cdsp-sd", None, {"sd_options": {"tight_region_margin": float(m)}}) for m in (0, 0.5, 1)},
 }  # fmt: skip
