@@ -15,6 +15,7 @@ import numpy as np
 from cdsp._arrays import map_rows_of_each
 from cdsp.data.gaussian_mixture import GaussianMixture
 from cdsp.exceptions import FitError
+from cdsp.learn.constant_metric.problem import mixture_velocity
 from cdsp.learn.options import DEFAULT_GAMMA
 from cdsp.metrics import swept_error_area
 
@@ -104,15 +105,9 @@ def _euler_steps(k: int, d: int, n: int) -> ca.Function:
     for c in range(k):
         whitened = ca.reshape(inv_chol[c * d * d : (c + 1) * d * d], d, d).T @ (z - ca.repmat(means[c * d : (c + 1) * d], 1, n))
         logs.append(log_norm[c] - 0.5 * ca.sum1(whitened * whitened))
-    shift = logs[0]
-    for w in logs[1:]:
-        shift = ca.fmax(shift, w)
-    weights = [ca.exp(w - shift) for w in logs]
-    total = sum(weights)
-    velocity = 0
-    for c, w in enumerate(weights):
-        a_c = ca.reshape(a[c * d * d : (c + 1) * d * d], d, d).T
-        velocity = velocity + ca.repmat(w / total, d, 1) * (a_c @ z + ca.repmat(b[c * d : (c + 1) * d], 1, n))
+    a_list = [ca.reshape(a[c * d * d : (c + 1) * d * d], d, d).T for c in range(k)]
+    offsets = [ca.repmat(b[c * d : (c + 1) * d], 1, n) for c in range(k)]
+    velocity = mixture_velocity(logs, a_list, z, offsets)
     step = ca.Function("euler_step", [z, dt, means, inv_chol, log_norm, a, b], [z + ca.repmat(dt, d, 1) * velocity])
     return step.mapaccum("euler_run", EULER_CHUNK)
 

@@ -229,20 +229,25 @@ def joint_problem(n_components: int, dim: int, n_samples: int, learn_metric: boo
     return BuiltProblem("joint (mixture, A_k and metric)", nlp, variables, parameters, len(g))
 
 
-def mixture_velocity(log_weights: list, a_list: list, z):
-    """``sum_k h_k A_k z`` for the columns of ``z`` (d, n), ``h`` the softmax of the per-column log weights (1, n).
-
-    The softmax is shifted by each column's largest log weight, so no exponent overflows.
-    """
+def responsibilities(log_weights: list) -> list:
+    """The softmax ``h_k`` (1, n) of per-column log weights (1, n), shifted by each column's largest: no exponent overflows."""
     shift = log_weights[0]
     for w in log_weights[1:]:
         shift = ca.fmax(shift, w)
     weights = [ca.exp(w - shift) for w in log_weights]
     total = sum(weights)
+    return [w / total for w in weights]
+
+
+def mixture_velocity(log_weights: list, a_list: list, z, offsets: list | None = None):
+    """``sum_k h_k (A_k z + b_k)`` for the columns of ``z`` (d, n), ``h`` the :func:`responsibilities` of the log weights.
+
+    ``offsets``: the ``b_k`` as (d, n) columns, or None for none (the certified fields' equilibrium at 0).
+    """
     d = z.shape[0]
     velocity = 0
-    for w, a_k in zip(weights, a_list, strict=True):
-        velocity = velocity + ca.repmat(w / total, d, 1) * (a_k @ z)
+    for c, (h, a_k) in enumerate(zip(responsibilities(log_weights), a_list, strict=True)):
+        velocity = velocity + ca.repmat(h, d, 1) * (a_k @ z if offsets is None else a_k @ z + offsets[c])
     return velocity
 
 

@@ -29,6 +29,8 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
+from cdsp.learn.constant_metric.problem import responsibilities
+
 
 def _selection(k: int, d: int, r: int) -> ca.DM:
     """(K d^2, K d) constant: row ``(c, r, col)`` of theta takes row ``(c, col)`` of a (K d, n) matrix."""
@@ -48,12 +50,7 @@ class _Step:
             g_c = -(precision @ offset)
             grads.append(g_c)
             logs.append(log_weights[c] + 0.5 * ca.sum1(offset * g_c))
-        shift = logs[0]
-        for w in logs[1:]:
-            shift = ca.fmax(shift, w)
-        weights = [ca.exp(w - shift) for w in logs]
-        total = sum(weights)
-        self.h = [w / total for w in weights]
+        self.h = responsibilities(logs)
         mean_grad = sum(ca.repmat(h_c, d, 1) * g_c for h_c, g_c in zip(self.h, grads, strict=True))
         self.e = [g_c - mean_grad for g_c in grads]
         self.dh = [ca.repmat(h_c, d, 1) * e_c for h_c, e_c in zip(self.h, self.e, strict=True)]
