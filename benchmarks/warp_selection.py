@@ -8,6 +8,11 @@ with the least mean over motions of the mean leave-one-out SEA becomes the defau
 :class:`cdsp.learn.options.WarpOptions` (or of the method's fit options; docs/certified_accuracy.md has the
 tables).
 
+``--demonstrations all`` splits all 7 demonstrations of each motion instead and also scores each
+configuration's fit on all 7 (protocol all). That reads the test demonstrations of both
+protocols, so it never chooses a default: it asks whether a fit that chose its settings per
+motion from its own folds would do better (``--summarize`` prints what each motion's folds choose).
+
     python benchmarks/warp_selection.py --out benchmarks/results/warp_selection
 """
 
@@ -126,39 +131,79 @@ CONFIGS: dict[str, tuple] = {
     # over", the default): the cdsp fits' candidate K 6-14 (against 6, 8, 10), for the plain and the latent fields
     "default with K 6-14": ("cdsp-warp", {"trajectory_iterations": 50, "trajectory_weight": 10.0, "refit_passed_over": True},
                             {"n_components": [6, 8, 10, 12, 14]}),
+    # the fit's own folds (--demonstrations all, an analysis: would a fit that picked these per motion by
+    # leave-one-out on its own demonstrations get below Euclideanizing Flows?), with the default's refit rule
+    **{f"default with gamma {g:g} and refit when passed over": (
+        "cdsp-warp", {"trajectory_iterations": 50, "trajectory_weight": 10.0, "refit_passed_over": True},
+        {"gamma": float(g)}) for g in (0.5, 0.25)},
     # cdsp-sd's second convex pass on the demonstrations' box + this much per side (0: none)
     **{f"cdsp-sd tight {m:g}": ("cdsp-sd", None, {"sd_options": {"tight_region_margin": float(m)}}) for m in (0, 0.5, 1)},
 }  # fmt: skip
 
 
-def run(shapes: list[str], configs: list[str], path: Path) -> None:
+#: what --demonstrations splits: the holdout protocol's training demonstrations (choosing defaults), or
+#: all 7 (protocol all's training set, which is also its test set: an analysis of a per-motion choice,
+#: never a way to choose a default)
+PROTOCOLS = {"holdout-training": "LASA holdout training demonstrations (first 4), leave one out",
+             "all": "all LASA demonstrations (7), leave one out; all_sea: the fit on all 7 scored on them (protocol all)"}
+
+
+def _fit(shape: str, name: str, demos: list, fold: str):
+    method, options, *extra = CONFIGS[name]
+    try:
+        return cdsp.fit(demos, method=method, **({} if options is None else {"warp_options": options}),
+                        **(extra[0] if extra else {}))
+    except CdspError as exc:
+        print(f"{shape:16s} {name:24s} {fold} failed: {exc}", flush=True)
+        return None
+
+
+def _sea(model, demos: list) -> float:
+    if model is None:
+        return float("inf")
+    ev = evaluate_primitive(model, demos)
+    return ev.sea if ev.converged else float("inf")
+
+
+def run(shapes: list[str], configs: list[str], path: Path, demonstrations: str = "holdout-training") -> None:
     done = json.loads(path.read_text())["results"] if path.is_file() else []
     have = {(r["shape"], r["config"]) for r in done}
     rows = list(done)
     for shape in shapes:
-        train = load_lasa(shape)[:HOLDOUT_TRAIN]
+        train = load_lasa(shape)
+        if demonstrations == "holdout-training":
+            train = train[:HOLDOUT_TRAIN]
         for name in configs:
             if (shape, name) in have:
                 continue
-            method, options, *extra = CONFIGS[name]
             seas, fits = [], []
             for left in range(len(train)):
                 rest = [dm for i, dm in enumerate(train) if i != left]
                 tic = time.perf_counter()
-                try:
-                    model = cdsp.fit(rest, method=method, **({} if options is None else {"warp_options": options}),
-                                      **(extra[0] if extra else {}))
-                except CdspError as exc:
-                    print(f"{shape:16s} {name:24s} fold {left} failed: {exc}", flush=True)
-                    seas.append(float("inf"))
-                    continue
-                fits.append(time.perf_counter() - tic)
-                ev = evaluate_primitive(model, [train[left]])
-                seas.append(ev.sea if ev.converged else float("inf"))
-            rows.append({"shape": shape, "config": name, "loo_sea": seas, "mean_loo_sea": float(np.mean(seas)), "fit_s": fits})
-            print(f"{shape:16s} {name:24s} leave-one-out SEA {np.mean(seas):8.1f} mm^2", flush=True)
-            write_json_atomic({"protocol": "LASA holdout training demonstrations (first 4), leave one out",
+                model = _fit(shape, name, rest, f"fold {left}")
+                if model is not None:
+                    fits.append(time.perf_counter() - tic)
+                seas.append(_sea(model, [train[left]]))
+            row = {"shape": shape, "config": name, "loo_sea": seas, "mean_loo_sea": float(np.mean(seas)), "fit_s": fits}
+            if demonstrations == "all":
+                row["all_sea"] = _sea(_fit(shape, name, train, "fit on all"), train)
+            rows.append(row)
+            print(f"{shape:16s} {name:24s} leave-one-out SEA {np.mean(seas):8.1f} mm^2"
+                  + (f", protocol all {row['all_sea']:8.1f}" if "all_sea" in row else ""), flush=True)
+            write_json_atomic({"protocol": PROTOCOLS[demonstrations],
                                "configs": {k: list(v) for k, v in CONFIGS.items()}, "results": rows}, path)  # fmt: skip
+
+
+def own_folds_choice(folder: Path) -> dict:
+    """Per motion, the configuration with the least mean leave-one-out SEA and its protocol-all SEA (rows with ``all_sea``)."""
+    rows = [r for path in sorted(folder.glob("loo*.json")) for r in json.loads(path.read_text())["results"] if "all_sea" in r]
+    out = {}
+    for shape in sorted({r["shape"] for r in rows}):
+        mine = {r["config"]: r for r in rows if r["shape"] == shape}
+        chosen = min(mine, key=lambda name: mine[name]["mean_loo_sea"])
+        out[shape] = {"chosen": chosen, "all_sea": mine[chosen]["all_sea"],
+                      "configs": {name: {"mean_loo_sea": r["mean_loo_sea"], "all_sea": r["all_sea"]} for name, r in mine.items()}}
+    return out
 
 
 def summarize(folder: Path) -> dict:
@@ -189,24 +234,35 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--shapes", default=None, help="LASA motions, comma-separated (default all 30)")
     parser.add_argument("--configs", default=",".join(CONFIGS), help=f"comma-separated, of {', '.join(CONFIGS)}")
     parser.add_argument("--out", type=Path, default=Path("benchmarks/results/warp_selection"))
+    parser.add_argument("--demonstrations", choices=sorted(PROTOCOLS), default="holdout-training",
+                        help="what the folds split: the holdout protocol's training demonstrations (the default, to "
+                             "choose settings), or all 7 (an analysis of choosing per motion; it reads every test "
+                             "demonstration, so it never chooses a default)")
     parser.add_argument("--part", default="", help="suffix of this process's loo<part>.json (several may share --out)")
     parser.add_argument("--summarize", action="store_true", help="fit nothing: print and write the summary of --out")
     args = parser.parse_args(argv)
     path = args.out / f"loo{args.part}.json"
     if args.summarize:
+        if not any(args.out.glob("loo*.json")):
+            parser.error(f"no loo*.json in {args.out}: nothing to summarize (run the configurations into it first)")
         summary = summarize(args.out)
         for name, entry in sorted(summary.items(), key=lambda kv: kv[1]["mean_loo_sea"]):
             wins = "-" if entry["wins"] is None else entry["wins"]
             print(f"{name:24s} mean LOO SEA {entry['mean_loo_sea']:8.1f}  median {entry['median_loo_sea']:7.1f}  "
                   f"best on {wins}/{entry['motions']}  unconverged folds {entry['unconverged_folds']}  "
                   f"median fit {entry['median_fit_s']:.2f} s")  # fmt: skip
+        if choice := own_folds_choice(args.out):
+            print("per motion, chosen by its own leave-one-out folds:")
+            for shape, entry in choice.items():
+                print(f"  {shape:16s} {entry['chosen']:40s} protocol all SEA {entry['all_sea']:8.1f}")
+            summary = {"configs": summary, "own_folds_choice": choice}
         write_json_atomic(summary, args.out / "summary.json")
         return 0
     configs = args.configs.split(",")
     if unknown := sorted(set(configs) - set(CONFIGS)):
         parser.error(f"unknown configuration(s) {unknown}; expected some of {', '.join(CONFIGS)}")
     args.out.mkdir(parents=True, exist_ok=True)
-    run(resolve_shapes(args.shapes.split(",") if args.shapes else None), configs, path)
+    run(resolve_shapes(args.shapes.split(",") if args.shapes else None), configs, path, args.demonstrations)
     print(f"wrote {path}")
     return 0
 
