@@ -261,6 +261,10 @@ def main(argv: list[str] | None = None) -> int:
     configs = args.configs.split(",")
     if unknown := sorted(set(configs) - set(CONFIGS)):
         parser.error(f"unknown configuration(s) {unknown}; expected some of {', '.join(CONFIGS)}")
+    if path.is_file() and (kept := json.loads(path.read_text()).get("protocol")) != PROTOCOLS[args.demonstrations]:
+        # a run resumes from its file: folds of the other split would be taken for this one's
+        parser.error(f"{path} holds folds of another split ({kept!r}); give --demonstrations to match it, "
+                     "or another --out or --part")  # fmt: skip
     args.out.mkdir(parents=True, exist_ok=True)
     run(resolve_shapes(args.shapes.split(",") if args.shapes else None), configs, path, args.demonstrations)
     print(f"wrote {path}")
