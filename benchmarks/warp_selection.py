@@ -136,6 +136,9 @@ CONFIGS: dict[str, tuple] = {
     **{f"default with gamma {g:g} and refit when passed over": (
         "cdsp-warp", {"trajectory_iterations": 50, "trajectory_weight": 10.0, "refit_passed_over": True},
         {"gamma": float(g)}) for g in (0.5, 0.25)},
+    **{f"default with gamma {g:g} and K 6-14": (
+        "cdsp-warp", {"trajectory_iterations": 50, "trajectory_weight": 10.0, "refit_passed_over": True},
+        {"gamma": float(g), "n_components": [6, 8, 10, 12, 14]}) for g in (0.5, 0.25)},
     # cdsp-sd's second convex pass on the demonstrations' box + this much per side (0: none)
     **{f"cdsp-sd tight {m:g}": ("cdsp-sd", None, {"sd_options": {"tight_region_margin": float(m)}}) for m in (0, 0.5, 1)},
 }  # fmt: skip
